@@ -1,0 +1,1 @@
+"""The wire schemas (JSON Schema files beside this one), shipped as package data."""

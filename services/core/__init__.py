@@ -1,0 +1,1 @@
+"""What every stage shares: the exception tree and 2-D rigid transforms."""

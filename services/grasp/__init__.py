@@ -1,0 +1,1 @@
+"""Grasp planning: an estimate and a gripper give a hand pose and a go / re-measure decision."""

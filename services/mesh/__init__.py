@@ -1,0 +1,1 @@
+"""The wire: key table, msgpack codec, schemas, settings and the service runtime over Zenoh."""

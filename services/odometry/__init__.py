@@ -1,0 +1,1 @@
+"""Robot pose streams with covariance from wheel odometry."""
