@@ -16,6 +16,14 @@ from . import __version__
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "localize": ("rfcompass.localization.batch", "part poses from proximity (JSON lines in, JSON lines out)"),
+    "proximity": ("rfcompass.proximity.batch", "proximity matrices from sweeps (JSON lines in, JSON lines out)"),
+    "run": ("rfcompass.mesh.run", "run one service (catalog, world, tag_sensing, ...) over Zenoh"),
+    "demo": ("rfcompass.mesh.demo", "start every service on this machine and fetch a part in a simulated room"),
+    "monitor": ("rfcompass.mesh.monitor", "live view of keys, schemas, rates and last values"),
+    "record": ("rfcompass.mesh.record", "record everything under a key expression to a file"),
+    "replay": ("rfcompass.mesh.replay", "publish a recording again, with its timing"),
+    "catalog": ("rfcompass.catalog.cli", "import, export and list the tag catalog"),
+    "report": ("rfcompass.experiments.report", "run the paper's experiments and write a report"),
 }
 
 
