@@ -1,0 +1,82 @@
+"""The proximity matrix: part tags × robot tags, from one or several sweeps."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..tag_sensing.sweep import Sweep
+from .methods import DEFAULT_METHOD, ProximityMethod, get_method
+
+
+@dataclass(frozen=True)
+class ProximityMatrix:
+    """Distances (smaller = closer) of each object tag to each robot tag.
+
+    Attributes
+    ----------
+    object_tags : tuple of str, length K
+    robot_tags : tuple of str, length N
+    distance : ndarray, shape (K, N)
+        In the method's own unit (DTW distance, metres, 1 - coherence, ...).
+    method : str
+    n_sweeps : int
+        Sweeps averaged into ``distance``.
+    """
+
+    object_tags: tuple[str, ...]
+    robot_tags: tuple[str, ...]
+    distance: np.ndarray
+    method: str
+    n_sweeps: int = 1
+
+    def to_list(self, rename: dict[str, str] | None = None) -> list[dict]:
+        """The ``proximity`` list of ``rfcompass localize``: ``[{object_tag, robot_tag, distance}]``.
+
+        ``rename`` maps EPCs to other ids (e.g. the catalog's ``H1``, ``P1``).
+        """
+        r = rename or {}
+        return [{"object_tag": r.get(o, o), "robot_tag": r.get(t, t), "distance": float(self.distance[i, j])}
+                for i, o in enumerate(self.object_tags) for j, t in enumerate(self.robot_tags)]
+
+
+def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str], robot_tags: Sequence[str],
+                     method: str | ProximityMethod = DEFAULT_METHOD, **options) -> ProximityMatrix:
+    """Distance of every object tag to every robot tag, averaged over the sweeps given.
+
+    Parameters
+    ----------
+    sweeps : Sweep or sequence of Sweep
+        One pass, or several (more passes, other tracks); each must hold every tag named.
+    object_tags, robot_tags : sequence of str
+        EPCs.
+    method : str or ProximityMethod
+        A name from :data:`rfcompass.proximity.methods.REGISTRY` (built with ``options``) or a
+        ready method object.
+
+    Raises
+    ------
+    InputError
+        A tag missing from a sweep, an empty or overlapping tag list, an unknown method.
+    """
+    sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
+    if not sweeps:
+        raise InputError("proximity needs at least one sweep")
+    object_tags, robot_tags = tuple(object_tags), tuple(robot_tags)
+    if not object_tags or not robot_tags:
+        raise InputError("proximity needs at least one object tag and one robot tag")
+    if set(object_tags) & set(robot_tags):
+        raise InputError(f"tags listed both as object and robot tags: {sorted(set(object_tags) & set(robot_tags))}")
+    m = get_method(method, **options) if isinstance(method, str) else method
+    total = np.zeros((len(object_tags), len(robot_tags)))
+    for sw in sweeps:
+        orows = np.array([sw.index(e) for e in object_tags])
+        rrows = np.array([sw.index(e) for e in robot_tags])
+        d = np.asarray(m(sw, orows, rrows), dtype=float)
+        if d.shape != total.shape or not np.all(np.isfinite(d)):
+            raise InputError(f"method {m.name} returned an unusable matrix for sweep {sw.sweep_id}")
+        total += d
+    return ProximityMatrix(object_tags, robot_tags, total / len(sweeps), m.name, len(sweeps))

@@ -1,0 +1,180 @@
+"""The RF channel between the reader antenna and a tag: spherical waves, images, scatterers, slabs.
+
+One-way channel (antenna → tag, equal to tag → antenna by reciprocity), normalised so that a
+free-space path is the Friis field ratio ``lambda/(4 pi L) * exp(-1j k L)``:
+
+- direct path;
+- wall, floor and ceiling reflections by the image method for a box, up to ``room.max_order``
+  bounces: each image is one straight *unfolded* line of length ``L``, with the slab reflection
+  coefficient of every surface it bounces on, at its true incidence angle;
+- single-bounce point scatterers, ``lambda/(4 pi) sqrt(rcs/(4 pi)) exp(1j phase) / (d1 d2)`` (each
+  leg's distance in the amplitude floored at the object's size ``sqrt(rcs)``);
+- every straight leg that crosses a panel picks up the panel's transmission coefficient;
+- the reader antenna is a vertical half-wave dipole: field pattern ``cos(pi/2 cos psi)/sin psi``.
+
+No far-field shortcut: every path length is the exact distance from the antenna position to
+the (image of the) tag. The backscatter (monostatic) round trip is ``h_fwd * h_rev = h**2``,
+see :func:`round_trip`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+
+from .room import Panel, Room, Scatterer
+
+C = 299_792_458.0
+
+
+def dipole_pattern(direction: np.ndarray) -> np.ndarray:
+    """Field pattern of a vertical half-wave dipole for unit-ish directions (R, 3)."""
+    d = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
+    cz = np.clip(d[..., 2], -0.999999, 0.999999)
+    return np.cos(0.5 * np.pi * cz) / np.sqrt(1.0 - cz**2)
+
+
+def image_indices(max_order: int) -> list[tuple[int, int, int]]:
+    """Image indices ``(ux, uy, uz)`` with ``|ux| + |uy| + |uz| <= max_order`` (0,0,0 = direct)."""
+    r = range(-max_order, max_order + 1)
+    return [u for u in product(r, r, r) if sum(abs(v) for v in u) <= max_order]
+
+
+def _image_coord(x: np.ndarray, u: int, length: float) -> np.ndarray:
+    # even u: translated copy; odd u: mirrored copy (see docs/sensing.md)
+    return x + u * length if u % 2 == 0 else -x + (u + 1) * length
+
+
+def _bounces(u: int) -> tuple[int, int]:
+    """Bounces on the low (coordinate 0) and high (coordinate L) wall of an axis for image ``u``."""
+    a = abs(u)
+    return ((a // 2, (a + 1) // 2) if u > 0 else ((a + 1) // 2, a // 2))
+
+
+def _fold(x: np.ndarray, length: float) -> np.ndarray:
+    return length - np.abs(np.mod(x, 2.0 * length) - length)
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """What the channel needs of a scene: room, panels, scatterers."""
+
+    room: Room
+    panels: Sequence[Panel] = ()
+    scatterers: Sequence[Scatterer] = ()
+
+
+def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq: np.ndarray) -> np.ndarray:
+    """Product of transmission coefficients of the panels crossed by segments p0 → p1 (R, 3)."""
+    out = np.ones(len(p0), complex)
+    d = p1 - p0
+    seg_len = np.linalg.norm(d, axis=1)
+    for pan in panels:
+        n, e1, e2 = pan.axes()
+        c = np.asarray(pan.centre, float)
+        den = d @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((c - p0) @ n) / den
+        hit = (np.abs(den) > 1e-12) & (t > 0.0) & (t < 1.0)
+        if not hit.any():
+            continue
+        q = p0[hit] + t[hit, None] * d[hit] - c
+        inside = (np.abs(q @ e1) <= 0.5 * pan.width) & (np.abs(q @ e2) <= 0.5 * pan.height)
+        idx = np.flatnonzero(hit)[inside]
+        if len(idx) == 0:
+            continue
+        cos_i = np.abs(den[idx]) / seg_len[idx]
+        _, trans = pan.surface.coefficients(cos_i, freq[idx], te=abs(n[2]) < 0.5)
+        out[idx] *= trans
+    return out
+
+
+def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz) -> np.ndarray:
+    """One-way channel for pairs ``antenna[r]`` ↔ ``tag[r]``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    antenna, tag : ndarray, shape (R, 3)
+        Positions in the room frame, metres (broadcast: one of them may be (1, 3)).
+    frequency_hz : float or ndarray, shape (R,)
+
+    Returns
+    -------
+    ndarray of complex, shape (R,)
+    """
+    antenna = np.atleast_2d(np.asarray(antenna, float))
+    tag = np.atleast_2d(np.asarray(tag, float))
+    n = max(len(antenna), len(tag))
+    antenna = np.broadcast_to(antenna, (n, 3))
+    tag = np.broadcast_to(tag, (n, 3))
+    freq = np.broadcast_to(np.asarray(frequency_hz, float), (n,)).copy()
+    k = 2.0 * np.pi * freq / C
+    lam = C / freq
+    room = geometry.room
+    size = np.asarray(room.size)
+    walls = room.walls
+    pair = (("x0", "x1"), ("y0", "y1"), ("floor", "ceiling"))
+    h = np.zeros(n, complex)
+    for u in image_indices(room.max_order):
+        img = np.column_stack([_image_coord(tag[:, a], u[a], size[a]) for a in range(3)])
+        v = antenna - img
+        length = np.linalg.norm(v, axis=1)
+        amp = lam / (4.0 * np.pi * length) * np.exp(-1j * k * length) * dipole_pattern(-v)
+        for a in range(3):
+            if u[a] == 0:
+                continue
+            cos_i = np.abs(v[:, a]) / length
+            lo, hi = _bounces(u[a])
+            te = a < 2  # vertical E on walls is TE; on floor/ceiling it lies in the incidence plane
+            for name, count in zip(pair[a], (lo, hi), strict=True):
+                if count:
+                    refl, _ = walls[name].coefficients(cos_i, freq, te=te)
+                    amp = amp * refl**count
+        if geometry.panels:
+            amp = amp * _folded_panel_factor(img, antenna, u, size, geometry.panels, freq)
+        h += amp
+    for sc in geometry.scatterers:
+        p = np.asarray(sc.position, float)[None, :]
+        d1 = np.linalg.norm(antenna - p, axis=1)
+        d2 = np.linalg.norm(tag - p, axis=1)
+        # the point model holds beyond about the object's size (sqrt(rcs)); nearer, cap the gain
+        size = np.sqrt(sc.rcs)
+        amp = (lam / (4.0 * np.pi) * np.sqrt(sc.rcs / (4.0 * np.pi)) / (np.maximum(d1, size) * np.maximum(d2, size))
+               * np.exp(-1j * (k * (d1 + d2) - sc.phase)) * dipole_pattern(p - antenna))
+        if geometry.panels:
+            pp = np.broadcast_to(p, (n, 3))
+            amp = (amp * _panel_factor(antenna.copy(), pp.copy(), geometry.panels, freq)
+                   * _panel_factor(pp.copy(), tag.copy(), geometry.panels, freq))
+        h += amp
+    return h
+
+
+def _folded_panel_factor(img: np.ndarray, antenna: np.ndarray, u: tuple[int, int, int], size: np.ndarray,
+                         panels: Sequence[Panel], freq: np.ndarray) -> np.ndarray:
+    """Panel transmission along the real (folded) path of an image ray from ``img`` to ``antenna``."""
+    d = antenna - img
+    ts = [np.zeros(len(img)), np.ones(len(img))]
+    for a in range(3):
+        if u[a] == 0:
+            continue
+        planes = (np.arange(1, u[a] + 1) if u[a] > 0 else np.arange(u[a] + 1, 1)) * size[a]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for pl in planes:
+                ts.append(np.clip((pl - img[:, a]) / d[:, a], 0.0, 1.0))
+    t = np.sort(np.column_stack(ts), axis=1)
+    pts = img[:, None, :] + t[:, :, None] * d[:, None, :]
+    for a in range(3):
+        pts[:, :, a] = _fold(pts[:, :, a], size[a])
+    out = np.ones(len(img), complex)
+    for s in range(t.shape[1] - 1):
+        out *= _panel_factor(pts[:, s].copy(), pts[:, s + 1].copy(), panels, freq)
+    return out
+
+
+def round_trip(h_forward: np.ndarray, h_reverse: np.ndarray | None = None) -> np.ndarray:
+    """Monostatic backscatter channel: product of the forward and reverse one-way channels."""
+    return h_forward * (h_forward if h_reverse is None else h_reverse)

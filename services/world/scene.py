@@ -1,0 +1,288 @@
+"""Scenes (room, bodies and their poses, reader tracks, seed) and the :class:`World` that runs them.
+
+A scene is plain data: build it in code, with :func:`preset`, or from a dict/JSON
+(:meth:`Scene.from_dict`). :class:`World` turns it into state: the manipulator (truth and
+odometry), the parts, per-tag constants drawn from the seed, and SAR passes on demand.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..core.frames import Rigid2
+from ..tag_sensing.reads import Pass
+from .channel import Geometry
+from .materials import Surface
+from .reader import PassTruth, ReaderConfig, Track, simulate_pass
+from .robot import Manipulator, SlipModel
+from .room import WALL_NAMES, Panel, Room, Scatterer
+
+PART_TAG_Z = 0.05  # tags on top of a 5 cm table leg lying on the floor
+
+
+def load_catalog() -> dict:
+    """The default catalog shipped with the package (robots, parts, grippers)."""
+    text = resources.files("rfcompass.catalog").joinpath("default_catalog.json").read_text()
+    return json.loads(text)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything needed to simulate, as data.
+
+    Parameters
+    ----------
+    room : Room
+    panels, scatterers : tuple
+    robot : str
+        Catalog robot name.
+    base_pose : tuple of 3 float
+        Manipulator base in the room, ``(x, y, yaw)``.
+    hand_pose : tuple of 3 float
+        Hand in the base frame.
+    parts : dict
+        Catalog part name → ``(x, y, yaw)`` in the room.
+    tracks : tuple of Track
+    reader : ReaderConfig
+    seed : int
+    name : str
+    body_scatterers : bool
+        The metal base of the manipulator scatters (four corner points moving with it).
+    """
+
+    room: Room
+    panels: tuple[Panel, ...] = ()
+    scatterers: tuple[Scatterer, ...] = ()
+    robot: str = "youbot"
+    base_pose: tuple[float, float, float] = (3.0, 2.5, 0.0)
+    hand_pose: tuple[float, float, float] = (0.55, 0.0, 0.0)
+    parts: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    tracks: tuple[Track, ...] = (Track(),)
+    reader: ReaderConfig = field(default_factory=ReaderConfig)
+    seed: int = 0
+    name: str = "scene"
+    body_scatterers: bool = True
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name, "seed": self.seed, "room": self.room.to_dict(),
+            "panels": [p.to_dict() for p in self.panels], "scatterers": [s.to_dict() for s in self.scatterers],
+            "robot": self.robot, "base_pose": list(self.base_pose), "hand_pose": list(self.hand_pose),
+            "parts": {k: list(v) for k, v in self.parts.items()}, "tracks": [t.to_dict() for t in self.tracks],
+            "reader": self.reader.to_dict(), "body_scatterers": self.body_scatterers,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> Scene:
+        """Parse a scene dict; missing entries take the defaults, errors name the field."""
+        if not isinstance(d, Mapping) or "room" not in d:
+            raise InputError("a scene is an object with at least 'room'")
+        try:
+            return cls(
+                room=Room.from_dict(d["room"]),
+                panels=tuple(Panel.from_dict(p) for p in d.get("panels", ())),
+                scatterers=tuple(Scatterer.from_dict(s) for s in d.get("scatterers", ())),
+                robot=str(d.get("robot", "youbot")),
+                base_pose=tuple(float(v) for v in d.get("base_pose", (3.0, 2.5, 0.0))),
+                hand_pose=tuple(float(v) for v in d.get("hand_pose", (0.55, 0.0, 0.0))),
+                parts={str(k): tuple(float(x) for x in v) for k, v in d.get("parts", {}).items()},
+                tracks=tuple(Track.from_dict(t) for t in d.get("tracks", [{}])),
+                reader=ReaderConfig.from_dict(d.get("reader", {})),
+                seed=int(d.get("seed", 0)), name=str(d.get("name", "scene")),
+                body_scatterers=bool(d.get("body_scatterers", True)),
+            )
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"scene: {exc}") from exc
+
+
+# --- presets --------------------------------------------------------------------------------
+ROOMS = {
+    # name: (size, wall surfaces, scatterer count, rcs range m²)
+    "small_lab": ((6.0, 5.0, 3.0), {"x0": Surface("concrete", 0.2), "x1": Surface("plasterboard", 0.025),
+                                    "y0": Surface("concrete", 0.2), "y1": Surface("glass", 0.01),
+                                    "floor": Surface("concrete", 0.3), "ceiling": Surface("ceiling_board", 0.02)},
+                  8, (0.05, 0.5)),
+    "cluttered_office": ((8.0, 6.0, 2.8), {"x0": Surface("plasterboard", 0.025), "x1": Surface("glass", 0.01),
+                                           "y0": Surface("brick", 0.12), "y1": Surface("plasterboard", 0.025),
+                                           "floor": Surface("concrete", 0.3),
+                                           "ceiling": Surface("ceiling_board", 0.02)},
+                         25, (0.05, 1.0)),
+    "large_hall": ((20.0, 15.0, 6.0), {n: Surface("concrete", 0.3) for n in WALL_NAMES}, 6, (0.1, 1.0)),
+}
+
+
+def _furniture(rng: np.random.Generator, room: Room, count: int, rcs: tuple[float, float],
+               keep_out: Sequence[tuple[np.ndarray, float]]) -> list[Scatterer]:
+    out: list[Scatterer] = []
+    size = np.asarray(room.size)
+    while len(out) < count:
+        p = np.array([rng.uniform(0.3, size[0] - 0.3), rng.uniform(0.3, size[1] - 0.3), rng.uniform(0.2, 1.2)])
+        if any(np.linalg.norm(p[:2] - c) < r for c, r in keep_out):
+            continue
+        out.append(Scatterer(tuple(p), float(np.exp(rng.uniform(*np.log(rcs)))), float(rng.uniform(0, 2 * np.pi)),
+                             f"furniture_{len(out)}"))
+    return out
+
+
+def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str = "table_leg_1",
+           part_offset: tuple[float, float, float] | None = None, hopping: bool = False,
+           n_tracks: int = 1, reader: ReaderConfig | None = None) -> Scene:
+    """A ready scene: the youBot with its hand over ``part``, the reader robot's track(s) beside it.
+
+    Parameters
+    ----------
+    room : {"small_lab", "cluttered_office", "large_hall"}
+    nlos : bool
+        Add the paper's §6.1 obstruction: a 1.5 m × 2.2 m solid wooden board (4 cm, ITU wood)
+        between the track and the robot on two metal posts, and an office chair over the part
+        (metal star base and column as scatterers, chipboard seat).
+    seed : int
+        Draws the part's offset from the hand (unless ``part_offset``), the furniture and (in
+        :class:`World`) every random constant.
+    part_offset : (dx, dy, dyaw), optional
+        Part centre relative to the hand, hand frame; default uniform within 25 cm, any yaw.
+    hopping : bool
+        FCC hopping instead of fixed 920 MHz.
+    n_tracks : int
+        1: one track along the robot's side; 2: adds a second track at 90° to the first.
+    """
+    try:
+        size, walls, n_furn, rcs = ROOMS[room]
+    except KeyError:
+        raise InputError(f"unknown room preset {room!r}; known: {', '.join(ROOMS)}") from None
+    rng = np.random.default_rng([seed, 7])
+    r = Room(size, dict(walls), 2, room)
+    base = np.array([0.45 * size[0], 0.55 * size[1]])
+    base_yaw = float(rng.uniform(-np.pi, np.pi))
+    hand = (0.55, 0.0, 0.0)
+    b2w = Rigid2(base[0], base[1], base_yaw)
+    hand_w = b2w.apply(np.array(hand[:2]))
+    if part_offset is None:
+        rad = 0.25 * math.sqrt(rng.uniform())
+        ang = rng.uniform(-np.pi, np.pi)
+        part_offset = (rad * math.cos(ang), rad * math.sin(ang), float(rng.uniform(-np.pi, np.pi)))
+    part_w = hand_w + Rigid2(0, 0, base_yaw + hand[2]).apply(np.array(part_offset[:2]))
+    part_pose = (float(part_w[0]), float(part_w[1]), float(base_yaw + part_offset[2]))
+    # reader track: 2 m from the robot centre, perpendicular look, 1.2 m long, centred on the robot
+    stand = 2.0
+    look = np.array([-1.0, -0.4]) / np.hypot(1.0, 0.4)  # from the robot towards the reader
+    cen = base + stand * look
+    heading = math.atan2(look[0], -look[1])  # travel perpendicular to the look direction
+    length = 1.2
+    tracks = [Track(start=(cen[0] - 0.5 * length * math.cos(heading), cen[1] - 0.5 * length * math.sin(heading)),
+                    heading=heading, length=length)]
+    if n_tracks >= 2:
+        look2 = np.array([look[1], -look[0]])
+        cen2 = base + stand * look2
+        h2 = math.atan2(look2[0], -look2[1])
+        tracks.append(Track(start=(cen2[0] - 0.5 * length * math.cos(h2), cen2[1] - 0.5 * length * math.sin(h2)),
+                            heading=h2, length=length))
+    keep = [(base, 1.0), (np.asarray(part_w), 0.6)] + [(np.asarray(t.start) + 0.5 * length *
+                                                        np.array([math.cos(t.heading), math.sin(t.heading)]), 1.0)
+                                                       for t in tracks]
+    scat = _furniture(rng, r, n_furn, rcs, keep)
+    panels: list[Panel] = []
+    if nlos:
+        mid = base + 1.0 * look
+        panels.append(Panel((mid[0], mid[1], 1.1 + 0.05), (look[0], look[1], 0.0), (0, 0, 1), 1.5, 2.2,
+                            Surface("wood", 0.04), "board"))
+        side = np.array([-look[1], look[0]])
+        for sgn in (-1, 1):
+            p = mid + sgn * 0.75 * side
+            scat.append(Scatterer((p[0], p[1], 0.6), 0.3, float(rng.uniform(0, 2 * np.pi)), "board_post"))
+        for i in range(5):
+            a = 2 * np.pi * i / 5 + rng.uniform(0, 1)
+            scat.append(Scatterer((part_w[0] + 0.3 * math.cos(a), part_w[1] + 0.3 * math.sin(a), 0.05), 0.02,
+                                  float(rng.uniform(0, 2 * np.pi)), "chair_leg"))
+        scat.append(Scatterer((part_w[0], part_w[1], 0.3), 0.05, float(rng.uniform(0, 2 * np.pi)), "chair_column"))
+        panels.append(Panel((part_w[0], part_w[1], 0.45), (0, 0, 1), (1, 0, 0), 0.45, 0.45,
+                            Surface("chipboard", 0.02), "chair_seat"))
+    return Scene(room=r, panels=tuple(panels), scatterers=tuple(scat), base_pose=(base[0], base[1], base_yaw),
+                 hand_pose=hand, parts={part: part_pose}, tracks=tuple(tracks),
+                 reader=reader or ReaderConfig(hopping=hopping), seed=seed,
+                 name=f"{room}/{'nlos' if nlos else 'los'}/seed{seed}")
+
+
+@dataclass(frozen=True)
+class TagTruth:
+    epc: str
+    tag_id: str
+    body: str  # "hand", "base" or a part name
+    xyz: np.ndarray
+
+
+class World:
+    """The simulated world built from a :class:`Scene`.
+
+    Parameters
+    ----------
+    scene : Scene
+    catalog : dict, optional
+        Catalog file contents (default: the shipped catalog).
+    """
+
+    def __init__(self, scene: Scene, catalog: Mapping | None = None):
+        self.scene = scene
+        self.catalog = dict(catalog or load_catalog())
+        self.rng = np.random.default_rng([scene.seed, 11])
+        try:
+            robot = self.catalog["robots"][scene.robot]
+        except KeyError:
+            raise InputError(f"robot {scene.robot!r} is not in the catalog") from None
+        self.robot = Manipulator.from_catalog(robot, scene.robot, Rigid2.from_sequence(scene.base_pose),
+                                              Rigid2.from_sequence(scene.hand_pose), slip=SlipModel(), rng=self.rng)
+        self.parts: dict[str, Rigid2] = {}
+        for name, pose in scene.parts.items():
+            if name not in self.catalog["parts"]:
+                raise InputError(f"part {name!r} is not in the catalog")
+            self.parts[name] = Rigid2.from_sequence(pose)
+        epcs = [t.epc for t in self.robot.tags] + [t["epc"] for p in self.parts for t in self.catalog["parts"][p]["tags"]]
+        # per-tag constants: gain spread of inlays and mounting (σ 2 dB), phase offset of the chip
+        self.tag_gain_db = {e: float(self.rng.normal(0.0, 2.0)) for e in epcs}
+        self.tag_phase = {e: float(self.rng.uniform(0, 2 * np.pi)) for e in epcs}
+        self.channel_phase = self.rng.uniform(0, 2 * np.pi, len(scene.reader.plan()))
+        self.clock_us = 0
+
+    # --- bodies ---------------------------------------------------------------------------
+    def tags(self) -> list[TagTruth]:
+        """Every tag with its true room position."""
+        pos = self.robot.tag_positions()
+        out = [TagTruth(t.epc, t.tag_id, t.body, pos[t.epc]) for t in self.robot.tags]
+        for name, pose in self.parts.items():
+            for t in self.catalog["parts"][name]["tags"]:
+                xy = pose.apply(np.array(t["xy"], float))
+                out.append(TagTruth(t["epc"], t["id"], name, np.array([xy[0], xy[1], PART_TAG_Z])))
+        return out
+
+    def geometry(self) -> Geometry:
+        sc = list(self.scene.scatterers)
+        if self.scene.body_scatterers:
+            fp = self.catalog["robots"][self.scene.robot].get("footprint", {"length": 0.58, "width": 0.38})
+            for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+                xy = self.robot.base2world.apply(np.array([sx * fp["length"] / 2, sy * fp["width"] / 2]))
+                sc.append(Scatterer((xy[0], xy[1], 0.08), 0.1, 0.5 * np.pi * i + 0.3, f"base_corner_{i}"))
+        return Geometry(self.scene.room, self.scene.panels, tuple(sc))
+
+    # --- sensing --------------------------------------------------------------------------
+    def sar_pass(self, track: int | Track = 0, pass_id: str | None = None) -> tuple[Pass, PassTruth]:
+        """Run one pass of the reader robot along ``track`` (index into the scene or a Track)."""
+        tr = self.scene.tracks[track] if isinstance(track, int) else track
+        tags = {t.epc: t.xyz for t in self.tags()}
+        p, truth = simulate_pass(self.geometry(), tr, self.scene.reader, tags, self.tag_gain_db, self.tag_phase,
+                                 self.channel_phase, self.rng, t0_us=self.clock_us,
+                                 pass_id=pass_id or f"pass{self.clock_us}")
+        self.clock_us = int(p.odometry.timestamp_us[-1]) + 1_000_000
+        return p, truth
+
+    def truth(self) -> dict:
+        """Ground truth (evaluation only): base pose, hand pose, part poses, tag positions."""
+        return {"base2world": self.robot.base2world.as_list(), "hand2base": self.robot.hand2base.as_list(),
+                "parts": {k: v.as_list() for k, v in self.parts.items()},
+                "tags": {t.epc: t.xyz.tolist() for t in self.tags()}}
