@@ -31,6 +31,7 @@ _MODULES: dict[str, tuple[str, str]] = {
     "sar_l1": (".sar_dtw", "SarL1"),
     "coherence": (".coherence", "Coherence"),
     "nearfield": (".nearfield", "NearField"),
+    "phase_diff": (".phase_diff", "PhaseDiff"),
 }
 
 REGISTRY = tuple(_MODULES)
