@@ -1,0 +1,202 @@
+"""``localize``: a problem in, the part's pose relative to the robot out (paper §4.2–4.3)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import InfeasibleError
+from ..core.frames import Rigid2, concat
+from .consensus import max_consensus
+from .problem import Problem
+from .region import Region
+from .rows import Layout, RowSet
+from .settings import LocalizeSettings
+from .solvers import SOLVERS
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The part's pose in the robot frame of the last move.
+
+    Attributes
+    ----------
+    x, y : float
+        Part centre, metres. ``phi = atan2(y, x)``, ``distance = hypot(x, y)``.
+    yaw : float or None
+        Part orientation, radians; None with a single part tag.
+    cov : (3, 3) ndarray
+        Covariance of (x, y, yaw) over the feasible region taken as uniform.
+    extent : ((xlo, xhi), (ylo, yhi), (yawlo, yawhi) or None)
+        Bounding box of the region (``slices`` solver; the lifted solvers give a ball's box).
+    epsilon : float or None
+        The ε at which the region became feasible; None when only bare comparisons were given.
+    used, dropped : int
+        Comparisons used (implied ones included) and left out (by ε or by the consensus search).
+    rows : int
+        Constraint rows the solver saw (implied comparisons removed).
+    moves : int
+        Moves combined (after the window of ``max_moves`` / ``max_travel``).
+    method : str
+        ``epsilon`` (measured proximity, §4.3.A), ``consensus`` (most consistent comparisons) or
+        ``exact`` (bare comparisons that were all consistent).
+    solve_ms : float
+        Wall time of ``localize``, milliseconds.
+    """
+
+    x: float
+    y: float
+    yaw: float | None
+    cov: np.ndarray
+    extent: tuple
+    epsilon: float | None
+    used: int
+    dropped: int
+    rows: int
+    moves: int
+    method: str
+    solve_ms: float
+    id: str | None = None
+    solver: str = "slices"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def phi(self) -> float:
+        return math.atan2(self.y, self.x)
+
+    @property
+    def distance(self) -> float:
+        return math.hypot(self.x, self.y)
+
+    @property
+    def std(self) -> tuple[float, float, float | None]:
+        sd = np.sqrt(np.maximum(np.diag(self.cov), 0.0))
+        return float(sd[0]), float(sd[1]), (float(sd[2]) if self.yaw is not None else None)
+
+    def to_json(self) -> dict:
+        sx, sy, syaw = self.std
+        (xlo, xhi), (ylo, yhi), yaw_ext = self.extent
+        out = {
+            "id": self.id,
+            "x": self.x,
+            "y": self.y,
+            "yaw": self.yaw,
+            "phi": self.phi,
+            "distance": self.distance,
+            "epsilon": self.epsilon,
+            "used": self.used,
+            "dropped": self.dropped,
+            "solve_ms": round(self.solve_ms, 4),
+            "std": {"x": sx, "y": sy, "yaw": syaw},
+            "extent": {"x": [xlo, xhi], "y": [ylo, yhi], "yaw": None if yaw_ext is None else list(yaw_ext)},
+            "rows": self.rows,
+            "moves": self.moves,
+            "method": self.method,
+            "solver": self.solver,
+        }
+        return out
+
+
+def bounds_halfplanes(problem: Problem, settings: LocalizeSettings) -> tuple[np.ndarray, np.ndarray]:
+    """Half-planes ``n·c ≤ h`` on the part centre, in the robot frame of the last move."""
+    n = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    b = problem.bounds
+    if b is None:
+        r = settings.max_range
+        return n, np.array([r, r, r, r])
+    h = np.array([b.x[1], -b.x[0], b.y[1], -b.y[0]])
+    if b.frame == "last":
+        return n, h
+    # Box given in the first move's robot frame: carry its half-planes into the last frame.
+    first2last = concat(problem.moves[0].pose, problem.moves[-1].pose.inverse())
+    R = first2last.rotation
+    n_last = n @ R.T
+    return n_last, h + n_last @ first2last.translation
+
+
+def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method, t0, problem, settings):
+    return Estimate(
+        x=float(region.centre[0]),
+        y=float(region.centre[1]),
+        yaw=region.yaw,
+        cov=region.cov,
+        extent=region.extent,
+        epsilon=eps,
+        used=used,
+        dropped=dropped,
+        rows=len(rows),
+        moves=moves,
+        method=method,
+        solve_ms=(time.perf_counter() - t0) * 1e3,
+        id=problem.id,
+        solver=settings.solver,
+    )
+
+
+def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Estimate:
+    """Estimate the part's centre and orientation relative to the robot.
+
+    Measured proximity goes through the paper's outlier rejection: ε starts at 0 and rises by
+    ``epsilon_step`` while the region is empty, keeping "i closer than j" only where
+    m(k, i) ≤ (1 − ε)·m(k, j). Bare comparisons are all used if they agree; otherwise the
+    region consistent with the most of them is found and the others are dropped.
+
+    Raises
+    ------
+    InfeasibleError
+        If no pose agrees with the measurements even after outlier rejection.
+    """
+    t0 = time.perf_counter()
+    settings = settings or LocalizeSettings()
+    solve = SOLVERS[settings.solver]
+    window = problem.window(settings.max_moves, settings.max_travel)
+    layout = Layout.from_problem(window)
+    box_n, box_h = bounds_halfplanes(window, settings)
+    pP = layout.pP
+    common = dict(moves=len(window.moves), t0=t0, problem=problem, settings=settings)
+
+    if layout.has_measure:
+        steps = math.floor(settings.epsilon_max / settings.epsilon_step + 1e-9)
+        for n in range(steps + 1):
+            eps = round(n * settings.epsilon_step, 10)
+            rows = layout.rows(eps)
+            region = None if rows.cyclic else solve(rows, pP, box_n, box_h, settings)
+            if region is not None:
+                return _estimate(region, eps=eps, rows=rows, used=rows.pairs_kept,
+                                 dropped=rows.pairs_total - rows.pairs_kept, method="epsilon", **common)
+        if not len(layout.bare):
+            raise InfeasibleError(
+                f"no part pose agrees with the proximity even at epsilon = {settings.epsilon_max}"
+            )
+        rows = layout.rows(settings.epsilon_max, reduce=False)
+    else:
+        if not len(layout.bare):
+            raise InfeasibleError("the problem has neither proximity measurements nor comparisons")
+        rows = layout.rows(None)
+        region = None if rows.cyclic else solve(rows, pP, box_n, box_h, settings)
+        if region is not None:
+            return _estimate(region, eps=None, rows=rows, used=rows.pairs_kept, dropped=0,
+                             method="exact", **common)
+        rows = layout.rows(None, reduce=False)
+
+    # Comparisons that disagree: keep those of the cell consistent with the most of them.
+    found = max_consensus(rows, pP, box_n, box_h, resolution=settings.consensus_resolution)
+    chosen = rows.subset(found.keep)
+    kept = layout.rows_of(layout.relation_of(chosen), rows.pairs_total)
+    region = None if kept.cyclic else solve(kept, pP, box_n, box_h, settings)
+    if region is None:
+        raise InfeasibleError(
+            "the comparisons consistent with the most others leave no region (a degenerate cell); "
+            "more moves or measurements are needed"
+        )
+    eps = settings.epsilon_max if layout.has_measure else None
+    return _estimate(region, eps=eps, rows=kept, used=kept.pairs_kept,
+                     dropped=rows.pairs_total - kept.pairs_kept, method="consensus", **common)
+
+
+def pose_of(estimate: Estimate) -> Rigid2:
+    """The part frame in the robot frame of the last move (``part2robot``); yaw 0 if unknown."""
+    return Rigid2(estimate.x, estimate.y, estimate.yaw or 0.0)

@@ -1,0 +1,179 @@
+"""Convex polygon kernels on plain Python floats.
+
+The polygons here have a handful of vertices; at that size a loop over Python floats is about
+ten times faster than numpy, whose per-call overhead dominates. Polygons are lists of (x, y)
+tuples, counter-clockwise; an empty polygon is an empty list.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+TAU = 2.0 * math.pi
+
+
+def clip(poly: list, nx: float, ny: float, h: float) -> list:
+    """Clip a convex polygon by the half-plane ``nx·x + ny·y ≤ h`` (Sutherland–Hodgman)."""
+    if not poly:
+        return poly
+    out = []
+    px, py = poly[-1]
+    dp = nx * px + ny * py - h
+    changed = False
+    for q in poly:
+        qx, qy = q
+        dq = nx * qx + ny * qy - h
+        if dq <= 0.0:
+            if dp > 0.0:
+                t = dp / (dp - dq)
+                out.append((px + t * (qx - px), py + t * (qy - py)))
+            out.append(q)
+        else:
+            changed = True
+            if dp <= 0.0:
+                t = dp / (dp - dq)
+                out.append((px + t * (qx - px), py + t * (qy - py)))
+        px, py, dp = qx, qy, dq
+    if not changed:
+        return poly
+    return out if len(out) >= 3 else []
+
+
+def box(xlo: float, xhi: float, ylo: float, yhi: float) -> list:
+    return [(xlo, ylo), (xhi, ylo), (xhi, yhi), (xlo, yhi)]
+
+
+def intersect_halfplanes(poly: list, normals, offsets) -> list:
+    """Clip ``poly`` by every half-plane ``normals[i]·p ≤ offsets[i]``; [] as soon as it is empty."""
+    return clip_many(poly, [(nx, ny, h) for (nx, ny), h in zip(normals, offsets, strict=True)])
+
+
+def clip_many(poly: list, planes, dx: float = 0.0, dy: float = 0.0) -> list:
+    """Clip ``poly`` by half-planes ``(nx, ny, h)``, each shifted by (dx, dy): nx·(x + dx) + ny·(y + dy) ≤ h.
+
+    A half-plane that contains the polygon's bounding box is skipped in O(1); [] as soon as the
+    polygon is empty.
+    """
+    if not poly:
+        return poly
+    xs = [p[0] for p in poly]
+    ys = [p[1] for p in poly]
+    xlo, xhi, ylo, yhi = min(xs), max(xs), min(ys), max(ys)
+    for nx, ny, h in planes:
+        h -= nx * dx + ny * dy
+        if nx * (xhi if nx > 0.0 else xlo) + ny * (yhi if ny > 0.0 else ylo) <= h:
+            continue
+        clipped = clip(poly, nx, ny, h)
+        if clipped is poly:
+            continue
+        if not clipped:
+            return clipped
+        poly = clipped
+        xs = [p[0] for p in poly]
+        ys = [p[1] for p in poly]
+        xlo, xhi, ylo, yhi = min(xs), max(xs), min(ys), max(ys)
+    return poly
+
+
+def edges(poly: list) -> list[tuple[float, float, float]]:
+    """Outward normal and offset (nx, ny, h) of each edge of a counter-clockwise polygon."""
+    out = []
+    px, py = poly[-1]
+    for qx, qy in poly:
+        nx, ny = qy - py, px - qx
+        if nx or ny:
+            out.append((nx, ny, nx * px + ny * py))
+        px, py = qx, qy
+    return out
+
+
+def translate(poly: list, dx: float, dy: float) -> list:
+    return [(x + dx, y + dy) for x, y in poly]
+
+
+def moments(poly: list) -> tuple[float, float, float, float, float, float]:
+    """Area, ∫x, ∫y, ∫x², ∫y², ∫xy over a polygon (shoelace formulas)."""
+    a = sx = sy = sxx = syy = sxy = 0.0
+    px, py = poly[-1]
+    for qx, qy in poly:
+        c = px * qy - qx * py
+        a += c
+        sx += c * (px + qx)
+        sy += c * (py + qy)
+        sxx += c * (px * px + px * qx + qx * qx)
+        syy += c * (py * py + py * qy + qy * qy)
+        sxy += c * (px * qy + 2.0 * px * py + 2.0 * qx * qy + qx * py)
+        px, py = qx, qy
+    return a / 2.0, sx / 6.0, sy / 6.0, sxx / 12.0, syy / 12.0, sxy / 24.0
+
+
+def area(poly: list) -> float:
+    return moments(poly)[0] if poly else 0.0
+
+
+def minkowski_sum(P: list, Q: list) -> list:
+    """Minkowski sum of two convex counter-clockwise polygons (merge of their edges by angle)."""
+    def from_lowest(p):
+        k = min(range(len(p)), key=lambda i: (p[i][1], p[i][0]))
+        return p[k:] + p[:k]
+
+    def edge_vectors(p):
+        return [(p[(i + 1) % len(p)][0] - p[i][0], p[(i + 1) % len(p)][1] - p[i][1]) for i in range(len(p))]
+
+    P, Q = from_lowest(P), from_lowest(Q)
+    vecs = edge_vectors(P) + edge_vectors(Q)
+    vecs.sort(key=lambda e: math.atan2(e[1], e[0]) % TAU)
+    x, y = P[0][0] + Q[0][0], P[0][1] + Q[0][1]
+    out = []
+    for ex, ey in vecs:
+        out.append((x, y))
+        x, y = x + ex, y + ey
+    return out
+
+
+def arcs_inside(poly: list, wx: float, wy: float):
+    """Angles θ for which R(θ)·(wx, wy) lies inside a convex polygon.
+
+    Returns a list of intervals (lo, hi), hi > lo, or None when every θ qualifies.
+    """
+    rho = math.hypot(wx, wy)
+    es = edges(poly)
+    phi_w = math.atan2(wy, wx)
+    cuts = []
+    for nx, ny, h in es:
+        nn = math.hypot(nx, ny)
+        dist = h / nn
+        if dist < -rho:
+            return []
+        if dist < rho:
+            base, half = math.atan2(ny, nx), math.acos(dist / rho)
+            cuts.append((base - half - phi_w + math.pi) % TAU - math.pi)
+            cuts.append((base + half - phi_w + math.pi) % TAU - math.pi)
+    if not cuts:
+        return None
+    cuts.sort()
+    cuts.append(cuts[0] + TAU)
+    out = []
+    for lo, hi in itertools.pairwise(cuts):
+        mid = 0.5 * (lo + hi) + phi_w
+        qx, qy = rho * math.cos(mid), rho * math.sin(mid)
+        if all(nx * qx + ny * qy <= h + 1e-12 * (1.0 + abs(h)) for nx, ny, h in es):
+            out.append((lo, hi))
+    return out
+
+
+def intersect_arcs(a, b):
+    """Intersection of two sets of angle intervals (None = the whole circle)."""
+    if a is None:
+        return b
+    if b is None:
+        return a
+    out = []
+    for lo1, hi1 in a:
+        for lo2, hi2 in b:
+            for shift in (-TAU, 0.0, TAU):
+                lo, hi = max(lo1, lo2 + shift), min(hi1, hi2 + shift)
+                if hi > lo:
+                    out.append((lo, hi))
+    return out

@@ -1,0 +1,187 @@
+"""The feasible region of the part pose, sliced exactly along θ.
+
+For a fixed orientation θ every row n·p_k ≤ h is linear in the centre c (p_k = c + R(θ)u_k), so
+the region's slice P(θ) is a convex polygon. Better still, each part tag's position alone is
+confined to a polygon Q_k that does not depend on θ at all, and
+
+    P(θ) = ∩_k (Q_k − R(θ)·u_k) ∩ C,          C = the bounds on the centre.
+
+:func:`solve_region` builds the Q_k once, finds the orientations where pairs of tags fit
+(R(θ)(u_l − u_k) ∈ Q_l ⊕ (−Q_k), exact arcs), integrates the slices over those arcs and returns
+the region's centre of mass in (x, y, θ) with its covariance. That is the centre of the feasible
+region of Eq. 8 without the lifted relaxation ‖(cos θ, sin θ)‖ ≤ 1, which lets a shrunk part
+(‖·‖ < 1) through and costs orientation accuracy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import polygon as pg
+from .rows import RowSet
+
+
+@dataclass(frozen=True)
+class Region:
+    """Summary of a non-empty feasible region in the reference frame.
+
+    Attributes
+    ----------
+    centre : (2,) centre of mass of the region projected on (x, y), metres.
+    yaw : float or None
+        Centre of mass in θ (circular), radians; None when orientation is not observable
+        (a single part tag).
+    cov : (3, 3) covariance of (x, y, θ) over the region taken as uniform (θ row/column zero
+        when yaw is None).
+    extent : ((xlo, xhi), (ylo, yhi), (θlo, θhi) or None) bounding box of the region.
+    volume : float, m²·rad (m² when yaw is None).
+    tag_polygons : list of polygons (lists of (x, y)), the region of each part tag's position.
+    """
+
+    centre: np.ndarray
+    yaw: float | None
+    cov: np.ndarray
+    extent: tuple
+    volume: float
+    tag_polygons: list
+
+
+def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndarray) -> list | None:
+    """Q_k: for each part tag, the polygon its position is confined to (θ-independent).
+
+    The centre bounds C (half-planes ``box_n·c ≤ box_h``) give each tag the bound
+    ``box_n·p_k ≤ box_h + |box_n|·|u_k|``, which keeps Q_k bounded. Returns None as soon as
+    one Q_k is empty.
+    """
+    K = len(pP)
+    per_tag: list[list] = [[] for _ in range(K)]
+    for k, n, h in zip(rows.tag.tolist(), rows.A[:, :2].tolist(), rows.b.tolist(), strict=True):
+        per_tag[k].append((n[0], n[1], h))
+    norms = np.hypot(box_n[:, 0], box_n[:, 1])
+    far = float(np.abs(box_h).max() / norms.min()) * 4.0 + 10.0
+    out = []
+    for k in range(K):
+        reach = math.hypot(*pP[k])
+        poly = pg.box(-far, far, -far, far)
+        for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
+            poly = pg.clip(poly, nx, ny, h + nn * reach)
+        poly = pg.clip_many(poly, per_tag[k])
+        if not poly or pg.area(poly) <= 0.0:
+            return None
+        out.append(poly)
+    return out
+
+
+def orientation_support(Q: list, pP: np.ndarray):
+    """Angles θ at which pairs of tag polygons admit the part's shape (exact for K = 2).
+
+    Each tag is paired with the tag farthest from it (all pairs when K ≤ 3): a necessary
+    condition, so the result may be wider than the region's θ range but never narrower.
+    Returns a list of (lo, hi) intervals, [] if none, or None for the whole circle.
+    """
+    K = len(Q)
+    if K <= 3:
+        pairs = {(k, l) for k in range(K) for l in range(k + 1, K)}
+    else:
+        d = np.linalg.norm(pP[:, None] - pP[None], axis=2)
+        pairs = {tuple(sorted((k, int(np.argmax(d[k]))))) for k in range(K)}
+    support = None
+    for k, l in sorted(pairs):
+        wx, wy = (pP[l] - pP[k]).tolist()
+        if math.hypot(wx, wy) < 1e-9:
+            continue
+        minus_k = [(-x, -y) for x, y in Q[k]]
+        arcs = pg.arcs_inside(pg.minkowski_sum(Q[l], minus_k), wx, wy)
+        support = pg.intersect_arcs(support, arcs)
+        if support == []:
+            return []
+    return support
+
+
+def _nodes(support, n: int) -> tuple[list, list]:
+    """Midpoint-rule nodes and weights over a set of angle intervals."""
+    if support is None:
+        support = [(-math.pi, math.pi)]
+    total = sum(hi - lo for lo, hi in support)
+    thetas, weights = [], []
+    for lo, hi in support:
+        m = max(2, round(n * (hi - lo) / total))
+        step = (hi - lo) / m
+        thetas.extend(lo + (i + 0.5) * step for i in range(m))
+        weights.extend([step] * m)
+    return thetas, weights
+
+
+def solve_region(
+    rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndarray, nodes: int = 16
+) -> Region | None:
+    """Centre of mass and covariance of the feasible region, or None if it is empty.
+
+    Parameters
+    ----------
+    rows : RowSet in the reference frame.
+    pP : (K, 2) part tags in the part frame.
+    box_n, box_h : (Bc, 2), (Bc,) half-planes bounding the centre, reference frame.
+    nodes : number of θ slices integrated over the orientation support.
+    """
+    Q = tag_polygons(rows, pP, box_n, box_h)
+    if Q is None:
+        return None
+    single = len(pP) == 1
+    support = orientation_support(Q, pP)
+    if support == []:
+        return None
+    C = list(zip(box_n[:, 0].tolist(), box_n[:, 1].tolist(), box_h.tolist(), strict=True))
+    u = pP.tolist()
+    if single and math.hypot(*u[0]) < 1e-9:
+        thetas, weights = [0.0], [1.0]
+    else:
+        thetas, weights = _nodes(support, nodes)
+    later = [pg.edges(q) for q in Q[1:]]
+    m = np.zeros((len(thetas), 6))
+    xs_lo = ys_lo = math.inf
+    xs_hi = ys_hi = -math.inf
+    for t, th in enumerate(thetas):
+        c, s = math.cos(th), math.sin(th)
+        ux, uy = u[0]
+        poly = pg.translate(Q[0], -(c * ux - s * uy), -(s * ux + c * uy))
+        for k, es in enumerate(later, start=1):
+            ux, uy = u[k]
+            poly = pg.clip_many(poly, es, c * ux - s * uy, s * ux + c * uy)
+            if not poly:
+                break
+        poly = pg.clip_many(poly, C)
+        if poly:
+            m[t] = pg.moments(poly)
+            xs = [p[0] for p in poly]
+            ys = [p[1] for p in poly]
+            xs_lo, xs_hi = min(xs_lo, *xs), max(xs_hi, *xs)
+            ys_lo, ys_hi = min(ys_lo, *ys), max(ys_hi, *ys)
+    area = np.maximum(m[:, 0], 0.0)
+    w = np.asarray(weights)
+    th = np.asarray(thetas)
+    mass = w * area
+    volume = float(mass.sum())
+    if volume <= 1e-18:
+        return None
+    live = area > 0
+    first = m[:, 1:3] * (area > 0)[:, None]
+    centre = (w[:, None] * first).sum(axis=0) / volume
+    sxx, syy, sxy = ((w[:, None] * m[:, 3:6] * live[:, None]).sum(axis=0) / volume).tolist()
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = np.array([[sxx, sxy], [sxy, syy]]) - np.outer(centre, centre)
+    extent = [(xs_lo, xs_hi), (ys_lo, ys_hi), None]
+    yaw = None
+    if not single:
+        yaw = float(math.atan2((mass * np.sin(th)).sum(), (mass * np.cos(th)).sum()))
+        dth = (th - yaw + math.pi) % (2 * math.pi) - math.pi
+        cxy = first / np.where(live, area, 1.0)[:, None]
+        cov[2, 2] = float((mass * dth**2).sum() / volume)
+        cross = (mass[:, None] * dth[:, None] * (cxy - centre)).sum(axis=0) / volume
+        cov[:2, 2] = cov[2, :2] = cross
+        half = float(w[live].max()) / 2
+        extent[2] = (float(yaw + dth[live].min() - half), float(yaw + dth[live].max() + half))
+    return Region(centre, yaw, cov, tuple(extent), volume, Q)

@@ -1,0 +1,239 @@
+"""Constraint rows: comparisons → Eq. 2 / Eq. 6 rows, fused into one frame by Eq. 9–12.
+
+A comparison "object tag k is closer to robot tag i than to robot tag j" is, with the part pose
+z′ = [x0, y0, cos θ, sin θ] (Eq. 6),
+
+    [α, β, α·u + β·v, β·u − α·v] · z′ ≤ xj² + yj² − xi² − yi²,   α = 2(xj − xi), β = 2(yj − yi),
+
+where (u, v) is the tag in the part frame. With u = v = 0 it is Eq. 2. A row made at an earlier
+robot position is carried into the reference frame (the robot frame of the last move) by Eq. 12,
+A′ᵣ = A′ U⁻¹, b′ᵣ = b + A′ U⁻¹ V, with U, V of Eq. 10–11.
+
+Geometrically each row is a half-plane n·p_k ≤ h on the tag's position p_k = c + R(θ)(u, v) in
+the reference frame, with n = A′ᵣ[:, :2] and h = b′ᵣ; the solvers use that form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import Problem
+
+
+def eq6_rows(pR_i: np.ndarray, pR_j: np.ndarray, pP_k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of Eq. 6 for "part tag k is closer to robot tag i than to j".
+
+    Parameters
+    ----------
+    pR_i, pR_j : ndarray, shape (R, 2)
+        Robot tags i (closer) and j (farther), robot frame, metres.
+    pP_k : ndarray, shape (R, 2)
+        Part tag k in the part frame, metres. Zeros give Eq. 2 (the tag at the part centre).
+
+    Returns
+    -------
+    A : ndarray, shape (R, 4)
+        Rows multiplying z′ = [x0, y0, cos θ, sin θ].
+    b : ndarray, shape (R,)
+    """
+    alpha = 2.0 * (pR_j[:, 0] - pR_i[:, 0])
+    beta = 2.0 * (pR_j[:, 1] - pR_i[:, 1])
+    u, v = pP_k[:, 0], pP_k[:, 1]
+    A = np.stack([alpha, beta, alpha * u + beta * v, beta * u - alpha * v], axis=1)
+    b = (pR_j**2).sum(axis=1) - (pR_i**2).sum(axis=1)
+    return A, b
+
+
+def eq10_U(theta_m: np.ndarray) -> np.ndarray:
+    """U of Eq. 10 for each move, shape (R, 4, 4)."""
+    c, s = np.cos(theta_m), np.sin(theta_m)
+    U = np.zeros((len(c), 4, 4))
+    U[:, 0, 0] = U[:, 1, 1] = U[:, 2, 2] = U[:, 3, 3] = c
+    U[:, 0, 1] = U[:, 2, 3] = -s
+    U[:, 1, 0] = U[:, 3, 2] = s
+    return U
+
+
+def eq12_fuse(A_new: np.ndarray, b_new: np.ndarray, move2ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Carry rows made in a move's robot frame into the reference frame (Eq. 9–12).
+
+    Parameters
+    ----------
+    A_new : ndarray, shape (R, 4)
+    b_new : ndarray, shape (R,)
+    move2ref : ndarray, shape (R, 3)
+        Per row, (x_m, y_m, θ_m): the move's robot frame in the reference frame.
+
+    Returns
+    -------
+    A, b : rows in the reference frame, ``A @ z′ ≤ b`` with z′ in the reference frame.
+    """
+    U = eq10_U(move2ref[:, 2])
+    V = np.zeros((len(b_new), 4))
+    V[:, :2] = move2ref[:, :2]
+    # U is orthogonal, so U⁻¹ = Uᵀ.
+    A = np.einsum("ri,rji->rj", A_new, U)  # A_new @ U⁻¹ = A_new @ Uᵀ
+    b = b_new + np.einsum("ri,ri->r", A, V)
+    return A, b
+
+
+@dataclass(frozen=True)
+class RowSet:
+    """Constraint rows in the reference frame with their origin.
+
+    Attributes
+    ----------
+    A : (R, 4) rows on z′; b : (R,) right-hand sides.
+    tag : (R,) index of the part tag (into ``Problem.object_ids``).
+    move, closer, farther : (R,) index of the move and of the two robot tags.
+    bare : (R,) True for rows from bare comparisons (no measure).
+    pairs_total : number of (move, part tag, robot pair) with a usable measure or comparison.
+    pairs_kept : comparisons the rows stand for (implied ones included).
+    cyclic : the comparisons contradict each other within one move and part tag (empty region).
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    tag: np.ndarray
+    move: np.ndarray
+    closer: np.ndarray
+    farther: np.ndarray
+    bare: np.ndarray
+    pairs_total: int
+    pairs_kept: int
+    cyclic: bool = False
+
+    @property
+    def normals(self) -> np.ndarray:
+        """(R, 2) half-plane normals on the tag position, reference frame."""
+        return self.A[:, :2]
+
+    def __len__(self) -> int:
+        return len(self.b)
+
+    def subset(self, keep: np.ndarray) -> RowSet:
+        keep = np.asarray(keep)
+        n_drop = len(self.b) - int(keep.sum()) if keep.dtype == bool else len(self.b) - len(keep)
+        return RowSet(
+            self.A[keep], self.b[keep], self.tag[keep], self.move[keep], self.closer[keep],
+            self.farther[keep], self.bare[keep], self.pairs_total, self.pairs_kept - n_drop, self.cyclic,
+        )
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A problem turned into arrays once, reused for every ε.
+
+    Attributes
+    ----------
+    robot_ids, object_ids : ids in index order.
+    pR : (T, N, 2) robot tag positions at each move (robot frame of that move).
+    pP : (K, 2) part tag positions in the part frame.
+    measure : (T, K, N) measured proximity, NaN where not measured.
+    bare : (C, 4) int rows [move, tag, closer, farther] of bare comparisons.
+    move2ref : (T, 3) each move's robot frame in the reference (last move) frame.
+    """
+
+    robot_ids: list[str]
+    object_ids: list[str]
+    pR: np.ndarray
+    pP: np.ndarray
+    measure: np.ndarray
+    bare: np.ndarray
+    move2ref: np.ndarray
+
+    @classmethod
+    def from_problem(cls, problem: Problem) -> Layout:
+        robot_ids = list(problem.robot_tags)
+        object_ids = list(problem.object_tags)
+        r_index = {r: n for n, r in enumerate(robot_ids)}
+        o_index = {o: n for n, o in enumerate(object_ids)}
+        T, N, K = len(problem.moves), len(robot_ids), len(object_ids)
+        pR = np.empty((T, N, 2))
+        measure = np.full((T, K, N), np.nan)
+        bare = []
+        for t, move in enumerate(problem.moves):
+            tags = problem.robot_tags_at(t)
+            pR[t] = [tags[r] for r in robot_ids]
+            for (o, r), value in move.proximity.items():
+                measure[t, o_index[o], r_index[r]] = value
+            bare.extend((t, o_index[c.object_tag], r_index[c.closer], r_index[c.farther]) for c in move.comparisons)
+        pP = np.array([problem.object_tags[o] for o in object_ids], dtype=float)
+        move2ref = np.array([m.as_list() for m in problem.move2last()], dtype=float)
+        return cls(robot_ids, object_ids, pR, pP, measure, np.array(bare, dtype=int).reshape(-1, 4), move2ref)
+
+    @property
+    def has_measure(self) -> bool:
+        return bool(np.isfinite(self.measure).any())
+
+    def relation(self, epsilon: float | None) -> tuple[np.ndarray, int]:
+        """Comparisons as a relation ``E[t, k, i, j]`` = "at move t, part tag k is closer to i than j".
+
+        Measured pairs enter at confidence threshold ``epsilon``: i before j only if
+        m(k, i) ≤ (1 − ε)·m(k, j) (and m(k, i) < m(k, j), so ε = 0 keeps each pair once); with
+        ``epsilon=None`` only the bare comparisons are used. Returns the relation and the number
+        of pairs that had a measure or a comparison.
+        """
+        T, K, N = self.measure.shape
+        E = np.zeros((T, K, N, N), dtype=bool)
+        total = 0
+        if epsilon is not None and self.has_measure:
+            m = self.measure
+            valid = np.isfinite(m)
+            mi, mj = m[..., :, None], m[..., None, :]
+            both = valid[..., :, None] & valid[..., None, :]
+            with np.errstate(invalid="ignore"):
+                E |= both & (mi < mj) & (mi <= (1.0 - epsilon) * mj)
+            total += int(both.sum() - valid.sum()) // 2
+        if len(self.bare):
+            t, k, i, j = self.bare.T
+            new = ~E[t, k, i, j]
+            E[t, k, i, j] = True
+            total += int(new.sum())
+        return E, total
+
+    def rows(self, epsilon: float | None, reduce: bool = True) -> RowSet:
+        """Constraint rows at confidence threshold ``epsilon`` plus every bare comparison.
+
+        With ``reduce``, a comparison implied by others (i ≺ l and l ≺ ... ≺ j) is left out: it
+        does not change the region. A relation with a cycle (i ≺ j ≺ ... ≺ i) has an empty
+        region; it is returned unreduced with ``cyclic`` set.
+        """
+        E, total = self.relation(epsilon)
+        return self.rows_of(E, total, reduce)
+
+    def rows_of(self, E: np.ndarray, total: int, reduce: bool = True) -> RowSet:
+        """Rows of a relation ``E[t, k, i, j]`` (see :meth:`relation` and :meth:`rows`)."""
+        kept = int(E.sum())
+        cyclic = False
+        R = E
+        if reduce and kept:
+            Ef = E.astype(np.float32)
+            if not len(self.bare):
+                # Measured pairs at one ε form a semiorder: transitive and without cycles.
+                R = E & ~((Ef @ Ef) > 0)
+            else:
+                closure = Ef
+                for _ in range(int(np.ceil(np.log2(max(2, E.shape[-1]))))):
+                    closure = np.minimum(closure + closure @ closure, 1.0)
+                cyclic = bool(np.trace(closure, axis1=-2, axis2=-1).any())
+                if not cyclic:
+                    R = E & ~((Ef @ closure) > 0)
+        idx_t, idx_k, idx_i, idx_j = np.nonzero(R)
+        A_new, b_new = eq6_rows(self.pR[idx_t, idx_i], self.pR[idx_t, idx_j], self.pP[idx_k])
+        A, b = eq12_fuse(A_new, b_new, self.move2ref[idx_t])
+        if len(self.bare):
+            bare_rel = np.zeros_like(E)
+            bare_rel[tuple(self.bare.T)] = True
+            bare = bare_rel[idx_t, idx_k, idx_i, idx_j]
+        else:
+            bare = np.zeros(len(idx_t), dtype=bool)
+        return RowSet(A, b, idx_k, idx_t, idx_i, idx_j, bare, total, kept, cyclic)
+
+    def relation_of(self, rows: RowSet) -> np.ndarray:
+        """The relation ``E[t, k, i, j]`` that a row set stands for (without implied pairs)."""
+        E = np.zeros((len(self.move2ref), len(self.pP), len(self.robot_ids), len(self.robot_ids)), dtype=bool)
+        E[rows.move, rows.tag, rows.closer, rows.farther] = True
+        return E
