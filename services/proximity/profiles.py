@@ -46,6 +46,14 @@ def angle_grid(n: int = 91) -> np.ndarray:
     return np.linspace(0.0, np.pi, n)
 
 
+def cmatmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Complex matrix product through four real ones (complex BLAS kernels are several times slower
+    than the real ones on some builds, e.g. ~12 ms instead of ~0.05 ms for 13 x 200 @ 200 x 91)."""
+    ar, ai = np.ascontiguousarray(a.real), np.ascontiguousarray(a.imag)
+    br, bi = np.ascontiguousarray(b.real), np.ascontiguousarray(b.imag)
+    return (ar @ br - ai @ bi) + 1j * (ar @ bi + ai @ br)
+
+
 def steering_matrix(s: np.ndarray, frequency_hz: float, angles: np.ndarray, round_trip: bool = True
                     ) -> np.ndarray:
     """Conjugate steering vectors, shape (len(angles), M): ``exp(-1j * f * k * s cos(alpha))``.
@@ -83,7 +91,7 @@ def sar_profiles(antenna_xyz: np.ndarray, iq: np.ndarray, frequency_hz: float, a
     angles = angle_grid() if angles is None else np.asarray(angles, dtype=float)
     s = along_track(antenna_xyz)
     iq = np.atleast_2d(np.asarray(iq))
-    prof = np.abs(iq @ steering_matrix(s, frequency_hz, angles, round_trip).T) / iq.shape[1]
+    prof = np.abs(cmatmul(iq, steering_matrix(s, frequency_hz, angles, round_trip).T)) / iq.shape[1]
     if normalise == "max":
         prof /= np.maximum(prof.max(axis=1, keepdims=True), 1e-300)
     elif normalise == "energy":

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...tag_sensing.sweep import Sweep
+from ..profiles import cmatmul
 
 
 @dataclass
@@ -30,6 +31,6 @@ class Coherence:
         if self.weighting == "phase":
             z = np.exp(1j * np.angle(z))
         zo, zr = z[object_rows], z[robot_rows]
-        num = np.abs(zo @ zr.conj().T)
+        num = np.abs(cmatmul(zo, zr.conj().T))
         den = np.linalg.norm(zo, axis=1)[:, None] * np.linalg.norm(zr, axis=1)[None, :]
         return 1.0 - num / np.maximum(den, 1e-300)

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ...tag_sensing.sweep import Sweep
-from ..profiles import SPEED_OF_LIGHT, along_track
+from ..profiles import SPEED_OF_LIGHT, along_track, cmatmul
 
 
 @dataclass
@@ -54,7 +54,7 @@ class NearField:
         S, R = np.meshgrid(gs, gr, indexing="ij")
         pts = np.column_stack([S.ravel(), R.ravel()])
         dist = np.sqrt((s_m[None, :] - pts[:, :1]) ** 2 + pts[:, 1:] ** 2)
-        img = np.abs(np.exp(1j * k2 * dist) @ z.T)  # (P, n)
+        img = np.abs(cmatmul(np.exp(1j * k2 * dist), z.T))  # (P, n)
         out = np.empty((len(rows), 2))
         for i in range(len(rows)):
             p0 = pts[int(np.argmax(img[:, i]))]

@@ -1,0 +1,99 @@
+#!/usr/bin/env python3
+"""Benchmark: sweep → proximity matrix, 13 tags × 200 positions (4 part tags × 9 robot tags).
+
+Times, in-process and on the same profiles in the same run:
+- the whole ``proximity_matrix(sweep, ..., "sar_dtw")`` (profiles + our vectorised banded DTW),
+- our DTW alone on the 4 × 9 profile pairs,
+- ``dtaidistance`` (C DTW, ``use_c=True``) on the same 36 pairs, with the same band and squared cost,
+- the other methods' full matrices, for scale.
+
+    python tools/bench_proximity.py [--repeat 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+from rfcompass.proximity import proximity_matrix
+from rfcompass.proximity.dtw import dtw_matrix
+from rfcompass.proximity.methods.sar_dtw import SarDtw
+from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+from rfcompass.world import World, preset
+
+
+def timed(fn, repeat: int) -> float:
+    """Median wall time of ``fn()`` in ms."""
+    fn()
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(ts))
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(x.split(":", 1)[1].strip() for x in f if x.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200)
+    args = ap.parse_args(argv)
+    world = World(preset("small_lab", seed=0, part="table_leg_6"))
+    p, _ = world.sar_pass()
+    sw = assemble_sweep(p, SweepConfig(n_positions=200))
+    tags = world.tags()
+    obj = [t.epc for t in tags if t.body == "table_leg_6"]
+    rob = [t.epc for t in tags if t.body in ("hand", "base")]
+    assert sw.iq.shape == (13, 200), sw.iq.shape
+    m = SarDtw()
+    prof = m.profiles(sw)
+    rows = {e: i for i, e in enumerate(sw.epcs)}
+    po, pr = prof[[rows[e] for e in obj]], prof[[rows[e] for e in rob]]
+    band = round(m.band * m.n_angles)
+    results = [
+        ("proximity_matrix sar_dtw (profiles + DTW)", timed(lambda: proximity_matrix(sw, obj, rob, m), args.repeat)),
+        ("  our DTW only, 36 pairs, |x-y| cost", timed(lambda: dtw_matrix(po, pr, band=band), args.repeat)),
+        ("  our DTW only, 36 pairs, squared cost", timed(lambda: dtw_matrix(po, pr, band=band, cost="sq"),
+                                                          args.repeat)),
+    ]
+    try:
+        from dtaidistance import dtw as dtai
+
+        def peer():
+            return [[dtai.distance(a, b, window=band + 1, use_c=True) for b in pr] for a in po]
+
+        ours = dtw_matrix(po, pr, band=band, cost="sq")
+        agree = np.allclose(np.array(peer()), ours)
+        results.append((f"  dtaidistance C, 36 pairs, squared cost (agrees: {agree})", timed(peer, args.repeat)))
+        results.append(("  dtaidistance distance_matrix_fast, 13 x 13 profiles",
+                        timed(lambda: dtai.distance_matrix_fast(prof, window=band + 1), args.repeat)))
+    except ImportError:
+        results.append(("  dtaidistance not installed (extra 'bench')", float("nan")))
+    for name in ("sar_l1", "coherence", "nearfield", "phase_diff"):
+        rep = args.repeat if name in ("sar_l1", "coherence") else max(3, args.repeat // 40)
+        results.append((f"proximity_matrix {name}", timed(lambda n=name: proximity_matrix(sw, obj, rob, n), rep)))
+    print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; median of {args.repeat} runs")
+    print(f"# {cpu_model()}, nproc {os.cpu_count()}, python {platform.python_version()}, numpy {np.__version__}")
+    print("| what | ms |")
+    print("|---|---|")
+    for name, ms in results:
+        print(f"| {name} | {ms:.3f} |")
+    target = results[0][1]
+    print(f"\ntarget <= 5 ms for the sar_dtw matrix: {'met' if target <= 5 else 'NOT met'} ({target:.2f} ms)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""End to end in process: world → sweeps → proximity → localization, the paper's Fig. 12/13 setting.
+
+Each trial: a scene with the part within 25 cm of the hand (1, 2 or 4 part tags: table_leg_5 /
+table_leg_1 / table_leg_6; 9 robot tags), the hand put at ``--moves`` positions over the part
+(one SAR pass each, the base does not move), the proximity of every part tag to every robot tag
+per pass, and one ``rfcompass localize`` problem fusing the moves. The only prior given to the
+solver is a box of ±0.35 m around the hand (the part is known to be in reach).
+
+    python tools/sensing_e2e.py                 # 3 rooms x LOS/NLOS x 4 seeds x 3 parts
+    python tools/sensing_e2e.py --quick         # 1 room, 2 seeds
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import sys
+import time
+
+import numpy as np
+
+from rfcompass.core.errors import InfeasibleError, ProblemError
+from rfcompass.core.frames import wrap_angle
+from rfcompass.localization import Problem, localize
+from rfcompass.proximity import proximity_matrix
+from rfcompass.tag_sensing import assemble_sweep
+from rfcompass.world import World, load_catalog, preset
+
+PARTS = {"table_leg_5": 1, "table_leg_1": 2, "table_leg_6": 4}
+PAPER = {"table_leg_5": (4.03, None), "table_leg_1": (2.76, 6.0), "table_leg_6": (1.28, 3.3)}
+HANDS = [(0.55, 0.0, 0.0), (0.48, 0.10, 0.3), (0.62, -0.10, -0.3)]
+
+
+def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict) -> dict:
+    """Centre error (m) and orientation error (rad or None) per method, or an error string."""
+    world = World(preset(room, nlos=nlos, seed=seed, part=part), catalog)
+    cat_part = catalog["parts"][part]
+    obj_epc = [t["epc"] for t in cat_part["tags"]]
+    ids = {t["epc"]: t["id"] for t in cat_part["tags"]}
+    ids.update({t.epc: t.tag_id for t in world.robot.tags})
+    rob_epc = [t.epc for t in world.robot.tags]
+    moves = {m: [] for m in methods}
+    for hx, hy, hyaw in HANDS[:n_moves]:
+        world.robot.set_hand(hx, hy, hyaw)
+        p, _ = world.sar_pass()
+        sw = assemble_sweep(p)
+        tags_base = world.robot.tag_positions_base()
+        rt = [{"id": k, "xy": [float(v[0]), float(v[1])]} for k, v in tags_base.items()]
+        truth = {t.epc: t.xyz[:2] for t in world.tags()}
+        for m in methods:
+            if m == "oracle":  # true distances: what the chain would give with perfect proximity
+                prox = [{"object_tag": ids[o], "robot_tag": ids[r],
+                         "distance": float(np.linalg.norm(truth[o] - truth[r]))} for o in obj_epc for r in rob_epc]
+            else:
+                prox = proximity_matrix(sw, obj_epc, rob_epc, m).to_list(rename=ids)
+            moves[m].append({"pose": [0.0, 0.0, 0.0], "robot_tags": rt, "proximity": prox})
+    # truth in the base frame (the base did not move)
+    b2w = world.robot.base2world
+    part_w = world.parts[part]
+    w2b = b2w.inverse()
+    true_xy = w2b.apply(part_w.translation)
+    true_yaw = float(wrap_angle(part_w.yaw - b2w.yaw))
+    hand = world.robot.hand2base
+    out = {}
+    for m in methods:
+        line = {"id": f"{room}-{nlos}-{seed}-{part}", "robot_tags": moves[m][0]["robot_tags"],
+                "object_tags": [{"id": t["id"], "xy": t["xy"]} for t in cat_part["tags"]],
+                "bounds": {"frame": "last", "x": [hand.x - 0.35, hand.x + 0.35], "y": [hand.y - 0.35, hand.y + 0.35]},
+                "moves": moves[m]}
+        try:
+            est = localize(Problem.from_json(line))
+        except (InfeasibleError, ProblemError) as exc:
+            out[m] = str(exc)
+            continue
+        err = math.hypot(est.x - true_xy[0], est.y - true_xy[1])
+        yaw_err = None if est.yaw is None or len(cat_part["tags"]) < 2 else abs(float(wrap_angle(est.yaw - true_yaw)))
+        out[m] = (err, yaw_err)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--methods", nargs="+", default=["oracle", "sar_dtw", "coherence"],
+                    help="proximity methods; 'oracle' uses the true distances (checks the rest of the chain)")
+    ap.add_argument("--moves", type=int, default=3, choices=(1, 2, 3), help="hand positions fused (≤ 3)")
+    args = ap.parse_args(argv)
+    rooms = ["small_lab"] if args.quick else args.rooms
+    seeds = range(2 if args.quick else args.seeds)
+    catalog = load_catalog()
+    t0 = time.time()
+    res: dict = {}
+    for nlos in (False, True):
+        for part in PARTS:
+            for room in rooms:
+                for seed in seeds:
+                    for m, r in trial(room, nlos, seed, part, args.methods, args.moves, catalog).items():
+                        res.setdefault((nlos, part, m), []).append(r)
+    print(f"# end to end, rooms {', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.moves} hand positions fused, "
+          f"920 MHz; {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"{time.time() - t0:.0f} s")
+    print("| setting | part tags | method | centre median (cm) | paper | orientation median (°) | paper | failed |")
+    print("|---|---|---|---|---|---|---|---|")
+    for (nlos, part, m), rows in res.items():
+        ok = [r for r in rows if not isinstance(r, str)]
+        cen = np.median([r[0] for r in ok]) * 100 if ok else float("nan")
+        yaws = [r[1] for r in ok if r[1] is not None]
+        yaw = f"{np.degrees(np.median(yaws)):.1f}" if yaws else "–"
+        pc, py = PAPER[part]
+        print(f"| {'NLOS' if nlos else 'LOS'} | {PARTS[part]} ({part}) | {m} | {cen:.2f} | {pc} | {yaw} | "
+              f"{py if py else '–'} | {len(rows) - len(ok)}/{len(rows)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
