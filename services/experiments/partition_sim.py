@@ -56,7 +56,7 @@ def part_layout(n_tags: int) -> dict[str, tuple[float, float]]:
 class Trial:
     problem: Problem
     part2last: Rigid2  # truth: the part frame in the robot frame of the last move
-    flipped: int
+    flipped: frozenset  # the flipped comparisons as given: (move, object_tag, closer, farther)
 
 
 def make_trial(
@@ -118,7 +118,7 @@ def make_trial(
         d = np.linalg.norm(tags_in_base[:, None, :] - pR[None, :, :], axis=2)  # (K, N)
         per_move.append(d)
 
-    flipped = 0
+    flipped: frozenset = frozenset()
     move_objs = []
     if measured_noise is None:
         comps = []
@@ -133,7 +133,7 @@ def make_trial(
         if n_flip:
             idx = rng.choice(len(comps), n_flip, replace=False)
             comps[idx, 2], comps[idx, 3] = comps[idx, 3].copy(), comps[idx, 2].copy()
-            flipped = n_flip
+            flipped = frozenset((int(t), pid[k], rid[c], rid[f]) for t, k, c, f in comps[idx])
         for t, pose in enumerate(poses):
             sel = comps[comps[:, 0] == t]
             move_objs.append(Move(pose=pose, comparisons=tuple(

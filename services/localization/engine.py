@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,6 +45,8 @@ class Estimate:
         ``exact`` (bare comparisons that were all consistent).
     solve_ms : float
         Wall time of ``localize``, milliseconds.
+    rejected : tuple of (move, object_tag, closer, farther)
+        The comparisons the consensus search dropped (move = index into the problem's moves).
     """
 
     x: float
@@ -61,7 +63,7 @@ class Estimate:
     solve_ms: float
     id: str | None = None
     solver: str = "slices"
-    extra: dict = field(default_factory=dict)
+    rejected: tuple = ()
 
     @property
     def phi(self) -> float:
@@ -97,6 +99,10 @@ class Estimate:
             "method": self.method,
             "solver": self.solver,
         }
+        if self.rejected:
+            out["rejected"] = [
+                {"move": m, "object_tag": o, "closer": c, "farther": f} for m, o, c, f in self.rejected
+            ]
         return out
 
 
@@ -117,7 +123,8 @@ def bounds_halfplanes(problem: Problem, settings: LocalizeSettings) -> tuple[np.
     return n_last, h + n_last @ first2last.translation
 
 
-def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method, t0, problem, settings):
+def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method, t0, problem, settings,
+              rejected=()):
     return Estimate(
         x=float(region.centre[0]),
         y=float(region.centre[1]),
@@ -133,6 +140,7 @@ def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method
         solve_ms=(time.perf_counter() - t0) * 1e3,
         id=problem.id,
         solver=settings.solver,
+        rejected=rejected,
     )
 
 
@@ -193,8 +201,14 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
             "more moves or measurements are needed"
         )
     eps = settings.epsilon_max if layout.has_measure else None
+    out = rows.subset(~found.keep)
+    first = len(problem.moves) - len(window.moves)
+    rejected = tuple(
+        (first + int(t), layout.object_ids[k], layout.robot_ids[i], layout.robot_ids[j])
+        for t, k, i, j in zip(out.move, out.tag, out.closer, out.farther, strict=True)
+    )
     return _estimate(region, eps=eps, rows=kept, used=kept.pairs_kept,
-                     dropped=rows.pairs_total - kept.pairs_kept, method="consensus", **common)
+                     dropped=rows.pairs_total - kept.pairs_kept, method="consensus", rejected=rejected, **common)
 
 
 def pose_of(estimate: Estimate) -> Rigid2:

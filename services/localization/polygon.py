@@ -11,6 +11,10 @@ import itertools
 import math
 
 TAU = 2.0 * math.pi
+# Vertices within this distance (m, times the normal's length) of a line count as on it: clipping
+# then never makes a new vertex a rounding error away from an old one, whose edge would have an
+# arbitrary direction.
+EPS = 1e-12
 
 
 def clip(poly: list, nx: float, ny: float, h: float) -> list:
@@ -18,6 +22,8 @@ def clip(poly: list, nx: float, ny: float, h: float) -> list:
     if not poly:
         return poly
     out = []
+    tol = EPS * (abs(nx) + abs(ny))
+    h += tol
     px, py = poly[-1]
     dp = nx * px + ny * py - h
     changed = False
@@ -82,7 +88,7 @@ def edges(poly: list) -> list[tuple[float, float, float]]:
     px, py = poly[-1]
     for qx, qy in poly:
         nx, ny = qy - py, px - qx
-        if nx or ny:
+        if abs(nx) + abs(ny) > EPS:
             out.append((nx, ny, nx * px + ny * py))
         px, py = qx, qy
     return out
