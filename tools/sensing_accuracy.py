@@ -17,15 +17,15 @@ import itertools
 import platform
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
-
 from rfcompass.proximity import proximity_matrix
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World, preset
 
 GAPS = (0.05, 0.10, 0.20)
-METHODS = ("sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff")
+METHODS = ("sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff", "phase_along")
 
 
 def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tuple[int, int]:
@@ -42,9 +42,12 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
 
 
 def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, hopping: bool,
-             n_tracks: int) -> dict:
+             n_tracks: int, free_space: bool = False) -> dict:
     """Counts per (method, gap) for one scene."""
-    world = World(preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks))
+    scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks)
+    if free_space:  # ablation: no reflections, no scatterers (panels stay)
+        scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(), body_scatterers=False)
+    world = World(scene)
     tags = world.tags()
     obj = [t for t in tags if t.body == part]
     rob = [t for t in tags if t.body in ("hand", "base")]
@@ -73,6 +76,8 @@ def main(argv=None) -> int:
     ap.add_argument("--passes", type=int, default=1, help="passes per track, averaged")
     ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="1 track or 2 at 90°")
     ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
+    ap.add_argument("--free-space", action="store_true",
+                    help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
     seeds = range(2 if args.quick else args.seeds)
@@ -81,14 +86,16 @@ def main(argv=None) -> int:
     settings = [(r, nl) for r in rooms for nl in (False, True)]
     for room, nlos in settings:
         for seed in seeds:
-            res = evaluate(room, nlos, seed, args.methods, args.part, args.passes, args.hopping, args.tracks)
+            res = evaluate(room, nlos, seed, args.methods, args.part, args.passes, args.hopping, args.tracks,
+                           args.free_space)
             for key, (r, n) in res.items():
-                acc = totals.setdefault((room, nlos) + key, [0, 0])
+                acc = totals.setdefault((room, nlos, *key), [0, 0])
                 acc[0] += r
                 acc[1] += n
     cols = [f"{r}/{'NLOS' if nl else 'LOS'}" for r, nl in settings] + ["all LOS", "all NLOS"]
     print(f"# right comparisons, part {args.part}, seeds 0..{len(seeds) - 1}, passes {args.passes}, "
-          f"tracks {args.tracks}, {'hopping' if args.hopping else '920 MHz'}")
+          f"tracks {args.tracks}, {'hopping' if args.hopping else '920 MHz'}"
+          f"{', FREE SPACE (ablation)' if args.free_space else ''}")
     print(f"# {platform.node() and 'machine'}: {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, {time.time() - t0:.0f} s")
     for g in GAPS:

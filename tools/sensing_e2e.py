@@ -20,7 +20,6 @@ import sys
 import time
 
 import numpy as np
-
 from rfcompass.core.errors import InfeasibleError, ProblemError
 from rfcompass.core.frames import wrap_angle
 from rfcompass.localization import Problem, localize

@@ -79,16 +79,19 @@ def process(lines: Iterable[str], method: str = DEFAULT_METHOD) -> Iterator[dict
 
 def run(args: argparse.Namespace, stdin: IO[str] | None = None, stdout: IO[str] | None = None) -> int:
     out = stdout or sys.stdout
+    if not args.input:
+        _emit(process(stdin or sys.stdin, args.method), out)
+        return 0
     try:
-        src = open(args.input, encoding="utf-8") if args.input else (stdin or sys.stdin)
+        with open(args.input, encoding="utf-8") as src:
+            _emit(process(src, args.method), out)
     except OSError as exc:
         print(f"rfcompass proximity: cannot read {args.input}: {exc}", file=sys.stderr)
         return 2
-    try:
-        for result in process(src, args.method):
-            out.write(json.dumps(result) + "\n")
-            out.flush()
-    finally:
-        if args.input:
-            src.close()
     return 0
+
+
+def _emit(results: Iterable[dict], out: IO[str]) -> None:
+    for result in results:
+        out.write(json.dumps(result) + "\n")
+        out.flush()

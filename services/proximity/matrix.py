@@ -24,7 +24,7 @@ class ProximityMatrix:
         In the method's own unit (DTW distance, metres, 1 - coherence, ...).
     method : str
     n_sweeps : int
-        Sweeps averaged into ``distance``.
+        Sweeps combined into ``distance`` (the method's ``combine``, else the mean).
     """
 
     object_tags: tuple[str, ...]
@@ -71,12 +71,15 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
     if set(object_tags) & set(robot_tags):
         raise InputError(f"tags listed both as object and robot tags: {sorted(set(object_tags) & set(robot_tags))}")
     m = get_method(method, **options) if isinstance(method, str) else method
-    total = np.zeros((len(object_tags), len(robot_tags)))
+    shape = (len(object_tags), len(robot_tags))
+    per_sweep = []
     for sw in sweeps:
         orows = np.array([sw.index(e) for e in object_tags])
         rrows = np.array([sw.index(e) for e in robot_tags])
         d = np.asarray(m(sw, orows, rrows), dtype=float)
-        if d.shape != total.shape or not np.all(np.isfinite(d)):
+        if d.shape != shape or not np.all(np.isfinite(d)):
             raise InputError(f"method {m.name} returned an unusable matrix for sweep {sw.sweep_id}")
-        total += d
-    return ProximityMatrix(object_tags, robot_tags, total / len(sweeps), m.name, len(sweeps))
+        per_sweep.append(d)
+    combine = getattr(m, "combine", None)
+    dist = combine(per_sweep) if combine else np.mean(per_sweep, axis=0)
+    return ProximityMatrix(object_tags, robot_tags, dist, m.name, len(sweeps))

@@ -216,7 +216,7 @@ def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: flo
 def _line_at(x: np.ndarray, y: np.ndarray, x0: float) -> float:
     """Value at ``x0`` of the least-squares line through (x, y); the mean if too few distinct x."""
     if len(x) >= 3 and np.ptp(x) > 1e-6:
-        slope, icpt = np.polyfit(x - x0, y, 1)
+        _slope, icpt = np.polyfit(x - x0, y, 1)
         return float(icpt)
     return float(np.mean(y))
 

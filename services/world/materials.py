@@ -73,10 +73,7 @@ class Surface:
         eta = permittivity(self.material, f)
         sin2 = 1.0 - cos_t**2
         root = np.sqrt(eta - sin2)
-        if te:
-            r1 = (cos_t - root) / (cos_t + root)
-        else:
-            r1 = (eta * cos_t - root) / (eta * cos_t + root)
+        r1 = (cos_t - root) / (cos_t + root) if te else (eta * cos_t - root) / (eta * cos_t + root)
         k0 = 2.0 * np.pi * f / 299_792_458.0
         q = k0 * self.thickness * root
         e2 = np.exp(-2j * q)

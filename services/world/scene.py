@@ -243,7 +243,8 @@ class World:
             if name not in self.catalog["parts"]:
                 raise InputError(f"part {name!r} is not in the catalog")
             self.parts[name] = Rigid2.from_sequence(pose)
-        epcs = [t.epc for t in self.robot.tags] + [t["epc"] for p in self.parts for t in self.catalog["parts"][p]["tags"]]
+        epcs = [t.epc for t in self.robot.tags]
+        epcs += [t["epc"] for p in self.parts for t in self.catalog["parts"][p]["tags"]]
         # per-tag constants: gain spread of inlays and mounting (σ 2 dB), phase offset of the chip
         self.tag_gain_db = {e: float(self.rng.normal(0.0, 2.0)) for e in epcs}
         self.tag_phase = {e: float(self.rng.uniform(0, 2 * np.pi)) for e in epcs}

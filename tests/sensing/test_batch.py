@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from rfcompass.proximity import batch
 
 C = 299_792_458.0
@@ -37,7 +36,7 @@ def run(text, method="sar_dtw"):
     return rc, [json.loads(x) for x in out.getvalue().splitlines()]
 
 
-@pytest.mark.parametrize("method", ["sar_dtw", "coherence", "nearfield", "phase_diff", "sar_l1"])
+@pytest.mark.parametrize("method", ["sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff", "phase_along"])
 def test_happy_path_gives_the_localize_proximity_list(method):
     rc, out = run(line() + "\n", method)
     assert rc == 0 and len(out) == 1 and out[0]["id"] == "s1"

@@ -3,7 +3,8 @@
 A method maps one sweep and the rows of the object and robot tags to a (K, N) matrix of
 distances (smaller = closer). Methods take their options as keyword arguments at construction.
 Add one by writing ``methods/<name>.py`` with a class that has ``name`` and
-``__call__(sweep, object_rows, robot_rows) -> ndarray`` and listing it in ``_MODULES``.
+``__call__(sweep, object_rows, robot_rows) -> ndarray`` and listing it in ``_MODULES``. A method
+may define ``combine(list_of_matrices) -> matrix`` for several sweeps (default: the mean).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ _MODULES: dict[str, tuple[str, str]] = {
     "coherence": (".coherence", "Coherence"),
     "nearfield": (".nearfield", "NearField"),
     "phase_diff": (".phase_diff", "PhaseDiff"),
+    "phase_along": (".phase_along", "PhaseAlong"),
 }
 
 REGISTRY = tuple(_MODULES)

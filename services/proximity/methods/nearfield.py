@@ -65,7 +65,7 @@ class NearField:
 
             res = minimize(neg, p0, method="Nelder-Mead",
                            options={"xatol": 1e-4, "fatol": 1e-9, "initial_simplex":
-                                    [p0, p0 + [self.step, 0.0], p0 + [0.0, self.step]]})
+                                    [p0, p0 + np.array([self.step, 0.0]), p0 + np.array([0.0, self.step])]})
             out[i] = res.x if res.fun <= neg(p0) else p0
         return out
 

@@ -38,7 +38,7 @@ class SarDtw:
         prof = sar_profiles(sweep.antenna_xyz, sweep.iq[np.r_[object_rows, robot_rows]], sweep.frequency_hz,
                             angle_grid(self.n_angles), self.normalise)
         k = len(object_rows)
-        return dtw_matrix(prof[:k], prof[k:], band=int(round(self.band * self.n_angles)))
+        return dtw_matrix(prof[:k], prof[k:], band=round(self.band * self.n_angles))
 
 
 @dataclass

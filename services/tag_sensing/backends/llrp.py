@@ -45,10 +45,7 @@ def reads_from_sllurp(tag_reports: Iterable[Mapping]) -> ReadLog:
             phase = int(_scalar(r["ImpinjRFPhaseAngle"]))
             if not 0 <= phase < 4096:
                 raise ValueError(f"ImpinjRFPhaseAngle {phase} outside 0..4095")
-            if "ImpinjPeakRSSI" in r:
-                rssi = int(_scalar(r["ImpinjPeakRSSI"])) / 100.0
-            else:
-                rssi = float(_scalar(r["PeakRSSI"]))
+            rssi = int(_scalar(r["ImpinjPeakRSSI"])) / 100.0 if "ImpinjPeakRSSI" in r else float(_scalar(r["PeakRSSI"]))
             vals = (epc, int(_scalar(r.get("AntennaID", 1))), int(_scalar(r["ChannelIndex"])), phase,
                     rssi, int(_scalar(r["FirstSeenTimestampUTC"])))
         except (KeyError, TypeError, ValueError) as exc:

@@ -1,0 +1,55 @@
+"""Along-track separation of two tags from the slope of their phase difference; tracks combined.
+
+For tags ``a`` and ``b`` seen from antenna position ``s`` the phase of ``z_b * conj(z_a)`` is
+``2k (d_a(s) - d_b(s)) + c`` (per-tag offsets fold into ``c``). Displacing ``a`` from ``b`` by
+``delta`` along the track changes it by ``-2k (s - s_b) / d_b(s) * delta``, a regressor that
+sweeps through the whole aperture, whereas a displacement in range changes it by
+``2k rho_b / d_b(s)``, nearly constant and so nearly indistinguishable from ``c``. One straight
+track therefore measures the along-track separation well and the range separation hardly at all
+(the same holds for the angle profiles of ``sar_dtw``). This method fits ``delta`` and ``c`` by
+weighted least squares on the unwrapped phase difference (tag ``b`` placed by near-field
+focusing) and reports ``|delta|``; over several sweeps from tracks at different headings the
+separations add in quadrature (:meth:`combine`), which for two perpendicular tracks is the full
+horizontal distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...tag_sensing.sweep import Sweep
+from ..profiles import SPEED_OF_LIGHT, along_track
+from .nearfield import NearField
+
+
+@dataclass
+class PhaseAlong:
+    """Weighted LS fit of the along-track offset per pair (see module doc)."""
+
+    name: str = "phase_along"
+
+    def __call__(self, sweep: Sweep, object_rows: np.ndarray, robot_rows: np.ndarray) -> np.ndarray:
+        loc = NearField().locate(sweep, robot_rows)
+        s_m = along_track(sweep.antenna_xyz)
+        k2 = 2.0 * 2.0 * np.pi * sweep.frequency_hz / SPEED_OF_LIGHT
+        zo, zr = sweep.iq[object_rows], sweep.iq[robot_rows]
+        ao = np.abs(zo) / np.maximum(np.abs(zo).max(axis=1, keepdims=True), 1e-300)
+        ar = np.abs(zr) / np.maximum(np.abs(zr).max(axis=1, keepdims=True), 1e-300)
+        out = np.empty((len(object_rows), len(robot_rows)))
+        for j in range(len(robot_rows)):
+            sb, rb = loc[j]
+            db = np.hypot(s_m - sb, rb)
+            g = -k2 * (s_m - sb) / db
+            for i in range(len(object_rows)):
+                dpsi = np.unwrap(np.angle(zr[j] * np.conj(zo[i])))
+                w = np.sqrt(np.minimum(ao[i], ar[j]))
+                x, *_ = np.linalg.lstsq(np.column_stack([g, np.ones_like(g)]) * w[:, None], dpsi * w, rcond=None)
+                out[i, j] = abs(x[0])
+        return out
+
+    @staticmethod
+    def combine(matrices: list[np.ndarray]) -> np.ndarray:
+        """Separations measured along different tracks add in quadrature."""
+        return np.sqrt(np.sum(np.square(matrices), axis=0))
