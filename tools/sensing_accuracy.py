@@ -42,7 +42,7 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
 
 
 def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, hopping: bool,
-             n_tracks: int, free_space: bool = False) -> dict:
+             n_tracks: int, free_space: bool = False, stitch: str = "joint") -> dict:
     """Counts per (method, gap) for one scene."""
     scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks)
     if free_space:  # ablation: no reflections, no scatterers (panels stay)
@@ -55,7 +55,7 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
     for _ in range(passes):
         for tr in range(n_tracks):
             p, _ = world.sar_pass(tr)
-            sweeps.append(assemble_sweep(p, SweepConfig()))
+            sweeps.append(assemble_sweep(p, SweepConfig(stitch=stitch)))
     dt = np.linalg.norm(np.array([t.xyz for t in obj])[:, None, :2] - np.array([t.xyz for t in rob])[None, :, :2],
                         axis=2)
     out = {}
@@ -76,6 +76,7 @@ def main(argv=None) -> int:
     ap.add_argument("--passes", type=int, default=1, help="passes per track, averaged")
     ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="1 track or 2 at 90°")
     ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
+    ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with --hopping)")
     ap.add_argument("--free-space", action="store_true",
                     help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
     args = ap.parse_args(argv)
@@ -87,14 +88,14 @@ def main(argv=None) -> int:
     for room, nlos in settings:
         for seed in seeds:
             res = evaluate(room, nlos, seed, args.methods, args.part, args.passes, args.hopping, args.tracks,
-                           args.free_space)
+                           args.free_space, args.stitch)
             for key, (r, n) in res.items():
                 acc = totals.setdefault((room, nlos, *key), [0, 0])
                 acc[0] += r
                 acc[1] += n
     cols = [f"{r}/{'NLOS' if nl else 'LOS'}" for r, nl in settings] + ["all LOS", "all NLOS"]
     print(f"# right comparisons, part {args.part}, seeds 0..{len(seeds) - 1}, passes {args.passes}, "
-          f"tracks {args.tracks}, {'hopping' if args.hopping else '920 MHz'}"
+          f"tracks {args.tracks}, {f'hopping ({args.stitch} stitching)' if args.hopping else '920 MHz'}"
           f"{', FREE SPACE (ablation)' if args.free_space else ''}")
     print(f"# {platform.node() and 'machine'}: {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, {time.time() - t0:.0f} s")

@@ -4,9 +4,10 @@ Steps (:func:`assemble_sweep`):
 
 1. keep reads inside the odometry's time span (and of the chosen antenna port);
 2. place each read on the track from its time stamp (interpolated reader odometry);
-3. per tag, in time order: unwrap the phase inside each channel dwell, rescale it to the reference
-   frequency and stitch dwells together (each channel has its own reader phase offset, and the
-   round-trip phase ``4*pi*f*d/c`` jumps with ``f``), see :func:`stitch_phase`;
+3. with hopping, make each tag's phase continuous across channel dwells: each channel has its own
+   reader phase offset and the round-trip phase ``4*pi*f*d/c`` jumps with ``f``. By default the
+   jumps are modelled jointly for all tags (:func:`stitch_joint`), else per tag
+   (:func:`stitch_phase`);
 4. average the samples falling into each of ``n_positions`` equal bins along the track, fill empty
    bins by interpolating amplitude and unwrapped phase;
 5. drop tags read too rarely or covering too little of the track, saying why.
@@ -146,7 +147,10 @@ class SweepConfig:
     antenna_id : int or None
         Use only reads of this port (``None``: all).
     stitch_window : int
-        Reads used on each side of a channel change to fit the phase trend when stitching.
+        Reads used on each side of a channel change to fit the phase trend (``per_tag``).
+    stitch : {"joint", "per_tag"}
+        How hopping reads are made coherent: ``joint`` (:func:`stitch_joint`, the reader's
+        per-channel offset shared by all tags) or ``per_tag`` (:func:`stitch_phase`).
     """
 
     n_positions: int = 200
@@ -155,6 +159,7 @@ class SweepConfig:
     reference_hz: float | None = None
     antenna_id: int | None = None
     stitch_window: int = 6
+    stitch: str = "joint"
 
 
 def track_axis(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -211,6 +216,82 @@ def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: flo
         nxt = _line_at(s[a:hi], seg[: hi - a], s_b)
         out[a:b] = seg + (prev - nxt)
     return out
+
+
+def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.ndarray,
+                 max_range_diff: float = 4.0, iterations: int = 3) -> np.ndarray:
+    """Phases of all tags made continuous across channel dwells, with one model for all tags.
+
+    At the change from dwell ``k-1`` (carrier ``f_{k-1}``) to dwell ``k`` the reported phase of
+    tag ``n`` jumps by ``J_nk = C_k + 4*pi*(f_k - f_{k-1}) * d_n / c``: ``C_k`` is the change of
+    the reader's per-channel offset, common to all tags, and the second term depends on the tag's
+    range ``d_n``. Each measured jump (a line with a common slope and a step fitted to the tag's
+    reads of the two dwells) is noisy; the model is fitted to all of them: ``C_k`` as the
+    circular mean over tags, the range of each tag relative to the others (``C_k`` absorbs the
+    common part) by a periodogram over ``[-max_range_diff, max_range_diff]`` metres, alternated
+    ``iterations`` times. The predicted jumps — known for every tag at every change, even where the
+    tag was not read in one of the two dwells — are then removed.
+
+    Parameters
+    ----------
+    tag : ndarray of int, shape (R,)
+        Tag code of each read, reads in time order.
+    s, phase, freq : ndarray, shape (R,)
+        Along-track position (m), reported phase (rad), carrier (Hz) of each read.
+
+    Returns
+    -------
+    ndarray, shape (R,)
+        Phase with the jumps removed (radians, defined modulo 2*pi), referring to about the mean
+        carrier of the pass.
+    """
+    r = len(phase)
+    change = np.flatnonzero(np.diff(freq) != 0) + 1
+    dwell = np.zeros(r, int)
+    dwell[change] = 1
+    dwell = np.cumsum(dwell)
+    n_dw = int(dwell[-1]) + 1
+    n_tag = int(tag.max()) + 1
+    if n_dw == 1:
+        return phase.astype(float)
+    f_dw = np.empty(n_dw)
+    f_dw[dwell] = freq
+    df = np.diff(f_dw)  # (K-1,) change of carrier at each boundary
+    # measured jump per (tag, boundary) as a unit phasor with a weight
+    jump = np.zeros((n_tag, n_dw - 1), complex)
+    for n in range(n_tag):
+        idx = np.flatnonzero(tag == n)
+        dw = dwell[idx]
+        for k in np.unique(dw[1:][np.diff(dw) == 1]):  # boundaries k-1 -> k where the tag has reads on both sides
+            a = idx[dw == k - 1][-6:]
+            b = idx[dw == k][:6]
+            ya = np.unwrap(phase[a])
+            yb = np.unwrap(phase[b])
+            yb = yb + 2 * np.pi * np.round((ya[-1] - yb[0]) / (2 * np.pi))
+            x = np.r_[s[a], s[b]]
+            design = np.column_stack([np.ones(len(x)), x - x.mean(), np.r_[np.zeros(len(a)), np.ones(len(b))]])
+            coef, *_ = np.linalg.lstsq(design, np.r_[ya, yb], rcond=None)
+            jump[n, k - 1] = min(len(a), len(b)) * np.exp(1j * coef[2])
+    have = jump != 0
+    unit = np.where(have, jump / np.where(have, np.abs(jump), 1.0), 0.0)
+    weight = np.abs(jump)
+    ddiff = np.zeros(n_tag)
+    grid = np.linspace(-max_range_diff, max_range_diff, int(2 * max_range_diff / 0.01) + 1)
+    k4 = 4.0 * np.pi / 299_792_458.0
+    for _ in range(iterations):
+        rot = np.exp(-1j * k4 * ddiff[:, None] * df[None, :])
+        common = np.angle(np.sum(weight * unit * rot, axis=0))  # C_k
+        resid = unit * np.exp(-1j * common)[None, :]
+        # periodogram over the relative range of each tag
+        steer = np.exp(-1j * k4 * grid[:, None] * df[None, :])  # (G, K-1)
+        power = np.abs((weight * resid) @ steer.T)  # (N, G)
+        ddiff = grid[np.argmax(power, axis=1)]
+        ddiff -= np.median(ddiff)
+    rot = np.exp(-1j * k4 * ddiff[:, None] * df[None, :])
+    common = np.angle(np.sum(weight * unit * rot, axis=0))
+    predicted = common[None, :] + k4 * ddiff[:, None] * df[None, :]  # (N, K-1)
+    offset = np.concatenate([np.zeros((n_tag, 1)), np.cumsum(predicted, axis=1)], axis=1)  # (N, K)
+    return phase - offset[tag, dwell]
 
 
 def _line_at(x: np.ndarray, y: np.ndarray, x0: float) -> float:
@@ -291,6 +372,12 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(np.unique(freq)))
     bins = np.clip(np.searchsorted(edges, s_all, side="right") - 1, 0, m - 1)
 
+    hopping = len(np.unique(freq)) > 1
+    if hopping and cfg.stitch == "joint":
+        _, codes = np.unique(epc, return_inverse=True)
+        joint = stitch_joint(codes, s_all, phase, freq)
+    elif cfg.stitch not in ("joint", "per_tag"):
+        raise InputError(f"stitch is 'joint' or 'per_tag', not {cfg.stitch!r}")
     epcs, rows, counts, dropped = [], [], [], {}
     for tag in sorted(set(epc.tolist())):
         idx = np.flatnonzero(epc == tag)
@@ -302,8 +389,10 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
         if filled.mean() < cfg.min_coverage:
             dropped[tag] = f"covers {filled.mean():.0%} of the track < min_coverage {cfg.min_coverage:.0%}"
             continue
-        if np.all(freq[idx] == ref):
+        if not hopping:
             z = amp[idx] * np.exp(-1j * phase[idx])
+        elif cfg.stitch == "joint":
+            z = amp[idx] * np.exp(-1j * joint[idx])
         else:
             z = amp[idx] * np.exp(-1j * stitch_phase(phase[idx], s_all[idx], freq[idx], ref,
                                                      cfg.stitch_window))

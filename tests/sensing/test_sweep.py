@@ -11,18 +11,21 @@ TAGS = {"E28011600001000000000001": np.array([0.4, 2.0, 0.1]),
         "E28011600001000000000002": np.array([-0.3, 1.5, 0.1])}
 
 
-def synthetic_pass(rng, plan, n=3000, speed=0.1, length=1.2, dwell=0.2, offsets=None, rare=None):
-    """Free-space reads of TAGS by an antenna moving along x, with per-channel reader offsets."""
+def synthetic_pass(rng, plan, n=3000, speed=0.1, length=1.2, dwell=0.2, offsets=None, rare=None, tags=None,
+                   noise=0.0):
+    """Free-space reads of ``tags`` (default TAGS) by an antenna moving along x, with per-channel
+    reader offsets and Gaussian phase noise (rad)."""
+    tags = TAGS if tags is None else tags
     dur = length / speed
     t = np.sort(rng.uniform(0, dur, n))
     x = speed * t
     ch = (np.floor(t / dwell).astype(int) * 7) % len(plan)
     f = np.asarray(plan.frequencies_hz)[ch]
     offsets = rng.uniform(0, 2 * np.pi, len(plan)) if offsets is None else offsets
-    epcs = np.array(list(TAGS))[rng.integers(0, len(TAGS), n)]
-    pos = np.array([TAGS[e] for e in epcs])
+    epcs = np.array(list(tags))[rng.integers(0, len(tags), n)]
+    pos = np.array([tags[e] for e in epcs])
     d = np.linalg.norm(pos - np.column_stack([x, np.zeros(n), np.full(n, 0.3)]), axis=1)
-    phase = 4 * np.pi * f * d / C + offsets[ch]
+    phase = 4 * np.pi * f * d / C + offsets[ch] + rng.normal(0.0, noise, n) * (noise > 0)
     reads = ReadLog.from_columns(epcs, np.ones(n), ch + 1, quantise_phase(phase), np.full(n, -50.0),
                                  (1_000_000 + t * 1e6).astype(np.int64))
     if rare:
@@ -35,8 +38,9 @@ def synthetic_pass(rng, plan, n=3000, speed=0.1, length=1.2, dwell=0.2, offsets=
     return Pass(reads, odo, plan, "p"), d, f
 
 
-def expected_iq(antenna_xyz, ref_hz):
-    return {e: np.exp(-1j * 4 * np.pi * ref_hz * np.linalg.norm(antenna_xyz - p, axis=1) / C) for e, p in TAGS.items()}
+def expected_iq(antenna_xyz, ref_hz, tags=None):
+    return {e: np.exp(-1j * 4 * np.pi * ref_hz * np.linalg.norm(antenna_xyz - p, axis=1) / C)
+            for e, p in (TAGS if tags is None else tags).items()}
 
 
 def coherence(a, b):
@@ -64,18 +68,36 @@ def test_fixed_channel_samples_follow_the_round_trip_phase():
         assert coherence(row, exp[e]) > 0.999
 
 
-def test_hopping_reads_are_stitched_to_one_coherent_sweep():
+@pytest.mark.parametrize("stitch", ["joint", "per_tag"])
+def test_hopping_reads_are_stitched_to_one_coherent_sweep(stitch):
     """50 FCC channels with random reader offsets: stitched samples keep the geometry's phase."""
     rng = np.random.default_rng(3)
     plan = FrequencyPlan.fcc()
     p, _, _ = synthetic_pass(rng, plan, n=4000)
-    sw = assemble_sweep(p, SweepConfig(n_positions=150, reference_hz=915e6))
-    exp = expected_iq(sw.antenna_xyz, 915e6)
+    sw = assemble_sweep(p, SweepConfig(n_positions=150, stitch=stitch))
+    exp = expected_iq(sw.antenna_xyz, sw.frequency_hz)
     for e, row in zip(sw.epcs, sw.iq, strict=True):
         assert coherence(row, exp[e]) > 0.98
     # without stitching (each read taken at face value) the hop offsets scramble the phase
     raw = p.reads.samples()
     assert abs(np.mean(raw[p.reads.epc == sw.epcs[0]] / np.abs(raw[p.reads.epc == sw.epcs[0]]))) < 0.5
+
+
+def test_joint_stitching_with_many_noisy_tags():
+    """Thirteen tags, 0.15 rad phase noise: the shared per-channel offset is estimated from all."""
+    gen = np.random.default_rng(7)
+    tags = {f"E280116000010000000000{i:02d}": np.array([gen.uniform(-0.6, 0.6), gen.uniform(1.5, 2.5), 0.1])
+            for i in range(13)}
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        p, _, _ = synthetic_pass(rng, FrequencyPlan.fcc(), n=5000, tags=tags, noise=0.15)
+        mean = {}
+        for stitch in ("joint", "per_tag"):
+            sw = assemble_sweep(p, SweepConfig(n_positions=150, stitch=stitch, min_reads=20))
+            exp = expected_iq(sw.antenna_xyz, sw.frequency_hz, tags)
+            mean[stitch] = np.mean([coherence(row, exp[e]) for e, row in zip(sw.epcs, sw.iq, strict=True)])
+        # per-tag stitching random-walks over ~60 noisy hops (measured ~0.7); joint stays coherent
+        assert mean["joint"] > 0.95 and mean["per_tag"] < mean["joint"] - 0.1
 
 
 def test_rarely_read_tags_are_dropped_with_a_reason():
