@@ -47,6 +47,9 @@ class Estimate:
         Wall time of ``localize``, milliseconds.
     rejected : tuple of (move, object_tag, closer, farther)
         The comparisons the consensus search dropped (move = index into the problem's moves).
+    share : float
+        Share of the region's volume in the orientation range described (1.0 unless the region
+        falls apart, e.g. a part that could lie either way round).
     """
 
     x: float
@@ -64,6 +67,7 @@ class Estimate:
     id: str | None = None
     solver: str = "slices"
     rejected: tuple = ()
+    share: float = 1.0
 
     @property
     def phi(self) -> float:
@@ -98,6 +102,7 @@ class Estimate:
             "moves": self.moves,
             "method": self.method,
             "solver": self.solver,
+            "share": round(self.share, 4),
         }
         if self.rejected:
             out["rejected"] = [
@@ -141,6 +146,7 @@ def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method
         id=problem.id,
         solver=settings.solver,
         rejected=rejected,
+        share=region.share,
     )
 
 

@@ -183,3 +183,26 @@ def intersect_arcs(a, b):
                 if hi > lo:
                     out.append((lo, hi))
     return out
+
+
+def normalize_arcs(arcs, tol: float = 1e-12):
+    """Merge angle intervals into maximal ones, lo in [-π, π); None if they cover the circle.
+
+    One canonical form keeps later steps (where the θ slices fall) independent of where the
+    intervals happened to be cut.
+    """
+    if arcs is None or not arcs:
+        return arcs
+    spans = sorted(((lo + math.pi) % TAU - math.pi, (lo + math.pi) % TAU - math.pi + (hi - lo)) for lo, hi in arcs)
+    merged = [list(spans[0])]
+    for lo, hi in spans[1:]:
+        if lo <= merged[-1][1] + tol:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    if len(merged) > 1 and merged[-1][1] >= merged[0][0] + TAU - tol:
+        last = merged.pop()
+        merged[0] = [last[0], max(last[1], merged[0][1] + TAU)]
+    if any(hi - lo >= TAU - tol for lo, hi in merged):
+        return None
+    return [(lo, hi) for lo, hi in merged]

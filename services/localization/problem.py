@@ -239,13 +239,14 @@ class Problem:
         if data.get("bounds") is not None:
             raw = data["bounds"]
             try:
-                bounds = Bounds(
-                    x=tuple(float(v) for v in raw["x"]),
-                    y=tuple(float(v) for v in raw["y"]),
-                    frame=str(raw.get("frame", "last")),
-                )
-            except (KeyError, TypeError, ValueError) as exc:
+                x = tuple(float(v) for v in raw["x"])
+                y = tuple(float(v) for v in raw["y"])
+                frame = str(raw.get("frame", "last"))
+                if len(x) != 2 or len(y) != 2:
+                    raise ValueError("two numbers each")
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
                 raise ProblemError(f"bounds: expected {{'x': [lo, hi], 'y': [lo, hi]}}, got {raw!r}") from exc
+            bounds = Bounds(x=x, y=y, frame=frame)
         pid = data.get("id")
         return cls(robot_tags, object_tags, tuple(moves), bounds, None if pid is None else str(pid))
 

@@ -23,6 +23,11 @@ import numpy as np
 from . import polygon as pg
 from .rows import RowSet
 
+# Regions thinner than this are coincidences of rounding, not room for a part: a tag's region
+# must exceed (10 µm)², the pose region (10 µm)² × 1 mrad, or the problem counts as infeasible.
+MIN_TAG_AREA = 1e-10
+MIN_VOLUME = 1e-13
+
 
 @dataclass(frozen=True)
 class Region:
@@ -39,6 +44,10 @@ class Region:
     extent : ((xlo, xhi), (ylo, yhi), (θlo, θhi) or None) bounding box of the region.
     volume : float, m²·rad (m² when yaw is None).
     tag_polygons : list of polygons (lists of (x, y)), the region of each part tag's position.
+    share : float
+        When the region falls apart into separate orientation ranges (e.g. a part that could
+        lie either way round), the estimate describes the range holding the most volume; this is
+        that range's share of the whole volume (1.0 when the region is in one piece).
     """
 
     centre: np.ndarray
@@ -47,6 +56,7 @@ class Region:
     extent: tuple
     volume: float
     tag_polygons: list
+    share: float = 1.0
 
 
 def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndarray) -> list | None:
@@ -69,7 +79,7 @@ def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndar
         for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
             poly = pg.clip(poly, nx, ny, h + nn * reach)
         poly = pg.clip_many(poly, per_tag[k])
-        if not poly or pg.area(poly) <= 0.0:
+        if not poly or pg.area(poly) <= MIN_TAG_AREA:
             return None
         out.append(poly)
     return out
@@ -95,24 +105,25 @@ def orientation_support(Q: list, pP: np.ndarray):
             continue
         minus_k = [(-x, -y) for x, y in Q[k]]
         arcs = pg.arcs_inside(pg.minkowski_sum(Q[l], minus_k), wx, wy)
-        support = pg.intersect_arcs(support, arcs)
+        support = pg.normalize_arcs(pg.intersect_arcs(support, arcs))
         if support == []:
             return []
     return support
 
 
-def _nodes(support, n: int) -> tuple[list, list]:
-    """Midpoint-rule nodes and weights over a set of angle intervals."""
+def _nodes(support, n: int) -> tuple[list, list, list]:
+    """Midpoint-rule nodes, weights and interval index over a set of angle intervals."""
     if support is None:
         support = [(-math.pi, math.pi)]
     total = sum(hi - lo for lo, hi in support)
-    thetas, weights = [], []
-    for lo, hi in support:
+    thetas, weights, piece = [], [], []
+    for j, (lo, hi) in enumerate(support):
         m = max(2, round(n * (hi - lo) / total))
         step = (hi - lo) / m
         thetas.extend(lo + (i + 0.5) * step for i in range(m))
         weights.extend([step] * m)
-    return thetas, weights
+        piece.extend([j] * m)
+    return thetas, weights, piece
 
 
 def solve_region(
@@ -137,13 +148,12 @@ def solve_region(
     C = list(zip(box_n[:, 0].tolist(), box_n[:, 1].tolist(), box_h.tolist(), strict=True))
     u = pP.tolist()
     if single and math.hypot(*u[0]) < 1e-9:
-        thetas, weights = [0.0], [1.0]
+        thetas, weights, piece = [0.0], [1.0], [0]
     else:
-        thetas, weights = _nodes(support, nodes)
+        thetas, weights, piece = _nodes(support, nodes)
     later = [pg.edges(q) for q in Q[1:]]
     m = np.zeros((len(thetas), 6))
-    xs_lo = ys_lo = math.inf
-    xs_hi = ys_hi = -math.inf
+    bb = np.zeros((len(thetas), 4))
     for t, th in enumerate(thetas):
         c, s = math.cos(th), math.sin(th)
         ux, uy = u[0]
@@ -158,22 +168,29 @@ def solve_region(
             m[t] = pg.moments(poly)
             xs = [p[0] for p in poly]
             ys = [p[1] for p in poly]
-            xs_lo, xs_hi = min(xs_lo, *xs), max(xs_hi, *xs)
-            ys_lo, ys_hi = min(ys_lo, *ys), max(ys_hi, *ys)
+            bb[t] = (min(xs), max(xs), min(ys), max(ys))
     area = np.maximum(m[:, 0], 0.0)
     w = np.asarray(weights)
     th = np.asarray(thetas)
     mass = w * area
-    volume = float(mass.sum())
-    if volume <= 1e-18:
+    total = float(mass.sum())
+    if total <= (MIN_VOLUME if not single else MIN_TAG_AREA):
         return None
+    # Separate orientation ranges are separate hypotheses: describe the heaviest one.
+    piece = np.asarray(piece)
+    per_piece = np.bincount(piece, weights=mass)
+    best = int(np.argmax(per_piece))
+    own = piece == best
+    area, w, th, m, mass = area * own, w, th, m, mass * own
+    volume = float(mass.sum())
     live = area > 0
     first = m[:, 1:3] * (area > 0)[:, None]
     centre = (w[:, None] * first).sum(axis=0) / volume
     sxx, syy, sxy = ((w[:, None] * m[:, 3:6] * live[:, None]).sum(axis=0) / volume).tolist()
     cov = np.zeros((3, 3))
     cov[:2, :2] = np.array([[sxx, sxy], [sxy, syy]]) - np.outer(centre, centre)
-    extent = [(xs_lo, xs_hi), (ys_lo, ys_hi), None]
+    extent = [(float(bb[live, 0].min()), float(bb[live, 1].max())),
+              (float(bb[live, 2].min()), float(bb[live, 3].max())), None]
     yaw = None
     if not single:
         yaw = float(math.atan2((mass * np.sin(th)).sum(), (mass * np.cos(th)).sum()))
@@ -184,4 +201,4 @@ def solve_region(
         cov[:2, 2] = cov[2, :2] = cross
         half = float(w[live].max()) / 2
         extent[2] = (float(yaw + dth[live].min() - half), float(yaw + dth[live].max() + half))
-    return Region(centre, yaw, cov, tuple(extent), volume, Q)
+    return Region(centre, yaw, cov, tuple(extent), volume, Q, share=volume / total)
