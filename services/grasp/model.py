@@ -1,0 +1,162 @@
+"""The grasp model: where to put the hand over a part, whether a grasp succeeds, and whether to
+close the gripper now or measure again.
+
+Pure geometry, in the robot base frame (metres, radians). A part is a bar of length ``L`` and
+width ``w`` lying flat; its frame has x along its length. The gripper closes from above, its
+two fingers moving along the hand's y axis, opening ``a`` (tip to tip).
+
+Hand pose
+    Over the estimated part centre, hand yaw = part yaw (mod π), so that the fingers close
+    across the part's width. Of the two yaws the one closer to the robot's heading is taken.
+
+Success (the same model in the simulator and in the decision)
+    With the true part centre at ``(e_along, e_lat)`` in the hand frame and the orientation
+    error ``Δθ`` (folded into (-π/2, π/2] by the bar's symmetry), the bar's cross-section along
+    the closing axis is ``w / cos Δθ`` and must fit between the fingers::
+
+        |e_lat| + w / (2 cos Δθ) <= a / 2      and      |e_along| <= L / 2 - finger_half_width
+
+Go or re-measure
+    The estimate's spread along the closing axis ``σ_lat`` and in orientation ``σ_θ`` (from the
+    estimate's covariance) must leave that margin at ``k`` standard deviations::
+
+        k σ_lat + w / (2 cos(k σ_θ)) <= a / 2
+
+    otherwise the decision is ``remeasure``. A hand pose beyond the arm's reach gives
+    ``out_of_reach``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..core.frames import Rigid2, wrap_angle
+
+
+def fold_half_turn(angle: float) -> float:
+    """Angle folded into [-π/2, π/2) (a bar looks the same turned by π)."""
+    return float(wrap_angle(2.0 * angle) / 2.0)
+
+
+@dataclass(frozen=True)
+class GraspModel:
+    """A part of ``width`` × ``length`` and a gripper of ``aperture``, metres.
+
+    Raises
+    ------
+    InputError
+        When the part is not narrower than the aperture (it can never be grasped).
+    """
+
+    width: float
+    length: float
+    aperture: float
+    finger_half_width: float = 0.01
+
+    def __post_init__(self):
+        for name in ("width", "length", "aperture"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"grasp model: {name} must be a positive length, got {v}")
+        if self.width >= self.aperture:
+            raise InputError(f"a part {self.width * 100:.1f} cm wide cannot fit a gripper opening "
+                             f"{self.aperture * 100:.1f} cm")
+
+    def needed(self, lateral: float, dyaw: float) -> float:
+        """Half-opening the part needs at this lateral offset and orientation error, metres."""
+        # at 90° the bar's cross-section is its length: never narrower than that
+        c = max(math.cos(fold_half_turn(dyaw)), self.width / max(self.length, self.width))
+        return abs(lateral) + self.width / (2.0 * c)
+
+    def succeeds(self, hand2base: Rigid2, part2base: Rigid2) -> bool:
+        """Whether closing the gripper at ``hand2base`` grasps the part truly at ``part2base``."""
+        rel = hand2base.inverse().apply(np.array([part2base.x, part2base.y]))
+        along, lateral = float(rel[0]), float(rel[1])
+        dyaw = part2base.yaw - hand2base.yaw
+        return (self.needed(lateral, dyaw) <= self.aperture / 2.0
+                and abs(along) <= self.length / 2.0 - self.finger_half_width)
+
+    @property
+    def slack(self) -> float:
+        """Lateral error tolerated with a perfect orientation, metres: (a − w) / 2."""
+        return (self.aperture - self.width) / 2.0
+
+
+def hand_yaw_for(part_yaw: float | None, heading: float = 0.0) -> float:
+    """Hand yaw closing across a part of orientation ``part_yaw``: the one of the two closer to ``heading``."""
+    if part_yaw is None:
+        return heading
+    return float(heading + fold_half_turn(part_yaw - heading))
+
+
+@dataclass(frozen=True)
+class GraspPlan:
+    """What :func:`plan_grasp` decided.
+
+    Attributes
+    ----------
+    hand : Rigid2
+        Hand pose in the base frame.
+    decision : str
+        ``go``, ``remeasure`` or ``out_of_reach``.
+    margin : float
+        a/2 minus what the part needs at ``k`` standard deviations, metres (negative: too unsure).
+    needed : float
+        That need, metres.
+    reason : str
+        One sentence for logs and the task state.
+    """
+
+    hand: Rigid2
+    decision: str
+    margin: float
+    needed: float
+    reason: str
+
+
+def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
+               k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655) -> GraspPlan:
+    """Hand pose and go / re-measure decision from a part estimate.
+
+    Parameters
+    ----------
+    model : GraspModel
+    x, y, yaw : float
+        Estimated part pose in the base frame; ``yaw`` None when unknown (one part tag).
+    cov : (3, 3) ndarray or None
+        Covariance of (x, y, yaw); ``None`` is taken as certainty.
+    k : float
+        How many standard deviations of error the margin must absorb.
+    arm_mount, reach : (float, float), float
+        The arm's shoulder in the base frame and its reach, metres.
+    """
+    if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
+        raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
+    if k < 0 or not math.isfinite(k):
+        raise InputError(f"k must be >= 0, got {k}")
+    hand = Rigid2(x, y, hand_yaw_for(yaw))
+    cov = np.zeros((3, 3)) if cov is None else np.asarray(cov, float)
+    if cov.shape != (3, 3) or not np.isfinite(cov).all():
+        raise InputError(f"covariance must be a finite 3x3 matrix, got shape {cov.shape}")
+    # spread along the closing axis (hand y) of the centre estimate
+    u = np.array([-math.sin(hand.yaw), math.cos(hand.yaw)])
+    sigma_lat = math.sqrt(max(0.0, float(u @ cov[:2, :2] @ u)))
+    sigma_yaw = math.pi / 2.0 if yaw is None else math.sqrt(max(0.0, float(cov[2, 2])))
+    needed = model.needed(k * sigma_lat, min(k * sigma_yaw, math.pi / 2.0))
+    margin = model.aperture / 2.0 - needed
+    if math.hypot(x - arm_mount[0], y - arm_mount[1]) > reach:
+        return GraspPlan(hand, "out_of_reach", margin, needed,
+                         f"part centre is {math.hypot(x - arm_mount[0], y - arm_mount[1]):.2f} m from the arm "
+                         f"mount, beyond its reach of {reach:.2f} m")
+    if margin >= 0:
+        return GraspPlan(hand, "go", margin, needed,
+                         f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}° leave "
+                         f"{margin * 100:.1f} cm of the {model.aperture * 100:.1f} cm opening")
+    what = "orientation unknown (one part tag)" if yaw is None else (
+        f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°")
+    return GraspPlan(hand, "remeasure", margin, needed,
+                     f"{what}: the part would need {needed * 200:.1f} cm of a {model.aperture * 100:.1f} cm opening")

@@ -1,0 +1,97 @@
+"""``rfcompass run grasp``: an estimate and a gripper in, a hand pose and go / re-measure out.
+
+Answers ``{prefix}/{robot}/grasp/{part}`` (``rfc.grasp.request`` → ``rfc.grasp``) with
+:func:`rfcompass.grasp.model.plan_grasp`; the part's size, the gripper's aperture and the
+arm's reach come from the catalog. The model is described in :mod:`rfcompass.grasp.model`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..catalog.model import Catalog, CatalogError
+from ..mesh import keys
+from ..mesh.runtime import Refused, Request, Service
+from ..mesh.settings import ServiceSettings
+from .model import GraspModel, plan_grasp
+
+
+@dataclass
+class Settings(ServiceSettings):
+    """Grasp settings.
+
+    Attributes
+    ----------
+    k : float
+        Standard deviations of estimate error the margin must absorb before ``go``.
+    finger_half_width : float
+        Half the finger width, metres (the part's ends must stay clear of it).
+    """
+
+    k: float = 1.0
+    finger_half_width: float = 0.01
+
+    def check(self) -> None:
+        self.positive("finger_half_width")
+        if self.k < 0:
+            from ..core.errors import ConfigError
+
+            raise ConfigError(f"k must be >= 0, got {self.k}")
+
+
+class GraspNode:
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog):
+        self.svc = svc
+        self.s = s
+        self.catalog = catalog
+        self.decisions = {"go": 0, "remeasure": 0, "out_of_reach": 0}
+
+    def on_request(self, request: Request) -> None:
+        b = request.msg.body
+        fields = keys.GRASP.match(request.key, self.s.prefix)
+        if fields is None or fields["part"] != b["part"] or fields["robot"] != b["robot"]:
+            raise Refused("bad_request", f"ask {keys.GRASP.key(self.s.prefix, robot=b['robot'], part=b['part'])} "
+                          f"for a grasp of {b['part']}, not {request.key}")
+        try:
+            robot = self.catalog.robot(b["robot"])
+            part = self.catalog.part(b["part"])
+            gripper = self.catalog.gripper(b.get("gripper") or robot.gripper)
+        except CatalogError as exc:
+            text = str(exc)
+            code = "unknown_gripper" if "gripper" in text else "unknown_part" if "part" in text else "unknown_robot"
+            raise Refused(code, text) from exc
+        model = GraspModel(part.width, part.length, gripper.aperture, self.s.finger_half_width)
+        e = b["estimate"]
+        cov = np.asarray(e["uncertainty"]["covariance"], dtype=float)
+        plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
+                          reach=robot.arm_reach)
+        self.decisions[plan.decision] += 1
+        request.reply("rfc.grasp", {
+            "robot": robot.name, "part": part.name, "gripper": gripper.name, "aperture": gripper.aperture,
+            "part_width": part.width, "hand": {"x": plan.hand.x, "y": plan.hand.y, "yaw": plan.hand.yaw},
+            "decision": plan.decision, "margin": plan.margin, "needed": plan.needed, "reason": plan.reason,
+        }, frame=f"{robot.name}/base", stamp_ns=request.msg.stamp_ns)
+
+
+def main(settings: Settings, zconf) -> int:
+    from ..catalog.client import CatalogCache
+
+    with Service("grasp", settings, zconf) as svc:
+        node: dict = {}
+
+        def start(catalog: Catalog) -> None:
+            n = node["n"] = GraspNode(svc, settings, catalog)
+            svc.serve(keys.GRASP.pattern(settings.prefix, robot=settings.robot), n.on_request,
+                      expect="rfc.grasp.request")
+            svc.extra = lambda: {"decisions": dict(n.decisions)}
+            svc.ready()
+
+        def changed(catalog: Catalog) -> None:
+            node["n"].catalog = catalog
+
+        CatalogCache(svc, start, changed)
+        svc.set_state("waiting for the catalog")
+        svc.run()
+    return 0

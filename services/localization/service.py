@@ -1,0 +1,267 @@
+"""``rfcompass run localization``: proximity and odometry in, part pose estimates out; answers queries.
+
+Subscribes ``{prefix}/{robot}/proximity/*`` (``rfc.proximity``), ``{prefix}/{robot}/odom``
+(``rfc.odom``) and ``{prefix}/{robot}/arm`` (``rfc.arm``). Per (robot, part) it keeps a window
+of moves — the last ``max_moves`` sweeps within ``max_travel`` metres of travel — each with the
+odometry pose and the hand pose at the sweep's time, builds a
+:class:`~rfcompass.localization.Problem` (poses relative to the oldest move, hand tags where
+the hand was), solves it with :func:`~rfcompass.localization.localize` and publishes an
+``rfc.estimate`` on ``{prefix}/{robot}/estimate/{part}`` after every new proximity message,
+also when no pose agrees (``status: infeasible``). The same key answers queries ("where is
+table_leg_3?") with the latest estimate, or an ``rfc.error`` (``no_estimate``,
+``unknown_part``).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..catalog.model import Catalog, CatalogError
+from ..core.errors import InfeasibleError, InputError, ProblemError
+from ..core.frames import Rigid2, concat
+from ..mesh import keys
+from ..mesh.codec import Message
+from ..mesh.runtime import Refused, Request, Service
+from ..mesh.settings import ServiceSettings
+from . import LocalizeSettings, Problem, localize
+
+
+@dataclass
+class Settings(ServiceSettings):
+    """Localization service settings.
+
+    Attributes
+    ----------
+    max_moves : int
+        Moves combined per estimate (paper: 3).
+    max_travel : float
+        ... within this much travel, metres (paper: 2 m).
+    engine : dict
+        Further :class:`~rfcompass.localization.LocalizeSettings` fields (``solver``,
+        ``max_range``, ``epsilon_step``, ...).
+    history : int
+        Odometry and arm samples kept to look poses up at sweep times.
+    """
+
+    max_moves: int = 3
+    max_travel: float = 2.0
+    engine: dict = field(default_factory=dict)
+    history: int = 5000
+
+    def check(self) -> None:
+        from ..core.errors import ConfigError
+
+        self.positive("max_moves", "max_travel", "history")
+        try:
+            self.engine_settings()
+        except (ConfigError, TypeError) as exc:
+            raise ConfigError(f"localization engine settings: {exc}") from exc
+
+    def engine_settings(self) -> LocalizeSettings:
+        return LocalizeSettings.from_mapping({**self.engine, "max_moves": self.max_moves,
+                                              "max_travel": self.max_travel})
+
+
+class History:
+    """Time-stamped samples; :meth:`at` gives the latest one not after a time."""
+
+    def __init__(self, size: int):
+        self.t: deque[int] = deque(maxlen=size)
+        self.v: deque = deque(maxlen=size)
+
+    def add(self, stamp_ns: int, value) -> None:
+        if self.t and stamp_ns < self.t[-1]:
+            i = bisect.bisect_right(list(self.t), stamp_ns)
+            self.t.insert(i, stamp_ns)
+            self.v.insert(i, value)
+        else:
+            self.t.append(stamp_ns)
+            self.v.append(value)
+
+    def at(self, stamp_ns: int):
+        """The latest sample at or before ``stamp_ns`` (the earliest if all are later; None if empty)."""
+        if not self.t:
+            return None
+        i = bisect.bisect_right(self.t, stamp_ns)
+        return self.v[max(i - 1, 0)]
+
+
+@dataclass(frozen=True)
+class MoveRecord:
+    sweep_id: str
+    stamp_ns: int
+    base2odom: Rigid2
+    travel: float
+    robot_tags: dict
+    proximity: list
+
+
+def window(moves: list[MoveRecord], max_moves: int, max_travel: float) -> list[MoveRecord]:
+    """The last ``max_moves`` moves spanning at most ``max_travel`` metres of travel (oldest first)."""
+    out = moves[-max_moves:]
+    while len(out) > 1 and out[-1].travel - out[0].travel > max_travel:
+        out = out[1:]
+    return out
+
+
+def problem_dict(robot_layout: dict, part_layout: dict, moves: list[MoveRecord], pid: str) -> dict:
+    """The ``rfcompass localize`` input for a window of moves (poses in the oldest move's frame)."""
+    odom2first = moves[0].base2odom.inverse()
+    return {
+        "id": pid,
+        "robot_tags": [{"id": k, "xy": list(v)} for k, v in robot_layout.items()],
+        "object_tags": [{"id": k, "xy": list(v)} for k, v in part_layout.items()],
+        "moves": [{"pose": concat(m.base2odom, odom2first).as_list(),
+                   "robot_tags": [{"id": k, "xy": list(v)} for k, v in m.robot_tags.items()],
+                   "proximity": m.proximity} for m in moves],
+    }
+
+
+def estimate_body(est, robot: str, part: str, sweep_id: str, moves: int, travel: float) -> dict:
+    """``rfc.estimate`` body of an engine estimate."""
+    sx, sy, syaw = est.std
+    (xlo, xhi), (ylo, yhi), _ = est.extent
+    cov = np.array(est.cov, dtype="<f8")
+    if est.yaw is None:
+        cov[2, :] = 0.0
+        cov[:, 2] = 0.0
+    return {
+        "robot": robot, "part": part, "sweep_id": sweep_id, "status": "ok", "message": "",
+        "moves": moves, "window_travel": travel,
+        "x": est.x, "y": est.y, "yaw": est.yaw, "phi": est.phi, "distance": est.distance,
+        "uncertainty": {"sigma_x": sx, "sigma_y": sy, "sigma_yaw": syaw,
+                        "radius": 0.5 * math.hypot(xhi - xlo, yhi - ylo), "covariance": cov},
+        "epsilon": float(est.epsilon or 0.0), "used": int(est.used), "dropped": int(est.dropped),
+        "solve_ms": float(est.solve_ms),
+    }
+
+
+class LocalizationNode:
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog):
+        self.svc = svc
+        self.s = s
+        self.engine = s.engine_settings()
+        self.catalog = catalog
+        self.odom = History(s.history)
+        self.arm = History(s.history)
+        self.moves: dict[tuple[str, str], list[MoveRecord]] = {}
+        self.latest: dict[tuple[str, str], tuple[dict, str, int]] = {}
+        self.solved = 0
+        self.infeasible = 0
+
+    def on_odom(self, msg: Message, key: str) -> None:
+        if msg["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"odometry of {msg['robot']!r}; this service localizes for {self.s.robot!r}")
+        p = msg["pose"]
+        self.odom.add(msg.stamp_ns, (Rigid2(p["x"], p["y"], p["yaw"]), float(msg["travel"])))
+
+    def on_arm(self, msg: Message, key: str) -> None:
+        if msg["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"arm state of {msg['robot']!r}; this service localizes for "
+                          f"{self.s.robot!r}")
+        h = msg["hand"]
+        self.arm.add(msg.stamp_ns, Rigid2(h["x"], h["y"], h["yaw"]))
+
+    def on_proximity(self, msg: Message, key: str) -> None:
+        b = msg.body
+        robot, part = b["robot"], b["part"]
+        fields = keys.PROXIMITY.match(key, self.s.prefix)
+        if fields != {"robot": robot, "part": part}:
+            raise Refused("bad_request", f"proximity for {robot}/{part} arrived on {key}")
+        try:
+            rob = self.catalog.robot(robot)
+            prt = self.catalog.part(part)
+        except CatalogError as exc:
+            raise Refused("unknown_part" if "part" in str(exc) else "unknown_robot", str(exc)) from exc
+        d = b["distance"]
+        if d.shape != (len(b["object_tags"]), len(b["robot_tags"])):
+            raise Refused("shape", f"distance is {d.shape}, tags are {len(b['object_tags'])} x {len(b['robot_tags'])}")
+        unknown = (set(b["object_tags"]) - set(prt.tag_positions())) | (set(b["robot_tags"]) - set(rob.ids()))
+        if unknown:
+            raise Refused("unknown_tag", f"tags {sorted(unknown)} are not on {robot} / {part}")
+        if np.any(d < 0):
+            raise Refused("geometry", "proximity distances must be >= 0")
+        win = self.moves.setdefault((robot, part), [])
+        if any(m.sweep_id == b["sweep_id"] for m in win):
+            raise Refused("bad_request", f"sweep {b['sweep_id']} of {part} already used")
+        odo = self.odom.at(msg.stamp_ns)
+        base2odom, travel = odo if odo is not None else (Rigid2.identity(), 0.0)
+        hand = self.arm.at(msg.stamp_ns) or rob.default_hand
+        prox = [{"object_tag": o, "robot_tag": r, "distance": float(d[i, j])}
+                for i, o in enumerate(b["object_tags"]) for j, r in enumerate(b["robot_tags"])]
+        if odo is None and win:
+            win.clear()  # without odometry, earlier moves cannot be placed relative to this one
+        win.append(MoveRecord(b["sweep_id"], msg.stamp_ns, base2odom, travel, rob.tag_positions(hand), prox))
+        win[:] = window(win, self.s.max_moves, self.s.max_travel)
+        self.solve(robot, part, rob, prt, win, msg.stamp_ns, b["sweep_id"])
+
+    def solve(self, robot, part, rob, prt, win, stamp_ns, sweep_id) -> None:
+        key = keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part)
+        frame = f"{robot}/base"
+        travel = win[-1].travel - win[0].travel
+        base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win), "window_travel": travel}
+        try:
+            problem = Problem.from_json(problem_dict(win[-1].robot_tags, prt.tag_positions(), win, sweep_id))
+            est = localize(problem, self.engine)
+        except InfeasibleError as exc:
+            self.infeasible += 1
+            self.svc.publish(key, "rfc.estimate", {**base, "status": "infeasible", "message": str(exc)},
+                             frame=frame, stamp_ns=stamp_ns)
+            return
+        except (ProblemError, InputError) as exc:
+            self.svc.publish(key, "rfc.estimate", {**base, "status": "invalid", "message": str(exc)},
+                             frame=frame, stamp_ns=stamp_ns)
+            raise
+        body = estimate_body(est, robot, part, sweep_id, len(win), travel)
+        self.solved += 1
+        self.latest[(robot, part)] = (body, frame, stamp_ns)
+        self.svc.publish(key, "rfc.estimate", body, frame=frame, stamp_ns=stamp_ns)
+
+    def on_query(self, request: Request) -> None:
+        import zenoh
+
+        asked = zenoh.KeyExpr(request.key)
+        hits = 0
+        for (robot, part), (body, frame, stamp) in self.latest.items():
+            key = keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part)
+            if asked.intersects(zenoh.KeyExpr(key)):
+                request.reply("rfc.estimate", body, frame=frame, stamp_ns=stamp, key=key)
+                hits += 1
+        if hits:
+            return
+        fields = keys.ESTIMATE.match(request.key, self.s.prefix)
+        if fields and fields["part"] not in self.catalog.parts:
+            raise Refused("unknown_part", f"the catalog has no part {fields['part']!r}")
+        raise Refused("no_estimate", f"no estimate matching {request.key} yet: it comes after the part's tags "
+                      "were seen in a sweep")
+
+
+def main(settings: Settings, zconf) -> int:
+    from ..catalog.client import CatalogCache
+
+    with Service("localization", settings, zconf) as svc:
+        node: dict = {}
+
+        def start(catalog: Catalog) -> None:
+            n = node["n"] = LocalizationNode(svc, settings, catalog)
+            p, r = settings.prefix, settings.robot
+            svc.subscribe(keys.ODOM.key(p, robot=r), n.on_odom, expect="rfc.odom")
+            svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
+            svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
+            svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
+            svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible,
+                                 "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
+            svc.ready()
+
+        def changed(catalog: Catalog) -> None:
+            node["n"].catalog = catalog
+
+        CatalogCache(svc, start, changed)
+        svc.set_state("waiting for the catalog")
+        svc.run()
+    return 0

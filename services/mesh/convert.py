@@ -1,0 +1,158 @@
+"""Between the sensing libraries' objects and wire bodies: passes ↔ ``rfc.reads``, sweeps ↔ ``rfc.sweep``.
+
+Pure functions. A pass travels as one or more ``rfc.reads`` batches (``seq`` 0, 1, …; the last
+has ``last: true``); every batch carries the reader robot's odometry samples over its time span
+and the frequency plan, so a receiver needs nothing else to place the reads on the track.
+:class:`PassAssembler` puts batches back together and refuses gaps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..tag_sensing.reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog
+from ..tag_sensing.sweep import Sweep
+
+
+def pass_batches(p: Pass, reader: str, batch: int = 2000) -> Iterator[dict]:
+    """Bodies of the ``rfc.reads`` messages of one pass, in order."""
+    reads, odo = p.reads, p.odometry
+    order = np.argsort(reads.timestamp_us, kind="stable")
+    n = len(order)
+    chunks = [order[i:i + batch] for i in range(0, max(n, 1), batch)] if n else [order]
+    t_odo = np.asarray(odo.timestamp_us, dtype=np.int64)
+    pose = np.asarray(odo.pose, dtype=float)
+    for seq, idx in enumerate(chunks):
+        last = seq == len(chunks) - 1
+        epc = reads.epc[idx]
+        table, index = np.unique(epc.astype(str), return_inverse=True) if len(idx) else (np.array([], str), idx)
+        ts = np.asarray(reads.timestamp_us)[idx].astype(np.int64)
+        # odometry over this batch's span, with the samples just outside so interpolation works
+        if len(ts):
+            lo = max(0, int(np.searchsorted(t_odo, ts.min(), side="right")) - 1)
+            hi = min(len(t_odo), int(np.searchsorted(t_odo, ts.max(), side="left")) + 1)
+        else:
+            lo, hi = 0, len(t_odo)
+        if last:
+            hi = len(t_odo)
+        if seq == 0:
+            lo = 0
+        yield {
+            "reader": reader,
+            "pass_id": p.pass_id,
+            "seq": seq,
+            "last": last,
+            "epcs": [str(e) for e in table],
+            "tag_index": np.asarray(index, dtype="<i4"),
+            "antenna_id": np.asarray(reads.antenna_id)[idx].astype("<i4"),
+            "channel_index": np.asarray(reads.channel_index)[idx].astype("<i4"),
+            "phase_raw": np.asarray(reads.phase_raw)[idx].astype("<i4"),
+            "rssi_dbm": np.asarray(reads.rssi_dbm)[idx].astype("<f8"),
+            "timestamp_us": ts.astype("<i8"),
+            "odom_timestamp_us": t_odo[lo:hi].astype("<i8"),
+            "odom_pose": pose[lo:hi].astype("<f8"),
+            "antenna_offset": np.asarray(odo.antenna_offset, dtype="<f8"),
+            "plan_hz": np.asarray(p.plan.frequencies_hz, dtype="<f8"),
+            "plan_first_index": int(p.plan.first_index),
+        }
+
+
+def check_batch(b: dict) -> None:
+    """Consistency a schema cannot express; raises :class:`InputError`."""
+    n = len(b["tag_index"])
+    for name in ("antenna_id", "channel_index", "phase_raw", "rssi_dbm", "timestamp_us"):
+        if len(b[name]) != n:
+            raise InputError(f"rfc.reads: {name} has {len(b[name])} entries, tag_index has {n}")
+    if n and (b["tag_index"].min() < 0 or b["tag_index"].max() >= len(b["epcs"])):
+        raise InputError("rfc.reads: tag_index points outside the epcs table")
+    if n and (b["phase_raw"].min() < 0 or b["phase_raw"].max() > 4095):
+        raise InputError("rfc.reads: phase_raw must be 0..4095")
+    if len(b["odom_timestamp_us"]) != len(b["odom_pose"]):
+        raise InputError("rfc.reads: odom_timestamp_us and odom_pose differ in length")
+    if len(b["plan_hz"]) == 0 or np.any(b["plan_hz"] <= 0):
+        raise InputError("rfc.reads: the frequency plan needs positive carriers")
+
+
+@dataclass
+class _Partial:
+    reader: str
+    next_seq: int = 0
+    reads: list = field(default_factory=list)
+    odom_t: list = field(default_factory=list)
+    odom_pose: list = field(default_factory=list)
+    offset: tuple = (0.0, 0.0, 0.3)
+    plan: FrequencyPlan | None = None
+
+
+class PassAssembler:
+    """Collects ``rfc.reads`` batches into :class:`Pass` objects.
+
+    :meth:`add` returns the pass when its last batch arrives. A batch out of sequence drops
+    its pass (:class:`InputError`); a new pass while another is incomplete drops the old one.
+    """
+
+    def __init__(self, max_open: int = 4):
+        self.open: dict[str, _Partial] = {}
+        self.max_open = max_open
+        self.abandoned = 0
+
+    def add(self, b: dict) -> Pass | None:
+        check_batch(b)
+        pid = b["pass_id"]
+        part = self.open.get(pid)
+        if part is None:
+            if b["seq"] != 0:
+                raise InputError(f"rfc.reads: pass {pid} starts at batch {b['seq']}; its first batches were lost")
+            while len(self.open) >= self.max_open:
+                self.open.pop(next(iter(self.open)))
+                self.abandoned += 1
+            part = self.open[pid] = _Partial(b["reader"])
+        if b["seq"] != part.next_seq:
+            self.open.pop(pid, None)
+            raise InputError(f"rfc.reads: pass {pid} expected batch {part.next_seq}, got {b['seq']}; pass dropped")
+        part.next_seq += 1
+        epcs = np.asarray(b["epcs"], dtype=str)
+        part.reads.append((epcs[b["tag_index"]] if len(b["tag_index"]) else np.array([], str),
+                           b["antenna_id"], b["channel_index"], b["phase_raw"], b["rssi_dbm"], b["timestamp_us"]))
+        part.odom_t.append(b["odom_timestamp_us"])
+        part.odom_pose.append(b["odom_pose"])
+        part.offset = tuple(float(v) for v in b["antenna_offset"])
+        part.plan = FrequencyPlan(tuple(float(f) for f in b["plan_hz"]), int(b["plan_first_index"]))
+        if not b["last"]:
+            return None
+        self.open.pop(pid)
+        cols = list(zip(*part.reads, strict=True))
+        reads = ReadLog.from_columns(*(np.concatenate(c) for c in cols))
+        t = np.concatenate(part.odom_t)
+        pose = np.concatenate(part.odom_pose)
+        t, keep = np.unique(t, return_index=True)  # batches share their edge samples
+        odo = ReaderOdometry(t, pose[keep], part.offset)
+        return Pass(reads, odo, part.plan, pid)
+
+
+def sweep_body(s: Sweep, reader: str) -> dict:
+    """Body of an ``rfc.sweep`` message."""
+    return {
+        "sweep_id": s.sweep_id,
+        "reader": reader,
+        "t_start_ns": int(s.t_start_us) * 1000,
+        "t_end_ns": int(s.t_end_us) * 1000,
+        "epcs": list(s.epcs),
+        "antenna": np.asarray(s.antenna_xyz, dtype="<f8"),
+        "iq": np.asarray(s.iq, dtype="<c16"),
+        "frequency_hz": float(s.frequency_hz),
+        "reads_per_tag": np.asarray(s.reads_per_tag or [0] * len(s.epcs), dtype="<i8"),
+        "dropped": {str(k): str(v) for k, v in s.dropped.items()},
+    }
+
+
+def sweep_from_body(b: dict, frame: str) -> Sweep:
+    """A :class:`Sweep` from an ``rfc.sweep`` body (its own checks raise :class:`InputError`)."""
+    return Sweep(tuple(b["epcs"]), np.asarray(b["antenna"]), np.asarray(b["iq"]), float(b["frequency_hz"]),
+                 sweep_id=b["sweep_id"], frame=frame, t_start_us=b["t_start_ns"] // 1000,
+                 t_end_us=b["t_end_ns"] // 1000, reads_per_tag=tuple(int(v) for v in b["reads_per_tag"]),
+                 dropped=dict(b["dropped"]))

@@ -1,0 +1,333 @@
+"""``rfcompass demo``: every service as its own process on this machine, one fetch task, a summary.
+
+Starts a Zenoh router (``rfcompass run router``, listening on ``tcp/127.0.0.1:7447`` unless
+``--listen`` says otherwise, multicast scouting off) and the eight services as peers of it,
+waits for their liveliness tokens, asks the planner to fetch the part in a simulated room with
+the robot 2–6 m from it, and prints one line per step: the estimate, the distance to go and
+the error against the truth (only this evaluation side reads ``rfc/sim/truth/**``). It ends
+with a summary, ``summary.json``, a PNG of the path and every service's log in ``--out``, and
+exits 0 when the part was grasped (1 when the task failed, 2 when the mesh did not start).
+
+Everything that flows under the prefix is decoded and checked against its schema and the key
+table while the demo runs; the summary counts what did not validate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import pathlib
+import sys
+import threading
+import time
+from collections import defaultdict
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..core.frames import Rigid2, concat, wrap_angle
+from . import codec, keys
+from .procs import ALL_SERVICES, Mesh, client_config
+from .runtime import LivenessWatch, query, statuses
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--part", default="table_leg_3", help="part to fetch (default table_leg_3)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the room and of every random draw")
+    parser.add_argument("--room", default="small_lab", help="room preset (small_lab, cluttered_office, large_hall)")
+    parser.add_argument("--distance", type=float, default=0.0,
+                        help="start distance robot-part, metres (default: drawn in 2-6 m as the room allows)")
+    parser.add_argument("--gripper", default="", help="gripper (default: the robot's, from the catalog)")
+    parser.add_argument("--listen", default=DEFAULT_LISTEN, help=f"router endpoint (default {DEFAULT_LISTEN})")
+    parser.add_argument("--out", default="rfcompass-demo", help="folder for the summary, PNG and logs")
+    parser.add_argument("--settings", metavar="FILE", help="settings file passed to every service")
+    parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
+                        help="override one service's setting, e.g. --set world.seed=3 (repeatable)")
+    parser.add_argument("--timeout", type=float, default=110.0, help="seconds the task may take")
+    parser.add_argument("--start-timeout", type=float, default=60.0, help="seconds the services may take to start")
+    parser.add_argument("--quiet", action="store_true", help="print only the summary")
+
+
+class Recorder:
+    """Everything the demo sees: task states, truth, and a schema check of every message."""
+
+    def __init__(self, prefix: str, robot: str):
+        self.prefix = prefix
+        self.robot = robot
+        self.lock = threading.Lock()
+        self.cond = threading.Condition(self.lock)
+        self.states: list[codec.Message] = []
+        self.truth: dict[str, list[tuple[int, Rigid2]]] = defaultdict(list)
+        self.seen: dict[str, dict] = {}
+        self.invalid: list[str] = []
+        self.count = 0
+
+    def on_sample(self, sample) -> None:
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        try:
+            msg = codec.decode(payload)
+        except codec.WireError as exc:
+            with self.lock:
+                self.invalid.append(f"{key}: {exc}")
+            return
+        hit = keys.identify(key, self.prefix)
+        problem = None
+        if hit is None:
+            problem = f"{key}: not in the key table"
+        elif msg.schema not in hit[0].schemas:
+            problem = f"{key}: carries {msg.schema}, the key table says {hit[0].schemas}"
+        with self.cond:
+            self.count += 1
+            if problem:
+                self.invalid.append(problem)
+            row = self.seen.setdefault(key, {"schema": msg.full_schema, "n": 0})
+            row["n"] += 1
+            if hit is not None and hit[0] is keys.TRUTH:
+                p = msg["pose"]
+                self.truth[msg["body"]].append((msg.stamp_ns, Rigid2(p["x"], p["y"], p["yaw"])))
+            elif hit is not None and hit[0] is keys.TASK_STATE:
+                self.states.append(msg)
+                self.cond.notify_all()
+
+    def truth_at(self, body: str, stamp_ns: int) -> Rigid2 | None:
+        with self.lock:
+            samples = list(self.truth.get(body, ()))
+        best = None
+        for t, pose in samples:
+            if t <= stamp_ns:
+                best = pose
+        return best or (samples[0][1] if samples else None)
+
+
+def _fmt_est(e: dict | None) -> str:
+    if not e:
+        return "(no estimate)".ljust(27)
+    yaw = "  —  " if e["yaw"] is None else f"{math.degrees(e['yaw']):+5.0f}°"
+    return f"({e['x']:+6.2f}, {e['y']:+6.2f}, {yaw})".ljust(27)
+
+
+def truth_error(rec: Recorder, robot: str, part: str, b: dict) -> tuple[float | None, float | None]:
+    """Centre error (m) and orientation error (rad, folded mod π) of a step's estimate."""
+    e = b["estimate"]
+    if e is None or b["scan_stamp_ns"] is None:
+        return None, None
+    base = rec.truth_at(robot, b["scan_stamp_ns"])
+    prt = rec.truth_at(part, b["scan_stamp_ns"])
+    if base is None or prt is None:
+        return None, None
+    true = concat(prt, base.inverse())
+    err = math.hypot(e["x"] - true.x, e["y"] - true.y)
+    yerr = None if e["yaw"] is None else abs(float(wrap_angle(2 * (e["yaw"] - true.yaw)) / 2))
+    return err, yerr
+
+
+def path_length(poses: list[Rigid2]) -> float:
+    return float(sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in itertools.pairwise(poses)))
+
+
+def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[dict], title: str) -> str | None:
+    """PNG of the base path, the hand, the part and the estimates in the room frame."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return "matplotlib is not installed (pip install '.[plot]'): no PNG"
+    base = [p for _, p in rec.truth.get(robot, [])]
+    hand = [p for _, p in rec.truth.get(f"{robot}.hand", [])]
+    prt = [p for _, p in rec.truth.get(part, [])]
+    reader = [p for _, p in rec.truth.get("reader", [])]
+    fig, ax = plt.subplots(figsize=(7, 6))
+    if base:
+        xs, ys = [p.x for p in base], [p.y for p in base]
+        ax.plot(xs, ys, "-o", color="tab:blue", ms=3, label="robot base (truth)")
+        ax.plot(xs[0], ys[0], "s", color="tab:blue", ms=9, label="start")
+    if hand:
+        ax.plot([p.x for p in hand], [p.y for p in hand], ".", color="tab:cyan", ms=4, label="hand (truth)")
+    if prt:
+        ax.plot([p.x for p in prt], [p.y for p in prt], "*", color="tab:red", ms=14, label=f"{part} (truth)")
+    for r in reader[:1]:
+        ax.plot(r.x, r.y, "^", color="tab:gray", label="reader track start")
+    for r in reader[1:]:
+        ax.plot(r.x, r.y, "^", color="tab:gray")
+    first = True
+    for b in steps:
+        e = b["estimate"]
+        if e is None or b["scan_stamp_ns"] is None:
+            continue
+        bp = rec.truth_at(robot, b["scan_stamp_ns"])
+        if bp is None:
+            continue
+        w = bp.apply(np.array([e["x"], e["y"]]))
+        ax.plot(w[0], w[1], "x", color="tab:orange", ms=6, label="estimates (in the room)" if first else None)
+        first = False
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return None
+
+
+def _split_overrides(items: list[str]) -> dict[str, list[str]]:
+    out: dict[str, list[str]] = defaultdict(list)
+    for item in items:
+        name, dot, kv = item.partition(".")
+        if not dot or "=" not in kv or name not in (*ALL_SERVICES, "router"):
+            raise ConfigError(f"--set expects SERVICE.KEY=VALUE with a service of {list(ALL_SERVICES)}, got {item!r}")
+        out[name].append(kv)
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    t_start = time.monotonic()
+    out = pathlib.Path(args.out)
+    try:
+        overrides = _split_overrides(args.overrides)
+    except ConfigError as exc:
+        print(f"rfcompass demo: {exc}", file=sys.stderr)
+        return 2
+    overrides["world"] = [f"room={args.room}", f"seed={args.seed}", f"part={args.part}",
+                          f"distance={args.distance}", *overrides.get("world", [])]
+    out.mkdir(parents=True, exist_ok=True)
+    prefix, robot = keys.DEFAULT_PREFIX, "youbot"
+    say = (lambda *a: None) if args.quiet else print
+    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides)
+    with mesh:
+        mesh.start(["router", *ALL_SERVICES])
+        conf = client_config(args.listen)
+        with zenoh.open(conf) as session, LivenessWatch(session, prefix) as live:
+            rec = Recorder(prefix, robot)
+            # samples go through a channel to a thread of our own: the Zenoh callback does no work
+            sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(100_000))
+            worker = threading.Thread(target=lambda: [rec.on_sample(s) for s in sub], daemon=True)
+            worker.start()
+            if not live.wait_for(["router", *ALL_SERVICES], args.start_timeout):
+                up = live.services()
+                missing = sorted(set(["router", *ALL_SERVICES]) - set(up))
+                print(f"rfcompass demo: {', '.join(missing)} did not start within {args.start_timeout:.0f} s; "
+                      f"logs in {out / 'logs'}", file=sys.stderr)
+                for name in missing:
+                    print(f"--- {name} ---\n{mesh.tail(name)}", file=sys.stderr)
+                return 2
+            t_ready = time.monotonic()
+            say(f"mesh up in {t_ready - t_start:.1f} s: router on {args.listen}, "
+                f"{len(ALL_SERVICES)} services as separate processes (logs in {out / 'logs'})")
+            task_id = f"fetch-{args.part}-{int(time.time())}"
+            body = {"task_id": task_id, "action": "fetch", "part": args.part}
+            if args.gripper:
+                body["gripper"] = args.gripper
+            replies = query(session, keys.TASK.key(prefix, robot=robot), schema="rfc.task", body=body,
+                            expect="rfc.task.state", timeout=10.0)
+            if not replies or not replies[0].ok:
+                print(f"rfcompass demo: the planner refused the task: "
+                      f"{replies[0].describe() if replies else 'no reply'}", file=sys.stderr)
+                return 1
+            say(f"task {task_id}: fetch {args.part}")
+            say(f"{'step':>4}  {'phase':<11}  {'estimate (x, y, yaw) base':<27}  {'to go':>7}  {'error':>8}  "
+                f"{'yaw err':>7}  next")
+            steps: list[dict] = []
+            final = None
+            seen = 0
+            deadline = time.monotonic() + args.timeout
+            while final is None:
+                with rec.cond:
+                    rec.cond.wait_for(lambda n=seen: len(rec.states) > n,
+                                      timeout=max(0.0, deadline - time.monotonic()))
+                    new = rec.states[seen:]
+                seen += len(new)
+                for m in new:
+                    b = m.body
+                    if b["task_id"] != task_id:
+                        continue
+                    if b["event"] == "observation":
+                        err, yerr = truth_error(rec, robot, args.part, b)
+                        b = {**b, "error": err, "yaw_error": yerr}
+                        steps.append(b)
+                        d2g = "" if b["distance_to_go"] is None else f"{b['distance_to_go']:.2f} m"
+                        es = "" if err is None else f"{err * 100:.1f} cm"
+                        ys = "" if yerr is None else f"{math.degrees(yerr):.1f}°"
+                        say(f"{b['step']:>4}  {b['state']:<11}  {_fmt_est(b['estimate'])}  {d2g:>7}  {es:>8}  "
+                            f"{ys:>7}  {b['message']}")
+                    elif b["event"] in ("grasp_plan", "grasp_result", "waiting", "resumed", "retry"):
+                        say(f"{'':>4}  {b['state']:<11}  {b['event']}: {b['message']}")
+                    if b["event"] == "finished":
+                        final = b
+                if final is None and time.monotonic() > deadline:
+                    break
+            t_end = time.monotonic()
+            stats = statuses(session, prefix, timeout=3.0)
+            sub.undeclare()
+            worker.join(5.0)
+        codes = mesh.close()
+    grasped = final is not None and final["state"] == "done"
+    base_path = [p for _, p in rec.truth.get(robot, [])]
+    travelled = path_length(base_path)
+    straight = math.hypot(base_path[-1].x - base_path[0].x, base_path[-1].y - base_path[0].y) if base_path else 0.0
+    part0 = rec.truth.get(args.part, [(0, None)])[0][1]
+    start_distance = (math.hypot(part0.x - base_path[0].x, part0.y - base_path[0].y)
+                      if part0 is not None and base_path else None)
+    last = steps[-1] if steps else None
+    summary = {
+        "grasped": grasped,
+        "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
+        "part": args.part, "room": args.room, "seed": args.seed,
+        "start_distance_m": start_distance,
+        "steps": len(steps), "scans": final["scans"] if final else None,
+        "grasp_attempts": final["attempts"] if final else None,
+        "base_path_m": travelled, "straight_line_m": straight,
+        "path_ratio": travelled / straight if straight > 0.05 else None,
+        "final_error_m": last["error"] if last else None,
+        "final_yaw_error_deg": math.degrees(last["yaw_error"]) if last and last["yaw_error"] is not None else None,
+        "mesh_start_s": t_ready - t_start, "task_s": t_end - t_ready, "total_s": time.monotonic() - t_start,
+        "messages": rec.count, "invalid": rec.invalid[:50], "keys": rec.seen,
+        "rejected": {k: v["counters"]["rejected"] for k, v in stats.items()},
+        "errors": {k: v["counters"]["errors"] for k, v in stats.items()},
+        "exit_codes": codes,
+        "steps_detail": [{k: v for k, v in s.items() if k in ("step", "state", "estimate", "distance_to_go",
+                                                              "error", "yaw_error", "message", "sweep_id")}
+                         for s in steps],
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable) + "\n")
+    title = (f"fetch {args.part}, {args.room} seed {args.seed}: "
+             f"{'grasped' if grasped else 'not grasped'} after {len(steps)} steps")
+    note = plot(out / "path.png", rec, robot, args.part, steps, title)
+    print()
+    print(f"{'grasped' if grasped else 'NOT grasped'}: {summary['reason']}")
+    if start_distance is not None:
+        print(f"  start distance {start_distance:.2f} m; base path {travelled:.2f} m "
+              f"(straight line start→end {straight:.2f} m)")
+    print(f"  {len(steps)} steps, {summary['scans']} scans, {summary['grasp_attempts']} grasp attempt(s)")
+    if last and last["error"] is not None:
+        ye = "" if last["yaw_error"] is None else f", orientation {math.degrees(last['yaw_error']):.1f}°"
+        print(f"  last estimate off by {last['error'] * 100:.1f} cm{ye}")
+    print(f"  mesh start {summary['mesh_start_s']:.1f} s, task {summary['task_s']:.1f} s, "
+          f"total {summary['total_s']:.1f} s")
+    print(f"  {rec.count} messages checked against their schemas: {len(rec.invalid)} invalid")
+    bad = {k: v for k, v in summary["rejected"].items() if v}
+    if bad:
+        print(f"  rejected inputs: {bad}")
+    print(f"  {out / 'summary.json'}" + ("" if note else f", {out / 'path.png'}"))
+    if note:
+        print(f"  {note}")
+    return 0 if grasped else 1
+
+
+def _jsonable(v):
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(type(v).__name__)

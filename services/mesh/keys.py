@@ -1,0 +1,207 @@
+"""The key table: every Zenoh key the services use, with its kind, schema and producers.
+
+This module is the one place the code reads keys from; the README's "Key table" section is
+generated from :data:`KEYS` (``python -m rfcompass.mesh.keys``) and a test keeps both equal.
+
+A key is a template such as ``{prefix}/{reader}/sweep``; :meth:`KeySpec.key` fills it in and
+:meth:`KeySpec.pattern` gives the key expression that matches every instance
+(``rfc/*/sweep``). Names that fill a template (robots, readers, parts, services) are single
+Zenoh chunks: letters, digits, ``_`` and ``-``, and not one of the reserved first chunks.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from ..core.errors import ConfigError, InputError
+
+DEFAULT_PREFIX = "rfc"
+
+# First chunks after the prefix that are not robot or reader names.
+RESERVED = frozenset({"catalog", "sim", "svc"})
+
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+_FIELD = re.compile(r"\{(\w+)\}")
+
+
+def check_name(name: str, what: str = "name") -> str:
+    """Check that ``name`` can fill one chunk of a key; returns it.
+
+    Raises
+    ------
+    InputError
+        When it is empty, has ``/``, ``*``, ``$``, ``?``, ``#`` or spaces, or is reserved.
+    """
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise InputError(
+            f"{what} {name!r} cannot be used in a key: use letters, digits, '_', '-' or '.' "
+            "(no '/', '*', '$', '?', '#' or spaces)"
+        )
+    return name
+
+
+def check_prefix(prefix: str) -> str:
+    """Check a key prefix (one or more chunks, no wildcards); raises :class:`ConfigError`."""
+    chunks = prefix.split("/") if isinstance(prefix, str) else [""]
+    if not all(_NAME.match(c) for c in chunks):
+        raise ConfigError(f"key prefix {prefix!r} must be chunks of letters, digits, '_', '-', '.' joined by '/'")
+    return prefix
+
+
+@dataclass(frozen=True, slots=True)
+class KeySpec:
+    """One row of the key table.
+
+    Attributes
+    ----------
+    name : str
+        Short name used in code (``keys.SWEEP``).
+    template : str
+        Key with ``{prefix}`` and named fields, e.g. ``{prefix}/{reader}/sweep``.
+    kind : str
+        ``publication``, ``queryable``, ``publication + queryable`` or ``liveliness token``.
+    schema : str or None
+        Schema of what is published, or of the query payload of a queryable (``None``: the
+        query carries no payload).
+    reply : str or None
+        Schema of the replies of a queryable (errors are always ``rfc.error``).
+    producer, consumers : str
+        Who publishes or answers, and who listens or asks.
+    """
+
+    name: str
+    template: str
+    kind: str
+    schema: str | None
+    reply: str | None
+    producer: str
+    consumers: str
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        return tuple(f for f in _FIELD.findall(self.template) if f != "prefix")
+
+    def key(self, prefix: str = DEFAULT_PREFIX, **names: str) -> str:
+        """The concrete key, e.g. ``SWEEP.key("rfc", reader="reader")`` → ``rfc/reader/sweep``."""
+        missing = set(self.fields) - set(names)
+        extra = set(names) - set(self.fields)
+        if missing or extra:
+            raise TypeError(f"key {self.name!r} takes fields {self.fields}, got {sorted(names)}")
+        for field, value in names.items():
+            check_name(value, field)
+            if field in ("robot", "reader") and value in RESERVED:
+                raise InputError(f"{field} name {value!r} is reserved for {prefix}/{value}/...; choose another")
+        return self.template.format(prefix=prefix, **names)
+
+    def pattern(self, prefix: str = DEFAULT_PREFIX, **names: str) -> str:
+        """Key expression matching every instance; fields not given become ``*``."""
+        filled = {f: names.get(f, "*") for f in self.fields}
+        for field, value in names.items():
+            if value != "*":
+                check_name(value, field)
+        return self.template.format(prefix=prefix, **filled)
+
+    def match(self, key: str, prefix: str = DEFAULT_PREFIX) -> dict[str, str] | None:
+        """Fields of a concrete ``key`` if it is an instance of this template, else ``None``."""
+        regex = "^" + re.escape(self.template).replace(r"\{prefix\}", re.escape(prefix))
+        for field in self.fields:
+            regex = regex.replace(re.escape("{" + field + "}"), f"(?P<{field}>[^/]+)")
+        m = re.match(regex + "$", key)
+        return m.groupdict() if m else None
+
+    @property
+    def schemas(self) -> tuple[str, ...]:
+        """Every schema this key carries (payload, then reply)."""
+        return tuple(s for s in (self.schema, self.reply) if s)
+
+
+CATALOG_ROBOT = KeySpec("catalog_robot", "{prefix}/catalog/robot/{robot}", "queryable", None,
+                        "rfc.catalog.robot", "catalog", "all")
+CATALOG_PART = KeySpec("catalog_part", "{prefix}/catalog/part/{part}", "queryable", None,
+                       "rfc.catalog.part", "catalog", "all")
+CATALOG_GRIPPER = KeySpec("catalog_gripper", "{prefix}/catalog/gripper/{gripper}", "queryable", None,
+                          "rfc.catalog.gripper", "catalog", "grasp, planner")
+CATALOG_CHANGED = KeySpec("catalog_changed", "{prefix}/catalog/changed", "publication", "rfc.catalog.changed",
+                          None, "catalog", "caches everywhere")
+SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request", "rfc.scan.reply",
+               "reader (world in simulation)", "planner")
+READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
+                "reader (world, LLRP)", "tag_sensing")
+WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", None,
+                "robot base (world)", "odometry")
+ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
+               "odometry", "localization, planner")
+ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
+              "robot arm (world)", "localization, planner")
+SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
+                "tag_sensing", "proximity")
+PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
+                    "proximity", "localization, planner")
+ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
+                   "rfc.estimate", "localization", "planner, anyone")
+GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
+                "grasp", "planner")
+CMD = KeySpec("cmd", "{prefix}/{robot}/cmd", "publication", "rfc.cmd", None,
+              "planner", "robot base and arm (world)")
+CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "rfc.cmd.state", None,
+                    "robot (world)", "planner")
+TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user")
+TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication", "rfc.task.state", None,
+                     "planner", "user, monitor")
+TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
+                "world", "evaluation tools only")
+SVC_TOKEN = KeySpec("svc_token", "{prefix}/svc/{service}/{instance}", "liveliness token", None, None,
+                    "every service", "planner, demo, monitor")
+SVC_STATUS = KeySpec("svc_status", "{prefix}/svc/{service}/{instance}/status", "queryable", None, "rfc.status",
+                     "every service", "monitor, planner, demo")
+
+KEYS: tuple[KeySpec, ...] = (
+    CATALOG_ROBOT, CATALOG_PART, CATALOG_GRIPPER, CATALOG_CHANGED,
+    SCAN, READS, WHEEL, ODOM, ARM, SWEEP, PROXIMITY, ESTIMATE, GRASP,
+    CMD, CMD_STATE, TASK, TASK_STATE, TRUTH, SVC_TOKEN, SVC_STATUS,
+)
+
+BY_NAME: dict[str, KeySpec] = {k.name: k for k in KEYS}
+
+# Every schema a message on the wire may carry (errors are replies to any queryable).
+ERROR_SCHEMA = "rfc.error"
+
+
+def all_schemas() -> set[str]:
+    """Every schema name used by the key table, plus ``rfc.error``."""
+    return {s for k in KEYS for s in k.schemas} | {ERROR_SCHEMA}
+
+
+def identify(key: str, prefix: str = DEFAULT_PREFIX) -> tuple[KeySpec, dict[str, str]] | None:
+    """Which row of the table a concrete key belongs to, and its fields (``None`` if none)."""
+    for spec in KEYS:
+        fields = spec.match(key, prefix)
+        if fields is not None:
+            # `rfc/catalog/...` would also match `{prefix}/{robot}/...` rows; reserved names decide.
+            if any(fields.get(f) in RESERVED for f in ("robot", "reader")):
+                continue
+            return spec, fields
+    return None
+
+
+def markdown_table() -> str:
+    """The README's key table, generated from :data:`KEYS`."""
+    lines = [
+        "| key | kind | schema | producer → consumers |",
+        "|---|---|---|---|",
+    ]
+    for k in KEYS:
+        if k.kind == "liveliness token":
+            schema = "—"
+        elif k.schema and k.reply and k.schema != k.reply:
+            schema = f"`{k.schema}` → `{k.reply}`"
+        else:
+            schema = f"`{k.schema or k.reply}`"
+        key = k.template.replace("{prefix}", DEFAULT_PREFIX)
+        lines.append(f"| `{key}` | {k.kind} | {schema} | {k.producer} → {k.consumers} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown_table())

@@ -1,0 +1,71 @@
+"""``rfcompass run NAME``: run one service over Zenoh.
+
+Every service module provides a ``Settings`` dataclass (deriving from
+:class:`~rfcompass.mesh.settings.ServiceSettings`) and ``main(settings, zconf) -> int``.
+Settings come from ``--settings FILE`` (TOML or JSON: common keys at the top, one table per
+service) and ``--set KEY=VALUE`` overrides; the Zenoh options are the usual
+``--mode/--connect/--listen/--config/--cfg KEY:VALUE``::
+
+    rfcompass run localization --connect tcp/127.0.0.1:7447 --set max_moves=3
+    rfcompass run catalog --settings deploy/profiles/workstation.toml --config deploy/zenoh/workstation.json5
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+
+from ..core.errors import ConfigError
+from . import settings as _settings
+
+# service name -> module providing Settings and main(settings, zconf)
+SERVICES: dict[str, str] = {
+    "router": "rfcompass.mesh.router",
+    "catalog": "rfcompass.catalog.service",
+    "world": "rfcompass.world.service",
+    "tag_sensing": "rfcompass.tag_sensing.service",
+    "odometry": "rfcompass.odometry.service",
+    "proximity": "rfcompass.proximity.service",
+    "localization": "rfcompass.localization.service",
+    "grasp": "rfcompass.grasp.service",
+    "planner": "rfcompass.planner.service",
+}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("service", choices=sorted(SERVICES), help="which service to run")
+    parser.add_argument("--settings", metavar="FILE", help="settings file (TOML or JSON)")
+    parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
+                        help="override one setting (VALUE as JSON, else text); repeatable")
+    parser.add_argument("--print-settings", action="store_true", help="print the resulting settings and exit")
+    _settings.add_zenoh_arguments(parser)
+
+
+def load(name: str, settings_file: str | None = None, overrides=()):
+    """(module, settings) of service ``name`` from a settings file and overrides."""
+    if name not in SERVICES:
+        raise ConfigError(f"unknown service {name!r}; choose one of {sorted(SERVICES)}")
+    module = importlib.import_module(SERVICES[name])
+    data = _settings.read_file(settings_file) if settings_file else {}
+    settings = _settings.build(module.Settings, name, data, overrides, known_sections=list(SERVICES))
+    return module, settings
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        module, settings = load(args.service, args.settings, args.overrides)
+        if args.print_settings:
+            print(json.dumps(settings.as_dict(), indent=1))
+            return 0
+        zconf = _settings.zenoh_config(args)
+    except ConfigError as exc:
+        print(f"rfcompass run {args.service}: {exc}", file=sys.stderr)
+        return 2
+    _settings.setup_logging(settings.log_level, args.service)
+    try:
+        return int(module.main(settings, zconf) or 0)
+    except ConfigError as exc:
+        print(f"rfcompass run {args.service}: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,97 @@
+"""``rfcompass run odometry``: wheel increments in, the base pose with covariance out.
+
+Subscribes ``{prefix}/{robot}/wheel`` (``rfc.wheel``), integrates with
+:class:`~rfcompass.odometry.model.Odometry` and publishes ``{prefix}/{robot}/odom``
+(``rfc.odom``) after every wheel message, and again every ``republish_period`` seconds so that
+a consumer that (re)starts late learns the current pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..mesh import keys
+from ..mesh.codec import Message
+from ..mesh.runtime import Refused, Service
+from ..mesh.settings import ServiceSettings
+from .model import Odometry, SlipSigma
+
+
+@dataclass
+class Settings(ServiceSettings):
+    """Odometry settings.
+
+    Attributes
+    ----------
+    trans_sigma, rot_sigma, rot_per_m_sigma : float
+        Slip model behind the covariance (m/m, rad/rad, rad/m).
+    republish_period : float
+        Seconds between repeats of the last pose.
+    max_step : float
+        Largest believable single increment, metres (a bigger one is refused).
+    """
+
+    trans_sigma: float = 0.02
+    rot_sigma: float = 0.02
+    rot_per_m_sigma: float = math.radians(0.5)
+    republish_period: float = 0.5
+    max_step: float = 1.0
+
+    def check(self) -> None:
+        self.positive("republish_period", "max_step")
+
+
+class OdometryNode:
+    """The service's state and handlers."""
+
+    def __init__(self, svc: Service, settings: Settings):
+        self.svc = svc
+        self.s = settings
+        self.odo = Odometry(SlipSigma(settings.trans_sigma, settings.rot_sigma, settings.rot_per_m_sigma))
+        self.key = keys.ODOM.key(settings.prefix, robot=settings.robot)
+        self.started = False
+        self.moving = False
+
+    def on_wheel(self, msg: Message, key: str) -> None:
+        if msg["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"wheel message for robot {msg['robot']!r} on {key}; this odometry "
+                          f"integrates {self.s.robot!r}")
+        t, d = msg["t_ns"], msg["delta"]
+        if t.shape[0] != d.shape[0]:
+            raise Refused("shape", f"t_ns has {t.shape[0]} samples but delta has {d.shape[0]}")
+        if t.shape[0] == 0:
+            raise Refused("shape", "wheel message without samples")
+        if np.any(np.diff(t) < 0) or (self.started and t[0] < self.odo.stamp_ns):
+            raise Refused("geometry", "wheel samples go back in time")
+        steps = np.hypot(d[:, 0], d[:, 1])
+        if np.any(steps > self.s.max_step) or np.any(np.abs(d[:, 2]) > math.pi):
+            raise Refused("geometry", f"a wheel increment moves more than {self.s.max_step} m or turns more than "
+                          "π: not a physical encoder sample")
+        for ti, di in zip(t, d, strict=True):
+            self.odo.add(int(ti), di)
+        self.started = True
+        self.moving = bool(np.any(steps > 0) or np.any(d[:, 2] != 0))
+        self.publish()
+
+    def publish(self) -> None:
+        if not self.started:
+            return
+        p = self.odo.pose
+        self.svc.publish(self.key, "rfc.odom", {
+            "robot": self.s.robot, "seq": self.odo.seq, "pose": {"x": p.x, "y": p.y, "yaw": p.yaw},
+            "covariance": self.odo.cov, "travel": self.odo.travel, "moving": self.moving,
+        }, frame=f"{self.s.robot}/odom", stamp_ns=self.odo.stamp_ns)
+
+
+def main(settings: Settings, zconf) -> int:
+    with Service("odometry", settings, zconf) as svc:
+        node = OdometryNode(svc, settings)
+        svc.subscribe(keys.WHEEL.key(settings.prefix, robot=settings.robot), node.on_wheel, expect="rfc.wheel")
+        svc.call_every(settings.republish_period, node.publish)
+        svc.extra = lambda: {"seq": node.odo.seq, "travel": round(node.odo.travel, 4)}
+        svc.ready()
+        svc.run()
+    return 0

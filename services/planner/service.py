@@ -1,0 +1,465 @@
+"""``rfcompass run planner``: runs tasks such as "fetch table_leg_3" over the mesh.
+
+Answers ``{prefix}/{robot}/task`` (``rfc.task`` → ``rfc.task.state``) and publishes every step
+and event on ``{prefix}/{robot}/task/state``. The logic is :class:`rfcompass.planner.fetch.FetchTask`;
+this runner carries its actions out:
+
+- ``Scan``: asks ``{prefix}/{reader}/scan``, then waits for the estimate and the proximity of
+  that sweep (``{prefix}/{robot}/estimate/{part}``, ``.../proximity/{part}``; a sweep without
+  the part's tags counts as "no estimate");
+- ``MoveBase`` / ``MoveHand`` / ``CloseGripper``: publishes ``{prefix}/{robot}/cmd`` and waits for
+  its ``cmd/state``;
+- ``PlanGrasp``: asks ``{prefix}/{robot}/grasp/{part}``.
+
+Services it needs (``requires``) are watched through their liveliness tokens: when one goes,
+the task waits (state ``waiting``) and no timeout runs; when all are back, it resumes, measuring
+again if it was waiting for a measurement.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..catalog.model import Catalog, CatalogError
+from ..core.errors import ConfigError
+from ..core.frames import Rigid2
+from ..mesh import keys
+from ..mesh.codec import Message
+from ..mesh.runtime import Refused, Reply, Request, Service
+from ..mesh.settings import ServiceSettings
+from .fetch import (
+    Action,
+    CloseGripper,
+    Estimate,
+    FetchTask,
+    Finish,
+    MoveBase,
+    MoveHand,
+    Observation,
+    PlanGrasp,
+    PlannerSettings,
+    Scan,
+)
+
+DEFAULT_REQUIRES = ["world", "tag_sensing", "proximity", "localization", "grasp", "odometry"]
+
+
+@dataclass
+class Settings(ServiceSettings):
+    """Planner settings.
+
+    Attributes
+    ----------
+    requires : list of str
+        Services a task needs; while one is missing the task waits.
+    scan_timeout : float
+        Seconds to wait for the estimate of a sweep before scanning again.
+    cmd_timeout : float
+        Seconds to wait for a motion command to finish before giving the task up.
+    query_timeout : float
+        Seconds a scan or grasp query may take.
+    max_retries : int
+        Timed-out scans in a row before the task fails.
+    fetch : dict
+        Fields of :class:`rfcompass.planner.fetch.PlannerSettings` (thresholds of the task).
+    """
+
+    requires: list[str] = field(default_factory=lambda: list(DEFAULT_REQUIRES))
+    scan_timeout: float = 30.0
+    cmd_timeout: float = 30.0
+    query_timeout: float = 20.0
+    max_retries: int = 3
+    fetch: dict = field(default_factory=dict)
+
+    def check(self) -> None:
+        self.positive("scan_timeout", "cmd_timeout", "query_timeout", "max_retries")
+        try:
+            self.fetch_settings()
+        except TypeError as exc:
+            raise ConfigError(f"planner fetch settings: {exc}") from exc
+
+    def fetch_settings(self) -> PlannerSettings:
+        return PlannerSettings(**self.fetch)
+
+
+def _pose(p: dict) -> Rigid2:
+    return Rigid2(p["x"], p["y"], p["yaw"])
+
+
+def _pose_body(r: Rigid2) -> dict:
+    return {"x": r.x, "y": r.y, "yaw": r.yaw}
+
+
+class PlannerNode:
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog):
+        self.svc = svc
+        self.s = s
+        self.catalog = catalog
+        p, r = s.prefix, s.robot
+        self.k_cmd = keys.CMD.key(p, robot=r)
+        self.k_state = keys.TASK_STATE.key(p, robot=r)
+        self.alive: set[str] = set()
+        self.task: FetchTask | None = None
+        self.task_id = ""
+        self.t0 = 0.0
+        self.action: Action | None = None
+        self.wait: tuple | None = None
+        self.timer = None
+        self.retries = 0
+        self.paused = False
+        self.ids = itertools.count(1)
+        self.estimates: OrderedDict[str, Message] = OrderedDict()
+        self.proximity: OrderedDict[str, Message] = OrderedDict()
+        self.sweeps_without_part: set[str] = set()
+        self.last_obs_estimate: Message | None = None
+        self.hand = catalog.robot(r).default_hand
+        self.finished = 0
+
+    # -- liveliness ------------------------------------------------------------------------
+    def on_token(self, key: str, alive: bool) -> None:
+        fields = keys.SVC_TOKEN.match(key, self.s.prefix)
+        if not fields:
+            return
+        name = fields["service"]
+        (self.alive.add if alive else self.alive.discard)(name)
+        missing = self.missing()
+        if self.task is None:
+            return
+        if missing and not self.paused:
+            self.paused = True
+            self._cancel_timer()
+            self.publish_state("waiting", f"waiting for {', '.join(sorted(missing))}")
+            self.svc.set_state(f"task {self.task_id} waiting for {', '.join(sorted(missing))}")
+        elif not missing and self.paused:
+            self.paused = False
+            self.publish_state("resumed", "every service is back")
+            self.svc.set_state(f"running task {self.task_id}")
+            self.resume()
+
+    def missing(self) -> set[str]:
+        return set(self.s.requires) - self.alive
+
+    # -- tasks -----------------------------------------------------------------------------
+    def on_task(self, request: Request) -> None:
+        b = request.msg.body
+        if b["action"] == "status":
+            request.reply("rfc.task.state", self.state_body("status", ""), frame=f"{self.s.robot}/base")
+            return
+        if b["action"] == "cancel":
+            if self.task is None:
+                raise Refused("bad_request", "no task is running")
+            self.finish(Finish(False, "cancelled"), cancelled=True)
+            request.reply("rfc.task.state", self.state_body("finished", "cancelled"), frame=f"{self.s.robot}/base")
+            return
+        if "part" not in b:
+            raise Refused("bad_request", "a fetch task names its part")
+        if self.task is not None:
+            raise Refused("busy", f"task {self.task_id} ({self.task.part.name}) is still running; cancel it first")
+        try:
+            robot = self.catalog.robot(self.s.robot)
+            part = self.catalog.part(b["part"])
+            gripper = self.catalog.gripper(b.get("gripper") or robot.gripper)
+        except CatalogError as exc:
+            code = "unknown_gripper" if "gripper" in str(exc) else "unknown_part"
+            raise Refused(code, str(exc)) from exc
+        self.task = FetchTask(robot, part, gripper, self.s.fetch_settings())
+        self.task_id = b["task_id"]
+        self.t0 = time.monotonic()
+        self.retries = 0
+        self.last_obs_estimate = None
+        self.svc.set_state(f"running task {self.task_id}")
+        request.reply("rfc.task.state", self.state_body("accepted", f"fetch {part.name}"),
+                      frame=f"{self.s.robot}/base")
+        self.publish_state("accepted", f"fetch {part.name} with gripper {gripper.name}")
+        missing = self.missing()
+        if missing:
+            self.paused = True
+            self.publish_state("waiting", f"waiting for {', '.join(sorted(missing))}")
+        self.execute(self.task.start())
+
+    def state_body(self, event: str, message: str) -> dict:
+        t = self.task
+        est = None
+        if t is not None and t.last is not None and self.last_obs_estimate is not None:
+            e = self.last_obs_estimate.body
+            est = {k: e[k] for k in ("x", "y", "yaw", "phi", "distance", "uncertainty")}
+        if t is None:
+            state = "idle"
+        elif self.paused and t.phase not in ("done", "failed"):
+            state = "waiting"
+        else:
+            state = t.phase
+        obs = self.last_obs_estimate
+        return {
+            "task_id": self.task_id or "none", "action": "fetch", "part": t.part.name if t else None,
+            "state": state, "event": event, "step": t.step if t else 0, "message": message,
+            "sweep_id": obs["sweep_id"] if obs is not None else None,
+            "scan_stamp_ns": obs.stamp_ns if obs is not None else None,
+            "estimate": est, "hand": _pose_body(self.hand),
+            "distance_to_go": t.distance_to_go() if t else None,
+            "attempts": t.attempts if t else 0, "scans": t.scans if t else 0,
+            "path": t.path if t else 0.0, "elapsed_s": round(time.monotonic() - self.t0, 3) if t else 0.0,
+        }
+
+    def publish_state(self, event: str, message: str) -> None:
+        self.svc.publish(self.k_state, "rfc.task.state", self.state_body(event, message),
+                         frame=f"{self.s.robot}/base")
+
+    def finish(self, action: Finish, cancelled: bool = False) -> None:
+        t = self.task
+        self._cancel_timer()
+        self.wait = None
+        if t is not None and cancelled:
+            t.phase = "failed"
+        self.publish_state("finished", action.reason)
+        self.svc.log.info("task %s finished: %s", self.task_id, action.reason)
+        self.finished += 1
+        self.task = None
+        self.paused = False
+        self.svc.set_state("idle")
+
+    # -- actions ---------------------------------------------------------------------------
+    def execute(self, action: Action) -> None:
+        self.action = action
+        if isinstance(action, Finish):
+            self.finish(action)
+            return
+        if self.paused:
+            self.wait = ("deferred",)
+            return
+        if isinstance(action, Scan):
+            self.scan()
+        elif isinstance(action, MoveBase | MoveHand | CloseGripper):
+            self.command(action)
+        elif isinstance(action, PlanGrasp):
+            self.ask_grasp(action)
+
+    def resume(self) -> None:
+        if self.task is None or self.action is None:
+            return
+        if isinstance(self.action, Scan) or (self.wait and self.wait[0] in ("scan", "sweep")):
+            self.execute(Scan())  # the measurement may have been lost with the service: measure again
+        elif self.wait and self.wait[0] == "cmd":
+            self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
+        else:
+            self.execute(self.action)
+
+    def _cancel_timer(self) -> None:
+        if self.timer is not None:
+            self.timer.cancel()
+            self.timer = None
+
+    def _arm_timer(self, seconds: float, fn) -> None:
+        self._cancel_timer()
+        self.timer = self.svc.call_later(seconds, fn)
+
+    def scan(self) -> None:
+        scan_id = f"{self.task_id}-scan{next(self.ids)}"
+        self.wait = ("scan", scan_id)
+        self.svc.request(keys.SCAN.key(self.s.prefix, reader=self.s.reader), self.on_scan_reply,
+                         schema="rfc.scan.request", body={"scan_id": scan_id, "requester": "planner"},
+                         expect="rfc.scan.reply", timeout=self.s.query_timeout)
+        self._arm_timer(self.s.scan_timeout, self.on_scan_timeout)
+
+    def on_scan_reply(self, reply: Reply) -> None:
+        if self.wait is None or self.wait[0] != "scan":
+            return
+        if reply.msg is None or reply.msg["scan_id"] != self.wait[1] or reply.msg["state"] != "done":
+            self.svc.log.warning("scan failed: %s", reply.describe())
+            return  # the timer will scan again
+        self.wait = ("sweep", reply.msg["pass_id"])
+        self.try_observe()
+
+    def on_scan_timeout(self) -> None:
+        self.timer = None
+        if self.task is None or self.paused:
+            return
+        self.retries += 1
+        if self.retries > self.s.max_retries:
+            self.finish(Finish(False, f"no estimate after {self.retries} scans in a row timed out"))
+            return
+        self.publish_state("retry", f"no estimate within {self.s.scan_timeout:.0f} s; scanning again")
+        self.execute(Scan())
+
+    def command(self, action: Action) -> None:
+        cmd_id = f"{self.task_id}-cmd{next(self.ids)}"
+        if isinstance(action, MoveBase):
+            body = {"action": "move_base", "target": _pose_body(action.target)}
+        elif isinstance(action, MoveHand):
+            body = {"action": "move_hand", "target": _pose_body(action.target)}
+        else:
+            body = {"action": "grasp", "target": _pose_body(action.hand), "part": self.task.part.name}
+        self.wait = ("cmd", cmd_id, action)
+        self.svc.publish(self.k_cmd, "rfc.cmd", {"cmd_id": cmd_id, "robot": self.s.robot, **body},
+                         frame=f"{self.s.robot}/base")
+        self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
+
+    def on_cmd_timeout(self) -> None:
+        self.timer = None
+        if self.task is not None and not self.paused:
+            self.finish(Finish(False, f"the robot did not finish a command within {self.s.cmd_timeout:.0f} s"))
+
+    def ask_grasp(self, action: PlanGrasp) -> None:
+        obs = self.last_obs_estimate
+        e = obs.body
+        self.wait = ("grasp", obs["sweep_id"])
+        body = {"robot": self.s.robot, "part": self.task.part.name, "gripper": self.task.gripper.name,
+                "sweep_id": obs["sweep_id"],
+                "estimate": {k: e[k] for k in ("x", "y", "yaw", "phi", "distance", "uncertainty")}}
+        self.svc.request(keys.GRASP.key(self.s.prefix, robot=self.s.robot, part=self.task.part.name),
+                         self.on_grasp_reply, schema="rfc.grasp.request", body=body, frame=f"{self.s.robot}/base",
+                         expect="rfc.grasp", timeout=self.s.query_timeout)
+        self._arm_timer(self.s.query_timeout + 1.0, self.on_grasp_timeout)
+
+    def on_grasp_reply(self, reply: Reply) -> None:
+        if self.task is None or self.wait is None or self.wait[0] != "grasp":
+            return
+        self._cancel_timer()
+        if reply.msg is None:
+            self.finish(Finish(False, f"grasp service refused: {reply.describe()}"))
+            return
+        g = reply.msg.body
+        self.publish_state("grasp_plan", f"{g['decision']}: {g['reason']}")
+        self.wait = None
+        self.execute(self.task.on_grasp_plan(g["decision"], _pose(g["hand"])))
+
+    def on_grasp_timeout(self) -> None:
+        self.timer = None
+        if self.task is not None and not self.paused and self.wait and self.wait[0] == "grasp":
+            self.execute(self.action)
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _keep(self, store: OrderedDict, msg: Message) -> None:
+        store[msg["sweep_id"]] = msg
+        while len(store) > 50:
+            store.popitem(last=False)
+
+    def on_estimate(self, msg: Message, key: str) -> None:
+        if self.task is None or msg["part"] != self.task.part.name:
+            return
+        self._keep(self.estimates, msg)
+        self.try_observe()
+
+    def on_proximity(self, msg: Message, key: str) -> None:
+        if self.task is None or msg["part"] != self.task.part.name:
+            return
+        self._keep(self.proximity, msg)
+        self.try_observe()
+
+    def on_sweep(self, msg: Message, key: str) -> None:
+        if self.task is None:
+            return
+        epcs = {t.epc for t in self.task.part.tags}
+        if not epcs & set(msg["epcs"]):
+            self.sweeps_without_part.add(msg["sweep_id"])
+            self.try_observe()
+
+    def on_arm(self, msg: Message, key: str) -> None:
+        self.hand = _pose(msg["hand"])
+
+    def try_observe(self) -> None:
+        if self.task is None or self.wait is None or self.wait[0] != "sweep" or self.paused:
+            return
+        sid = self.wait[1]
+        est = self.estimates.get(sid)
+        prox = self.proximity.get(sid)
+        if sid in self.sweeps_without_part:
+            self.sweeps_without_part.discard(sid)
+            obs = Observation(None, {}, self.hand)
+            message = f"sweep {sid} did not see the part's tags"
+        elif est is None or (est["status"] == "ok" and prox is None):
+            return
+        elif est["status"] != "ok":
+            obs = Observation(None, {}, self.hand)
+            message = f"{est['status']}: {est['message']}"
+        else:
+            pm = prox["distance"]
+            proximity = {(o, r): float(pm[i, j]) for i, o in enumerate(prox["object_tags"])
+                         for j, r in enumerate(prox["robot_tags"])}
+            cov = np.asarray(est["uncertainty"]["covariance"], dtype=float)
+            obs = Observation(Estimate(est["x"], est["y"], est["yaw"], cov), proximity, self.hand)
+            self.last_obs_estimate = est
+            message = ""
+        self._cancel_timer()
+        self.retries = 0
+        self.wait = None
+        action = self.task.on_observation(obs)
+        if obs.estimate is not None:
+            self.publish_state("observation", message or _describe(action))
+        else:
+            self.publish_state("retry", message)
+        self.execute(action)
+
+    def on_cmd_state(self, msg: Message, key: str) -> None:
+        b = msg.body
+        self.hand = _pose(b["hand"])
+        if self.task is None or self.wait is None or self.wait[0] != "cmd" or b["cmd_id"] != self.wait[1]:
+            return
+        if b["state"] == "accepted":
+            return
+        action = self.wait[2]
+        self._cancel_timer()
+        self.wait = None
+        ok = b["state"] == "done"
+        if isinstance(action, CloseGripper):
+            success = bool(ok and b["grasped"])
+            self.publish_state("grasp_result", "grasped" if success else f"grasp failed: {b['message']}")
+            self.execute(self.task.on_grasp_result(success))
+        else:
+            if not ok:
+                self.svc.log.warning("command %s %s: %s", b["action"], b["state"], b["message"])
+            if ok and isinstance(action, MoveBase):
+                self.task.after_base_move(action.target)
+            self.execute(self.task.on_motion_done(ok, b["message"]))
+
+
+def _describe(action: Action) -> str:
+    if isinstance(action, MoveBase):
+        t = action.target
+        return f"move base ({t.x:+.2f}, {t.y:+.2f}) m, turn {np.degrees(t.yaw):+.0f}°"
+    if isinstance(action, MoveHand):
+        t = action.target
+        return f"hand to ({t.x:.3f}, {t.y:.3f}) m, {np.degrees(t.yaw):+.0f}°"
+    if isinstance(action, PlanGrasp):
+        return "ask for a grasp"
+    if isinstance(action, Scan):
+        return "measure again"
+    return type(action).__name__
+
+
+def main(settings: Settings, zconf) -> int:
+    from ..catalog.client import CatalogCache
+
+    with Service("planner", settings, zconf) as svc:
+        node: dict = {}
+
+        def start(catalog: Catalog) -> None:
+            try:
+                catalog.robot(settings.robot)
+            except CatalogError as exc:
+                raise ConfigError(str(exc)) from exc
+            n = node["n"] = PlannerNode(svc, settings, catalog)
+            p, r = settings.prefix, settings.robot
+            svc.watch(keys.SVC_TOKEN.pattern(p), n.on_token)
+            svc.subscribe(keys.ESTIMATE.pattern(p, robot=r), n.on_estimate, expect="rfc.estimate")
+            svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
+            svc.subscribe(keys.SWEEP.key(p, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
+            svc.subscribe(keys.CMD_STATE.key(p, robot=r), n.on_cmd_state, expect="rfc.cmd.state")
+            svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
+            svc.serve(keys.TASK.key(p, robot=r), n.on_task, expect="rfc.task")
+            svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused,
+                                 "missing": sorted(n.missing()), "finished": n.finished}
+            svc.ready("idle")
+
+        def changed(catalog: Catalog) -> None:
+            node["n"].catalog = catalog
+
+        CatalogCache(svc, start, changed)
+        svc.set_state("waiting for the catalog")
+        svc.run()
+    return 0

@@ -1,0 +1,383 @@
+"""``rfcompass run world``: the simulated room as hardware would look on the wire.
+
+Wraps :class:`rfcompass.world.World` (simulation only):
+
+- answers ``{prefix}/{reader}/scan`` (``rfc.scan.request``): the reader robot makes one SAR
+  pass; its reads go out on ``{prefix}/{reader}/reads`` (``rfc.reads`` batches, with the reader
+  robot's odometry) and the reply (``rfc.scan.reply``) names the pass;
+- executes ``{prefix}/{robot}/cmd`` (``rfc.cmd``): base moves (with the library's wheel slip),
+  hand moves, grasps; reports ``{prefix}/{robot}/cmd/state``, the encoder stream on
+  ``{prefix}/{robot}/wheel`` (``rfc.wheel``, the commanded motion: encoders do not see slip)
+  and the hand pose on ``{prefix}/{robot}/arm``;
+- publishes the truth on ``{prefix}/sim/truth/{body}`` for evaluation tools only.
+
+Simulated time: every message is stamped with the world's clock, which advances by the time a
+motion or a pass would take (``base_speed``, the track's speed) and never falls behind the wall
+clock; the world runs as fast as it can compute.
+
+What the runner adds to the library (and says so): the scene of a fetch task (the part placed
+``distance`` from the robot, :func:`fetch_scene`), the reader robot following the manipulator
+(:func:`follow_track`: its track ``reader_stand`` m beside the manipulator's current position,
+on the side with more room), and the grasp outcome from :class:`rfcompass.grasp.model.GraspModel`
+with the true part pose; a failed grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..catalog.model import Catalog
+from ..core.errors import ConfigError, InputError
+from ..core.frames import Rigid2, concat, wrap_angle
+from ..grasp.model import GraspModel
+from ..mesh import keys
+from ..mesh.codec import Message
+from ..mesh.convert import pass_batches
+from ..mesh.runtime import Refused, Request, Service
+from ..mesh.settings import ServiceSettings
+from ..odometry.model import split_motion
+from . import ROOMS, Scene, Track, World, preset
+
+
+@dataclass
+class Settings(ServiceSettings):
+    """World (simulation) settings.
+
+    Attributes
+    ----------
+    scene : str
+        Scene file (JSON, :meth:`Scene.from_dict` format); empty: build a fetch scene from
+        ``room``, ``seed``, ``part`` and ``distance``.
+    room : str
+        Room preset (``small_lab``, ``cluttered_office``, ``large_hall``).
+    seed : int
+        Seed of the scene and of every random draw of the simulation.
+    part : str
+        Part placed in the room.
+    distance : float
+        Part centre's distance from the robot's base centre, metres; 0 draws it uniformly in
+        [``distance_min``, ``distance_max``] (limited by the room).
+    hopping : bool
+        FCC frequency hopping instead of a fixed 920 MHz carrier.
+    reader_placement : str
+        ``follow`` (the reader robot's track stays ``reader_stand`` m beside the manipulator) or
+        ``scene`` (the scene's fixed tracks).
+    reader_stand, track_length : float
+        Metres.
+    base_speed, turn_speed, hand_speed : float
+        m/s, rad/s, m/s: how long motions take in simulated time.
+    wheel_rate : float
+        Encoder samples per second of motion.
+    reads_batch : int
+        Reads per ``rfc.reads`` message.
+    bump_sigma, bump_yaw_sigma : float
+        A failed grasp moves the part by this much (m, rad, 1σ).
+    gripper : str
+        Gripper of the robot (empty: the catalog's).
+    publish_truth : bool
+        Publish ``{prefix}/sim/truth/**``.
+    """
+
+    scene: str = ""
+    room: str = "small_lab"
+    seed: int = 0
+    part: str = "table_leg_3"
+    distance: float = 0.0
+    distance_min: float = 2.0
+    distance_max: float = 6.0
+    hopping: bool = False
+    reader_placement: str = "follow"
+    reader_stand: float = 2.0
+    track_length: float = 1.2
+    base_speed: float = 0.3
+    turn_speed: float = 0.6
+    hand_speed: float = 0.2
+    wheel_rate: float = 20.0
+    reads_batch: int = 2000
+    bump_sigma: float = 0.01
+    bump_yaw_sigma: float = math.radians(3.0)
+    gripper: str = ""
+    publish_truth: bool = True
+
+    def check(self) -> None:
+        if self.room not in ROOMS:
+            raise ConfigError(f"room must be one of {sorted(ROOMS)}, got {self.room!r}")
+        if self.reader_placement not in ("follow", "scene"):
+            raise ConfigError("reader_placement is 'follow' or 'scene'")
+        self.positive("reader_stand", "track_length", "base_speed", "turn_speed", "hand_speed", "wheel_rate",
+                      "distance_min", "distance_max")
+        if self.distance < 0 or self.distance_min > self.distance_max:
+            raise ConfigError("need distance >= 0 and distance_min <= distance_max")
+        if self.reads_batch < 1:
+            raise ConfigError("reads_batch must be >= 1")
+
+
+def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
+                hopping: bool = False, margin: float = 0.5) -> Scene:
+    """A preset room with the robot at its place and ``part`` ``distance`` m away, any heading.
+
+    The preset's own part placement (within 25 cm of the hand, for the localization
+    experiments) is replaced; the furniture stays. Raises :class:`ConfigError` when the room is
+    too small for the distance.
+    """
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    rng = np.random.default_rng([seed, 23])
+    base = np.array(sc.base_pose[:2])
+    size = np.array(sc.room.size[:2])
+    for _ in range(2000):
+        d = distance if distance > 0 else rng.uniform(*d_range)
+        a = rng.uniform(-math.pi, math.pi)
+        p = base + d * np.array([math.cos(a), math.sin(a)])
+        if np.all(p >= margin) and np.all(p <= size - margin):
+            break
+    else:
+        raise ConfigError(f"room {room} ({size[0]:g} x {size[1]:g} m) has no spot {distance or d_range} m from the "
+                          "robot; choose a larger room or a shorter distance")
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    return dataclasses.replace(sc, parts={part: (float(p[0]), float(p[1]), yaw)},
+                               name=f"{room}/fetch/{part}/seed{seed}")
+
+
+def follow_track(base2world: Rigid2, room_size, stand: float = 2.0, length: float = 1.2,
+                 speed: float = 0.1, height: float = 0.3) -> Track:
+    """The reader robot's track ``stand`` m to the left or right of the manipulator, whichever side
+    has more room, running parallel to the manipulator's heading (so the antenna looks at it)."""
+    size = np.asarray(room_size[:2], float)
+    base = np.array([base2world.x, base2world.y])
+    best = None
+    for side in (1.0, -1.0):
+        look = base2world.rotation @ np.array([0.0, side])
+        cen = base + stand * look
+        room_left = min(cen.min(), (size - cen).min())
+        if best is None or room_left > best[0]:
+            best = (room_left, cen, look)
+    _, cen, look = best
+    heading = math.atan2(look[0], -look[1])  # travel perpendicular to the look direction
+    cen = np.clip(cen, 0.2 + length / 2, size - 0.2 - length / 2)
+    start = (float(cen[0] - 0.5 * length * math.cos(heading)), float(cen[1] - 0.5 * length * math.sin(heading)))
+    return Track(start=start, heading=heading, length=length, speed=speed, height=height)
+
+
+class WorldNode:
+    """The simulation and its handlers."""
+
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog):
+        self.svc = svc
+        self.s = s
+        p, r, rd = s.prefix, s.robot, s.reader
+        if s.scene:
+            try:
+                with open(s.scene, encoding="utf-8") as f:
+                    scene = Scene.from_dict(json.load(f))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise ConfigError(f"cannot read scene {s.scene}: {exc}") from exc
+        else:
+            scene = fetch_scene(s.room, s.seed, s.part, s.distance, (s.distance_min, s.distance_max), s.hopping)
+        if scene.robot != r:
+            raise ConfigError(f"the scene's robot is {scene.robot!r} but settings.robot is {r!r}")
+        self.scene = scene
+        self.world = World(scene, catalog=catalog.to_file_dict())
+        self.world.clock_us = time.time_ns() // 1000
+        self.catalog = catalog
+        self.robot_entry = catalog.robot(r)
+        self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)
+        self.rng = np.random.default_rng([scene.seed, 31])
+        self.holding: str | None = None
+        self.passes = 0
+        self.grasps = {"ok": 0, "failed": 0}
+        self.k_reads = keys.READS.key(p, reader=rd)
+        self.k_wheel = keys.WHEEL.key(p, robot=r)
+        self.k_arm = keys.ARM.key(p, robot=r)
+        self.k_state = keys.CMD_STATE.key(p, robot=r)
+        self.track: Track | None = None
+        self.wheel_seq = 0
+
+    # -- time ------------------------------------------------------------------------------
+    def now_ns(self) -> int:
+        self.world.clock_us = max(self.world.clock_us, time.time_ns() // 1000)
+        return self.world.clock_us * 1000
+
+    def advance(self, seconds: float) -> int:
+        self.now_ns()
+        self.world.clock_us += round(seconds * 1e6)
+        return self.world.clock_us * 1000
+
+    # -- outputs ---------------------------------------------------------------------------
+    def publish_truth(self) -> None:
+        if not self.s.publish_truth:
+            return
+        p = self.s.prefix
+        stamp = self.now_ns()
+        rob = self.world.robot
+        bodies = [(self.s.robot, "robot", rob.base2world), (f"{self.s.robot}.hand", "hand",
+                                                             concat(rob.hand2base, rob.base2world))]
+        bodies += [(name, "part", pose) for name, pose in self.world.parts.items()]
+        if self.track is not None:
+            bodies.append((self.s.reader, "reader", Rigid2(*self.track.start, self.track.heading)))
+        for body, kind, pose in bodies:
+            self.svc.publish(keys.TRUTH.key(p, body=body), "rfc.truth",
+                             {"body": body, "kind": kind, "pose": {"x": pose.x, "y": pose.y, "yaw": pose.yaw}},
+                             frame="world", stamp_ns=stamp)
+
+    def publish_arm(self) -> None:
+        h = self.world.robot.hand2base
+        self.svc.publish(self.k_arm, "rfc.arm", {
+            "robot": self.s.robot, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
+            "gripper": "closed" if self.holding else "open", "holding": self.holding,
+        }, frame=f"{self.s.robot}/base", stamp_ns=self.now_ns())
+
+    def publish_wheel(self, commanded: Rigid2, duration: float) -> None:
+        n = max(1, math.ceil(duration * self.s.wheel_rate))
+        t0 = self.now_ns()
+        steps = split_motion(commanded, n) if (commanded.x, commanded.y, commanded.yaw) != (0, 0, 0) else [commanded]
+        n = len(steps)
+        t = np.array([t0 + round((i + 1) * duration * 1e9 / n) for i in range(n)], dtype="<i8")
+        delta = np.array([s.as_list() for s in steps], dtype="<f8")
+        self.advance(duration)
+        self.svc.publish(self.k_wheel, "rfc.wheel", {"robot": self.s.robot, "seq": self.wheel_seq, "t_ns": t,
+                                                     "delta": delta}, frame=f"{self.s.robot}/base",
+                         stamp_ns=int(t[-1]))
+        self.wheel_seq += 1
+
+    def cmd_state(self, msg_body: dict, state: str, message: str = "", grasped: bool | None = None) -> None:
+        h = self.world.robot.hand2base
+        self.svc.publish(self.k_state, "rfc.cmd.state", {
+            "cmd_id": msg_body["cmd_id"], "robot": self.s.robot, "action": msg_body["action"], "state": state,
+            "message": message, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "grasped": grasped,
+        }, frame=f"{self.s.robot}/base", stamp_ns=self.now_ns())
+
+    def start(self) -> None:
+        self.publish_wheel(Rigid2.identity(), 0.0)
+        self.publish_arm()
+        self.publish_truth()
+
+    # -- scan ------------------------------------------------------------------------------
+    def on_scan(self, request: Request) -> None:
+        body = request.msg.body
+        if self.s.reader_placement == "follow":
+            self.track = follow_track(self.world.robot.base2world, self.scene.room.size, self.s.reader_stand,
+                                      self.s.track_length)
+        else:
+            self.track = self.scene.tracks[self.passes % len(self.scene.tracks)]
+        self.now_ns()
+        self.passes += 1
+        pass_id = f"{self.s.reader}-{self.passes}-{self.world.clock_us}"
+        p, _truth = self.world.sar_pass(self.track, pass_id=pass_id)
+        n = 0
+        for b in pass_batches(p, self.s.reader, self.s.reads_batch):
+            n += len(b["tag_index"])
+            self.svc.publish(self.k_reads, "rfc.reads", b, frame="reader/odom",
+                             stamp_ns=int(b["timestamp_us"][-1]) * 1000 if len(b["timestamp_us"]) else self.now_ns())
+        t0 = int(p.odometry.timestamp_us[0]) * 1000
+        t1 = int(p.odometry.timestamp_us[-1]) * 1000
+        self.publish_truth()
+        request.reply("rfc.scan.reply", {"scan_id": body["scan_id"], "pass_id": pass_id, "reader": self.s.reader,
+                                         "state": "done", "reads": n, "t_start_ns": t0, "t_end_ns": t1},
+                      frame="reader/odom", stamp_ns=t1)
+
+    # -- commands --------------------------------------------------------------------------
+    def on_cmd(self, msg: Message, key: str) -> None:
+        b = msg.body
+        if b["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"command for robot {b['robot']!r}; this world drives {self.s.robot!r}")
+        action = b["action"]
+        if action in ("move_base", "move_hand", "grasp") and "target" not in b:
+            self.cmd_state(b, "rejected", f"{action} needs a target")
+            raise Refused("bad_request", f"{action} needs a target")
+        try:
+            if action == "move_base":
+                self.move_base(b)
+            elif action == "move_hand":
+                self.move_hand(b)
+            elif action == "grasp":
+                self.grasp(b)
+            elif action == "release":
+                self.holding = None
+                self.publish_arm()
+                self.cmd_state(b, "done")
+            else:
+                self.cmd_state(b, "done", "nothing to stop")
+        except InputError as exc:
+            self.cmd_state(b, "failed", str(exc))
+            raise
+        self.publish_truth()
+
+    def move_base(self, b: dict) -> None:
+        t = b["target"]
+        cmd = Rigid2(t["x"], t["y"], t["yaw"])
+        d = math.hypot(cmd.x, cmd.y)
+        if d > 5.0 or abs(cmd.yaw) > math.pi + 1e-9:
+            raise Refused("geometry", f"a base move of {d:.2f} m and {cmd.yaw:.2f} rad is not one step")
+        goal = concat(cmd, self.world.robot.base2world)
+        half = max(self.robot_entry.footprint) / 2
+        size = self.scene.room.size
+        if not (half <= goal.x <= size[0] - half and half <= goal.y <= size[1] - half):
+            raise Refused("geometry", f"the base would leave the room at ({goal.x:.2f}, {goal.y:.2f})")
+        self.world.robot.move_relative(cmd.x, cmd.y, float(wrap_angle(cmd.yaw)))
+        duration = max(d / self.s.base_speed, abs(cmd.yaw) / self.s.turn_speed)
+        self.publish_wheel(cmd, duration)
+        if self.holding:
+            self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
+        self.cmd_state(b, "done")
+
+    def _hand_to(self, t: dict) -> float:
+        old = self.world.robot.hand2base
+        self.world.robot.set_hand(t["x"], t["y"], t["yaw"])
+        new = self.world.robot.hand2base
+        return math.hypot(new.x - old.x, new.y - old.y) / self.s.hand_speed
+
+    def move_hand(self, b: dict) -> None:
+        self.advance(self._hand_to(b["target"]))
+        self.publish_arm()
+        self.cmd_state(b, "done")
+
+    def grasp(self, b: dict) -> None:
+        part_name = b.get("part") or next(iter(self.world.parts), None)
+        if part_name not in self.world.parts:
+            raise Refused("unknown_part", f"there is no part {part_name!r} in the room")
+        self.advance(self._hand_to(b["target"]) + 2.0)  # lower, close, lift
+        rob = self.world.robot
+        part = self.catalog.part(part_name)
+        model = GraspModel(part.width, part.length, self.gripper.aperture)
+        part2world = self.world.parts[part_name]
+        ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
+        if ok:
+            self.holding = part_name
+            self.world.parts[part_name] = concat(rob.hand2base, rob.base2world)
+            self.grasps["ok"] += 1
+        else:
+            # §6.3: a failed grasp may bump the part
+            e = self.rng.normal(0.0, 1.0, 3) * [self.s.bump_sigma, self.s.bump_sigma, self.s.bump_yaw_sigma]
+            self.world.parts[part_name] = Rigid2(part2world.x + e[0], part2world.y + e[1],
+                                                 float(wrap_angle(part2world.yaw + e[2])))
+            self.grasps["failed"] += 1
+        self.publish_arm()
+        self.cmd_state(b, "done", "grasped" if ok else "the fingers missed the part", grasped=ok)
+
+
+def main(settings: Settings, zconf) -> int:
+    from ..catalog.client import CatalogCache
+
+    with Service("world", settings, zconf) as svc:
+        node: dict = {}
+
+        def start(catalog: Catalog) -> None:
+            n = node["w"] = WorldNode(svc, settings, catalog)
+            p = settings.prefix
+            svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
+            svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
+            svc.extra = lambda: {"scene": n.scene.name, "passes": n.passes, "grasps": dict(n.grasps),
+                                 "holding": n.holding}
+            n.start()
+            svc.ready()
+
+        CatalogCache(svc, start)
+        svc.set_state("waiting for the catalog")
+        svc.run()
+    return 0
