@@ -19,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.dtw import dtw_matrix
 from rfcompass.proximity.methods.sar_dtw import SarDtw

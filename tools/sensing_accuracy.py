@@ -20,6 +20,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+
 from rfcompass.proximity import proximity_matrix
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World, preset

@@ -20,6 +20,7 @@ import sys
 import time
 
 import numpy as np
+
 from rfcompass.core.errors import InfeasibleError, ProblemError
 from rfcompass.core.frames import wrap_angle
 from rfcompass.localization import Problem, localize
@@ -32,9 +33,10 @@ PAPER = {"table_leg_5": (4.03, None), "table_leg_1": (2.76, 6.0), "table_leg_6":
 HANDS = [(0.55, 0.0, 0.0), (0.48, 0.10, 0.3), (0.62, -0.10, -0.3)]
 
 
-def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict) -> dict:
+def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict,
+          n_tracks: int = 1) -> dict:
     """Centre error (m) and orientation error (rad or None) per method, or an error string."""
-    world = World(preset(room, nlos=nlos, seed=seed, part=part), catalog)
+    world = World(preset(room, nlos=nlos, seed=seed, part=part, n_tracks=n_tracks), catalog)
     cat_part = catalog["parts"][part]
     obj_epc = [t["epc"] for t in cat_part["tags"]]
     ids = {t["epc"]: t["id"] for t in cat_part["tags"]}
@@ -43,8 +45,7 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
     moves = {m: [] for m in methods}
     for hx, hy, hyaw in HANDS[:n_moves]:
         world.robot.set_hand(hx, hy, hyaw)
-        p, _ = world.sar_pass()
-        sw = assemble_sweep(p)
+        sw = [assemble_sweep(world.sar_pass(tr)[0]) for tr in range(n_tracks)]
         tags_base = world.robot.tag_positions_base()
         rt = [{"id": k, "xy": [float(v[0]), float(v[1])]} for k, v in tags_base.items()]
         truth = {t.epc: t.xyz[:2] for t in world.tags()}
@@ -84,9 +85,10 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--methods", nargs="+", default=["oracle", "sar_dtw", "coherence"],
+    ap.add_argument("--methods", nargs="+", default=["oracle", "sar_dtw", "coherence", "phase_along"],
                     help="proximity methods; 'oracle' uses the true distances (checks the rest of the chain)")
     ap.add_argument("--moves", type=int, default=3, choices=(1, 2, 3), help="hand positions fused (≤ 3)")
+    ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="SAR tracks per move (2: at 90°)")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
     seeds = range(2 if args.quick else args.seeds)
@@ -97,11 +99,12 @@ def main(argv=None) -> int:
         for part in PARTS:
             for room in rooms:
                 for seed in seeds:
-                    for m, r in trial(room, nlos, seed, part, args.methods, args.moves, catalog).items():
+                    for m, r in trial(room, nlos, seed, part, args.methods, args.moves, catalog,
+                                       args.tracks).items():
                         res.setdefault((nlos, part, m), []).append(r)
     print(f"# end to end, rooms {', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.moves} hand positions fused, "
-          f"920 MHz; {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"{time.time() - t0:.0f} s")
+          f"{args.tracks} track(s) per move, 920 MHz; {platform.processor() or platform.machine()}, "
+          f"python {platform.python_version()}, {time.time() - t0:.0f} s")
     print("| setting | part tags | method | centre median (cm) | paper | orientation median (°) | paper | failed |")
     print("|---|---|---|---|---|---|---|---|")
     for (nlos, part, m), rows in res.items():

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from rfcompass.proximity import batch
 
 C = 299_792_458.0

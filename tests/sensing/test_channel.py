@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from rfcompass.tag_sensing.reads import PHASE_LEVELS, phase_to_rad, quantise_phase, quantise_rssi
 from rfcompass.world.channel import C, Geometry, _bounces, _image_coord, image_indices, one_way, round_trip
 from rfcompass.world.materials import Surface

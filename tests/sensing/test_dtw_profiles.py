@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from rfcompass.proximity.dtw import dtw_matrix, dtw_reference
 from rfcompass.proximity.profiles import SPEED_OF_LIGHT, sar_profiles
 

@@ -8,6 +8,7 @@ No reader is involved.
 
 import numpy as np
 import pytest
+
 from rfcompass.core.errors import InputError
 from rfcompass.tag_sensing.backends.llrp import llrp_config, reads_from_sllurp
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from rfcompass.core.errors import InputError
 from rfcompass.tag_sensing import FrequencyPlan, Pass, ReaderOdometry, ReadLog, SweepConfig, assemble_sweep
 from rfcompass.tag_sensing.reads import quantise_phase

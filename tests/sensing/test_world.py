@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from rfcompass.core.errors import InputError
 from rfcompass.core.frames import Rigid2
 from rfcompass.proximity import proximity_matrix
