@@ -16,6 +16,7 @@ the reference frame, with n = A′ᵣ[:, :2] and h = b′ᵣ; the solvers use th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -177,22 +178,39 @@ class Layout:
         of pairs that had a measure or a comparison.
         """
         T, K, N = self.measure.shape
-        E = np.zeros((T, K, N, N), dtype=bool)
         total = 0
         if epsilon is not None and self.has_measure:
-            m = self.measure
-            valid = np.isfinite(m)
-            mi, mj = m[..., :, None], m[..., None, :]
-            both = valid[..., :, None] & valid[..., None, :]
-            with np.errstate(invalid="ignore"):
-                E |= both & (mi < mj) & (mi <= (1.0 - epsilon) * mj)
-            total += int(both.sum() - valid.sum()) // 2
+            ratio, pairs = self._ratios
+            E = ratio <= 1.0 - epsilon
+            total += pairs
+        else:
+            E = np.zeros((T, K, N, N), dtype=bool)
         if len(self.bare):
             t, k, i, j = self.bare.T
             new = ~E[t, k, i, j]
             E[t, k, i, j] = True
             total += int(new.sum())
         return E, total
+
+    @cached_property
+    def _ratios(self) -> tuple[np.ndarray, int]:
+        """m(k, i) / m(k, j) where m(k, i) < m(k, j) (both measured), +inf elsewhere; and the pair count."""
+        m = self.measure
+        valid = np.isfinite(m)
+        mi, mj = m[..., :, None], m[..., None, :]
+        both = valid[..., :, None] & valid[..., None, :]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.where(both & (mi < mj), mi / mj, np.inf)
+        return ratio, int(both.sum() - valid.sum()) // 2
+
+    @cached_property
+    def _all_rows(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (Eq. 6, fused by Eq. 12) of every (move, part tag, closer, farther): (T, K, N, N, 4), (T, K, N, N)."""
+        T, K, N = self.measure.shape
+        t, k, i, j = np.indices((T, K, N, N)).reshape(4, -1)
+        A_new, b_new = eq6_rows(self.pR[t, i], self.pR[t, j], self.pP[k])
+        A, b = eq12_fuse(A_new, b_new, self.move2ref[t])
+        return A.reshape(T, K, N, N, 4), b.reshape(T, K, N, N)
 
     def rows(self, epsilon: float | None, reduce: bool = True) -> RowSet:
         """Constraint rows at confidence threshold ``epsilon`` plus every bare comparison.
@@ -221,9 +239,10 @@ class Layout:
                 cyclic = bool(np.trace(closure, axis1=-2, axis2=-1).any())
                 if not cyclic:
                     R = E & ~((Ef @ closure) > 0)
-        idx_t, idx_k, idx_i, idx_j = np.nonzero(R)
-        A_new, b_new = eq6_rows(self.pR[idx_t, idx_i], self.pR[idx_t, idx_j], self.pP[idx_k])
-        A, b = eq12_fuse(A_new, b_new, self.move2ref[idx_t])
+        idx = np.nonzero(R)
+        idx_t, idx_k, idx_i, idx_j = idx
+        A_all, b_all = self._all_rows
+        A, b = A_all[idx], b_all[idx]
         if len(self.bare):
             bare_rel = np.zeros_like(E)
             bare_rel[tuple(self.bare.T)] = True

@@ -40,7 +40,7 @@ class LocalizeSettings:
     epsilon_step: float = 0.05
     epsilon_max: float = 0.95
     max_range: float = 10.0
-    theta_nodes: int = 12
+    theta_nodes: int = 8
     consensus_resolution: float = 0.002
 
     def __post_init__(self):
