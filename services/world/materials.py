@@ -1,8 +1,9 @@
 """Building materials at UHF and plane-wave reflection/transmission of a slab (ITU-R P.2040).
 
-Material parameters are ITU-R P.2040-1 (2015), Table 3: relative permittivity ``a * f**b`` and
-conductivity ``c * f**d`` S/m with ``f`` in GHz, valid 1–100 GHz for most entries; used here at
-0.9 GHz, a slight extrapolation for some (the table's own note). Metal is a perfect conductor.
+Material parameters are ITU-R P.2040-3 (2023), Table 3: relative permittivity ``a * f**b`` and
+conductivity ``c * f**d`` S/m with ``f`` in GHz. Wood and glass are given from 1 MHz and 100 MHz
+up; concrete, brick, plasterboard, ceiling board and chipboard from 1 GHz, so at 0.9 GHz they are
+a slight extrapolation. Metal is the table's 1e7 S/m.
 """
 
 from __future__ import annotations
@@ -13,13 +14,13 @@ import numpy as np
 
 from ..core.errors import InputError
 
-# name -> (a, b, c, d) of ITU-R P.2040-1 Table 3
+# name -> (a, b, c, d) of ITU-R P.2040-3 Table 3
 ITU_P2040: dict[str, tuple[float, float, float, float]] = {
     "concrete": (5.24, 0.0, 0.0462, 0.7822),
     "brick": (3.91, 0.0, 0.0238, 0.16),
     "plasterboard": (2.73, 0.0, 0.0085, 0.9395),
     "wood": (1.99, 0.0, 0.0047, 1.0718),
-    "glass": (6.27, 0.0, 0.0043, 1.1925),
+    "glass": (6.31, 0.0, 0.0036, 1.3394),
     "ceiling_board": (1.48, 0.0, 0.0011, 1.0750),
     "chipboard": (2.58, 0.0, 0.0217, 0.7800),
     "floorboard": (3.66, 0.0, 0.0044, 1.3515),
