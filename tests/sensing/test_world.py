@@ -105,6 +105,8 @@ def test_sources_sim_and_replay_give_the_same_pass(tmp_path):
     np.testing.assert_array_equal(back[0].odometry.pose, passes[0].odometry.pose)
     with pytest.raises(InputError, match="line 1"):
         list(read_recording(['{"kind": "odom", "timestamp_us": 1, "pose": [0, 0, 0]}']))
+    with pytest.raises(InputError, match="line 2: an odom record"):
+        list(read_recording(['{"kind": "pass", "plan": {"frequencies_hz": [920e6]}}', '{"kind": "odom"}']))
 
 
 def test_hand_tags_come_out_closer_to_the_part_than_base_end_tags_in_free_space():

@@ -47,8 +47,12 @@ def read_recording(lines: Iterable[str]) -> Iterator[Pass]:
         elif head is None:
             raise InputError(f"recording line {n}: '{kind}' before any 'pass' record")
         elif kind == "odom":
-            odo_t.append(int(rec["timestamp_us"]))
-            odo_p.append([float(v) for v in rec["pose"]])
+            try:
+                odo_t.append(int(rec["timestamp_us"]))
+                odo_p.append([float(v) for v in rec["pose"]])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise InputError(f"recording line {n}: an odom record has timestamp_us and pose [x, y, yaw] "
+                                 f"({exc})") from exc
         elif kind == "read":
             reads.append(rec)
         elif kind == "end":
