@@ -18,8 +18,27 @@ from ..tag_sensing.reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog
 from ..tag_sensing.sweep import Sweep
 
 
-def pass_batches(p: Pass, reader: str, batch: int = 2000) -> Iterator[dict]:
+@dataclass(frozen=True)
+class Group:
+    """Passes made for one scan: ``size`` of them, this is number ``index``, all named ``id``."""
+
+    id: str
+    size: int = 1
+    index: int = 0
+
+    def body(self) -> dict:
+        return {"group": self.id, "group_size": self.size, "group_index": self.index}
+
+    @classmethod
+    def of(cls, b: dict) -> Group:
+        if not 0 <= b["group_index"] < b["group_size"]:
+            raise InputError(f"group_index {b['group_index']} outside a group of {b['group_size']}")
+        return cls(b["group"], b["group_size"], b["group_index"])
+
+
+def pass_batches(p: Pass, reader: str, batch: int = 2000, group: Group | None = None) -> Iterator[dict]:
     """Bodies of the ``rfc.reads`` messages of one pass, in order."""
+    group = group or Group(p.pass_id)
     reads, odo = p.reads, p.odometry
     order = np.argsort(reads.timestamp_us, kind="stable")
     n = len(order)
@@ -46,6 +65,7 @@ def pass_batches(p: Pass, reader: str, batch: int = 2000) -> Iterator[dict]:
             "pass_id": p.pass_id,
             "seq": seq,
             "last": last,
+            **group.body(),
             "epcs": [str(e) for e in table],
             "tag_index": np.asarray(index, dtype="<i4"),
             "antenna_id": np.asarray(reads.antenna_id)[idx].astype("<i4"),
@@ -86,12 +106,13 @@ class _Partial:
     odom_pose: list = field(default_factory=list)
     offset: tuple = (0.0, 0.0, 0.3)
     plan: FrequencyPlan | None = None
+    group: Group | None = None
 
 
 class PassAssembler:
     """Collects ``rfc.reads`` batches into :class:`Pass` objects.
 
-    :meth:`add` returns the pass when its last batch arrives. A batch out of sequence drops
+    :meth:`add` returns the pass and its :class:`Group` when its last batch arrives. A batch out of sequence drops
     its pass (:class:`InputError`); a new pass while another is incomplete drops the old one.
     """
 
@@ -100,8 +121,9 @@ class PassAssembler:
         self.max_open = max_open
         self.abandoned = 0
 
-    def add(self, b: dict) -> Pass | None:
+    def add(self, b: dict) -> tuple[Pass, Group] | None:
         check_batch(b)
+        group = Group.of(b)
         pid = b["pass_id"]
         part = self.open.get(pid)
         if part is None:
@@ -110,7 +132,7 @@ class PassAssembler:
             while len(self.open) >= self.max_open:
                 self.open.pop(next(iter(self.open)))
                 self.abandoned += 1
-            part = self.open[pid] = _Partial(b["reader"])
+            part = self.open[pid] = _Partial(b["reader"], group=group)
         if b["seq"] != part.next_seq:
             self.open.pop(pid, None)
             raise InputError(f"rfc.reads: pass {pid} expected batch {part.next_seq}, got {b['seq']}; pass dropped")
@@ -131,14 +153,15 @@ class PassAssembler:
         pose = np.concatenate(part.odom_pose)
         t, keep = np.unique(t, return_index=True)  # batches share their edge samples
         odo = ReaderOdometry(t, pose[keep], part.offset)
-        return Pass(reads, odo, part.plan, pid)
+        return Pass(reads, odo, part.plan, pid), part.group
 
 
-def sweep_body(s: Sweep, reader: str) -> dict:
+def sweep_body(s: Sweep, reader: str, group: Group | None = None) -> dict:
     """Body of an ``rfc.sweep`` message."""
     return {
         "sweep_id": s.sweep_id,
         "reader": reader,
+        **(group or Group(s.sweep_id)).body(),
         "t_start_ns": int(s.t_start_us) * 1000,
         "t_end_ns": int(s.t_end_us) * 1000,
         "epcs": list(s.epcs),

@@ -214,11 +214,11 @@ def run(args: argparse.Namespace) -> int:
             sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(100_000))
             worker = threading.Thread(target=lambda: [rec.on_sample(s) for s in sub], daemon=True)
             worker.start()
-            if not live.wait_for(["router", *ALL_SERVICES], args.start_timeout):
-                up = live.services()
-                missing = sorted(set(["router", *ALL_SERVICES]) - set(up))
-                print(f"rfcompass demo: {', '.join(missing)} did not start within {args.start_timeout:.0f} s; "
-                      f"logs in {out / 'logs'}", file=sys.stderr)
+            problem = mesh.wait_ready(live, ["router", *ALL_SERVICES], args.start_timeout)
+            if problem:
+                missing = sorted(set(["router", *ALL_SERVICES]) - set(live.services()))
+                print(f"rfcompass demo: the mesh did not start ({problem}); logs in {out / 'logs'}",
+                      file=sys.stderr)
                 for name in missing:
                     print(f"--- {name} ---\n{mesh.tail(name)}", file=sys.stderr)
                 return 2

@@ -14,6 +14,7 @@ import pathlib
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -121,6 +122,25 @@ class Mesh:
         self.stop(name)
         self.procs[name].restarts += 1
         self.start([name])
+
+    def wait_ready(self, live, names: Iterable[str], timeout: float) -> str | None:
+        """Wait for the liveliness tokens of ``names``; the reason when they did not all come.
+
+        Gives up early when one of the processes exits (its settings were refused, say).
+        """
+        names = set(names)
+        end = time.monotonic() + timeout
+        while True:
+            # the condition wait returns as soon as the tokens are there; the short slices only
+            # serve to notice a child that died
+            if live.wait(lambda s: names <= set(s), min(0.5, max(0.0, end - time.monotonic()))):
+                return None
+            dead = {n: p.popen.returncode for n, p in self.procs.items()
+                    if n in names and p.popen is not None and p.popen.poll() is not None}
+            if dead:
+                return f"exited: {dead}"
+            if time.monotonic() >= end:
+                return f"not up within {timeout:.0f} s: {sorted(names - set(live.services()))}"
 
     def exit_codes(self) -> dict[str, int | None]:
         return {n: (p.popen.poll() if p.popen else None) for n, p in self.procs.items()}

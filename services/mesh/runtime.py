@@ -62,6 +62,14 @@ def _encoding(schema: str):
     return zenoh.Encoding(codec.ENCODING).with_schema(f"{schema}.v{registry.latest_version(schema)}")
 
 
+def _every_reply() -> dict:
+    """Query options: ask every matching queryable and keep every reply (wildcards name many entries)."""
+    import zenoh
+
+    return {"target": zenoh.QueryTarget.ALL,
+            "consolidation": zenoh.QueryConsolidation(zenoh.ConsolidationMode.NONE)}
+
+
 class Refused(InputError):
     """Raise from a handler to refuse an input with an ``rfc.error`` code (``unknown_part``, ...)."""
 
@@ -316,7 +324,7 @@ class Service:
             lambda: self._put(("call", on_done)) if on_done else None,
         )
         kwargs = {"payload": payload, "encoding": _encoding(schema)} if payload is not None else {}
-        self.session.get(selector, handler, timeout=timeout, **kwargs)
+        self.session.get(selector, handler, timeout=timeout, **_every_reply(), **kwargs)
 
     def query(self, selector: str, *, schema: str | None = None, body: dict | None = None, frame: str = "",
               expect: str | Iterable[str] | None = None, timeout: float = 5.0) -> list[Reply]:
@@ -570,7 +578,7 @@ def query(session, selector: str, *, schema: str | None = None, body: dict | Non
     """Send a query and collect every reply (blocks until the last reply or ``timeout``)."""
     payload = None if schema is None else codec.encode(schema, body or {}, frame=frame)
     kwargs = {"payload": payload, "encoding": _encoding(schema)} if payload is not None else {}
-    replies = session.get(selector, timeout=timeout, **kwargs)
+    replies = session.get(selector, timeout=timeout, **_every_reply(), **kwargs)
     return [reply_from_zenoh(r, expect) for r in replies]
 
 

@@ -116,6 +116,7 @@ class PlannerNode:
         self.estimates: OrderedDict[str, Message] = OrderedDict()
         self.proximity: OrderedDict[str, Message] = OrderedDict()
         self.sweeps_without_part: set[str] = set()
+        self.group_seen: dict[str, list] = {}
         self.last_obs_estimate: Message | None = None
         self.hand = catalog.robot(r).default_hand
         self.finished = 0
@@ -355,9 +356,14 @@ class PlannerNode:
         if self.task is None:
             return
         epcs = {t.epc for t in self.task.part.tags}
-        if not epcs & set(msg["epcs"]):
-            self.sweeps_without_part.add(msg["sweep_id"])
+        seen = self.group_seen.setdefault(msg["group"], [0, False])
+        seen[0] += 1
+        seen[1] = seen[1] or bool(epcs & set(msg["epcs"]))
+        if seen[0] >= msg["group_size"] and not seen[1]:
+            self.sweeps_without_part.add(msg["group"])
             self.try_observe()
+        while len(self.group_seen) > 50:
+            self.group_seen.pop(next(iter(self.group_seen)))
 
     def on_arm(self, msg: Message, key: str) -> None:
         self.hand = _pose(msg["hand"])

@@ -1,7 +1,9 @@
 """``rfcompass run proximity``: sweeps in, per part the proximity of its tags to the robot's tags out.
 
-Subscribes ``{prefix}/{reader}/sweep`` (``rfc.sweep``). With the catalog (EPC → robot or part,
-tag id) it computes, once per sweep, the distance of every part tag in view to every robot tag
+Subscribes ``{prefix}/{reader}/sweep`` (``rfc.sweep``). Sweeps of one scan (``group``, e.g.
+two perpendicular tracks) are combined: once all ``group_size`` sweeps are in (or
+``group_timeout`` seconds after the first), and with the catalog (EPC → robot or part, tag id),
+it computes the distance of every part tag in view to every robot tag
 in view (:func:`rfcompass.proximity.proximity_matrix`, method from the settings) and publishes
 one ``rfc.proximity`` per (robot, part) on ``{prefix}/{robot}/proximity/{part}``, tag ids as in
 the catalog. Tags the catalog does not know are counted and skipped; a part needs at least one
@@ -10,6 +12,7 @@ tag in view and a robot at least two.
 
 from __future__ import annotations
 
+import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 
@@ -36,15 +39,19 @@ class Settings(ServiceSettings):
         Keyword options of the method.
     robots : list of str
         Robots to compute for; empty: every robot of the catalog with tags in view.
+    group_timeout : float
+        Seconds to wait for the other sweeps of a scan before using those that came.
     """
 
-    method: str = "sar_dtw"
+    method: str = "phase_along"
     options: dict = field(default_factory=dict)
     robots: list[str] = field(default_factory=list)
+    group_timeout: float = 5.0
 
     def check(self) -> None:
         from ..core.errors import ConfigError
 
+        self.positive("group_timeout")
         if self.method not in REGISTRY:
             raise ConfigError(f"unknown proximity method {self.method!r}; known: {', '.join(REGISTRY)}")
         try:
@@ -61,6 +68,7 @@ class ProximityNode:
         self.set_catalog(catalog)
         self.unknown_epcs: set[str] = set()
         self.sweeps = 0
+        self.groups: dict[str, dict] = {}
 
     def set_catalog(self, catalog: Catalog) -> None:
         self.catalog = catalog
@@ -70,10 +78,30 @@ class ProximityNode:
         b = msg.body
         if b["reader"] != self.s.reader:
             raise Refused("unknown_robot", f"sweep of reader {b['reader']!r}; this service handles {self.s.reader!r}")
+        if not 0 <= b["group_index"] < b["group_size"]:
+            raise Refused("bad_request", f"group_index {b['group_index']} outside a group of {b['group_size']}")
         sweep = sweep_from_body(b, msg.frame)  # checks shapes, finiteness, carrier
+        g = self.groups.setdefault(b["group"], {"size": b["group_size"], "sweeps": {}, "t": time.monotonic(),
+                                                "stamp": 0, "frame": msg.frame})
+        g["sweeps"][b["group_index"]] = sweep
+        g["stamp"] = max(g["stamp"], msg.stamp_ns)
+        if len(g["sweeps"]) >= g["size"]:
+            self.compute(b["group"], self.groups.pop(b["group"]))
+
+    def flush(self) -> None:
+        """Use incomplete groups once their time is up (a pass may have given no sweep)."""
+        now = time.monotonic()
+        for gid in [k for k, g in self.groups.items() if now - g["t"] > self.s.group_timeout]:
+            g = self.groups.pop(gid)
+            self.svc.log.warning("scan %s: %d of %d sweeps arrived; using those", gid, len(g["sweeps"]), g["size"])
+            self.svc._guard(f"scan {gid}", self.compute, gid, g)
+
+    def compute(self, gid: str, g: dict) -> None:
+        sweeps = [g["sweeps"][i] for i in sorted(g["sweeps"])]
+        in_all = set(sweeps[0].epcs).intersection(*(s.epcs for s in sweeps[1:]))
         robots: dict[str, list[tuple[str, str]]] = defaultdict(list)  # name -> [(epc, tag id)]
         parts: dict[str, list[tuple[str, str]]] = defaultdict(list)
-        for epc in sweep.epcs:
+        for epc in sorted(in_all, key=sweeps[0].epcs.index):
             hit = self.index.get(epc)
             if hit is None:
                 self.unknown_epcs.add(epc)
@@ -84,20 +112,20 @@ class ProximityNode:
             robots = {n: v for n, v in robots.items() if n in self.s.robots}
         robots = {n: v for n, v in robots.items() if len(v) >= 2}
         if not robots or not parts:
-            raise Refused("unknown_tag", f"sweep {sweep.sweep_id} has no robot with two tags and part with one tag "
+            raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag "
                           f"in view (robots {sorted(robots)}, parts {sorted(parts)})")
         object_epcs = [e for tags in parts.values() for e, _ in tags]
         for robot, rtags in robots.items():
-            pm = proximity_matrix(sweep, object_epcs, [e for e, _ in rtags], method=self.method)
+            pm = proximity_matrix(sweeps, object_epcs, [e for e, _ in rtags], method=self.method)
             row = 0
             for part, ptags in parts.items():
                 d = np.ascontiguousarray(pm.distance[row:row + len(ptags)], dtype="<f8")
                 row += len(ptags)
                 self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
-                    "sweep_id": sweep.sweep_id, "robot": robot, "part": part,
+                    "sweep_id": gid, "robot": robot, "part": part,
                     "object_tags": [t for _, t in ptags], "robot_tags": [t for _, t in rtags], "distance": d,
-                }, frame=msg.frame, stamp_ns=msg.stamp_ns)
-        self.sweeps += 1
+                }, frame=g["frame"], stamp_ns=g["stamp"])
+        self.sweeps += len(sweeps)
 
 
 def main(settings: Settings, zconf) -> int:
@@ -109,6 +137,7 @@ def main(settings: Settings, zconf) -> int:
         def start(catalog: Catalog) -> None:
             n = node["n"] = ProximityNode(svc, settings, catalog)
             svc.subscribe(keys.SWEEP.key(settings.prefix, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
+            svc.call_every(0.5, n.flush)
             svc.extra = lambda: {"method": settings.method, "sweeps": n.sweeps,
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20]}
             svc.ready()

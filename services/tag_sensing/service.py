@@ -57,12 +57,13 @@ class TagSensingNode:
         if msg["reader"] != self.s.reader:
             raise Refused("unknown_robot", f"reads of reader {msg['reader']!r} on {key}; this service handles "
                           f"{self.s.reader!r}")
-        p = self.assembler.add(msg.body)
-        if p is None:
+        done = self.assembler.add(msg.body)
+        if done is None:
             return
+        p, group = done
         sweep = assemble_sweep(p, self.cfg)  # InputError when no tag survives: counted, logged
         self.sweeps += 1
-        self.svc.publish(self.key, "rfc.sweep", sweep_body(sweep, self.s.reader), frame=sweep.frame,
+        self.svc.publish(self.key, "rfc.sweep", sweep_body(sweep, self.s.reader, group), frame=sweep.frame,
                          stamp_ns=int(sweep.t_end_us) * 1000)
 
 

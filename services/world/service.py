@@ -17,9 +17,10 @@ clock; the world runs as fast as it can compute.
 
 What the runner adds to the library (and says so): the scene of a fetch task (the part placed
 ``distance`` from the robot, :func:`fetch_scene`), the reader robot following the manipulator
-(:func:`follow_track`: its track ``reader_stand`` m beside the manipulator's current position,
-on the side with more room), and the grasp outcome from :class:`rfcompass.grasp.model.GraspModel`
-with the true part pose; a failed grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
+(:func:`follow_tracks`: its tracks ``reader_stand`` m beside and in front of or behind the
+manipulator's current position, on the sides with more room), and the grasp outcome from
+:class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed grasp bumps the
+part (``bump_sigma``, ``bump_yaw_sigma``).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from ..core.frames import Rigid2, concat, wrap_angle
 from ..grasp.model import GraspModel
 from ..mesh import keys
 from ..mesh.codec import Message
-from ..mesh.convert import pass_batches
+from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
@@ -68,6 +69,8 @@ class Settings(ServiceSettings):
     reader_placement : str
         ``follow`` (the reader robot's track stays ``reader_stand`` m beside the manipulator) or
         ``scene`` (the scene's fixed tracks).
+    tracks_per_scan : int
+        Passes per scan request: 1, or 2 on perpendicular tracks (their sweeps are combined).
     reader_stand, track_length : float
         Metres.
     base_speed, turn_speed, hand_speed : float
@@ -93,6 +96,7 @@ class Settings(ServiceSettings):
     distance_max: float = 6.0
     hopping: bool = False
     reader_placement: str = "follow"
+    tracks_per_scan: int = 2
     reader_stand: float = 2.0
     track_length: float = 1.2
     base_speed: float = 0.3
@@ -116,6 +120,8 @@ class Settings(ServiceSettings):
             raise ConfigError("need distance >= 0 and distance_min <= distance_max")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
+        if self.tracks_per_scan not in (1, 2):
+            raise ConfigError("tracks_per_scan is 1 or 2")
 
 
 def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
@@ -144,24 +150,32 @@ def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=
                                name=f"{room}/fetch/{part}/seed{seed}")
 
 
-def follow_track(base2world: Rigid2, room_size, stand: float = 2.0, length: float = 1.2,
-                 speed: float = 0.1, height: float = 0.3) -> Track:
-    """The reader robot's track ``stand`` m to the left or right of the manipulator, whichever side
-    has more room, running parallel to the manipulator's heading (so the antenna looks at it)."""
+def follow_tracks(base2world: Rigid2, room_size, n: int = 1, stand: float = 2.0, length: float = 1.2,
+                  speed: float = 0.1, height: float = 0.3) -> list[Track]:
+    """Where the reader robot makes its passes, following the manipulator.
+
+    The first track runs ``stand`` m to the left or right of the manipulator (whichever side has
+    more room), parallel to its heading, so that the antenna looks at it; a second one (``n`` = 2)
+    runs ``stand`` m in front of or behind it, perpendicular to the first. Tracks are kept 0.2 m
+    inside the room.
+    """
     size = np.asarray(room_size[:2], float)
     base = np.array([base2world.x, base2world.y])
-    best = None
-    for side in (1.0, -1.0):
-        look = base2world.rotation @ np.array([0.0, side])
-        cen = base + stand * look
-        room_left = min(cen.min(), (size - cen).min())
-        if best is None or room_left > best[0]:
-            best = (room_left, cen, look)
-    _, cen, look = best
-    heading = math.atan2(look[0], -look[1])  # travel perpendicular to the look direction
-    cen = np.clip(cen, 0.2 + length / 2, size - 0.2 - length / 2)
-    start = (float(cen[0] - 0.5 * length * math.cos(heading)), float(cen[1] - 0.5 * length * math.sin(heading)))
-    return Track(start=start, heading=heading, length=length, speed=speed, height=height)
+    tracks = []
+    for sides in ([(0.0, 1.0), (0.0, -1.0)], [(1.0, 0.0), (-1.0, 0.0)])[:n]:
+        best = None
+        for side in sides:
+            look = base2world.rotation @ np.array(side)
+            cen = base + stand * look
+            room_left = min(cen.min(), (size - cen).min())
+            if best is None or room_left > best[0]:
+                best = (room_left, cen, look)
+        _, cen, look = best
+        heading = math.atan2(look[0], -look[1])  # travel perpendicular to the look direction
+        cen = np.clip(cen, 0.2 + length / 2, size - 0.2 - length / 2)
+        start = (float(cen[0] - 0.5 * length * math.cos(heading)), float(cen[1] - 0.5 * length * math.sin(heading)))
+        tracks.append(Track(start=start, heading=heading, length=length, speed=speed, height=height))
+    return tracks
 
 
 class WorldNode:
@@ -190,12 +204,13 @@ class WorldNode:
         self.rng = np.random.default_rng([scene.seed, 31])
         self.holding: str | None = None
         self.passes = 0
+        self.scans = 0
         self.grasps = {"ok": 0, "failed": 0}
         self.k_reads = keys.READS.key(p, reader=rd)
         self.k_wheel = keys.WHEEL.key(p, robot=r)
         self.k_arm = keys.ARM.key(p, robot=r)
         self.k_state = keys.CMD_STATE.key(p, robot=r)
-        self.track: Track | None = None
+        self.tracks: list[Track] = []
         self.wheel_seq = 0
 
     # -- time ------------------------------------------------------------------------------
@@ -218,8 +233,9 @@ class WorldNode:
         bodies = [(self.s.robot, "robot", rob.base2world), (f"{self.s.robot}.hand", "hand",
                                                              concat(rob.hand2base, rob.base2world))]
         bodies += [(name, "part", pose) for name, pose in self.world.parts.items()]
-        if self.track is not None:
-            bodies.append((self.s.reader, "reader", Rigid2(*self.track.start, self.track.heading)))
+        for i, tr in enumerate(self.tracks):
+            bodies.append((self.s.reader if i == 0 else f"{self.s.reader}.{i}", "reader",
+                           Rigid2(*tr.start, tr.heading)))
         for body, kind, pose in bodies:
             self.svc.publish(keys.TRUTH.key(p, body=body), "rfc.truth",
                              {"body": body, "kind": kind, "pose": {"x": pose.x, "y": pose.y, "yaw": pose.yaw}},
@@ -260,24 +276,29 @@ class WorldNode:
     # -- scan ------------------------------------------------------------------------------
     def on_scan(self, request: Request) -> None:
         body = request.msg.body
+        n_tracks = self.s.tracks_per_scan
         if self.s.reader_placement == "follow":
-            self.track = follow_track(self.world.robot.base2world, self.scene.room.size, self.s.reader_stand,
-                                      self.s.track_length)
+            self.tracks = follow_tracks(self.world.robot.base2world, self.scene.room.size, n_tracks,
+                                        self.s.reader_stand, self.s.track_length)
         else:
-            self.track = self.scene.tracks[self.passes % len(self.scene.tracks)]
+            self.tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n_tracks)]
         self.now_ns()
-        self.passes += 1
-        pass_id = f"{self.s.reader}-{self.passes}-{self.world.clock_us}"
-        p, _truth = self.world.sar_pass(self.track, pass_id=pass_id)
-        n = 0
-        for b in pass_batches(p, self.s.reader, self.s.reads_batch):
-            n += len(b["tag_index"])
-            self.svc.publish(self.k_reads, "rfc.reads", b, frame="reader/odom",
-                             stamp_ns=int(b["timestamp_us"][-1]) * 1000 if len(b["timestamp_us"]) else self.now_ns())
-        t0 = int(p.odometry.timestamp_us[0]) * 1000
-        t1 = int(p.odometry.timestamp_us[-1]) * 1000
+        self.scans += 1
+        group_id = f"{self.s.reader}-{self.scans}-{self.world.clock_us}"
+        n, t0, t1 = 0, None, 0
+        for i, track in enumerate(self.tracks):
+            self.passes += 1
+            p, _truth = self.world.sar_pass(track, pass_id=f"{group_id}.{i}")
+            group = Group(group_id, len(self.tracks), i)
+            for b in pass_batches(p, self.s.reader, self.s.reads_batch, group):
+                n += len(b["tag_index"])
+                self.svc.publish(self.k_reads, "rfc.reads", b, frame="reader/odom",
+                                 stamp_ns=int(b["timestamp_us"][-1]) * 1000 if len(b["timestamp_us"])
+                                 else self.now_ns())
+            t0 = int(p.odometry.timestamp_us[0]) * 1000 if t0 is None else t0
+            t1 = int(p.odometry.timestamp_us[-1]) * 1000
         self.publish_truth()
-        request.reply("rfc.scan.reply", {"scan_id": body["scan_id"], "pass_id": pass_id, "reader": self.s.reader,
+        request.reply("rfc.scan.reply", {"scan_id": body["scan_id"], "pass_id": group_id, "reader": self.s.reader,
                                          "state": "done", "reads": n, "t_start_ns": t0, "t_end_ns": t1},
                       frame="reader/odom", stamp_ns=t1)
 
@@ -372,7 +393,7 @@ def main(settings: Settings, zconf) -> int:
             p = settings.prefix
             svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
             svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
-            svc.extra = lambda: {"scene": n.scene.name, "passes": n.passes, "grasps": dict(n.grasps),
+            svc.extra = lambda: {"scene": n.scene.name, "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
                                  "holding": n.holding}
             n.start()
             svc.ready()

@@ -1,0 +1,156 @@
+"""``rfcompass monitor [KEYEXPR]``: keys, schemas, rates and last values of any deployment, and its services.
+
+Joins the deployment as a peer (``--connect tcp/127.0.0.1:7447`` unless told otherwise),
+subscribes ``KEYEXPR`` (default ``rfc/**``) and shows per key the schema, message count, rate
+over the last 5 s, age and a one-line summary of the last value, plus every service that holds
+a liveliness token with its status (state, uptime, counters, last error). Works in a plain
+terminal (redraws in place on a TTY, prints blocks otherwise)::
+
+    rfcompass monitor                      # live, until Ctrl-C
+    rfcompass monitor 'rfc/youbot/**' --once --duration 3
+    rfcompass monitor --once --json        # one snapshot as JSON (for scripts and tests)
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import signal
+import sys
+import threading
+import time
+
+from . import codec, keys
+from .runtime import LivenessWatch, statuses
+from .settings import ZenohOptions, add_zenoh_arguments
+
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("keyexpr", nargs="?", default=f"{keys.DEFAULT_PREFIX}/**",
+                        help="what to watch (default rfc/**)")
+    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX, help="key prefix of the deployment (services)")
+    parser.add_argument("--once", action="store_true", help="watch for --duration seconds, print once, exit")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds to watch (--once: default 2; live: until Ctrl-C)")
+    parser.add_argument("--interval", type=float, default=1.0, help="seconds between redraws (live)")
+    parser.add_argument("--json", action="store_true", help="print the snapshot as JSON")
+    add_zenoh_arguments(parser)
+
+
+def tool_config(args: argparse.Namespace, default_connect: str = DEFAULT_CONNECT):
+    """Zenoh configuration of a tool: a peer connected to the local router unless told otherwise."""
+    opts = ZenohOptions.from_args(args)
+    if not opts.connect and not opts.config:
+        opts = ZenohOptions(opts.mode or "peer", (default_connect,), opts.listen or ("tcp/127.0.0.1:0",),
+                            None, opts.multicast_scouting, opts.cfg)
+    return opts.config_object()
+
+
+class KeyStats:
+    """Per key: schema, count, arrival times (for the rate), last summary."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.rows: dict[str, dict] = {}
+
+    def add(self, sample) -> None:
+        key = str(sample.key_expr)
+        now = time.monotonic()
+        payload = sample.payload.to_bytes()
+        try:
+            msg = codec.decode(payload)
+            schema, summary, valid = msg.full_schema, codec.summarize(msg.body, 70), True
+        except codec.WireError as exc:
+            name, version = codec.peek(payload)
+            schema = f"{name}.v{version}" if name else "?"
+            summary, valid = f"INVALID ({exc.code}): {exc}"[:70], False
+        with self.lock:
+            row = self.rows.setdefault(key, {"schema": schema, "n": 0, "invalid": 0, "times": collections.deque(),
+                                             "last": "", "bytes": 0})
+            row["schema"] = schema
+            row["n"] += 1
+            row["invalid"] += 0 if valid else 1
+            row["times"].append(now)
+            while row["times"] and now - row["times"][0] > 5.0:
+                row["times"].popleft()
+            row["last"] = summary
+            row["bytes"] = len(payload)
+            row["at"] = now
+
+    def snapshot(self) -> dict[str, dict]:
+        now = time.monotonic()
+        with self.lock:
+            out = {}
+            for key, r in sorted(self.rows.items()):
+                times = [t for t in r["times"] if now - t <= 5.0]
+                span = max(min(5.0, now - times[0]) if times else 5.0, 1e-3)
+                out[key] = {"schema": r["schema"], "n": r["n"], "invalid": r["invalid"],
+                            "rate_hz": round(len(times) / span if len(times) > 1 else 0.0, 2),
+                            "age_s": round(now - r["at"], 2), "bytes": r["bytes"], "last": r["last"]}
+            return out
+
+
+def render(snapshot: dict, services: dict, status: dict) -> str:
+    lines = [f"{'key':<44} {'schema':<22} {'n':>6} {'Hz':>6} {'age':>6}  last value"]
+    for key, r in snapshot.items():
+        lines.append(f"{key:<44} {r['schema']:<22} {r['n']:>6} {r['rate_hz']:>6.1f} {r['age_s']:>5.1f}s  {r['last']}")
+    if not snapshot:
+        lines.append("(nothing received yet)")
+    lines.append("")
+    lines.append(f"{'service/instance':<26} {'state':<34} {'up s':>7} {'in':>7} {'out':>7} {'rej':>5} {'err':>4}  "
+                 "last error")
+    for name in sorted(services):
+        for inst in sorted(services[name]):
+            st = status.get(f"{name}/{inst}")
+            if st is None:
+                lines.append(f"{name + '/' + inst:<26} (no status reply)")
+                continue
+            c = st["counters"]
+            lines.append(f"{name + '/' + inst:<26} {st['state'][:34]:<34} {st['uptime_s']:>7.1f} {c['in']:>7} "
+                         f"{c['out']:>7} {c['rejected']:>5} {c['errors']:>4}  {(st['last_error'] or '')[:60]}")
+    if not services:
+        lines.append("(no service token seen)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    duration = args.duration if args.duration is not None else (2.0 if args.once else None)
+    stats = KeyStats()
+    with zenoh.open(tool_config(args)) as session, LivenessWatch(session, args.prefix) as live:
+        sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(10_000))
+        worker = threading.Thread(target=lambda: [stats.add(s) for s in sub], daemon=True)
+        worker.start()
+        t0 = time.monotonic()
+        tty = sys.stdout.isatty() and not args.json and not args.once
+        while not stop.is_set():
+            if args.once:
+                stop.wait(max(0.0, duration - (time.monotonic() - t0)))
+                break
+            stop.wait(args.interval)
+            text = render(stats.snapshot(), live.services(), statuses(session, args.prefix, timeout=1.0))
+            if tty:
+                sys.stdout.write("\x1b[H\x1b[2J" + text + "\n")
+            else:
+                print(text + "\n" + "-" * 40)
+            sys.stdout.flush()
+            if duration is not None and time.monotonic() - t0 >= duration:
+                break
+        snap = stats.snapshot()
+        services = live.services()
+        status = statuses(session, args.prefix, timeout=1.5)
+        sub.undeclare()
+        worker.join(2.0)
+    if args.json:
+        print(json.dumps({"keys": snap, "services": {k: sorted(v) for k, v in services.items()},
+                          "status": status}, indent=1, default=str))
+    elif args.once or not sys.stdout.isatty():
+        print(render(snap, services, status))
+    return 0

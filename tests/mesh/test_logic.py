@@ -1,0 +1,216 @@
+"""Pure logic of odometry, grasp and the fetch planner (no Zenoh)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rfcompass.catalog.model import default_catalog
+from rfcompass.core.errors import InputError
+from rfcompass.core.frames import Rigid2, concat
+from rfcompass.grasp.model import GraspModel, fold_half_turn, hand_yaw_for, plan_grasp
+from rfcompass.odometry.model import Odometry, se2_exp, se2_log, split_motion
+from rfcompass.planner.fetch import (
+    CloseGripper,
+    Estimate,
+    FetchTask,
+    Finish,
+    MoveBase,
+    MoveHand,
+    Observation,
+    PlanGrasp,
+    PlannerSettings,
+    Scan,
+)
+
+CAT = default_catalog()
+
+
+# -- odometry ---------------------------------------------------------------------------------
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3.0, 3.0), st.integers(1, 40))
+def test_split_motion_composes_back(x, y, yaw, n):
+    motion = Rigid2(x, y, yaw)
+    pose = Rigid2.identity()
+    for step in split_motion(motion, n):
+        pose = concat(step, pose)
+    assert pose.x == pytest.approx(x, abs=1e-9) and pose.y == pytest.approx(y, abs=1e-9)
+    assert math.cos(pose.yaw - yaw) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_se2_log_exp_inverse():
+    t = Rigid2(0.3, -0.2, 1.1)
+    back = se2_exp(se2_log(t))
+    assert (back.x, back.y, back.yaw) == pytest.approx((t.x, t.y, t.yaw))
+
+
+def test_odometry_integrates_and_covariance_grows():
+    odo = Odometry()
+    for i in range(10):
+        odo.add(i, (0.1, 0.0, 0.0))
+    assert (odo.pose.x, odo.pose.y, odo.travel) == pytest.approx((1.0, 0.0, 1.0))
+    c1 = odo.cov.copy()
+    odo.add(11, (0.0, 0.0, math.pi / 2))
+    odo.add(12, (0.5, 0.0, 0.0))
+    assert odo.pose.y == pytest.approx(0.5)
+    assert np.all(np.linalg.eigvalsh(odo.cov - c1) >= -1e-15)
+    assert odo.cov[0, 0] > 0 and odo.cov[2, 2] > c1[2, 2]
+    with pytest.raises(InputError):
+        odo.add(5, (0.1, 0.0, 0.0))  # back in time
+    with pytest.raises(InputError):
+        odo.add(20, (float("nan"), 0.0, 0.0))
+
+
+# -- grasp ------------------------------------------------------------------------------------
+def test_grasp_success_model():
+    m = GraspModel(width=0.05, length=0.4, aperture=0.075)
+    assert m.slack == pytest.approx(0.0125)
+    part = Rigid2(0.5, 0.0, 0.0)
+    assert m.succeeds(Rigid2(0.5, 0.012, 0.0), part)
+    assert not m.succeeds(Rigid2(0.5, 0.013, 0.0), part)
+    # the orientation error widens the cut: w / cos(30°) = 5.77 cm leaves 0.86 cm along the closing axis
+    def hand_off(lateral, yaw):
+        return Rigid2(0.5 + lateral * math.sin(yaw), -lateral * math.cos(yaw), yaw)
+
+    assert m.succeeds(hand_off(0.0085, math.radians(30)), part)
+    assert not m.succeeds(hand_off(0.0087, math.radians(30)), part)
+    # a bar turned by π is the same bar
+    assert m.succeeds(Rigid2(0.5, 0.0, math.pi), part)
+    # along the bar, the ends must stay clear of the fingers
+    assert m.succeeds(Rigid2(0.5 + 0.18, 0.0, 0.0), part)
+    assert not m.succeeds(Rigid2(0.5 + 0.195, 0.0, 0.0), part)
+    with pytest.raises(InputError):
+        GraspModel(width=0.08, length=0.4, aperture=0.075)
+
+
+def test_bigger_gripper_tolerates_more():
+    part = Rigid2(0.5, 0.0, 0.2)
+    hand = Rigid2(0.5, 0.02, 0.25)
+    assert not GraspModel(0.05, 0.4, 0.075).succeeds(hand, part)
+    assert GraspModel(0.05, 0.4, 0.10).succeeds(hand, part)
+
+
+def test_hand_yaw_folds_to_the_robot_heading():
+    assert fold_half_turn(math.pi - 0.1) == pytest.approx(-0.1)
+    assert hand_yaw_for(math.pi - 0.1) == pytest.approx(-0.1)
+    assert hand_yaw_for(None, 0.3) == 0.3
+
+
+def test_plan_grasp_decisions():
+    m = GraspModel(0.05, 0.4, 0.075)
+    sure = np.diag([0.002 ** 2, 0.002 ** 2, math.radians(2) ** 2])
+    unsure = np.diag([0.03 ** 2, 0.03 ** 2, math.radians(15) ** 2])
+    go = plan_grasp(m, 0.5, 0.05, 0.4, sure)
+    assert go.decision == "go" and go.margin > 0 and go.hand.yaw == pytest.approx(0.4)
+    again = plan_grasp(m, 0.5, 0.05, 0.4, unsure)
+    assert again.decision == "remeasure" and again.margin < 0
+    assert plan_grasp(m, 0.5, 0.0, None, sure).decision == "remeasure"
+    assert plan_grasp(m, 2.0, 0.0, 0.0, sure).decision == "out_of_reach"
+    assert plan_grasp(GraspModel(0.05, 0.4, 0.10), 0.5, 0.05, 0.4, unsure * 0.5).decision == "go"
+    with pytest.raises(InputError):
+        plan_grasp(m, float("nan"), 0, 0, sure)
+
+
+# -- planner ----------------------------------------------------------------------------------
+class FakeWorld:
+    """A base that moves exactly, a part on the floor, proximity = true tag distances (pure test double)."""
+
+    def __init__(self, part2world: Rigid2, rng, noise=0.0):
+        self.robot = CAT.robot("youbot")
+        self.part = CAT.part("table_leg_3")
+        self.base = Rigid2(0.0, 0.0, 0.0)
+        self.hand = self.robot.default_hand
+        self.part2world = part2world
+        self.rng = rng
+        self.noise = noise
+
+    def observe(self) -> Observation:
+        p2b = concat(self.part2world, self.base.inverse())
+        tags = self.robot.tag_positions(self.hand)
+        prox = {}
+        for t in self.part.tags:
+            pt = p2b.apply(t.xy)
+            for rid, xy in tags.items():
+                prox[(t.id, rid)] = float(np.hypot(*(pt - np.asarray(xy))))
+        e = self.rng.normal(0, self.noise, 3)
+        cov = np.diag([max(self.noise, 1e-3) ** 2] * 2 + [math.radians(2) ** 2])
+        return Observation(Estimate(p2b.x + e[0], p2b.y + e[1], p2b.yaw + e[2] / 5, cov), prox, self.hand)
+
+
+def run_task(world: FakeWorld, settings=None, fail_first=0, max_actions=200):
+    task = FetchTask(world.robot, world.part, CAT.gripper("youbot"), settings)
+    model = GraspModel(world.part.width, world.part.length, 0.075)
+    action = task.start()
+    failures = 0
+    for _ in range(max_actions):
+        if isinstance(action, Finish):
+            return task, action
+        if isinstance(action, Scan):
+            action = task.on_observation(world.observe())
+        elif isinstance(action, MoveBase):
+            world.base = concat(action.target, world.base)
+            action = task.on_motion_done(True)
+        elif isinstance(action, MoveHand):
+            world.hand = action.target
+            action = task.on_motion_done(True)
+        elif isinstance(action, PlanGrasp):
+            e = action.estimate
+            plan = plan_grasp(model, e.x, e.y, e.yaw, e.cov)
+            action = task.on_grasp_plan(plan.decision, plan.hand)
+        elif isinstance(action, CloseGripper):
+            ok = model.succeeds(action.hand, concat(world.part2world, world.base.inverse()))
+            if ok and failures < fail_first:
+                ok = False
+                failures += 1
+            action = task.on_grasp_result(ok)
+    raise AssertionError("task did not end")
+
+
+@pytest.mark.parametrize("distance,angle", [(2.0, 0.3), (4.0, 2.5), (6.0, -1.2)])
+def test_fetch_navigates_positions_and_grasps(distance, angle):
+    world = FakeWorld(Rigid2(distance * math.cos(angle), distance * math.sin(angle), 0.7), np.random.default_rng(1))
+    task, end = run_task(world)
+    assert end.success, end.reason
+    assert task.phase == "done" and task.attempts >= 1
+    # D/2 steps: the path is not much longer than the distance
+    assert task.path < distance * 1.3
+    assert 2 <= task.nav_steps <= 12
+
+
+def test_failed_grasp_measures_again_then_succeeds():
+    world = FakeWorld(Rigid2(2.0, 1.0, 0.2), np.random.default_rng(2))
+    task, end = run_task(world, fail_first=2)
+    assert end.success and task.attempts == 3
+
+
+def test_no_estimate_ends_the_task():
+    task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
+    assert isinstance(task.start(), Scan)
+    hand = CAT.robot("youbot").default_hand
+    assert isinstance(task.on_observation(Observation(None, {}, hand)), Scan)
+    assert isinstance(task.on_observation(Observation(None, {}, hand)), Scan)
+    end = task.on_observation(Observation(None, {}, hand))
+    assert isinstance(end, Finish) and not end.success and task.phase == "failed"
+
+
+def test_out_of_reach_goes_back_to_navigating():
+    world = FakeWorld(Rigid2(0.6, 0.0, 0.0), np.random.default_rng(3))
+    task = FetchTask(world.robot, world.part, CAT.gripper("youbot"))
+    task.start()
+    task.phase = "grasping"
+    action = task.on_grasp_plan("out_of_reach", Rigid2(2, 0, 0))
+    assert isinstance(action, Scan) and task.phase == "navigating"
+
+
+def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
+    task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_step=1.5))
+    m = task.nav_move(Estimate(2.0, 0.0, None))
+    assert (m.x, m.y, m.yaw) == pytest.approx((1.0, 0.0, 0.0))
+    m = task.nav_move(Estimate(0.0, 6.0, None))
+    assert math.hypot(m.x, m.y) == pytest.approx(1.5) and m.yaw == pytest.approx(math.pi / 2)
+    m = task.nav_move(Estimate(0.6, 0.0, None))
+    assert m.x == pytest.approx(0.15)  # never closer than the standoff (0.45 m)
