@@ -49,7 +49,8 @@ def load(name: str, settings_file: str | None = None, overrides=()):
         raise ConfigError(f"unknown service {name!r}; choose one of {sorted(SERVICES)}")
     module = importlib.import_module(SERVICES[name])
     data = _settings.read_file(settings_file) if settings_file else {}
-    settings = _settings.build(module.Settings, name, data, overrides, known_sections=list(SERVICES))
+    # a launch profile's [deploy] table says which services run where (deploy/launch.py)
+    settings = _settings.build(module.Settings, name, data, overrides, known_sections=[*SERVICES, "deploy"])
     return module, settings
 
 

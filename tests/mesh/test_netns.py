@@ -1,0 +1,116 @@
+"""Three hosts on one machine: network namespaces for the workstation, the robot and the reader
+robot, joined by veth links to a bridge in the workstation's namespace. Each namespace runs the
+services its launch profile (deploy/profiles/*.toml) lists, with the deploy/zenoh/*.json5
+configurations; the fetch task runs across them. Needs root and iproute2; the namespaces are
+removed whatever happens."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pathlib
+import random
+import shutil
+import signal
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = [pytest.mark.netns, pytest.mark.mesh, pytest.mark.slow]
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+HOSTS = {"ws": ("workstation", 1), "rob": ("robot", 2), "rdr": ("reader", 3)}
+
+
+def sh(*cmd, check=True):
+    return subprocess.run(cmd, capture_output=True, text=True, check=check, timeout=30)
+
+
+def ns_pids(ns: str) -> list[int]:
+    p = sh("ip", "netns", "pids", ns, check=False)
+    return [int(x) for x in p.stdout.split()]
+
+
+@pytest.fixture
+def hosts():
+    if os.geteuid() != 0:
+        pytest.skip("needs root to create network namespaces (ip netns)")
+    if shutil.which("ip") is None:
+        pytest.skip("needs iproute2 ('ip'); install it with apt-get install iproute2")
+    tag = f"rfc{os.getpid() % 1000}{random.randrange(100):02d}"
+    net = f"10.{random.randrange(100, 250)}.{random.randrange(1, 250)}"
+    names = {h: f"{tag}{h}" for h in HOSTS}
+    try:
+        for ns in names.values():
+            sh("ip", "netns", "add", ns)
+            sh("ip", "-n", ns, "link", "set", "lo", "up")
+        ws = names["ws"]
+        sh("ip", "-n", ws, "link", "add", "br0", "type", "bridge")
+        sh("ip", "-n", ws, "addr", "add", f"{net}.1/24", "dev", "br0")
+        sh("ip", "-n", ws, "link", "set", "br0", "up")
+        for h in ("rob", "rdr"):
+            # one veth per host: one end in the host's namespace, the other on the bridge
+            a, b = f"{tag}{h}a", f"{tag}{h}b"
+            sh("ip", "link", "add", a, "type", "veth", "peer", "name", b)
+            sh("ip", "link", "set", a, "netns", names[h])
+            sh("ip", "link", "set", b, "netns", ws)
+            sh("ip", "-n", ws, "link", "set", b, "master", "br0")
+            sh("ip", "-n", ws, "link", "set", b, "up")
+            sh("ip", "-n", names[h], "addr", "add", f"{net}.{HOSTS[h][1]}/24", "dev", a)
+            sh("ip", "-n", names[h], "link", "set", a, "up")
+        yield {h: (names[h], f"{net}.{HOSTS[h][1]}") for h in HOSTS}
+    finally:
+        for ns in names.values():
+            for pid in ns_pids(ns):  # only processes this test started live in its namespaces
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+            sh("ip", "netns", "del", ns, check=False)
+        left = sh("ip", "netns", "list", check=False).stdout
+        assert not any(ns in left for ns in names.values()), f"namespaces left behind: {left}"
+
+
+def test_fetch_across_three_hosts(hosts, tmp_path):
+    ws_ns, ws_ip = hosts["ws"]
+    router = f"tcp/{ws_ip}:7447"
+    launchers = {}
+    logs = {}
+    try:
+        for h, (ns, ip) in hosts.items():
+            profile = ROOT / "deploy" / "profiles" / f"{HOSTS[h][0]}.toml"
+            cmd = ["ip", "netns", "exec", ns, sys.executable, str(ROOT / "deploy" / "launch.py"), str(profile),
+                   "--connect", router, "--listen", f"tcp/{ip}:0",
+                   "--set", 'planner.fetch={"max_scans": 14, "max_attempts": 3}']
+            if h == "ws":
+                cmd += ["--router-listen", router]
+            logs[h] = open(tmp_path / f"{h}.log", "w")  # noqa: SIM115 - closed in finally
+            launchers[h] = subprocess.Popen(cmd, stdout=logs[h], stderr=subprocess.STDOUT, start_new_session=True)
+        fetch = subprocess.run(["ip", "netns", "exec", ws_ns, sys.executable, str(ROOT / "deploy" / "fetch.py"),
+                                "table_leg_3", "--connect", router, "--listen", f"tcp/{ws_ip}:0",
+                                "--wait", "60", "--timeout", "120"],
+                               capture_output=True, text=True, timeout=200)
+        out = fetch.stdout + fetch.stderr
+        # each namespace holds the services its profile lists
+        for h, (ns, _ip) in hosts.items():
+            assert launchers[h].poll() is None, f"{h} launcher died:\n{(tmp_path / f'{h}.log').read_text()[-2000:]}"
+            cmdlines = [pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+                        for pid in ns_pids(ns) if pathlib.Path(f"/proc/{pid}/cmdline").exists()]
+            for svc in {"ws": ["router", "catalog", "proximity", "localization", "grasp", "planner"],
+                        "rob": ["world", "odometry"], "rdr": ["tag_sensing"]}[h]:
+                assert any(f"run {svc} " in c for c in cmdlines), f"{svc} is not running in {h}'s namespace"
+        assert fetch.returncode in (0, 1), out
+        assert "result:" in out, out
+        steps = [line for line in out.splitlines() if " observation " in line]
+        assert len(steps) >= 2, f"no measurement crossed the namespaces:\n{out}"
+    finally:
+        for p in launchers.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in launchers.values():
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        for f in logs.values():
+            f.close()
