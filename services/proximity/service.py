@@ -43,7 +43,7 @@ class Settings(ServiceSettings):
         Seconds to wait for the other sweeps of a scan before using those that came.
     """
 
-    method: str = "phase_along"
+    method: str = "sar_dtw"
     options: dict = field(default_factory=dict)
     robots: list[str] = field(default_factory=list)
     group_timeout: float = 5.0
