@@ -36,19 +36,21 @@ def test_several_sweeps_are_averaged_or_combined_by_the_method():
     two = proximity_matrix([sw, sw], [EPC[0]], EPC[1:3], "sar_dtw")
     np.testing.assert_allclose(two.distance, one)
     assert two.n_sweeps == 2
-    a1 = proximity_matrix(sw, [EPC[0]], EPC[1:3], "phase_along").distance
-    a2 = proximity_matrix([sw, sw], [EPC[0]], EPC[1:3], "phase_along").distance
+    a1 = proximity_matrix(sw, [EPC[0]], EPC[1:3], "phase_along", range_floor=0.0).distance
+    a2 = proximity_matrix([sw, sw], [EPC[0]], EPC[1:3], "phase_along", range_floor=0.0).distance
     np.testing.assert_allclose(a2, np.sqrt(2) * a1)
 
 
 def test_phase_along_measures_the_along_track_separation_in_metres():
     pts = [np.array([0.0, 2.0, 0.1]), np.array([0.2, 2.0, 0.1]), np.array([0.0, 2.3, 0.1])]
-    d = proximity_matrix(free_space_sweep(pts), [EPC[0]], EPC[1:3], "phase_along").distance[0]
+    d = proximity_matrix(free_space_sweep(pts), [EPC[0]], EPC[1:3], "phase_along", range_floor=0.0).distance[0]
     assert d[0] == pytest.approx(0.2, abs=0.01)  # 20 cm along the track
     assert d[1] < 0.05  # 30 cm in range: hardly seen from one track
+    floored = proximity_matrix(free_space_sweep(pts), [EPC[0]], EPC[1:3], "phase_along").distance[0]
+    np.testing.assert_allclose(floored, np.hypot(d, 0.1))
     # a second track at 90 deg sees the range offset as along-track
     both = proximity_matrix([free_space_sweep(pts), free_space_sweep(pts, heading=np.pi / 2, centre=(2.0, 2.1))],
-                            [EPC[0]], EPC[1:3], "phase_along").distance[0]
+                            [EPC[0]], EPC[1:3], "phase_along", range_floor=0.0).distance[0]
     assert both[1] > 0.2
 
 

@@ -8,7 +8,7 @@ sweeps through the whole aperture, whereas a displacement in range changes it by
 track therefore measures the along-track separation well and the range separation hardly at all
 (the same holds for the angle profiles of ``sar_dtw``). This method fits ``delta`` and ``c`` by
 weighted least squares on the unwrapped phase difference (tag ``b`` placed by near-field
-focusing) and reports ``|delta|``; over several sweeps from tracks at different headings the
+focusing) and reports ``hypot(delta, range_floor)``; over several sweeps from tracks at different headings the
 separations add in quadrature (:meth:`combine`), which for two perpendicular tracks is the full
 horizontal distance.
 """
@@ -26,8 +26,19 @@ from .nearfield import NearField
 
 @dataclass
 class PhaseAlong:
-    """Weighted LS fit of the along-track offset per pair (see module doc)."""
+    """Weighted LS fit of the along-track offset per pair (see module doc).
 
+    Parameters
+    ----------
+    range_floor : float
+        Metres. The range separation a track cannot see is taken as this typical value, so the
+        reported distance is ``sqrt(delta**2 + range_floor**2)`` per track: tags apart mostly in
+        range do not look co-located, and the ratio test of the outlier rejection
+        (``m_i <= (1 - eps) m_j``) does not treat a near-zero along-track separation as an
+        overwhelming certainty. It is monotone in ``|delta|``, so it changes no comparison.
+    """
+
+    range_floor: float = 0.1
     name: str = "phase_along"
 
     def __call__(self, sweep: Sweep, object_rows: np.ndarray, robot_rows: np.ndarray) -> np.ndarray:
@@ -46,10 +57,10 @@ class PhaseAlong:
                 dpsi = np.unwrap(np.angle(zr[j] * np.conj(zo[i])))
                 w = np.sqrt(np.minimum(ao[i], ar[j]))
                 x, *_ = np.linalg.lstsq(np.column_stack([g, np.ones_like(g)]) * w[:, None], dpsi * w, rcond=None)
-                out[i, j] = abs(x[0])
+                out[i, j] = np.hypot(x[0], self.range_floor)
         return out
 
-    @staticmethod
-    def combine(matrices: list[np.ndarray]) -> np.ndarray:
-        """Separations measured along different tracks add in quadrature."""
-        return np.sqrt(np.sum(np.square(matrices), axis=0))
+    def combine(self, matrices: list[np.ndarray]) -> np.ndarray:
+        """Separations measured along different tracks add in quadrature (one range floor)."""
+        sq = np.sum(np.square(matrices), axis=0) - (len(matrices) - 1) * self.range_floor**2
+        return np.sqrt(sq)
