@@ -143,7 +143,8 @@ class SweepConfig:
     min_coverage : float
         Fraction of bins that must hold at least one read of the tag.
     reference_hz : float or None
-        Carrier the phases are referred to; ``None`` → the mean carrier of the reads.
+        Carrier the phases are referred to with ``per_tag`` stitching or one channel (``None``:
+        the mean of the carriers used); joint stitching refers to the reads' mean carrier.
     antenna_id : int or None
         Use only reads of this port (``None``: all).
     stitch_window : int
@@ -369,15 +370,19 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     centres = 0.5 * (edges[:-1] + edges[1:])
     antenna = origin[None, :] + centres[:, None] * u[None, :]
     antenna[:, 2] = xyz[:, 2].mean()
-    ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(np.unique(freq)))
+    if cfg.stitch not in ("joint", "per_tag"):
+        raise InputError(f"stitch is 'joint' or 'per_tag', not {cfg.stitch!r}")
+    hopping = len(np.unique(freq)) > 1
+    if hopping and cfg.stitch == "joint":
+        # within a dwell the phase advances at that dwell's carrier: on average, the reads' mean
+        ref = float(np.mean(freq))
+    else:
+        ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(np.unique(freq)))
     bins = np.clip(np.searchsorted(edges, s_all, side="right") - 1, 0, m - 1)
 
-    hopping = len(np.unique(freq)) > 1
     if hopping and cfg.stitch == "joint":
         _, codes = np.unique(epc, return_inverse=True)
         joint = stitch_joint(codes, s_all, phase, freq)
-    elif cfg.stitch not in ("joint", "per_tag"):
-        raise InputError(f"stitch is 'joint' or 'per_tag', not {cfg.stitch!r}")
     epcs, rows, counts, dropped = [], [], [], {}
     for tag in sorted(set(epc.tolist())):
         idx = np.flatnonzero(epc == tag)
