@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.errors import InputError
+from ..tag_sensing.sweep import track_axis
 
 SPEED_OF_LIGHT = 299_792_458.0
 
@@ -27,15 +28,11 @@ def along_track(antenna_xyz: np.ndarray) -> np.ndarray:
     """Along-track coordinate of each antenna position (M, 3) → (M,), metres, zero at the mean.
 
     The track direction is the principal axis of the horizontal positions, signed along the
-    order of the samples.
+    order of the samples (:func:`rfcompass.tag_sensing.sweep.track_axis`).
     """
     a = np.asarray(antenna_xyz, dtype=float)
-    xy = a[:, :2] - a[:, :2].mean(axis=0)
-    _, _, vt = np.linalg.svd(xy, full_matrices=False)
-    u = vt[0]
-    if np.dot(xy[-1] - xy[0], u) < 0:
-        u = -u
-    s = xy @ u
+    origin, u = track_axis(a)
+    s = (a - origin) @ u
     if np.ptp(s) < 1e-3:
         raise InputError("the antenna positions span less than 1 mm: no aperture to form a profile")
     return s
