@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ..core.errors import InfeasibleError
 from ..core.frames import Rigid2, angle_diff, concat
 from ..localization import LocalizeSettings, localize
 from ..localization.problem import Bounds, Comparison, Move, Problem
@@ -151,7 +152,11 @@ def fig8(runs: int, moves: int = 3, *, flip=0.1, robot_tags=6, part_tags=2, moti
             errs.flipped_found.append(len(flipped & set(est.rejected)))
         else:
             trial = make_trial(rng, robot_tags=robot_tags, part_tags=part_tags, moves=moves, motion=motion, flip=flip)
-            est = localize(trial.problem, settings)
+            try:
+                est = localize(trial.problem, settings)
+            except InfeasibleError:
+                errs.failures += 1
+                continue
             errs.add(est, trial.part2last, est.solve_ms)
             errs.flipped.append(len(trial.flipped))
             errs.flipped_found.append(len(trial.flipped & set(est.rejected)))

@@ -25,12 +25,19 @@ class Consensus:
 
     Attributes
     ----------
-    keep : (R,) bool, the comparisons of the chosen maximum-consistency cell.
+    keeps : list of (R,) bool, the comparisons holding in each cell that reaches the best count,
+        the cell sampled over the largest volume first.
     best : number of comparisons that hold there.
+    points : list of (n, 3) arrays, the sampled (x, y, θ) of each of those cells.
     """
 
-    keep: np.ndarray
+    keeps: list
     best: int
+    points: list
+
+    @property
+    def keep(self) -> np.ndarray:
+        return self.keeps[0]
 
 
 def _row_terms(rows: RowSet, pP: np.ndarray):
@@ -102,7 +109,7 @@ def max_consensus(
     # Boxes are kept only while they might hold a cell better than the best count found; the
     # centres that reach the best count are remembered (with their box volume) as candidates.
     best = -1
-    cands: list[tuple[np.ndarray, np.ndarray]] = []
+    cands: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def remember(cen, lb, sat, vol):
         nonlocal best, cands
@@ -111,7 +118,7 @@ def max_consensus(
             best, cands = top, []
         hit = lb == best
         if hit.any():
-            cands.append((sat[hit], np.full(int(hit.sum()), vol)))
+            cands.append((sat[hit], np.full(int(hit.sum()), vol), cen[hit]))
 
     def volume_of(hw):
         return float(np.prod(2 * hw[:2]) * (2 * hw[2] if use_theta else 1.0))
@@ -140,14 +147,16 @@ def max_consensus(
         ub, lb, sat, pure = evaluate(centres, half)
         remember(centres, lb, sat, volume_of(half))
 
-    sig = np.concatenate([q for q, _ in cands])
-    vol = np.concatenate([v for _, v in cands])
-    # Among the cells reaching the best count, the one sampled over the largest volume is chosen.
+    sig = np.concatenate([q for q, _, _ in cands])
+    vol = np.concatenate([v for _, v, _ in cands])
+    pts = np.concatenate([c for _, _, c in cands])
+    # Cells reaching the best count, the one sampled over the largest volume first.
     uniq, inverse = np.unique(sig, axis=0, return_inverse=True)
     inverse = np.asarray(inverse).ravel()
     weight = np.bincount(inverse, weights=vol + 1e-30)
-    choice = int(np.argmax(weight))
-    return Consensus(keep=uniq[choice].astype(bool), best=best)
+    order = np.argsort(-weight, kind="stable")
+    return Consensus(keeps=[uniq[c].astype(bool) for c in order], best=best,
+                     points=[pts[inverse == c] for c in order])
 
 
 def _elastic_seed(rows: RowSet, box_n, box_h, radius: float) -> np.ndarray | None:

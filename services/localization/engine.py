@@ -198,16 +198,21 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
 
     # Comparisons that disagree: keep those of the cell consistent with the most of them.
     found = max_consensus(rows, pP, box_n, box_h, resolution=settings.consensus_resolution)
-    chosen = rows.subset(found.keep)
-    kept = layout.rows_of(layout.relation_of(chosen), rows.pairs_total)
-    region = None if kept.cyclic else solve(kept, pP, box_n, box_h, settings)
-    if region is None:
-        raise InfeasibleError(
-            "the comparisons consistent with the most others leave no region (a degenerate cell); "
-            "more moves or measurements are needed"
-        )
+    region = None
+    for keep in found.keeps:
+        chosen = rows.subset(keep)
+        kept = layout.rows_of(layout.relation_of(chosen), rows.pairs_total)
+        region = None if kept.cyclic else solve(kept, pP, box_n, box_h, settings)
+        if region is not None:
+            break
+    else:
+        # Every best cell is thinner than the solvers resolve: describe the sampled points.
+        keep, points = found.keeps[0], found.points[0]
+        chosen = rows.subset(keep)
+        kept = layout.rows_of(layout.relation_of(chosen), rows.pairs_total)
+        region = _region_of_points(points, settings.consensus_resolution, single=len(pP) == 1)
     eps = settings.epsilon_max if layout.has_measure else None
-    out = rows.subset(~found.keep)
+    out = rows.subset(~keep)
     first = len(problem.moves) - len(window.moves)
     rejected = tuple(
         (first + int(t), layout.object_ids[k], layout.robot_ids[i], layout.robot_ids[j])
@@ -215,6 +220,24 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
     )
     return _estimate(region, eps=eps, rows=kept, used=kept.pairs_kept,
                      dropped=rows.pairs_total - kept.pairs_kept, method="consensus", rejected=rejected, **common)
+
+
+def _region_of_points(points: np.ndarray, resolution: float, single: bool) -> Region:
+    """A region summary from sampled points of a cell too thin for the exact solvers."""
+    centre = points[:, :2].mean(axis=0)
+    cov = np.zeros((3, 3))
+    cov[:2, :2] = np.eye(2) * resolution**2
+    if len(points) > 1:
+        cov[:2, :2] += np.cov(points[:, :2].T)
+    yaw, ext_t = None, None
+    if not single:
+        yaw = float(np.arctan2(np.sin(points[:, 2]).mean(), np.cos(points[:, 2]).mean()))
+        d = (points[:, 2] - yaw + np.pi) % (2 * np.pi) - np.pi
+        cov[2, 2] = float((d**2).mean()) + 1e-6
+        ext_t = (yaw + float(d.min()), yaw + float(d.max()))
+    extent = ((float(points[:, 0].min()), float(points[:, 0].max())),
+              (float(points[:, 1].min()), float(points[:, 1].max())), ext_t)
+    return Region(centre, yaw, cov, extent, 0.0, [])
 
 
 def pose_of(estimate: Estimate) -> Rigid2:
