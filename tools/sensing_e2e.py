@@ -49,12 +49,17 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
         tags_base = world.robot.tag_positions_base()
         rt = [{"id": k, "xy": [float(v[0]), float(v[1])]} for k, v in tags_base.items()]
         truth = {t.epc: t.xyz[:2] for t in world.tags()}
+        # a tag read too rarely in any sweep of this move is left out of the move (as in the service)
+        seen = set.intersection(*(set(s.epcs) for s in sw))
+        obj, rob = [e for e in obj_epc if e in seen], [e for e in rob_epc if e in seen]
+        if not obj or len(rob) < 2:
+            continue
         for m in methods:
             if m == "oracle":  # true distances: what the chain would give with perfect proximity
                 prox = [{"object_tag": ids[o], "robot_tag": ids[r],
                          "distance": float(np.linalg.norm(truth[o] - truth[r]))} for o in obj_epc for r in rob_epc]
             else:
-                prox = proximity_matrix(sw, obj_epc, rob_epc, m).to_list(rename=ids)
+                prox = proximity_matrix(sw, obj, rob, m).to_list(rename=ids)
             moves[m].append({"pose": [0.0, 0.0, 0.0], "robot_tags": rt, "proximity": prox})
     # truth in the base frame (the base did not move)
     b2w = world.robot.base2world
@@ -64,6 +69,8 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
     true_yaw = float(wrap_angle(part_w.yaw - b2w.yaw))
     hand = world.robot.hand2base
     out = {}
+    if not moves[methods[0]]:
+        return {m: "no move had the part's tags read often enough" for m in methods}
     for m in methods:
         line = {"id": f"{room}-{nlos}-{seed}-{part}", "robot_tags": moves[m][0]["robot_tags"],
                 "object_tags": [{"id": t["id"], "xy": t["xy"]} for t in cat_part["tags"]],
