@@ -27,15 +27,15 @@ from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World, preset
 
 
-def timed(fn, repeat: int) -> float:
-    """Median wall time of ``fn()`` in ms."""
+def timed(fn, repeat: int) -> tuple[float, float]:
+    """Median and minimum wall time of ``fn()`` in ms (the minimum is the cost without contention)."""
     fn()
     ts = []
     for _ in range(repeat):
         t = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t)
-    return 1e3 * float(np.median(ts))
+    return 1e3 * float(np.median(ts)), 1e3 * float(np.min(ts))
 
 
 def cpu_model() -> str:
@@ -80,18 +80,20 @@ def main(argv=None) -> int:
         results.append(("  dtaidistance distance_matrix_fast, 13 x 13 profiles",
                         timed(lambda: dtai.distance_matrix_fast(prof, window=band + 1), args.repeat)))
     except ImportError:
-        results.append(("  dtaidistance not installed (extra 'bench')", float("nan")))
-    for name in ("sar_l1", "coherence", "nearfield", "phase_diff"):
+        results.append(("  dtaidistance not installed (extra 'bench')", (float("nan"), float("nan"))))
+    for name in ("sar_l1", "coherence", "nearfield", "phase_diff", "phase_along"):
         rep = args.repeat if name in ("sar_l1", "coherence") else max(3, args.repeat // 40)
         results.append((f"proximity_matrix {name}", timed(lambda n=name: proximity_matrix(sw, obj, rob, n), rep)))
-    print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; median of {args.repeat} runs")
+    print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; {args.repeat} runs")
     print(f"# {cpu_model()}, nproc {os.cpu_count()}, python {platform.python_version()}, numpy {np.__version__}")
-    print("| what | ms |")
-    print("|---|---|")
-    for name, ms in results:
-        print(f"| {name} | {ms:.3f} |")
-    target = results[0][1]
-    print(f"\ntarget <= 5 ms for the sar_dtw matrix: {'met' if target <= 5 else 'NOT met'} ({target:.2f} ms)")
+    print(f"# load average before the run: {os.getloadavg()[0]:.2f}")
+    print("| what | median ms | min ms |")
+    print("|---|---|---|")
+    for name, (med, low) in results:
+        print(f"| {name} | {med:.3f} | {low:.3f} |")
+    med, low = results[0][1]
+    print(f"\ntarget <= 5 ms for the sar_dtw matrix: {'met' if med <= 5 else 'NOT met'} "
+          f"(median {med:.2f} ms, min {low:.2f} ms)")
     return 0
 
 
