@@ -3,7 +3,8 @@
 Subscribes ``{prefix}/{robot}/proximity/*`` (``rfc.proximity``), ``{prefix}/{robot}/odom``
 (``rfc.odom``) and ``{prefix}/{robot}/arm`` (``rfc.arm``). Per (robot, part) it keeps a window
 of moves — the last ``max_moves`` sweeps within ``max_travel`` metres of travel — each with the
-odometry pose and the hand pose at the sweep's time, builds a
+odometry pose and the hand pose at the sweep's time (when the moves contradict each other the
+oldest are dropped until a region exists), builds a
 :class:`~rfcompass.localization.Problem` (poses relative to the oldest move, hand tags where
 the hand was), solves it with :func:`~rfcompass.localization.localize` and publishes an
 ``rfc.estimate`` on ``{prefix}/{robot}/estimate/{part}`` after every new proximity message,
@@ -153,6 +154,7 @@ class LocalizationNode:
         self.latest: dict[tuple[str, str], tuple[dict, str, int]] = {}
         self.solved = 0
         self.infeasible = 0
+        self.trimmed = 0
 
     def on_odom(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
@@ -203,20 +205,33 @@ class LocalizationNode:
     def solve(self, robot, part, rob, prt, win, stamp_ns, sweep_id) -> None:
         key = keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part)
         frame = f"{robot}/base"
-        travel = win[-1].travel - win[0].travel
-        base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win), "window_travel": travel}
-        try:
-            problem = Problem.from_json(problem_dict(win[-1].robot_tags, prt.tag_positions(), win, sweep_id))
-            est = localize(problem, self.engine)
-        except InfeasibleError as exc:
+        base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win),
+                "window_travel": win[-1].travel - win[0].travel}
+        est = None
+        # When the window's moves contradict each other (wrong comparisons, wheel slip), the
+        # oldest moves go first: the latest move alone decides rather than nothing at all.
+        for first in range(len(win)):
+            try:
+                problem = Problem.from_json(problem_dict(win[-1].robot_tags, prt.tag_positions(), win[first:],
+                                                         sweep_id))
+                est = localize(problem, self.engine)
+            except InfeasibleError as exc:
+                error = exc
+                continue
+            except (ProblemError, InputError) as exc:
+                self.svc.publish(key, "rfc.estimate", {**base, "status": "invalid", "message": str(exc)},
+                                 frame=frame, stamp_ns=stamp_ns)
+                raise
+            if first:
+                self.trimmed += first
+                win[:] = win[first:]
+            break
+        if est is None:
             self.infeasible += 1
-            self.svc.publish(key, "rfc.estimate", {**base, "status": "infeasible", "message": str(exc)},
+            self.svc.publish(key, "rfc.estimate", {**base, "status": "infeasible", "message": str(error)},
                              frame=frame, stamp_ns=stamp_ns)
             return
-        except (ProblemError, InputError) as exc:
-            self.svc.publish(key, "rfc.estimate", {**base, "status": "invalid", "message": str(exc)},
-                             frame=frame, stamp_ns=stamp_ns)
-            raise
+        travel = win[-1].travel - win[0].travel
         body = estimate_body(est, robot, part, sweep_id, len(win), travel)
         self.solved += 1
         self.latest[(robot, part)] = (body, frame, stamp_ns)
@@ -254,7 +269,7 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
             svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
-            svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible,
+            svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible, "moves_dropped": n.trimmed,
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()
 

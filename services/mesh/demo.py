@@ -130,7 +130,8 @@ def path_length(poses: list[Rigid2]) -> float:
     return float(sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in itertools.pairwise(poses)))
 
 
-def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[dict], title: str) -> str | None:
+def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[dict], title: str,
+         room_size=None) -> str | None:
     """PNG of the base path, the hand, the part and the estimates in the room frame."""
     try:
         import matplotlib
@@ -144,6 +145,9 @@ def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[d
     prt = [p for _, p in rec.truth.get(part, [])]
     reader = [p for _, p in rec.truth.get("reader", [])]
     fig, ax = plt.subplots(figsize=(7, 6))
+    if room_size:
+        lx, ly = room_size
+        ax.plot([0, lx, lx, 0, 0], [0, 0, ly, ly, 0], "-", color="k", lw=1, label="room walls")
     if base:
         xs, ys = [p.x for p in base], [p.y for p in base]
         ax.plot(xs, ys, "-o", color="tab:blue", ms=3, label="robot base (truth)")
@@ -165,8 +169,13 @@ def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[d
         if bp is None:
             continue
         w = bp.apply(np.array([e["x"], e["y"]]))
-        ax.plot(w[0], w[1], "x", color="tab:orange", ms=6, label="estimates (in the room)" if first else None)
+        ax.plot(w[0], w[1], "x", color="tab:orange", ms=6, label="estimates (placed with the true base pose)"
+                if first else None)
         first = False
+    if room_size:
+        # estimates far outside the room would squash the picture: keep the room in view
+        ax.set_xlim(-1.0, room_size[0] + 1.0)
+        ax.set_ylim(-1.0, room_size[1] + 1.0)
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -201,6 +210,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     overrides["world"] = [f"room={args.room}", f"seed={args.seed}", f"part={args.part}",
                           f"distance={args.distance}", *overrides.get("world", [])]
+    # the most accurate proximity method of the sensing chain (docs/sensing.md); the service's
+    # default stays the paper's SAR + DTW
+    overrides["proximity"] = ["method=phase_along", *overrides.get("proximity", [])]
     out.mkdir(parents=True, exist_ok=True)
     prefix, robot = keys.DEFAULT_PREFIX, "youbot"
     say = (lambda *a: None) if args.quiet else print
@@ -303,7 +315,8 @@ def run(args: argparse.Namespace) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=1, default=_jsonable) + "\n")
     title = (f"fetch {args.part}, {args.room} seed {args.seed}: "
              f"{'grasped' if grasped else 'not grasped'} after {len(steps)} steps")
-    note = plot(out / "path.png", rec, robot, args.part, steps, title)
+    room = stats.get("world/main", {}).get("extra", {}).get("room_size")
+    note = plot(out / "path.png", rec, robot, args.part, steps, title, room)
     print()
     print(f"{'grasped' if grasped else 'NOT grasped'}: {summary['reason']}")
     if start_distance is not None:

@@ -58,7 +58,9 @@ class Settings(ServiceSettings):
     requires : list of str
         Services a task needs; while one is missing the task waits.
     scan_timeout : float
-        Seconds to wait for the estimate of a sweep before scanning again.
+        Seconds a scan (the reader's pass) may take before scanning again.
+    estimate_timeout : float
+        Seconds to wait, once the pass is done, for its estimate before scanning again.
     cmd_timeout : float
         Seconds to wait for a motion command to finish before giving the task up.
     query_timeout : float
@@ -71,13 +73,14 @@ class Settings(ServiceSettings):
 
     requires: list[str] = field(default_factory=lambda: list(DEFAULT_REQUIRES))
     scan_timeout: float = 30.0
+    estimate_timeout: float = 5.0
     cmd_timeout: float = 30.0
     query_timeout: float = 20.0
     max_retries: int = 3
     fetch: dict = field(default_factory=dict)
 
     def check(self) -> None:
-        self.positive("scan_timeout", "cmd_timeout", "query_timeout", "max_retries")
+        self.positive("scan_timeout", "estimate_timeout", "cmd_timeout", "query_timeout", "max_retries")
         try:
             self.fetch_settings()
         except TypeError as exc:
@@ -274,6 +277,7 @@ class PlannerNode:
             self.svc.log.warning("scan failed: %s", reply.describe())
             return  # the timer will scan again
         self.wait = ("sweep", reply.msg["pass_id"])
+        self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         self.try_observe()
 
     def on_scan_timeout(self) -> None:
@@ -284,7 +288,7 @@ class PlannerNode:
         if self.retries > self.s.max_retries:
             self.finish(Finish(False, f"no estimate after {self.retries} scans in a row timed out"))
             return
-        self.publish_state("retry", f"no estimate within {self.s.scan_timeout:.0f} s; scanning again")
+        self.publish_state("retry", "no estimate of the last scan in time; scanning again")
         self.execute(Scan())
 
     def command(self, action: Action) -> None:

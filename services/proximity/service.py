@@ -97,11 +97,20 @@ class ProximityNode:
             self.svc._guard(f"scan {gid}", self.compute, gid, g)
 
     def compute(self, gid: str, g: dict) -> None:
+        """Proximity of every part in view to every robot in view, over the sweeps that saw them.
+
+        A tag has to be in every sweep used for it; a part seen by only some of the scan's
+        sweeps (the other track was too far, say) is measured on those. Parts seen by the same
+        sweeps are computed in one call.
+        """
         sweeps = [g["sweeps"][i] for i in sorted(g["sweeps"])]
-        in_all = set(sweeps[0].epcs).intersection(*(s.epcs for s in sweeps[1:]))
         robots: dict[str, list[tuple[str, str]]] = defaultdict(list)  # name -> [(epc, tag id)]
         parts: dict[str, list[tuple[str, str]]] = defaultdict(list)
-        for epc in sorted(in_all, key=sweeps[0].epcs.index):
+        order: dict[str, int] = {}
+        for sw in sweeps:
+            for epc in sw.epcs:
+                order.setdefault(epc, len(order))
+        for epc in order:
             hit = self.index.get(epc)
             if hit is None:
                 self.unknown_epcs.add(epc)
@@ -110,22 +119,38 @@ class ProximityNode:
             (robots if kind == "robot" else parts)[name].append((epc, tag_id))
         if self.s.robots:
             robots = {n: v for n, v in robots.items() if n in self.s.robots}
-        robots = {n: v for n, v in robots.items() if len(v) >= 2}
-        if not robots or not parts:
-            raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag "
-                          f"in view (robots {sorted(robots)}, parts {sorted(parts)})")
-        object_epcs = [e for tags in parts.values() for e, _ in tags]
-        for robot, rtags in robots.items():
-            pm = proximity_matrix(sweeps, object_epcs, [e for e, _ in rtags], method=self.method)
-            row = 0
-            for part, ptags in parts.items():
-                d = np.ascontiguousarray(pm.distance[row:row + len(ptags)], dtype="<f8")
-                row += len(ptags)
-                self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
-                    "sweep_id": gid, "robot": robot, "part": part,
-                    "object_tags": [t for _, t in ptags], "robot_tags": [t for _, t in rtags], "distance": d,
-                }, frame=g["frame"], stamp_ns=g["stamp"])
+        # which sweeps measure each part: those that saw it, keeping its tags seen in all of them
+        plan: dict[tuple, list[tuple[str, list]]] = defaultdict(list)
+        for part, ptags in parts.items():
+            use = tuple(i for i, sw in enumerate(sweeps) if any(e in sw.epcs for e, _ in ptags))
+            kept = [(e, t) for e, t in ptags if all(e in sweeps[i].epcs for i in use)]
+            if not kept:  # no tag in every such sweep: the sweep that saw most of them
+                best = max(use, key=lambda i: sum(e in sweeps[i].epcs for e, _ in ptags))
+                use = (best,)
+                kept = [(e, t) for e, t in ptags if e in sweeps[best].epcs]
+            plan[use].append((part, kept))
+        published = 0
+        for use, group_parts in plan.items():
+            subset = [sweeps[i] for i in use]
+            for robot, rtags in robots.items():
+                rin = [(e, t) for e, t in rtags if all(e in sw.epcs for sw in subset)]
+                if len(rin) < 2:
+                    continue
+                object_epcs = [e for _, ptags in group_parts for e, _ in ptags]
+                pm = proximity_matrix(subset, object_epcs, [e for e, _ in rin], method=self.method)
+                row = 0
+                for part, ptags in group_parts:
+                    d = np.ascontiguousarray(pm.distance[row:row + len(ptags)], dtype="<f8")
+                    row += len(ptags)
+                    self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
+                        "sweep_id": gid, "robot": robot, "part": part,
+                        "object_tags": [t for _, t in ptags], "robot_tags": [t for _, t in rin], "distance": d,
+                    }, frame=g["frame"], stamp_ns=g["stamp"])
+                    published += 1
         self.sweeps += len(sweeps)
+        if not published:
+            raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag in view "
+                          f"(robots {sorted(robots)}, parts {sorted(parts)})")
 
 
 def main(settings: Settings, zconf) -> int:

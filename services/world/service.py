@@ -393,7 +393,8 @@ def main(settings: Settings, zconf) -> int:
             p = settings.prefix
             svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
             svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
-            svc.extra = lambda: {"scene": n.scene.name, "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
+            svc.extra = lambda: {"scene": n.scene.name, "room_size": list(n.scene.room.size[:2]),
+                                 "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
                                  "holding": n.holding}
             n.start()
             svc.ready()
