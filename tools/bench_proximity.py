@@ -64,7 +64,8 @@ def main(argv=None) -> int:
     band = round(m.band * m.n_angles)
     results = [
         ("proximity_matrix sar_dtw (profiles + DTW)", timed(lambda: proximity_matrix(sw, obj, rob, m), args.repeat)),
-        ("  our DTW only, 36 pairs, |x-y| cost", timed(lambda: dtw_matrix(po, pr, band=band), args.repeat)),
+        ("  our DTW only, 36 pairs, absolute-difference cost",
+         timed(lambda: dtw_matrix(po, pr, band=band), args.repeat)),
         ("  our DTW only, 36 pairs, squared cost", timed(lambda: dtw_matrix(po, pr, band=band, cost="sq"),
                                                           args.repeat)),
     ]
