@@ -84,13 +84,18 @@ class Odometry:
         return self.pose
 
 
+def _ab(w: float) -> tuple[float, float]:
+    """sin(w)/w and (1 - cos w)/w, by their series where the quotients lose precision."""
+    if abs(w) < 1e-4:
+        w2 = w * w
+        return 1.0 - w2 / 6.0, w / 2.0 - w * w2 / 24.0
+    return math.sin(w) / w, (1.0 - math.cos(w)) / w
+
+
 def se2_log(t: Rigid2) -> np.ndarray:
     """Twist ``(vx, vy, w)`` whose exponential is ``t`` (unit time)."""
     w = float(wrap_angle(t.yaw))
-    if abs(w) < 1e-9:
-        return np.array([t.x, t.y, 0.0])
-    a = math.sin(w) / w
-    b = (1.0 - math.cos(w)) / w
+    a, b = _ab(w)
     # V = [[a, -b], [b, a]]; p = V v  ->  v = V^-1 p
     det = a * a + b * b
     vx = (a * t.x + b * t.y) / det
@@ -101,10 +106,7 @@ def se2_log(t: Rigid2) -> np.ndarray:
 def se2_exp(v) -> Rigid2:
     """Rigid transform reached by following the twist ``(vx, vy, w)`` for unit time."""
     vx, vy, w = (float(x) for x in v)
-    if abs(w) < 1e-9:
-        return Rigid2(vx, vy, 0.0)
-    a = math.sin(w) / w
-    b = (1.0 - math.cos(w)) / w
+    a, b = _ab(w)
     return Rigid2(a * vx - b * vy, b * vx + a * vy, float(wrap_angle(w)))
 
 
