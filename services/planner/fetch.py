@@ -305,9 +305,16 @@ class FetchTask:
         return self._do(PlanGrasp(e))
 
     def on_motion_done(self, ok: bool, message: str = "") -> Action:
-        if not ok:
-            # the hand target may be unreachable or the base blocked: measure and plan again
-            return self._do(Scan())
+        last = self.pending
+        if not ok and isinstance(last, MoveBase):
+            # blocked (a wall, say): try half the move while it is still a step, then measure again
+            t = last.target
+            length = math.hypot(t.x, t.y)
+            self.path -= length
+            if length / 2 >= self.s.min_step:
+                self.path += length / 2
+                return self._do(MoveBase(Rigid2(t.x / 2, t.y / 2, t.yaw)))
+        # done, or a hand target out of reach: measure and plan again
         return self._do(Scan())
 
     def on_grasp_plan(self, decision: str, hand: Rigid2) -> Action:

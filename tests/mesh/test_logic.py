@@ -214,3 +214,16 @@ def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
     assert math.hypot(m.x, m.y) == pytest.approx(1.5) and m.yaw == pytest.approx(math.pi / 2)
     m = task.nav_move(Estimate(0.6, 0.0, None))
     assert m.x == pytest.approx(0.15)  # never closer than the standoff (0.45 m)
+
+
+def test_blocked_base_move_is_halved_then_measured_again():
+    task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(min_step=0.2))
+    task.start()
+    first = task.on_observation(Observation(Estimate(3.0, 0.0, None), {}, CAT.robot("youbot").default_hand))
+    assert isinstance(first, MoveBase) and first.target.x == pytest.approx(1.5)
+    half = task.on_motion_done(False, "would leave the room")
+    assert isinstance(half, MoveBase) and half.target.x == pytest.approx(0.75)
+    quarter = task.on_motion_done(False, "would leave the room")
+    assert isinstance(quarter, MoveBase) and quarter.target.x == pytest.approx(0.375)
+    assert isinstance(task.on_motion_done(False, "would leave the room"), Scan)
+    assert task.path == pytest.approx(0.0)  # none of the moves happened
