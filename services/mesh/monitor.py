@@ -70,7 +70,8 @@ class KeyStats:
         with self.lock:
             row = self.rows.setdefault(key, {"schema": schema, "n": 0, "invalid": 0, "times": collections.deque(),
                                              "last": "", "bytes": 0})
-            row["schema"] = schema
+            if valid or row["n"] == row["invalid"]:
+                row["schema"] = schema  # an invalid payload does not hide what the key normally carries
             row["n"] += 1
             row["invalid"] += 0 if valid else 1
             row["times"].append(now)
