@@ -55,32 +55,15 @@ def intersect_halfplanes(poly: list, normals, offsets) -> list:
     return clip_many(poly, [(nx, ny, h) for (nx, ny), h in zip(normals, offsets, strict=True)])
 
 
-def _bbox(poly: list) -> tuple[float, float, float, float]:
-    xs = [p[0] for p in poly]
-    ys = [p[1] for p in poly]
-    return min(xs), max(xs), min(ys), max(ys)
-
-
 def clip_many(poly: list, planes, dx: float = 0.0, dy: float = 0.0) -> list:
     """Clip ``poly`` by half-planes ``(nx, ny, h)``, each shifted by (dx, dy): nx·(x + dx) + ny·(y + dy) ≤ h.
 
-    A half-plane that contains the polygon's bounding box is skipped in O(1); [] as soon as the
-    polygon is empty.
+    Returns [] as soon as the polygon is empty.
     """
-    if not poly:
-        return poly
-    xlo, xhi, ylo, yhi = _bbox(poly)
     for nx, ny, h in planes:
-        h -= nx * dx + ny * dy
-        if nx * (xhi if nx > 0.0 else xlo) + ny * (yhi if ny > 0.0 else ylo) <= h:
-            continue
-        clipped = clip(poly, nx, ny, h)
-        if clipped is poly:
-            continue
-        if not clipped:
-            return clipped
-        poly = clipped
-        xlo, xhi, ylo, yhi = _bbox(poly)
+        if not poly:
+            return poly
+        poly = clip(poly, nx, ny, h - nx * dx - ny * dy)
     return poly
 
 

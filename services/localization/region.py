@@ -27,6 +27,7 @@ from .rows import RowSet
 # must exceed (10 µm)², the pose region (10 µm)² × 1 mrad, or the problem counts as infeasible.
 MIN_TAG_AREA = 1e-10
 MIN_VOLUME = 1e-13
+_AXES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # an axis-aligned box, as the engine makes it
 
 
 @dataclass(frozen=True)
@@ -72,16 +73,23 @@ def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndar
         per_tag[k].append((n[0], n[1], h))
     norms = np.hypot(box_n[:, 0], box_n[:, 1])
     far = float(np.abs(box_h).max() / norms.min()) * 4.0 + 10.0
-    out = []
-    for k in range(K):
+    axis_box = box_n.shape == (4, 2) and np.array_equal(box_n, _AXES)
+    out: list = [None] * K
+    # The tag with the most rows is the likeliest to be empty: try it first, so an infeasible ε
+    # step costs as little as possible.
+    for k in sorted(range(K), key=lambda k: -len(per_tag[k])):
         reach = math.hypot(*pP[k])
-        poly = pg.box(-far, far, -far, far)
-        for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
-            poly = pg.clip(poly, nx, ny, h + nn * reach)
+        if axis_box:
+            hx, lx, hy, ly = box_h.tolist()
+            poly = pg.box(-lx - reach, hx + reach, -ly - reach, hy + reach)
+        else:
+            poly = pg.box(-far, far, -far, far)
+            for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
+                poly = pg.clip(poly, nx, ny, h + nn * reach)
         poly = pg.clip_many(poly, per_tag[k])
         if not poly or pg.area(poly) <= MIN_TAG_AREA:
             return None
-        out.append(poly)
+        out[k] = poly
     return out
 
 

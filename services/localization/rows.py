@@ -28,22 +28,22 @@ def eq6_rows(pR_i: np.ndarray, pR_j: np.ndarray, pP_k: np.ndarray) -> tuple[np.n
 
     Parameters
     ----------
-    pR_i, pR_j : ndarray, shape (R, 2)
+    pR_i, pR_j : ndarray, shape (..., 2)
         Robot tags i (closer) and j (farther), robot frame, metres.
-    pP_k : ndarray, shape (R, 2)
+    pP_k : ndarray, shape (..., 2), broadcastable against them
         Part tag k in the part frame, metres. Zeros give Eq. 2 (the tag at the part centre).
 
     Returns
     -------
-    A : ndarray, shape (R, 4)
+    A : ndarray, shape (..., 4)
         Rows multiplying z′ = [x0, y0, cos θ, sin θ].
-    b : ndarray, shape (R,)
+    b : ndarray, shape (...)
     """
-    alpha = 2.0 * (pR_j[:, 0] - pR_i[:, 0])
-    beta = 2.0 * (pR_j[:, 1] - pR_i[:, 1])
-    u, v = pP_k[:, 0], pP_k[:, 1]
-    A = np.stack([alpha, beta, alpha * u + beta * v, beta * u - alpha * v], axis=1)
-    b = (pR_j**2).sum(axis=1) - (pR_i**2).sum(axis=1)
+    alpha = 2.0 * (pR_j[..., 0] - pR_i[..., 0])
+    beta = 2.0 * (pR_j[..., 1] - pR_i[..., 1])
+    u, v = pP_k[..., 0], pP_k[..., 1]
+    A = np.stack(np.broadcast_arrays(alpha, beta, alpha * u + beta * v, beta * u - alpha * v), axis=-1)
+    b = np.broadcast_to((pR_j**2).sum(axis=-1) - (pR_i**2).sum(axis=-1), A.shape[:-1])
     return A, b
 
 
@@ -60,23 +60,28 @@ def eq10_U(theta_m: np.ndarray) -> np.ndarray:
 def eq12_fuse(A_new: np.ndarray, b_new: np.ndarray, move2ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Carry rows made in a move's robot frame into the reference frame (Eq. 9–12).
 
+    ``A = A_new U⁻¹`` and ``b = b_new + A_new U⁻¹ V`` with U, V of Eq. 10–11. U is block
+    diagonal with two copies of the rotation R(θ_m), so ``A_new U⁻¹`` rotates the pairs
+    (A₀, A₁) and (A₂, A₃) of each row by θ_m; that is what is computed (``eq10_U`` gives U itself).
+
     Parameters
     ----------
-    A_new : ndarray, shape (R, 4)
-    b_new : ndarray, shape (R,)
-    move2ref : ndarray, shape (R, 3)
-        Per row, (x_m, y_m, θ_m): the move's robot frame in the reference frame.
+    A_new : ndarray, shape (..., 4)
+    b_new : ndarray, shape (...)
+    move2ref : ndarray, shape (..., 3), broadcastable against ``b_new``
+        (x_m, y_m, θ_m): the move's robot frame in the reference frame.
 
     Returns
     -------
     A, b : rows in the reference frame, ``A @ z′ ≤ b`` with z′ in the reference frame.
     """
-    U = eq10_U(move2ref[:, 2])
-    V = np.zeros((len(b_new), 4))
-    V[:, :2] = move2ref[:, :2]
-    # U is orthogonal, so U⁻¹ = Uᵀ.
-    A = np.einsum("ri,rji->rj", A_new, U)  # A_new @ U⁻¹ = A_new @ Uᵀ
-    b = b_new + np.einsum("ri,ri->r", A, V)
+    c, s = np.cos(move2ref[..., 2]), np.sin(move2ref[..., 2])
+    A = np.empty(np.broadcast_shapes(A_new.shape, (*c.shape, 4)))
+    A[..., 0] = c * A_new[..., 0] - s * A_new[..., 1]
+    A[..., 1] = s * A_new[..., 0] + c * A_new[..., 1]
+    A[..., 2] = c * A_new[..., 2] - s * A_new[..., 3]
+    A[..., 3] = s * A_new[..., 2] + c * A_new[..., 3]
+    b = b_new + A[..., 0] * move2ref[..., 0] + A[..., 1] * move2ref[..., 1]
     return A, b
 
 
@@ -206,11 +211,11 @@ class Layout:
     @cached_property
     def _all_rows(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows (Eq. 6, fused by Eq. 12) of every (move, part tag, closer, farther): (T, K, N, N, 4), (T, K, N, N)."""
-        T, K, N = self.measure.shape
-        t, k, i, j = np.indices((T, K, N, N)).reshape(4, -1)
-        A_new, b_new = eq6_rows(self.pR[t, i], self.pR[t, j], self.pP[k])
-        A, b = eq12_fuse(A_new, b_new, self.move2ref[t])
-        return A.reshape(T, K, N, N, 4), b.reshape(T, K, N, N)
+        pR = self.pR[:, None, :, None, :]  # (T, 1, N, 1, 2): robot tag i
+        pRj = self.pR[:, None, None, :, :]  # (T, 1, 1, N, 2): robot tag j
+        pP = self.pP[None, :, None, None, :]  # (1, K, 1, 1, 2)
+        A_new, b_new = eq6_rows(pR, pRj, pP)
+        return eq12_fuse(A_new, b_new, self.move2ref[:, None, None, None, :])
 
     def rows(self, epsilon: float | None, reduce: bool = True) -> RowSet:
         """Constraint rows at confidence threshold ``epsilon`` plus every bare comparison.

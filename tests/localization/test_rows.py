@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from rfcompass.core.frames import Rigid2, concat
 from rfcompass.localization.problem import Comparison, Move, Problem
-from rfcompass.localization.rows import Layout, eq6_rows, eq12_fuse
+from rfcompass.localization.rows import Layout, eq6_rows, eq10_U, eq12_fuse
 
 coord = st.floats(-2.0, 2.0, allow_nan=False)
 angle = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -88,3 +88,17 @@ def test_contradicting_bare_comparisons_are_flagged_cyclic():
     comps = (Comparison("P", "A", "B"), Comparison("P", "B", "C"), Comparison("P", "C", "A"))
     layout = Layout.from_problem(Problem(robot, {"P": (0.0, 0.0)}, (Move(Rigid2.identity(), comparisons=comps),)))
     assert layout.rows(None).cyclic
+
+
+def test_eq12_fast_form_is_a_times_u_inverse():
+    rng = np.random.default_rng(0)
+    A_new = rng.normal(size=(50, 4))
+    b_new = rng.normal(size=50)
+    move2ref = rng.uniform(-3, 3, size=(50, 3))
+    A, b = eq12_fuse(A_new, b_new, move2ref)
+    U = eq10_U(move2ref[:, 2])
+    V = np.zeros((50, 4))
+    V[:, :2] = move2ref[:, :2]
+    A_ref = np.einsum("ri,rij->rj", A_new, np.linalg.inv(U))
+    assert np.allclose(A, A_ref)
+    assert np.allclose(b, b_new + np.einsum("ri,ri->r", A_ref, V))
