@@ -31,6 +31,7 @@ SERVICES: dict[str, str] = {
     "localization": "rfcompass.localization.service",
     "grasp": "rfcompass.grasp.service",
     "planner": "rfcompass.planner.service",
+    "mocap": "rfcompass.mocap.service",
 }
 
 
