@@ -38,13 +38,14 @@ def machine() -> str:
 
 def time_solver(problems, solver: str):
     settings = LocalizeSettings(solver=solver)
-    ms, eps = [], []
+    ms, cpu, eps = [], [], []
     for p in problems:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         est = localize(p, settings)
         ms.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
         eps.append(est.epsilon)
-    return np.array(ms), np.array(eps)
+    return np.array(ms), np.array(cpu), np.array(eps)
 
 
 def main(argv=None) -> int:
@@ -60,15 +61,18 @@ def main(argv=None) -> int:
     for p in problems[:20]:  # warm caches and imports
         localize(p)
     rows, ours = [], None
+    load = os.getloadavg()[0]
     for solver in ("slices", "chebyshev", "chebyshev_piqp"):
-        ms, eps = time_solver(problems, solver)
+        ms, cpu, eps = time_solver(problems, solver)
         if solver == "slices":
             ours = np.median(ms)
-        rows.append([solver, float(np.median(ms)), float(np.percentile(ms, 99)), float(np.mean(ms)),
-                     float(np.median(ms) / ours), f"{np.mean(eps):.3f}"])
+        rows.append([solver, float(np.median(ms)), float(np.percentile(ms, 99)), float(np.median(cpu)),
+                     float(np.percentile(cpu, 99)), float(np.median(ms) / ours), f"{np.mean(eps):.3f}"])
     print(f"Localization solve time per problem, {args.problems} problems (3 moves × 4 part × 9 robot tags = "
-          f"432 comparisons, σ = {args.sigma}, seed {args.seed}); {machine()}\n")
-    print(markdown_table(["solver", "median ms", "p99 ms", "mean ms", "median / slices", "mean ε"], rows))
+          f"432 comparisons, σ = {args.sigma}, seed {args.seed}); {machine()}; load average {load:.2f} "
+          "(CPU time is the process's own, less sensitive to other load)\n")
+    print(markdown_table(["solver", "wall median ms", "wall p99 ms", "CPU median ms", "CPU p99 ms",
+                          "median / slices", "mean ε"], rows))
     print("\ntargets: slices median ≤ 1 ms, p99 ≤ 5 ms; the paper: 0.6 s per solve (CVX, MATLAB)\n")
 
     with tempfile.NamedTemporaryFile("w", suffix=".jsonl", delete=False) as f:
