@@ -16,11 +16,13 @@ motion or a pass would take (``base_speed``, the track's speed) and never falls 
 clock; the world runs as fast as it can compute.
 
 What the runner adds to the library (and says so): the scene of a fetch task (the part placed
-``distance`` from the robot, :func:`fetch_scene`), the reader robot following the manipulator
-(:func:`follow_tracks`: its tracks ``reader_stand`` m beside and in front of or behind the
-manipulator's current position, on the sides with more room), and the grasp outcome from
-:class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed grasp bumps the
-part (``bump_sigma``, ``bump_yaw_sigma``).
+``distance`` from the robot, :func:`fetch_scene`) or of the localization experiment (the part
+within 25 cm of the hand, :func:`reach_scene`), each in line of sight or not (``nlos``, the
+paper's §6.1 obstruction, :func:`nlos_obstacles` and :func:`board_for`), the reader robot
+following the manipulator (:func:`follow_tracks`: its tracks ``reader_stand`` m beside and in
+front of or behind the manipulator's current position, on the sides with more room), and the
+grasp outcome from :class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed
+grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
 """
 
 from __future__ import annotations
@@ -43,18 +45,26 @@ from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
-from . import ROOMS, Scene, Track, World, preset
+from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
+
+LAYOUTS = ("fetch", "reach")
 
 
 @dataclass
-class Settings(ServiceSettings):
-    """World (simulation) settings.
+class SceneSettings:
+    """Which scene to simulate: the fields the world and any simulated sensor of the same room share.
 
     Attributes
     ----------
     scene : str
-        Scene file (JSON, :meth:`Scene.from_dict` format); empty: build a fetch scene from
+        Scene file (JSON, :meth:`Scene.from_dict` format); empty: build the ``layout`` from
         ``room``, ``seed``, ``part`` and ``distance``.
+    layout : str
+        ``fetch``: the part ``distance`` m from the robot (:func:`fetch_scene`); ``reach``: the
+        part within 25 cm of the hand, as the localization experiment wants (:func:`reach_scene`).
+    nlos : bool
+        The paper's §6.1 obstruction: a 1.5 m × 2.2 m wooden board between the track and the
+        robot at every pass, the part under a chair-like obstacle (:func:`nlos_obstacles`).
     room : str
         Room preset (``small_lab``, ``cluttered_office``, ``large_hall``).
     seed : int
@@ -66,6 +76,39 @@ class Settings(ServiceSettings):
         [``distance_min``, ``distance_max``] (limited by the room).
     hopping : bool
         FCC frequency hopping instead of a fixed 920 MHz carrier.
+    """
+
+    scene: str = ""
+    layout: str = "fetch"
+    nlos: bool = False
+    room: str = "small_lab"
+    seed: int = 0
+    part: str = "table_leg_3"
+    distance: float = 0.0
+    distance_min: float = 2.0
+    distance_max: float = 6.0
+    hopping: bool = False
+
+    def check_scene(self) -> None:
+        """Raise :class:`ConfigError` for an unknown room or layout or impossible distances."""
+        if self.room not in ROOMS:
+            raise ConfigError(f"room must be one of {sorted(ROOMS)}, got {self.room!r}")
+        if self.layout not in LAYOUTS:
+            raise ConfigError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
+        for name in ("distance_min", "distance_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name} must be a positive number, got {v!r}")
+        if self.distance < 0 or self.distance_min > self.distance_max:
+            raise ConfigError("need distance >= 0 and distance_min <= distance_max")
+
+
+@dataclass
+class Settings(SceneSettings, ServiceSettings):
+    """World (simulation) settings: the scene (:class:`SceneSettings`) and how it runs.
+
+    Attributes
+    ----------
     reader_placement : str
         ``follow`` (the reader robot's track stays ``reader_stand`` m beside the manipulator) or
         ``scene`` (the scene's fixed tracks).
@@ -87,14 +130,6 @@ class Settings(ServiceSettings):
         Publish ``{prefix}/sim/truth/**``.
     """
 
-    scene: str = ""
-    room: str = "small_lab"
-    seed: int = 0
-    part: str = "table_leg_3"
-    distance: float = 0.0
-    distance_min: float = 2.0
-    distance_max: float = 6.0
-    hopping: bool = False
     reader_placement: str = "follow"
     tracks_per_scan: int = 2
     reader_stand: float = 2.0
@@ -110,27 +145,96 @@ class Settings(ServiceSettings):
     publish_truth: bool = True
 
     def check(self) -> None:
-        if self.room not in ROOMS:
-            raise ConfigError(f"room must be one of {sorted(ROOMS)}, got {self.room!r}")
+        self.check_scene()
         if self.reader_placement not in ("follow", "scene"):
             raise ConfigError("reader_placement is 'follow' or 'scene'")
-        self.positive("reader_stand", "track_length", "base_speed", "turn_speed", "hand_speed", "wheel_rate",
-                      "distance_min", "distance_max")
-        if self.distance < 0 or self.distance_min > self.distance_max:
-            raise ConfigError("need distance >= 0 and distance_min <= distance_max")
+        self.positive("reader_stand", "track_length", "base_speed", "turn_speed", "hand_speed", "wheel_rate")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
         if self.tracks_per_scan not in (1, 2):
             raise ConfigError("tracks_per_scan is 1 or 2")
 
+# The paper's §6.1 board: 1.5 m wide, 2.2 m tall, solid wood on two metal posts (as the library's preset).
+BOARD_WIDTH, BOARD_HEIGHT = 1.5, 2.2
+BOARD_SURFACE = Surface("wood", 0.04)
+# Sides of the chair-like obstacle, from the floor to its seat (the library's chair: seat 0.45 m
+# square at 0.45 m, chipboard): with them the part is hidden from every line of sight.
+CHAIR_SIDE = 0.45
+CHAIR_SEAT_Z = 0.45
+CHAIR_SURFACE = Surface("chipboard", 0.02)
+_CHAIR_PARTS = ("chair_seat", "chair_leg", "chair_column")
+_BOARD_PARTS = ("board", "board_post")
+
+
+def nlos_obstacles(sc: Scene, part: str, nlos_preset: Scene) -> Scene:
+    """``sc`` with the part under a chair-like obstacle (the NLOS setting without the board).
+
+    The library's office chair of ``nlos_preset`` (``preset(..., nlos=True)`` of the same room
+    and seed: seat, star base, column) is moved over the part's position in ``sc``, and four
+    chipboard sides close it down to the floor (``chair_side_*``), so that no straight line
+    reaches the part. The preset's board stands where the preset's own track was; it is left out
+    here, because the runner puts a board between each pass's track and the robot
+    (:func:`board_for`).
+    """
+    px, py, _ = sc.parts[part]
+    ox, oy, _ = nlos_preset.parts[part]
+    dx, dy = px - ox, py - oy
+    panels = [p for p in sc.panels if not p.name.startswith(_CHAIR_PARTS + _BOARD_PARTS)]
+    scat = [c for c in sc.scatterers if not c.name.startswith(_CHAIR_PARTS + _BOARD_PARTS)]
+    for p in nlos_preset.panels:
+        if p.name.startswith(_CHAIR_PARTS):
+            panels.append(dataclasses.replace(p, centre=(p.centre[0] + dx, p.centre[1] + dy, p.centre[2])))
+    for c in nlos_preset.scatterers:
+        if c.name.startswith(_CHAIR_PARTS):
+            scat.append(dataclasses.replace(c, position=(c.position[0] + dx, c.position[1] + dy, c.position[2])))
+    h = CHAIR_SIDE / 2
+    for name, off, normal in (("x0", (-h, 0.0), (1, 0, 0)), ("x1", (h, 0.0), (1, 0, 0)),
+                              ("y0", (0.0, -h), (0, 1, 0)), ("y1", (0.0, h), (0, 1, 0))):
+        panels.append(Panel((px + off[0], py + off[1], CHAIR_SEAT_Z / 2), normal, (0, 0, 1), CHAIR_SIDE,
+                            CHAIR_SEAT_Z, CHAIR_SURFACE, f"chair_side_{name}"))
+    return dataclasses.replace(sc, panels=tuple(panels), scatterers=tuple(scat))
+
+
+def board_for(track: Track, base_xy, rng: np.random.Generator) -> tuple[Panel, list[Scatterer]]:
+    """The §6.1 board halfway between ``track``'s centre and the robot at ``base_xy``, facing both.
+
+    Returns the board (1.5 m × 2.2 m, 4 cm of wood, bottom 5 cm above the floor) and its two
+    metal posts (point scatterers at its edges, reflection phases drawn from ``rng``).
+    """
+    base = np.asarray(base_xy, float)[:2]
+    cen = np.array(track.start) + 0.5 * track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    look = cen - base
+    n = float(np.linalg.norm(look))
+    look = look / n if n > 1e-9 else np.array([1.0, 0.0])
+    mid = base + 0.5 * n * look
+    board = Panel((float(mid[0]), float(mid[1]), 0.05 + BOARD_HEIGHT / 2), (float(look[0]), float(look[1]), 0.0),
+                  (0, 0, 1), BOARD_WIDTH, BOARD_HEIGHT, BOARD_SURFACE, "board")
+    side = np.array([-look[1], look[0]])
+    posts = [Scatterer((float(q[0]), float(q[1]), 0.6), 0.3, float(rng.uniform(0, 2 * np.pi)), "board_post")
+             for q in (mid - 0.5 * BOARD_WIDTH * side, mid + 0.5 * BOARD_WIDTH * side)]
+    return board, posts
+
+
+def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bool = False) -> Scene:
+    """The localization experiment's scene (§6.2): the library's preset, part within 25 cm of the hand.
+
+    With ``nlos`` the part is under the chair-like obstacle of :func:`nlos_obstacles` (the board
+    comes per pass, :func:`board_for`).
+    """
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    if nlos:
+        sc = nlos_obstacles(sc, part, preset(room, nlos=True, seed=seed, part=part, hopping=hopping))
+    return dataclasses.replace(sc, name=f"{room}/reach/{part}/{'nlos' if nlos else 'los'}/seed{seed}")
+
 
 def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
-                hopping: bool = False, margin: float = 0.5) -> Scene:
+                hopping: bool = False, margin: float = 0.5, nlos: bool = False) -> Scene:
     """A preset room with the robot at its place and ``part`` ``distance`` m away, any heading.
 
     The preset's own part placement (within 25 cm of the hand, for the localization
-    experiments) is replaced; the furniture stays. Raises :class:`ConfigError` when the room is
-    too small for the distance.
+    experiments) is replaced; the furniture stays. With ``nlos`` the part is under the
+    chair-like obstacle of :func:`nlos_obstacles` (the board comes per pass,
+    :func:`board_for`). Raises :class:`ConfigError` when the room is too small for the distance.
     """
     sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
     rng = np.random.default_rng([seed, 23])
@@ -146,8 +250,28 @@ def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=
         raise ConfigError(f"room {room} ({size[0]:g} x {size[1]:g} m) has no spot {distance or d_range} m from the "
                           "robot; choose a larger room or a shorter distance")
     yaw = float(rng.uniform(-math.pi, math.pi))
-    return dataclasses.replace(sc, parts={part: (float(p[0]), float(p[1]), yaw)},
-                               name=f"{room}/fetch/{part}/seed{seed}")
+    sc = dataclasses.replace(sc, parts={part: (float(p[0]), float(p[1]), yaw)},
+                             name=f"{room}/fetch/{part}/{'nlos' if nlos else 'los'}/seed{seed}")
+    if nlos:
+        sc = nlos_obstacles(sc, part, preset(room, nlos=True, seed=seed, part=part, hopping=hopping))
+    return sc
+
+
+def scene_for(s: SceneSettings) -> Scene:
+    """The scene the settings describe: the ``scene`` file, else a ``fetch`` or ``reach`` layout.
+
+    Shared by the world and by simulated sensors that must see the same room (``mocap``).
+    """
+    if s.scene:
+        try:
+            with open(s.scene, encoding="utf-8") as f:
+                return Scene.from_dict(json.load(f))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"cannot read scene {s.scene}: {exc}") from exc
+    if s.layout == "reach":
+        return reach_scene(s.room, s.seed, s.part, s.hopping, s.nlos)
+    return fetch_scene(s.room, s.seed, s.part, s.distance, (s.distance_min, s.distance_max), s.hopping,
+                       nlos=s.nlos)
 
 
 def follow_tracks(base2world: Rigid2, room_size, n: int = 1, stand: float = 2.0, length: float = 1.2,
@@ -185,14 +309,7 @@ class WorldNode:
         self.svc = svc
         self.s = s
         p, r, rd = s.prefix, s.robot, s.reader
-        if s.scene:
-            try:
-                with open(s.scene, encoding="utf-8") as f:
-                    scene = Scene.from_dict(json.load(f))
-            except (OSError, json.JSONDecodeError) as exc:
-                raise ConfigError(f"cannot read scene {s.scene}: {exc}") from exc
-        else:
-            scene = fetch_scene(s.room, s.seed, s.part, s.distance, (s.distance_min, s.distance_max), s.hopping)
+        scene = scene_for(s)
         if scene.robot != r:
             raise ConfigError(f"the scene's robot is {scene.robot!r} but settings.robot is {r!r}")
         self.scene = scene
@@ -202,6 +319,7 @@ class WorldNode:
         self.robot_entry = catalog.robot(r)
         self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)
         self.rng = np.random.default_rng([scene.seed, 31])
+        self.board_rng = np.random.default_rng([scene.seed, 41])
         self.holding: str | None = None
         self.passes = 0
         self.scans = 0
@@ -288,6 +406,11 @@ class WorldNode:
         n, t0, t1 = 0, None, 0
         for i, track in enumerate(self.tracks):
             self.passes += 1
+            if self.s.nlos:
+                # §6.1: the board stands between this pass's track and the robot
+                board, posts = board_for(track, self.world.robot.base2world.translation, self.board_rng)
+                self.world.scene = dataclasses.replace(self.scene, panels=(*self.scene.panels, board),
+                                                       scatterers=(*self.scene.scatterers, *posts))
             p, _truth = self.world.sar_pass(track, pass_id=f"{group_id}.{i}")
             group = Group(group_id, len(self.tracks), i)
             for b in pass_batches(p, self.s.reader, self.s.reads_batch, group):
@@ -394,6 +517,7 @@ def main(settings: Settings, zconf) -> int:
             svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
             svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
             svc.extra = lambda: {"scene": n.scene.name, "room_size": list(n.scene.room.size[:2]),
+                                 "layout": settings.layout, "nlos": settings.nlos,
                                  "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
                                  "holding": n.holding}
             n.start()
