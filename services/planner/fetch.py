@@ -21,6 +21,11 @@ Phases
     ``grasping``: ask the grasp service; ``go`` closes the gripper, ``remeasure`` scans again
     (at most ``max_remeasure`` times, then goes anyway). A failed grasp means the part may have
     been bumped: measure again and retry (§6.3), at most ``max_attempts`` attempts.
+
+Modes (``PlannerSettings.mode``, for the evaluation of one phase at a time, paper §6)
+    ``fetch`` (default): all three phases. ``navigate``: the task ends, successfully, as soon as
+    the part is in reach (§6.1). ``localize``: the part is known to be in reach, the task starts
+    in ``positioning`` and ends, successfully, where it would ask for a grasp (§6.2).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..catalog.model import Gripper, Part, Robot
-from ..core.errors import InputError
+from ..core.errors import ConfigError, InputError
 from ..core.frames import Rigid2, concat
 
 
@@ -59,6 +64,9 @@ class PlannerSettings:
         Bounds that make the task end.
     lost_scans : int
         Scans in a row without an estimate before the task gives up.
+    mode : str
+        ``fetch`` (navigate, position, grasp), ``navigate`` (end once the part is in reach) or
+        ``localize`` (start positioning, end where the grasp would be planned).
     """
 
     max_step: float = 1.5
@@ -73,6 +81,14 @@ class PlannerSettings:
     max_remeasure: int = 3
     max_attempts: int = 10
     lost_scans: int = 4
+    mode: str = "fetch"
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ConfigError(f"planner mode must be one of {MODES}, got {self.mode!r}")
+
+
+MODES = ("fetch", "navigate", "localize")
 
 
 # -- actions -------------------------------------------------------------------------------------
@@ -193,7 +209,7 @@ class FetchTask:
         self.s = settings or PlannerSettings()
         if not robot.ids("hand") or not robot.ids("base_end"):
             raise InputError(f"robot {robot.name!r} needs tags with roles 'hand' and 'base_end' for the reach test")
-        self.phase = "navigating"
+        self.phase = "positioning" if self.s.mode == "localize" else "navigating"
         self.step = 0
         self.scans = 0
         self.nav_steps = 0
@@ -285,6 +301,8 @@ class FetchTask:
         self.last = e = obs.estimate
         if self.phase == "navigating":
             if self.in_reach(obs):
+                if self.s.mode == "navigate":
+                    return self._do(Finish(True, f"{self.part.name} in reach after {self.nav_steps} base move(s)"))
                 self.phase = "positioning"
             else:
                 self.nav_steps += 1
@@ -296,6 +314,8 @@ class FetchTask:
         if self.phase == "positioning":
             target = self.hand_target(e)
             if self.positioned(obs, target) or self.hand_moves >= self.s.max_hand_moves:
+                if self.s.mode == "localize":
+                    return self._do(Finish(True, f"localized {self.part.name} after {self.hand_moves} hand move(s)"))
                 self.phase = "grasping"
                 return self._do(PlanGrasp(e))
             self.hand_moves += 1
