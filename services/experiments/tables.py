@@ -33,8 +33,12 @@ def can_plot() -> bool:
     return True
 
 
-def plot_cdfs(path, series: dict, xlabel: str, title: str, xmax: float | None = None) -> bool:
-    """Write a PNG with one empirical CDF per series; False when matplotlib is not installed."""
+def plot_cdfs(path, series: dict, xlabel: str, title: str, xmax: float | None = None,
+              marks: dict | None = None) -> bool:
+    """Write a PNG with one empirical CDF per series; False when matplotlib is not installed.
+
+    ``marks`` (label → x) adds dashed vertical lines, e.g. the paper's medians.
+    """
     try:
         import matplotlib
 
@@ -49,6 +53,8 @@ def plot_cdfs(path, series: dict, xlabel: str, title: str, xmax: float | None = 
         v = np.sort(np.asarray([x for x in values if x is not None and not math.isnan(x)]))
         if len(v):
             ax.step(v, np.arange(1, len(v) + 1) / len(v), where="post", label=label)
+    for i, (label, x) in enumerate((marks or {}).items()):
+        ax.axvline(x, ls="--", lw=1, color=f"C{(i + len(series)) % 10}", label=label)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("CDF")
     ax.set_ylim(0, 1.01)

@@ -110,8 +110,11 @@ class Settings(SceneSettings, ServiceSettings):
     Attributes
     ----------
     reader_placement : str
-        ``follow`` (the reader robot's track stays ``reader_stand`` m beside the manipulator) or
-        ``scene`` (the scene's fixed tracks).
+        ``follow`` (the reader robot's track stays ``reader_stand`` m beside the manipulator),
+        ``between`` (as ``follow``, but beside the midpoint of the manipulator and the part, so
+        that a part metres away stays within the tags' read range, as the paper's reader saw
+        both; the experiment's setup, which knows where the part was put) or ``scene`` (the
+        scene's fixed tracks).
     tracks_per_scan : int
         Passes per scan request: 1, or 2 on perpendicular tracks (their sweeps are combined).
     reader_stand, track_length : float
@@ -146,8 +149,8 @@ class Settings(SceneSettings, ServiceSettings):
 
     def check(self) -> None:
         self.check_scene()
-        if self.reader_placement not in ("follow", "scene"):
-            raise ConfigError("reader_placement is 'follow' or 'scene'")
+        if self.reader_placement not in ("follow", "between", "scene"):
+            raise ConfigError("reader_placement is 'follow', 'between' or 'scene'")
         self.positive("reader_stand", "track_length", "base_speed", "turn_speed", "hand_speed", "wheel_rate")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
@@ -395,9 +398,13 @@ class WorldNode:
     def on_scan(self, request: Request) -> None:
         body = request.msg.body
         n_tracks = self.s.tracks_per_scan
-        if self.s.reader_placement == "follow":
-            self.tracks = follow_tracks(self.world.robot.base2world, self.scene.room.size, n_tracks,
-                                        self.s.reader_stand, self.s.track_length)
+        if self.s.reader_placement in ("follow", "between"):
+            anchor = self.world.robot.base2world
+            part = self.world.parts.get(self.s.part)
+            if self.s.reader_placement == "between" and part is not None:
+                anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
+            self.tracks = follow_tracks(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
+                                        self.s.track_length)
         else:
             self.tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n_tracks)]
         self.now_ns()
