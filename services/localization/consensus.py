@@ -91,7 +91,7 @@ def max_consensus(
         lin = cen[:, :2] @ n.T  # (B, R)
         spread = np.abs(n[:, 0]) * hw[0] + np.abs(n[:, 1]) * hw[1]
         phase = cen[:, 2:3] + psi[None, :]
-        at_centre = lin + amp * np.cos(phase) - h <= 0
+        at_centre = lin + amp * np.cos(phase) - h < 0  # strict: a centre on a boundary is in no cell
         # Closed-form extremes of cos over the box's θ interval.
         to_pi = np.maximum(0.0, np.abs((phase - np.pi + np.pi) % (2 * np.pi) - np.pi) - hw[2])
         to_zero = np.maximum(0.0, np.abs((phase + np.pi) % (2 * np.pi) - np.pi) - hw[2])

@@ -33,7 +33,8 @@ class Estimate:
     extent : ((xlo, xhi), (ylo, yhi), (yawlo, yawhi) or None)
         Bounding box of the region (``slices`` solver; the lifted solvers give a ball's box).
     epsilon : float or None
-        The ε at which the region became feasible; None when only bare comparisons were given.
+        The ε at which the region became feasible; None when no ε was used (bare comparisons, or
+        the consensus fallback).
     used, dropped : int
         Comparisons used (implied ones included) and left out (by ε or by the consensus search).
     rows : int
@@ -155,8 +156,9 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
 
     Measured proximity goes through the paper's outlier rejection: ε starts at 0 and rises by
     ``epsilon_step`` while the region is empty, keeping "i closer than j" only where
-    m(k, i) ≤ (1 − ε)·m(k, j). Bare comparisons are all used if they agree; otherwise the
-    region consistent with the most of them is found and the others are dropped.
+    m(k, i) ≤ (1 − ε)·m(k, j). Bare comparisons are all used if they agree; otherwise — and when
+    even ``epsilon_max`` leaves no region — the region consistent with the most comparisons is
+    found and the others are dropped (``method`` says which way the estimate was made).
 
     Raises
     ------
@@ -181,11 +183,9 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
             if region is not None:
                 return _estimate(region, eps=eps, rows=rows, used=rows.pairs_kept,
                                  dropped=rows.pairs_total - rows.pairs_kept, method="epsilon", **common)
-        if not len(layout.bare):
-            raise InfeasibleError(
-                f"no part pose agrees with the proximity even at epsilon = {settings.epsilon_max}"
-            )
-        rows = layout.rows(settings.epsilon_max, reduce=False)
+        # Not even the most confident comparisons agree: fall back to the region consistent with
+        # the most of all of them (every measured pair at ε = 0, and the bare comparisons).
+        rows = layout.rows(0.0, reduce=False)
     else:
         if not len(layout.bare):
             raise InfeasibleError("the problem has neither proximity measurements nor comparisons")
@@ -211,14 +211,13 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
         chosen = rows.subset(keep)
         kept = layout.rows_of(layout.relation_of(chosen), rows.pairs_total)
         region = _region_of_points(points, settings.consensus_resolution, single=len(pP) == 1)
-    eps = settings.epsilon_max if layout.has_measure else None
     out = rows.subset(~keep)
     first = len(problem.moves) - len(window.moves)
     rejected = tuple(
         (first + int(t), layout.object_ids[k], layout.robot_ids[i], layout.robot_ids[j])
         for t, k, i, j in zip(out.move, out.tag, out.closer, out.farther, strict=True)
     )
-    return _estimate(region, eps=eps, rows=kept, used=kept.pairs_kept,
+    return _estimate(region, eps=None, rows=kept, used=kept.pairs_kept,
                      dropped=rows.pairs_total - kept.pairs_kept, method="consensus", rejected=rejected, **common)
 
 

@@ -115,6 +115,17 @@ def test_estimate_reports_uncertainty_and_bounds_in_the_first_frame(trial_factor
     assert _error(wide, trial.part2last) < 0.2
 
 
+def test_measures_that_contradict_at_every_epsilon_fall_back_to_consensus():
+    robot = {"A": (0.0, 0.2), "B": (0.0, -0.2), "C": (-0.5, 0.0)}
+    same = Rigid2.identity()
+    moves = (Move(same, proximity={("P", "A"): 0.01, ("P", "B"): 1.0, ("P", "C"): 2.0}),
+             Move(same, proximity={("P", "A"): 1.0, ("P", "B"): 0.01, ("P", "C"): 2.0}))
+    est = localize(Problem(robot, {"P": (0.0, 0.0)}, moves, Bounds(x=(-1, 1), y=(-1, 1))))
+    assert est.method == "consensus" and est.epsilon is None
+    assert est.dropped >= 1 and est.rejected
+    assert est.x > 0  # both moves agree that P is closer to A and B than to C (behind)
+
+
 def test_no_measurement_at_all_is_infeasible():
     p = Problem({"A": (0.0, 0.0), "B": (1.0, 0.0)}, {"P": (0.0, 0.0)}, (Move(Rigid2.identity()),))
     with pytest.raises(InfeasibleError, match="neither proximity measurements nor comparisons"):
