@@ -23,6 +23,7 @@ from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
 from .robot import Manipulator, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
+from .tracks import track_at
 
 PART_TAG_Z = 0.05  # tags on top of a 5 cm table leg lying on the floor
 
@@ -133,7 +134,8 @@ def _furniture(rng: np.random.Generator, room: Room, count: int, rcs: tuple[floa
 
 def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str = "table_leg_1",
            part_offset: tuple[float, float, float] | None = None, hopping: bool = False,
-           n_tracks: int = 1, reader: ReaderConfig | None = None) -> Scene:
+           n_tracks: int = 1, reader: ReaderConfig | None = None, stand: float = 2.0, track_length: float = 1.2,
+           nlos_every_track: bool = False) -> Scene:
     """A ready scene: the youBot with its hand over ``part``, the reader robot's track(s) beside it.
 
     Parameters
@@ -151,7 +153,17 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     hopping : bool
         FCC hopping instead of fixed 920 MHz.
     n_tracks : int
-        1: one track along the robot's side; 2: adds a second track at 90° to the first.
+        1: one track along the robot's side; 2: adds a second track at 90° to the first; 3, 4:
+        the opposite sides of those (the four sides of a square round the robot, in the order
+        0°, -90°, 180°, +90° of look direction). Each is travelled with the robot on the
+        antenna's left (:func:`rfcompass.world.tracks.track_at`).
+    stand, track_length : float
+        Distance of each track's middle from the robot centre and its length, metres (a
+        deployment choice; 2 m and 1.2 m as the paper). :class:`InputError` if a track would
+        leave the room.
+    nlos_every_track : bool
+        With ``nlos``, a board between the robot and *every* track (default: before the first
+        track only, as the paper's single reader).
     """
     try:
         size, walls, n_furn, rcs = ROOMS[room]
@@ -170,33 +182,33 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
         part_offset = (rad * math.cos(ang), rad * math.sin(ang), float(rng.uniform(-np.pi, np.pi)))
     part_w = hand_w + Rigid2(0, 0, base_yaw + hand[2]).apply(np.array(part_offset[:2]))
     part_pose = (float(part_w[0]), float(part_w[1]), float(base_yaw + part_offset[2]))
-    # reader track: 2 m from the robot centre, perpendicular look, 1.2 m long, centred on the robot
-    stand = 2.0
-    look = np.array([-1.0, -0.4]) / np.hypot(1.0, 0.4)  # from the robot towards the reader
-    cen = base + stand * look
-    heading = math.atan2(look[0], -look[1])  # travel perpendicular to the look direction
-    length = 1.2
-    tracks = [Track(start=(cen[0] - 0.5 * length * math.cos(heading), cen[1] - 0.5 * length * math.sin(heading)),
-                    heading=heading, length=length)]
-    if n_tracks >= 2:
-        look2 = np.array([look[1], -look[0]])
-        cen2 = base + stand * look2
-        h2 = math.atan2(look2[0], -look2[1])
-        tracks.append(Track(start=(cen2[0] - 0.5 * length * math.cos(h2), cen2[1] - 0.5 * length * math.sin(h2)),
-                            heading=h2, length=length))
+    # reader tracks: `stand` m from the robot centre, perpendicular look, centred on the robot
+    if not 1 <= n_tracks <= 4:
+        raise InputError(f"n_tracks is 1 to 4, got {n_tracks}")
+    look = np.array([-1.0, -0.4]) / np.hypot(1.0, 0.4)  # from the robot towards the first track
+    a0 = math.atan2(look[1], look[0])
+    length = track_length
+    tracks = [track_at(base, a0 + da, stand, length) for da in (0.0, -0.5 * np.pi, np.pi, 0.5 * np.pi)[:n_tracks]]
+    for i, t in enumerate(tracks):
+        end = np.asarray(t.start) + length * np.array([math.cos(t.heading), math.sin(t.heading)])
+        if not (r.contains(np.r_[t.start, 0.1], 0.1) and r.contains(np.r_[end, 0.1], 0.1)):
+            raise InputError(f"track {i} ({stand:g} m from the robot, {length:g} m long) leaves room {room} "
+                             f"({size[0]:g} x {size[1]:g} m); choose a shorter stand-off or track")
     keep = [(base, 1.0), (np.asarray(part_w), 0.6)] + [(np.asarray(t.start) + 0.5 * length *
                                                         np.array([math.cos(t.heading), math.sin(t.heading)]), 1.0)
                                                        for t in tracks]
     scat = _furniture(rng, r, n_furn, rcs, keep)
     panels: list[Panel] = []
     if nlos:
-        mid = base + 1.0 * look
-        panels.append(Panel((mid[0], mid[1], 1.1 + 0.05), (look[0], look[1], 0.0), (0, 0, 1), 1.5, 2.2,
-                            Surface("wood", 0.04), "board"))
-        side = np.array([-look[1], look[0]])
-        for sgn in (-1, 1):
-            p = mid + sgn * 0.75 * side
-            scat.append(Scatterer((p[0], p[1], 0.6), 0.3, float(rng.uniform(0, 2 * np.pi)), "board_post"))
+        for t in tracks if nlos_every_track else tracks[:1]:
+            lk = -np.array([-math.sin(t.heading), math.cos(t.heading)])  # robot -> this track
+            mid = base + 0.5 * stand * lk
+            panels.append(Panel((mid[0], mid[1], 1.1 + 0.05), (lk[0], lk[1], 0.0), (0, 0, 1), 1.5, 2.2,
+                                Surface("wood", 0.04), "board"))
+            side = np.array([-lk[1], lk[0]])
+            for sgn in (-1, 1):
+                p = mid + sgn * 0.75 * side
+                scat.append(Scatterer((p[0], p[1], 0.6), 0.3, float(rng.uniform(0, 2 * np.pi)), "board_post"))
         for i in range(5):
             a = 2 * np.pi * i / 5 + rng.uniform(0, 1)
             scat.append(Scatterer((part_w[0] + 0.3 * math.cos(a), part_w[1] + 0.3 * math.sin(a), 0.05), 0.02,

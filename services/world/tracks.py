@@ -1,0 +1,126 @@
+"""Where the reader robot makes its passes: straight tracks around the manipulator.
+
+Every track is placed by a *look direction* (from the manipulator towards the reader robot) and a
+stand-off: the track's middle is ``stand`` metres from the manipulator along the look direction
+and the antenna travels perpendicular to it with the manipulator on its **left** — the
+convention the proximity method ``multitrack`` relies on to tell the robot's tag layout from its
+mirror image (a scan plan fixes the side; the reader robot need not know more of its pose).
+
+- :func:`track_at` — one track;
+- :func:`ring_tracks` — tracks at look angles ``start + i * step`` around a point;
+- :func:`scan_plan` — the tracks of one scan of the fetch task, following the manipulator:
+  1 track beside it (the side with more room), 2 adds one in front or behind (the L of the
+  world runner's ``follow_tracks``), 3 and 4 go round it (the square loop), always keeping the
+  tracks inside the room; with :func:`plan_time` what the passes cost.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..core.frames import Rigid2
+from .reader import Track
+
+
+def track_at(centre_xy, look_angle: float, stand: float = 2.0, length: float = 1.2, speed: float = 0.1,
+             height: float = 0.3) -> Track:
+    """A track ``stand`` m from ``centre_xy`` towards ``look_angle`` (room frame, radians), travelled
+    perpendicular to the look direction with ``centre_xy`` on the antenna's left."""
+    look = np.array([math.cos(look_angle), math.sin(look_angle)])
+    mid = np.asarray(centre_xy, float)[:2] + stand * look
+    heading = look_angle + 0.5 * math.pi  # left of travel = -look, towards the centre
+    u = np.array([math.cos(heading), math.sin(heading)])
+    start = mid - 0.5 * length * u
+    return Track(start=(float(start[0]), float(start[1])), heading=float(math.remainder(heading, 2 * math.pi)),
+                 length=length, speed=speed, height=height)
+
+
+def ring_tracks(centre_xy, n: int, start_angle: float, step: float = 0.5 * math.pi, stand: float = 2.0,
+                length: float = 1.2, speed: float = 0.1, height: float = 0.3) -> list[Track]:
+    """``n`` tracks at look angles ``start_angle + i * step`` (default: the sides of a square,
+    counter-clockwise, so that the reader robot drives one loop round ``centre_xy``)."""
+    return [track_at(centre_xy, start_angle + i * step, stand, length, speed, height) for i in range(n)]
+
+
+def _inside(track: Track, size: np.ndarray, margin: float) -> bool:
+    a = np.asarray(track.start)
+    b = a + track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    return bool(np.all(np.minimum(a, b) >= margin) and np.all(np.maximum(a, b) <= size - margin))
+
+
+def _room_left(track: Track, size: np.ndarray) -> float:
+    a = np.asarray(track.start)
+    b = a + track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    return float(min(np.minimum(a, b).min(), (size - np.maximum(a, b)).min()))
+
+
+def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand: float = 2.0, length: float = 1.2,
+              speed: float = 0.1, height: float = 0.3, margin: float = 0.2) -> list[Track]:
+    """The passes of one scan, around the manipulator at ``base2world``.
+
+    Look directions are taken relative to the manipulator's heading: first its left or right
+    side (whichever leaves more room), then its front or back (more room), then the two
+    opposite sides, so that ``n`` = 1, 2, 4 give the side track, the L and the square loop. A
+    track that would leave the room (``margin`` m inside the walls) is moved along its look
+    direction towards the manipulator (stand-off down to 1 m), else replaced by the candidate at
+    45° from it that fits best, else left out (fewer passes; :class:`ValueError` if none fits);
+    ``n`` is at most 4.
+
+    Returns
+    -------
+    list of Track
+        In driving order (counter-clockwise round the manipulator when ``n`` ≥ 3; with 3 the
+        side with least room is left out).
+    """
+    if not 1 <= n <= 4:
+        raise ValueError(f"a scan has 1 to 4 passes, not {n}")
+    size = np.asarray(room_size[:2], float)
+    base = np.array([base2world.x, base2world.y])
+    yaw = base2world.yaw
+
+    def fitted(angle: float) -> Track | None:
+        for st in np.arange(stand, 0.999, -0.25):
+            tr = track_at(base, angle, float(st), length, speed, height)
+            if _inside(tr, size, margin):
+                return tr
+        return None
+
+    def room(angle: float) -> float:
+        return _room_left(track_at(base, angle, stand, length, speed, height), size)
+
+    side = max((yaw + 0.5 * math.pi, yaw - 0.5 * math.pi), key=room)
+    if n <= 2:
+        angles = [side, max((yaw, yaw + math.pi), key=room)][:n]
+    else:
+        # the square loop, counter-clockwise from the side track; with 3, the side with least room is left out
+        angles = [side + i * 0.5 * math.pi for i in range(4)]
+        if n == 3:
+            angles.pop(1 + int(np.argmin([room(a) for a in angles[1:]])))
+    tracks: list[Track] = []
+    for a in angles:
+        near = [fitted(b) for b in (a + math.pi / 4, a - math.pi / 4)]
+        near.sort(key=lambda t: -_room_left(t, size) if t is not None else math.inf)
+        for tr in (fitted(a), *near):  # blocked: the better-fitting neighbour 45° away, unless already used
+            if tr is not None and all(abs(math.remainder(t.heading - tr.heading, 2 * math.pi)) > 0.2
+                                      for t in tracks):
+                tracks.append(tr)
+                break
+    if not tracks:
+        raise ValueError(f"no room for a pass of {length:g} m within {stand:g} m of the manipulator at "
+                         f"({base[0]:.2f}, {base[1]:.2f})")
+    return tracks
+
+
+def plan_time(tracks: Sequence[Track], transit_speed: float = 0.3) -> tuple[float, float]:
+    """(measuring time, transit time) in seconds: the passes at their speed, the moves between
+    the end of one and the start of the next at ``transit_speed`` m/s (straight lines)."""
+    measuring = sum(t.length / t.speed for t in tracks)
+    transit = 0.0
+    for a, b in itertools.pairwise(tracks):
+        end = np.asarray(a.start) + a.length * np.array([math.cos(a.heading), math.sin(a.heading)])
+        transit += float(np.linalg.norm(np.asarray(b.start) - end)) / transit_speed
+    return measuring, transit
