@@ -20,7 +20,9 @@ What the runner adds to the library (and says so): the scene of a fetch task (th
 within 25 cm of the hand, :func:`reach_scene`), each in line of sight or not (``nlos``, the
 paper's §6.1 obstruction, :func:`nlos_obstacles` and :func:`board_for`), the reader robot
 following the manipulator (:func:`follow_tracks`: its tracks ``reader_stand`` m beside and in
-front of or behind the manipulator's current position, on the sides with more room), and the
+front of or behind the manipulator's current position, on the sides with more room; or, with
+``track_plan = "scan"``, :func:`rfcompass.world.tracks.scan_plan`'s up to four passes round it,
+the clock advancing by the reader robot's transit between them), and the
 grasp outcome from :class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed
 grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
 """
@@ -46,8 +48,11 @@ from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
 from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
+from .tracks import plan_time, scan_plan
 
 LAYOUTS = ("fetch", "reach")
+TRACK_PLANS = ("follow", "scan")
+MAX_TRACKS = {"follow": 2, "scan": 4}
 
 
 @dataclass
@@ -115,10 +120,18 @@ class Settings(SceneSettings, ServiceSettings):
         that a part metres away stays within the tags' read range, as the paper's reader saw
         both; the experiment's setup, which knows where the part was put) or ``scene`` (the
         scene's fixed tracks).
+    track_plan : str
+        Where the passes of a scan go, round the anchor of ``reader_placement``: ``follow``
+        (:func:`follow_tracks`: beside it, then in front of or behind it) or ``scan``
+        (:func:`rfcompass.world.tracks.scan_plan`: the side track, the L, then the square loop
+        round it). Both keep the manipulator on the antenna's left during every pass.
     tracks_per_scan : int
-        Passes per scan request: 1, or 2 on perpendicular tracks (their sweeps are combined).
+        Passes per scan request (their sweeps are combined): ``follow`` 1 or 2, ``scan`` 1 to 4.
     reader_stand, track_length : float
         Metres.
+    transit_speed : float
+        m/s of the reader robot between the passes of a ``scan`` plan (simulated time,
+        :func:`rfcompass.world.tracks.plan_time`).
     base_speed, turn_speed, hand_speed : float
         m/s, rad/s, m/s: how long motions take in simulated time.
     wheel_rate : float
@@ -134,9 +147,11 @@ class Settings(SceneSettings, ServiceSettings):
     """
 
     reader_placement: str = "follow"
+    track_plan: str = "follow"
     tracks_per_scan: int = 2
     reader_stand: float = 2.0
     track_length: float = 1.2
+    transit_speed: float = 0.3
     base_speed: float = 0.3
     turn_speed: float = 0.6
     hand_speed: float = 0.2
@@ -151,11 +166,19 @@ class Settings(SceneSettings, ServiceSettings):
         self.check_scene()
         if self.reader_placement not in ("follow", "between", "scene"):
             raise ConfigError("reader_placement is 'follow', 'between' or 'scene'")
-        self.positive("reader_stand", "track_length", "base_speed", "turn_speed", "hand_speed", "wheel_rate")
+        self.positive("reader_stand", "track_length", "transit_speed", "base_speed", "turn_speed", "hand_speed",
+                      "wheel_rate")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
-        if self.tracks_per_scan not in (1, 2):
-            raise ConfigError("tracks_per_scan is 1 or 2")
+        if self.track_plan not in TRACK_PLANS:
+            raise ConfigError(f"track_plan is one of {TRACK_PLANS}, got {self.track_plan!r}")
+        most = MAX_TRACKS[self.track_plan]
+        if not (isinstance(self.tracks_per_scan, int) and 1 <= self.tracks_per_scan <= most):
+            raise ConfigError(f"tracks_per_scan is 1 to {most} with track_plan {self.track_plan!r}, got "
+                              f"{self.tracks_per_scan!r}" + ("; track_plan 'scan' takes up to 4" if most < 4 else ""))
+        if self.track_plan == "scan" and self.reader_placement == "scene":
+            raise ConfigError("track_plan 'scan' places the passes round the manipulator; reader_placement 'scene' "
+                              "uses the scene's fixed tracks: choose 'follow' or 'between'")
 
 # The paper's §6.1 board: 1.5 m wide, 2.2 m tall, solid wood on two metal posts (as the library's preset).
 BOARD_WIDTH, BOARD_HEIGHT = 1.5, 2.2
@@ -403,8 +426,15 @@ class WorldNode:
             part = self.world.parts.get(self.s.part)
             if self.s.reader_placement == "between" and part is not None:
                 anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
-            self.tracks = follow_tracks(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
-                                        self.s.track_length)
+            if self.s.track_plan == "scan":
+                try:
+                    self.tracks = scan_plan(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
+                                            self.s.track_length)
+                except ValueError as exc:
+                    raise Refused("geometry", f"no scan possible here: {exc}") from exc
+            else:
+                self.tracks = follow_tracks(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
+                                            self.s.track_length)
         else:
             self.tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n_tracks)]
         self.now_ns()
@@ -412,6 +442,9 @@ class WorldNode:
         group_id = f"{self.s.reader}-{self.scans}-{self.world.clock_us}"
         n, t0, t1 = 0, None, 0
         for i, track in enumerate(self.tracks):
+            if i and self.s.track_plan == "scan":
+                # the reader robot drives from the end of the last pass to the start of this one
+                self.advance(plan_time(self.tracks[i - 1:i + 1], self.s.transit_speed)[1])
             self.passes += 1
             if self.s.nlos:
                 # §6.1: the board stands between this pass's track and the robot
