@@ -72,6 +72,16 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
         raise InputError(f"tags listed both as object and robot tags: {sorted(set(object_tags) & set(robot_tags))}")
     m = get_method(method, **options) if isinstance(method, str) else method
     shape = (len(object_tags), len(robot_tags))
+    joint = getattr(m, "joint", None)
+    if joint is not None:
+        for sw in sweeps:
+            for e in (*object_tags, *robot_tags):
+                sw.index(e)  # InputError naming the tag and sweep
+        d = np.asarray(joint(sweeps, object_tags, robot_tags), dtype=float)
+        if d.shape != shape or not np.all(np.isfinite(d)):
+            raise InputError(f"method {m.name} returned an unusable matrix for sweeps "
+                             f"{', '.join(sw.sweep_id for sw in sweeps)}")
+        return ProximityMatrix(object_tags, robot_tags, d, m.name, len(sweeps))
     per_sweep = []
     for sw in sweeps:
         orows = np.array([sw.index(e) for e in object_tags])

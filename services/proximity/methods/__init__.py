@@ -4,7 +4,9 @@ A method maps one sweep and the rows of the object and robot tags to a (K, N) ma
 distances (smaller = closer). Methods take their options as keyword arguments at construction.
 Add one by writing ``methods/<name>.py`` with a class that has ``name`` and
 ``__call__(sweep, object_rows, robot_rows) -> ndarray`` and listing it in ``_MODULES``. A method
-may define ``combine(list_of_matrices) -> matrix`` for several sweeps (default: the mean).
+may define ``combine(list_of_matrices) -> matrix`` for several sweeps (default: the mean), or
+``joint(sweeps, object_epcs, robot_epcs) -> matrix`` to use all sweeps at once (then
+``proximity_matrix`` calls it instead of the per-sweep call).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ _MODULES: dict[str, tuple[str, str]] = {
     "nearfield": (".nearfield", "NearField"),
     "phase_diff": (".phase_diff", "PhaseDiff"),
     "phase_along": (".phase_along", "PhaseAlong"),
+    "multitrack": (".multitrack", "MultiTrack"),
 }
 
 REGISTRY = tuple(_MODULES)

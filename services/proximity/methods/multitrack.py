@@ -1,0 +1,384 @@
+"""Multi-track relative positioning: the robot's own tags place each pass, every other tag is
+focused over all passes at once in the robot frame, proximity = distance in metres.
+
+One straight pass measures where a tag is *along* the track well (the phase slope, i.e. the
+bearing) and its distance from the track hardly at all (wavefront curvature, which multipath
+distorts first). Passes along tracks of other headings measure other components, so a tag is
+located in 2-D where the bearings from all passes agree. That needs each pass's pose in a common
+frame, which the reader robot's odometry (its own frame per pass) does not give. The robot's
+base tags give it: their positions in the robot frame are known exactly (catalog), so each
+pass is *calibrated* by finding the track pose (heading, origin) at which the reference tags
+focus best:
+
+1. **calibration** (per pass) — near-field back-projection images ``I_j(s, rho)`` of every
+   reference tag in the track's own half-plane (along-track ``s``, distance from the track line
+   ``rho``), then for every heading (2° steps) the reference layout is slid over the images
+   (a shifted sum, the coarse 3-D search), and the best few poses are refined by Nelder–Mead on
+   the exact objective: the mean coherence ``|sum_m z_jm exp(+j 2k d_jm)| / sum_m |z_jm|`` of
+   the references at their known positions (``d_jm`` the exact antenna–tag distance: spherical
+   waves, antenna and tag heights). The side of the track the robot is on is a property of the
+   scan plan (``side``; the world's passes keep the manipulator on the antenna's left), because
+   the layout of the base tags is mirror-symmetric and a straight track cannot tell a layout
+   from its mirror image through range alone;
+2. **location** (per unknown tag: part tags, and hand tags whose pose the proximity does not
+   know) — the sum over passes of the same coherence at a candidate position ``p`` in the robot
+   frame, first on a grid (finer near the robot, coarser far away), then refined by Nelder–Mead.
+   Each pass contributes a ray-like ridge along its bearing; the ridges cross at the tag. A pass
+   whose multipath garbles the tag focuses it poorly and so weighs less in the sum;
+3. **proximity** — the Euclidean distance between the located tag and each robot tag (known
+   references at their catalog positions). With one pass only the along-track component is
+   measured: the distance is ``hypot(along-track separation, range_floor)``, as ``phase_along``.
+
+The per-tag and per-channel phase offsets do not matter (magnitudes only); the errors shared by
+the references and the other tags (the track's true pose, the reader robot's odometry scale)
+are absorbed by the calibration. Hopping sweeps work as they come (phases stitched jointly by
+:func:`rfcompass.tag_sensing.sweep.stitch_joint`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ...core.errors import InputError
+from ...tag_sensing.sweep import Sweep
+from ..profiles import SPEED_OF_LIGHT, along_track, cmatmul
+
+
+@dataclass(frozen=True)
+class TrackPose:
+    """A pass's track in the robot frame, found by calibration.
+
+    Attributes
+    ----------
+    heading : float
+        Direction of travel in the robot frame, radians.
+    origin : tuple of 2 float
+        Antenna position at along-track coordinate 0 (the middle of the pass), robot frame, metres.
+    score : float
+        Mean coherence (0–1) of the reference tags focused at their known positions with this pose.
+    n_references : int
+        Reference tags used.
+    """
+
+    heading: float
+    origin: tuple[float, float]
+    score: float
+    n_references: int
+
+    def antenna_xy(self, s: np.ndarray) -> np.ndarray:
+        """Antenna positions (M, 2) in the robot frame for along-track coordinates ``s`` (M,)."""
+        u = np.array([math.cos(self.heading), math.sin(self.heading)])
+        return np.asarray(self.origin)[None, :] + np.asarray(s)[:, None] * u[None, :]
+
+
+@lru_cache(maxsize=1)
+def _default_references() -> dict[str, tuple[float, float]]:
+    from ...catalog.model import default_catalog
+
+    cat = default_catalog()
+    return {t.epc: t.xy for r in cat.robots.values() for t in r.tags if t.body == "base"}
+
+
+def default_references() -> dict[str, tuple[float, float]]:
+    """Base tags of every robot in the shipped catalog: EPC → (x, y) in that robot's base frame, m."""
+    return dict(_default_references())
+
+
+def robot_references(robot, hand2base=None) -> dict[str, tuple[float, float]]:
+    """Reference positions of a catalog robot's tags: EPC → (x, y) in its base frame, metres.
+
+    Parameters
+    ----------
+    robot : rfcompass.catalog.model.Robot
+    hand2base : Rigid2, optional
+        Where the hand is (the arm's own state). Given, the hand tags are references too — the
+        nearest ones to a part being picked, which is what makes them worth it; without it only
+        the base tags are.
+    """
+    pos = robot.tag_positions(hand2base)
+    return {t.epc: tuple(float(v) for v in pos[t.id]) for t in robot.tags
+            if t.body == "base" or (hand2base is not None and t.body == "hand")}
+
+
+class _Pass:
+    """What focusing needs of one sweep: along-track coordinates, samples, wavenumber, height offset.
+
+    ``coarse`` holds the same pass with pairs of neighbouring positions averaged (half the
+    samples, float32) for the grid searches; the refinements use the full samples.
+    """
+
+    def __init__(self, sweep: Sweep, tag_height: float, coarse: bool = True):
+        self.sweep = sweep
+        self.s = along_track(sweep.antenna_xyz)
+        self.dz2 = (float(np.mean(sweep.antenna_xyz[:, 2])) - tag_height) ** 2
+        self.k2 = 2.0 * 2.0 * np.pi * sweep.frequency_hz / SPEED_OF_LIGHT  # round trip
+        self.z = sweep.iq
+        self.norm = np.maximum(np.abs(self.z).sum(axis=1), 1e-300)
+        self.coarse = None
+        wavelength = SPEED_OF_LIGHT / sweep.frequency_hz
+        if coarse and len(self.s) >= 8 and np.ptp(self.s) / (len(self.s) - 1) <= wavelength / 16:
+            # positions <= lambda/16 apart (200 on a 1.2 m track: 6 mm): the round-trip phase steps
+            # by <= pi/4 between them, so averaging pairs keeps > 0.9 of the coherence up to endfire
+            m = len(self.s) // 2 * 2
+            c = _Pass.__new__(_Pass)
+            c.sweep, c.dz2, c.k2, c.coarse = sweep, self.dz2, self.k2, None
+            c.s = 0.5 * (self.s[0:m:2] + self.s[1:m:2])
+            c.z = (0.5 * (self.z[:, 0:m:2] + self.z[:, 1:m:2])).astype(np.complex64)
+            c.norm = np.maximum(np.abs(c.z).sum(axis=1), 1e-30).astype(np.float64)
+            self.coarse = c
+
+    def rows(self, epcs: Sequence[str]) -> np.ndarray:
+        return np.array([self.sweep.index(e) for e in epcs], dtype=int)
+
+    def coherence(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray, chunk: int = 4096) -> np.ndarray:
+        """Coherence of tags ``rows`` focused at ``points`` (P, 2), antenna at ``ant_xy`` (M, 2) → (P, R)."""
+        real = np.float32 if self.z.dtype == np.complex64 else np.float64
+        zt = self.z[rows].T
+        ax, ay = ant_xy[None, :, 0].astype(real), ant_xy[None, :, 1].astype(real)
+        out = np.empty((len(points), len(rows)))
+        for lo in range(0, len(points), chunk):  # bounded memory: chunk x M steering terms at a time
+            p = points[lo:lo + chunk].astype(real)
+            d = np.sqrt((p[:, None, 0] - ax) ** 2 + (p[:, None, 1] - ay) ** 2 + real(self.dz2))
+            ph = real(self.k2) * d
+            out[lo:lo + chunk] = np.abs(cmatmul(np.cos(ph) + 1j * np.sin(ph), zt))
+        return out / self.norm[rows][None, :]
+
+    def coherence_at(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Coherence of tag ``rows[i]`` at ``points[i]`` only → (R,)."""
+        d = np.sqrt(((points[:, None, :] - ant_xy[None, :, :]) ** 2).sum(axis=2) + self.dz2)  # (R, M)
+        return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
+
+
+def _pose_xy(theta: float, sigma: float, r: float, side: float) -> np.ndarray:
+    """Track origin in the robot frame from the robot origin's track coordinates (sigma, r)."""
+    u = np.array([math.cos(theta), math.sin(theta)])
+    n = np.array([-u[1], u[0]])  # left of travel
+    return -sigma * u - side * r * n
+
+
+@dataclass
+class MultiTrack:
+    """Calibrate every pass on the robot's reference tags, locate the other tags over all passes.
+
+    Parameters
+    ----------
+    references : mapping EPC → (x, y), optional
+        Tags whose positions in the robot frame are known (metres); default: the base tags of
+        the shipped catalog's robots (:func:`default_references`). Only those among the robot
+        tags of a call and read in a pass are used; a pass needs at least 3.
+    side : {"left", "right", "either"}
+        Side of the direction of travel the robot is on during a pass (a property of the scan
+        plan); ``either`` tries both and keeps the better-focusing pose.
+    tag_height : float
+        Height of the tags above the floor, metres (the antenna's comes with the sweep).
+    search_radius : float
+        Tags are searched up to this distance from the references' centre, metres.
+    step : float
+        Grid step near the robot (within ``near_radius``), metres; beyond it the step grows with
+        distance (``far_step_ratio`` × distance), as the along-track resolution does.
+    near_radius, far_step_ratio : float
+    heading_step : float
+        Heading step of the coarse calibration search, radians.
+    calibration_range : float
+        The references are searched up to this distance from the track line, metres.
+    range_floor : float
+        One pass only: the unseen range separation taken as this (see ``phase_along``), metres.
+    min_heading_spread : float
+        Passes whose track lines all lie within this angle of each other (radians; parallel or
+        antiparallel passes, or one pass) see only the along-track component: the distances
+        follow the one-pass rule along their mean direction.
+    """
+
+    references: Mapping[str, Sequence[float]] | None = None
+    side: str = "left"
+    tag_height: float = 0.1
+    search_radius: float = 8.0
+    step: float = 0.04
+    near_radius: float = 2.0
+    far_step_ratio: float = 0.03
+    heading_step: float = math.radians(2.0)
+    calibration_range: float = 5.0
+    range_floor: float = 0.1
+    min_heading_spread: float = math.radians(20.0)
+    name: str = "multitrack"
+
+    def __post_init__(self):
+        if self.side not in ("left", "right", "either"):
+            raise ValueError(f"side is 'left', 'right' or 'either', not {self.side!r}")
+        if not (self.step > 0 and self.search_radius > 0 and self.heading_step > 0 and self.far_step_ratio > 0):
+            raise ValueError("step, search_radius, heading_step and far_step_ratio must be positive")
+        if not 0 <= self.min_heading_spread < 0.5 * math.pi:
+            raise ValueError(f"min_heading_spread is an angle in [0, pi/2) radians, not {self.min_heading_spread}")
+
+    # -- calibration -----------------------------------------------------------------------
+    def calibrate(self, sweep: Sweep, references: Mapping[str, Sequence[float]]) -> TrackPose:
+        """The track pose of ``sweep`` in the robot frame from the reference tags it read.
+
+        Raises
+        ------
+        InputError
+            Fewer than 3 reference tags in the sweep.
+        """
+        return self._calibrate(_Pass(sweep, self.tag_height), references)
+
+    def _calibrate(self, ps: _Pass, references: Mapping[str, Sequence[float]]) -> TrackPose:
+        refs = [e for e in ps.sweep.epcs if e in references]
+        if len(refs) < 3:
+            raise InputError(
+                f"sweep {ps.sweep.sweep_id} read {len(refs)} reference tag(s) of the robot "
+                f"({', '.join(refs) or 'none'}; {len(references)} known); calibrating a pass needs at least 3: "
+                "list the robot's tags among the robot tags with their positions as references "
+                "(robot_references(robot, hand2base)), or drive the track closer so that more of them are read")
+        rows = ps.rows(refs)
+        q = np.array([references[e] for e in refs], dtype=float)
+        q_c = q.mean(axis=0)
+        q0 = q - q_c  # layout about its centre
+        g = self.step
+        span = float(np.max(np.linalg.norm(q0, axis=1))) + 2 * g
+        gs = np.arange(ps.s.min() - 2.0, ps.s.max() + 2.0 + 1e-9, g)
+        gr = np.arange(0.2, self.calibration_range + 1e-9, g)
+        S, R = np.meshgrid(gs, gr, indexing="ij")
+        cp = ps.coarse or ps
+        ant = np.column_stack([cp.s, np.zeros_like(cp.s)])
+        img = cp.coherence(ant, np.column_stack([S.ravel(), R.ravel()]), rows).T.reshape(len(rows), len(gs), len(gr))
+        pad = math.ceil(span / g) + 1
+        img = np.pad(img, ((0, 0), (pad, pad), (pad, pad)))
+        sides = {"left": (1.0,), "right": (-1.0,), "either": (1.0, -1.0)}[self.side]
+        cands = []
+        for side in sides:
+            for theta in np.arange(-math.pi, math.pi, self.heading_step):
+                u = np.array([math.cos(theta), math.sin(theta)])
+                n = np.array([-u[1], u[0]])
+                a = np.rint((q0 @ u) / g).astype(int)
+                b = np.rint(side * (q0 @ n) / g).astype(int)
+                score = np.zeros((len(gs), len(gr)))
+                for j in range(len(rows)):
+                    score += img[j, pad + a[j]: pad + a[j] + len(gs), pad + b[j]: pad + b[j] + len(gr)]
+                i = int(np.argmax(score))
+                cands.append((score.flat[i] / len(rows), theta, gs[i // len(gr)], gr[i % len(gr)], side))
+        cands.sort(key=lambda c: -c[0])
+        best = None
+        tried: list[tuple[float, float]] = []
+        for _, theta, sigma, r, side in cands:
+            if any(abs(math.remainder(theta - t, 2 * math.pi)) < math.radians(10) and sd == side for t, sd in tried):
+                continue
+            tried.append((theta, side))
+            # the grid found the layout centre at (sigma, r); the pose is of the robot frame
+            o = _pose_xy(theta, sigma, r, side) + q_c
+            pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
+            if best is None or pose.score > best.score:
+                best = pose
+            if len(tried) >= 3:
+                break
+        return best
+
+    def _refine_pose(self, ps: _Pass, rows: np.ndarray, q: np.ndarray, x0: np.ndarray) -> TrackPose:
+        def neg(x):
+            u = np.array([math.cos(x[0]), math.sin(x[0])])
+            ant = x[1:][None, :] + ps.s[:, None] * u[None, :]
+            return -float(np.mean(ps.coherence_at(ant, q, rows)))
+
+        d = self.step
+        res = minimize(neg, x0, method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600,
+                                "initial_simplex": x0 + np.vstack([np.zeros(3), d * np.eye(3)])})
+        x = res.x if res.fun <= neg(x0) else x0
+        return TrackPose(float(math.remainder(x[0], 2 * math.pi)), (float(x[1]), float(x[2])), -float(neg(x)),
+                         len(rows))
+
+    # -- location --------------------------------------------------------------------------
+    def search_grid(self, centre: np.ndarray) -> np.ndarray:
+        """Candidate positions (P, 2): a square grid of ``step`` within ``near_radius`` of
+        ``centre``, rings beyond it with radial and tangential steps ``far_step_ratio × r``."""
+        g = self.step
+        r0 = min(self.near_radius, self.search_radius)
+        ax = np.arange(-r0, r0 + 1e-9, g)
+        X, Y = np.meshgrid(ax, ax, indexing="ij")
+        inner = np.column_stack([X.ravel(), Y.ravel()])
+        pts = [inner[np.hypot(inner[:, 0], inner[:, 1]) <= r0]]
+        r = r0
+        while True:
+            r += max(g, self.far_step_ratio * r)
+            if r > self.search_radius:
+                break
+            n = max(8, math.ceil(2 * math.pi * r / max(g, self.far_step_ratio * r)))
+            a = np.arange(n) * 2 * math.pi / n
+            pts.append(np.column_stack([r * np.cos(a), r * np.sin(a)]))
+        return np.vstack(pts) + np.asarray(centre)[None, :]
+
+    def locate(self, sweeps: Sweep | Sequence[Sweep], epcs: Sequence[str],
+               references: Mapping[str, Sequence[float]] | None = None
+               ) -> tuple[dict[str, np.ndarray], list[TrackPose]]:
+        """Positions (robot frame, metres) of ``epcs`` and the calibrated pose of every pass.
+
+        Tags in ``references`` are returned at their known positions. Every tag must be in every
+        sweep (:class:`InputError` otherwise).
+        """
+        sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
+        refs = self._references(references)
+        passes = [_Pass(sw, self.tag_height) for sw in sweeps]
+        poses = [self._calibrate(ps, refs) for ps in passes]
+        out = {e: np.asarray(refs[e], float) for e in epcs if e in refs}
+        unknown = [e for e in epcs if e not in refs]
+        if not unknown:
+            return out, poses
+        centre = np.mean([refs[e] for e in refs if all(e in ps.sweep.epcs for ps in passes)] or [[0.0, 0.0]], axis=0)
+        grid = self.search_grid(centre)
+        ants = [pose.antenna_xy(ps.s) for ps, pose in zip(passes, poses, strict=True)]
+        rows = [ps.rows(unknown) for ps in passes]
+        total = np.zeros((len(grid), len(unknown)))
+        for ps, pose, rw in zip(passes, poses, rows, strict=True):
+            cp = ps.coarse or ps
+            total += cp.coherence(pose.antenna_xy(cp.s), grid, rw)
+        for i, e in enumerate(unknown):
+            p0 = grid[int(np.argmax(total[:, i]))]
+
+            def neg(p, i=i):
+                return -sum(float(ps.coherence_at(ant, p[None, :], rw[i:i + 1])[0])
+                            for ps, ant, rw in zip(passes, ants, rows, strict=True))
+
+            h = 0.5 * max(self.step, self.far_step_ratio * float(np.linalg.norm(p0 - centre)))
+            res = minimize(neg, p0, method="Nelder-Mead",
+                           options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
+                                    "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
+            inside = np.linalg.norm(res.x - centre) <= self.search_radius
+            out[e] = res.x if res.fun <= neg(p0) and inside else p0  # one pass: the ridge runs off
+        return out, poses
+
+    def _references(self, references) -> dict[str, np.ndarray]:
+        refs = self.references if references is None else references
+        refs = default_references() if refs is None else refs
+        return {str(e): np.asarray(v, float) for e, v in refs.items()}
+
+    # -- proximity -------------------------------------------------------------------------
+    def joint(self, sweeps: Sequence[Sweep], object_tags: Sequence[str], robot_tags: Sequence[str]) -> np.ndarray:
+        """Distances (K, N) in metres of every object tag to every robot tag, all sweeps at once."""
+        refs = {e: v for e, v in self._references(None).items() if e in set(robot_tags)}
+        pos, poses = self.locate(sweeps, list(object_tags) + list(robot_tags), refs)
+        return self.distances(pos, poses, object_tags, robot_tags)
+
+    def distances(self, positions: Mapping[str, np.ndarray], poses: Sequence[TrackPose], object_tags: Sequence[str],
+                  robot_tags: Sequence[str]) -> np.ndarray:
+        """(K, N) distances from :meth:`locate`'s output: Euclidean, or when the passes' track lines
+        are within ``min_heading_spread`` of each other (one pass) the along-track separation with
+        ``range_floor``."""
+        po = np.array([positions[e] for e in object_tags])
+        pr = np.array([positions[e] for e in robot_tags])
+        h = np.array([p.heading for p in poses])
+        spread = max((abs(math.remainder(a - b, math.pi)) for a in h for b in h), default=0.0)
+        if spread < self.min_heading_spread:
+            # mean direction of the track lines (doubled angles: a line and its reverse are one)
+            line = 0.5 * math.atan2(np.sin(2 * h).sum(), np.cos(2 * h).sum())
+            u = np.array([math.cos(line), math.sin(line)])
+            along = (po @ u)[:, None] - (pr @ u)[None, :]
+            return np.hypot(along, self.range_floor)
+        return np.linalg.norm(po[:, None, :] - pr[None, :, :], axis=2)
+
+    def __call__(self, sweep: Sweep, object_rows: np.ndarray, robot_rows: np.ndarray) -> np.ndarray:
+        return self.joint([sweep], [sweep.epcs[i] for i in object_rows], [sweep.epcs[i] for i in robot_rows])
