@@ -8,6 +8,16 @@ in view (:func:`rfcompass.proximity.proximity_matrix`, method from the settings)
 one ``rfc.proximity`` per (robot, part) on ``{prefix}/{robot}/proximity/{part}``, tag ids as in
 the catalog. Tags the catalog does not know are counted and skipped; a part needs at least one
 tag in view and a robot at least two.
+
+With ``method = "multitrack"`` the method is built per robot and scan with that robot's
+reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.robot_references`):
+its base tags, and its hand tags at the hand pose last published on ``{prefix}/{robot}/arm``
+(``rfc.arm``, while the arm is not moving; before the first one only the base tags, and the
+hand tags are located like a part's). The method calibrates every pass of the scan on them and
+needs at least 3 read per pass: a (robot, sweeps) combination without them is skipped, counted
+(``uncalibrated`` in the status) and logged, the rest of the scan is still published; a scan of
+which nothing could be computed is refused (``geometry``). The side of the track the robot is on
+is the method's ``side`` option (default ``left``, what the world's track plans do).
 """
 
 from __future__ import annotations
@@ -19,12 +29,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..catalog.model import Catalog
+from ..core.errors import InputError
+from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.codec import Message
 from ..mesh.convert import sweep_from_body
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
 from . import REGISTRY, get_method, proximity_matrix
+from .methods.multitrack import robot_references
+
+# methods built per robot with its reference tags (the catalog's positions in its base frame)
+REFERENCED = ("multitrack",)
 
 
 @dataclass
@@ -54,9 +70,12 @@ class Settings(ServiceSettings):
         self.positive("group_timeout")
         if self.method not in REGISTRY:
             raise ConfigError(f"unknown proximity method {self.method!r}; known: {', '.join(REGISTRY)}")
+        if self.method in REFERENCED and "references" in self.options:
+            raise ConfigError(f"proximity method {self.method} takes its references from the catalog; "
+                              "remove 'references' from the options")
         try:
             get_method(self.method, **self.options)
-        except ValueError as exc:
+        except (ValueError, InputError) as exc:
             raise ConfigError(f"proximity method {self.method}: {exc}") from exc
 
 
@@ -69,10 +88,29 @@ class ProximityNode:
         self.unknown_epcs: set[str] = set()
         self.sweeps = 0
         self.groups: dict[str, dict] = {}
+        self.hands: dict[str, Rigid2] = {}  # robot -> hand2base of its last rfc.arm at rest
+        self.uncalibrated = 0
+        self.last_uncalibrated = ""
 
     def set_catalog(self, catalog: Catalog) -> None:
         self.catalog = catalog
         self.index = catalog.epc_index()
+
+    def on_arm(self, msg: Message, key: str) -> None:
+        """Keep the hand pose of a robot at rest (the references of ``multitrack``)."""
+        b = msg.body
+        if b["moving"]:
+            self.hands.pop(b["robot"], None)
+        else:
+            h = b["hand"]
+            self.hands[b["robot"]] = Rigid2(h["x"], h["y"], h["yaw"])
+
+    def method_for(self, robot: str):
+        """The proximity method for ``robot``: the shared one, or one with its references."""
+        if self.s.method not in REFERENCED:
+            return self.method
+        refs = robot_references(self.catalog.robot(robot), self.hands.get(robot))
+        return get_method(self.s.method, **{**self.s.options, "references": refs})
 
     def on_sweep(self, msg: Message, key: str) -> None:
         b = msg.body
@@ -130,6 +168,7 @@ class ProximityNode:
                 kept = [(e, t) for e, t in ptags if e in sweeps[best].epcs]
             plan[use].append((part, kept))
         published = 0
+        failed: list[str] = []
         for use, group_parts in plan.items():
             subset = [sweeps[i] for i in use]
             for robot, rtags in robots.items():
@@ -137,7 +176,16 @@ class ProximityNode:
                 if len(rin) < 2:
                     continue
                 object_epcs = [e for _, ptags in group_parts for e, _ in ptags]
-                pm = proximity_matrix(subset, object_epcs, [e for e, _ in rin], method=self.method)
+                try:
+                    pm = proximity_matrix(subset, object_epcs, [e for e, _ in rin], method=self.method_for(robot))
+                except InputError as exc:
+                    # e.g. multitrack: a pass read fewer than 3 of the robot's reference tags
+                    self.uncalibrated += 1
+                    self.last_uncalibrated = f"scan {gid}, robot {robot}, parts " \
+                                             f"{[p for p, _ in group_parts]}: {exc}"
+                    self.svc.log.warning("%s", self.last_uncalibrated)
+                    failed.append(f"robot {robot} with {[p for p, _ in group_parts]}: {exc}")
+                    continue
                 row = 0
                 for part, ptags in group_parts:
                     d = np.ascontiguousarray(pm.distance[row:row + len(ptags)], dtype="<f8")
@@ -148,6 +196,9 @@ class ProximityNode:
                     }, frame=g["frame"], stamp_ns=g["stamp"])
                     published += 1
         self.sweeps += len(sweeps)
+        if not published and failed:
+            raise Refused("geometry", f"scan {gid}: no proximity could be computed with method {self.s.method}: "
+                          + "; ".join(failed))
         if not published:
             raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag in view "
                           f"(robots {sorted(robots)}, parts {sorted(parts)})")
@@ -162,9 +213,13 @@ def main(settings: Settings, zconf) -> int:
         def start(catalog: Catalog) -> None:
             n = node["n"] = ProximityNode(svc, settings, catalog)
             svc.subscribe(keys.SWEEP.key(settings.prefix, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
+            if settings.method in REFERENCED:
+                svc.subscribe(keys.ARM.pattern(settings.prefix), n.on_arm, expect="rfc.arm")
             svc.call_every(0.5, n.flush)
             svc.extra = lambda: {"method": settings.method, "sweeps": n.sweeps,
-                                 "unknown_epcs": sorted(n.unknown_epcs)[:20]}
+                                 "unknown_epcs": sorted(n.unknown_epcs)[:20],
+                                 "uncalibrated": n.uncalibrated, "last_uncalibrated": n.last_uncalibrated[:300],
+                                 "hands_known": sorted(n.hands)}
             svc.ready()
 
         CatalogCache(svc, start, lambda cat: node["n"].set_catalog(cat))

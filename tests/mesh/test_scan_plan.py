@@ -111,3 +111,107 @@ def test_world_follow_plan_is_as_before():
 
 def _message(schema, body, frame="", stamp_ns=0):
     return Message(schema, 1, stamp_ns, frame, body)
+
+
+# -- the proximity service with multitrack ---------------------------------------------------
+def _scan_sweeps(seed=2, distance=2.0, n=4):
+    """The sweeps of one ``scan`` plan of ``n`` passes round the robot, and the world."""
+    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+    from rfcompass.world import World
+    from rfcompass.world.service import fetch_scene
+
+    scene = fetch_scene("small_lab", seed, "table_leg_3", distance)
+    world = World(scene, catalog=CAT.to_file_dict())
+    tracks = scan_plan(world.robot.base2world, scene.room.size, n)
+    return [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)], world
+
+
+def _keep(sweep, epcs):
+    """``sweep`` with only the tags ``epcs`` (a pass that read fewer tags)."""
+    from rfcompass.tag_sensing.sweep import Sweep
+
+    rows = [i for i, e in enumerate(sweep.epcs) if e in epcs]
+    return Sweep(tuple(sweep.epcs[i] for i in rows), sweep.antenna_xyz, sweep.iq[rows], sweep.frequency_hz,
+                 sweep_id=sweep.sweep_id, frame=sweep.frame, t_start_us=sweep.t_start_us, t_end_us=sweep.t_end_us,
+                 reads_per_tag=tuple(sweep.reads_per_tag[i] for i in rows) if sweep.reads_per_tag else None)
+
+
+def _feed(node, sweeps, gid):
+    from rfcompass.mesh.convert import Group, sweep_body
+
+    for i, sw in enumerate(sweeps):
+        node.on_sweep(_message("rfc.sweep", sweep_body(sw, "reader", Group(gid, len(sweeps), i)), "reader/odom",
+                               1000 + i), "rfc/reader/sweep")
+
+
+@pytest.fixture(scope="module")
+def four_passes():
+    return _scan_sweeps()
+
+
+def _prox_node(**options):
+    from rfcompass.proximity.service import ProximityNode
+    from rfcompass.proximity.service import Settings as ProxSettings
+
+    s = ProxSettings(method="multitrack", options=options)
+    s.check()
+    svc = FakeService()
+    return ProximityNode(svc, s, CAT), svc
+
+
+def test_proximity_multitrack_publishes_a_four_pass_scan_with_catalog_references(four_passes):
+    from scipy.stats import spearmanr
+
+    sweeps, world = four_passes
+    node, svc = _prox_node()
+    rob = CAT.robot("youbot")
+    h = world.robot.hand2base
+    node.on_arm(_message("rfc.arm", {"robot": "youbot", "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
+                                     "gripper": "open", "holding": None}), "rfc/youbot/arm")
+    # the method gets the robot's base and hand tags at their catalog positions
+    refs = node.method_for("youbot").references
+    pos = rob.tag_positions(h)
+    assert {t.id for t in rob.tags if t.epc in refs} == {t.id for t in rob.tags}
+    for t in rob.tags:
+        assert refs[t.epc] == pytest.approx(pos[t.id])
+    _feed(node, sweeps, "g1")
+    out = svc.on("rfc.proximity")
+    assert len(out) == 1
+    key, _, body, _, _ = out[0]
+    assert key == "rfc/youbot/proximity/table_leg_3" and body["sweep_id"] == "g1"
+    assert set(body["object_tags"]) == {"P1", "P2"} and set(body["robot_tags"]) == {t.id for t in rob.tags}
+    d = body["distance"]
+    assert d.shape == (2, len(body["robot_tags"])) and np.all(np.isfinite(d))
+    # metres, and ordered as the true distances are (what the localization uses)
+    truth = world.truth()["tags"]
+    epc = {t.id: t.epc for t in (*rob.tags, *CAT.part("table_leg_3").tags)}
+    true = np.array([[math.dist(truth[epc[o]][:2], truth[epc[r]][:2]) for r in body["robot_tags"]]
+                     for o in body["object_tags"]])
+    assert np.median(np.abs(d - true)) < 1.5
+    assert spearmanr(d.ravel(), true.ravel()).statistic > 0.8
+    assert node.uncalibrated == 0 and node.sweeps == 4
+
+
+def test_proximity_multitrack_refuses_a_scan_it_cannot_calibrate_and_goes_on(four_passes):
+    from rfcompass.mesh.runtime import Refused
+
+    sweeps, _ = four_passes
+    node, svc = _prox_node()
+    rob, part = CAT.robot("youbot"), CAT.part("table_leg_3")
+    # no arm state: only base tags are references; two of them in view are not enough to calibrate
+    few = {t.epc for t in rob.tags if t.body == "base"}
+    few = set(sorted(few)[:2]) | {t.epc for t in part.tags}
+    with pytest.raises(Refused, match="at least 3") as exc:
+        _feed(node, [_keep(sw, few) for sw in sweeps], "bad")
+    assert exc.value.code == "geometry"
+    assert node.uncalibrated == 1 and "robot youbot" in node.last_uncalibrated
+    assert svc.on("rfc.proximity") == []
+    # the next scan is computed as usual
+    _feed(node, sweeps, "good")
+    assert [p[2]["sweep_id"] for p in svc.on("rfc.proximity")] == ["good"]
+    assert node.uncalibrated == 1
+
+
+def test_proximity_settings_refuse_references_for_multitrack():
+    with pytest.raises(ConfigError, match="from the catalog"):
+        run_cmd.load("proximity", None, ["method=multitrack", 'options={"references": {}}'])
