@@ -133,7 +133,7 @@ WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", N
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
                "odometry", "localization, planner")
 ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
-              "robot arm (world)", "localization, planner")
+              "robot arm (world)", "localization, planner, proximity (multitrack)")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
                 "tag_sensing", "proximity")
 PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
