@@ -10,6 +10,13 @@ last estimate.
 
     python tools/bench_mesh_fetch.py --seeds 10
     python tools/bench_mesh_fetch.py --methods sar_dtw phase_along --tracks 1 2 --distance 2 4
+    python tools/bench_mesh_fetch.py --methods multitrack --plan scan --tracks 4
+
+``--plan`` places the passes of a scan as the world runner's ``track_plan`` does: ``follow``
+(:func:`rfcompass.world.service.follow_tracks`, 1–2 tracks) or ``scan``
+(:func:`rfcompass.world.tracks.scan_plan`, 1–4 tracks round the robot). ``multitrack`` gets the
+robot's references as the proximity service gives them: base tags and hand tags at the current
+hand pose; a scan it cannot calibrate gives no observation, as in the services.
 """
 
 from __future__ import annotations
@@ -43,12 +50,14 @@ from rfcompass.planner.fetch import (
     Scan,
 )
 from rfcompass.proximity import get_method, proximity_matrix
+from rfcompass.proximity.methods.multitrack import robot_references
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World
-from rfcompass.world.service import fetch_scene, follow_tracks
+from rfcompass.world.service import MAX_TRACKS, fetch_scene, follow_tracks
+from rfcompass.world.tracks import scan_plan
 
 
-def run_one(seed, distance, method, tracks, gripper, room, max_scans):
+def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="follow"):
     cat = default_catalog()
     rob, part = cat.robot("youbot"), cat.part("table_leg_3")
     scene = fetch_scene(room, seed, part.name, distance)
@@ -56,7 +65,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans):
     rng = np.random.default_rng([seed, 31])
     grip = cat.gripper(gripper)
     model = GraspModel(part.width, part.length, grip.aperture)
-    m = get_method(method)
+    m = None if method == "multitrack" else get_method(method)
     task = FetchTask(rob, part, grip, PlannerSettings(max_scans=max_scans))
     engine = LocalizeSettings()
     moves: list[MoveRecord] = []
@@ -65,10 +74,14 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans):
     last_err = None
     action = task.start()
     n_scan = 0
+    n_uncal = 0
     while not isinstance(action, Finish):
         if isinstance(action, Scan):
             n_scan += 1
-            trs = follow_tracks(world.robot.base2world, scene.room.size, tracks)
+            if plan == "scan":
+                trs = scan_plan(world.robot.base2world, scene.room.size, tracks)
+            else:
+                trs = follow_tracks(world.robot.base2world, scene.room.size, tracks)
             sweeps = []
             for i, tr in enumerate(trs):
                 p, _ = world.sar_pass(tr, pass_id=f"s{n_scan}.{i}")
@@ -79,8 +92,14 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans):
                 common = set(sweeps[0].epcs).intersection(*(s.epcs for s in sweeps[1:]))
                 pe = [t.epc for t in part.tags if t.epc in common]
                 re_ = [t.epc for t in rob.tags if t.epc in common]
+                pm = None
                 if pe and len(re_) >= 2:
-                    pm = proximity_matrix(sweeps, pe, re_, method=m)
+                    mm = m or get_method("multitrack", references=robot_references(rob, world.robot.hand2base))
+                    try:
+                        pm = proximity_matrix(sweeps, pe, re_, method=mm)
+                    except InputError:  # multitrack: a pass read < 3 references; the service refuses it
+                        n_uncal += 1
+                if pm is not None:
                     ids = {t.epc: t.id for t in (*part.tags, *rob.tags)}
                     plist = [{"object_tag": ids[o], "robot_tag": ids[r], "distance": float(pm.distance[i, j])}
                              for i, o in enumerate(pe) for j, r in enumerate(re_)]
@@ -136,7 +155,8 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans):
     end = world.robot.base2world
     straight = math.hypot(end.x - start.x, end.y - start.y)
     return {"ok": action.success, "steps": task.step, "scans": task.scans, "attempts": task.attempts,
-            "ratio": base_path / straight if straight > 0.05 else None, "err": last_err, "reason": action.reason}
+            "ratio": base_path / straight if straight > 0.05 else None, "err": last_err, "reason": action.reason,
+            "uncalibrated": n_uncal}
 
 
 def main() -> int:
@@ -145,29 +165,36 @@ def main() -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--distance", type=float, nargs="+", default=[2.0])
     ap.add_argument("--methods", nargs="+", default=["sar_dtw", "phase_along"])
-    ap.add_argument("--tracks", type=int, nargs="+", default=[2])
+    ap.add_argument("--tracks", type=int, nargs="+", default=[2], help="passes per scan (follow 1-2, scan 1-4)")
+    ap.add_argument("--plan", nargs="+", default=["follow"], choices=sorted(MAX_TRACKS),
+                    help="where the passes go (the world runner's track_plan)")
     ap.add_argument("--grippers", nargs="+", default=["youbot", "gripper_100"])
     ap.add_argument("--room", default="small_lab")
     ap.add_argument("--max-scans", type=int, default=60)
     args = ap.parse_args()
     print(f"command: python tools/bench_mesh_fetch.py {' '.join(sys.argv[1:])}".rstrip())
     print(f"room {args.room}, part table_leg_3 (2 tags), seeds {args.first_seed}..{args.first_seed + args.seeds - 1}")
-    print("| method | tracks | gripper | start | grasped | steps | scans | attempts | path ratio | last error |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for method, tracks, gripper, dist in itertools.product(args.methods, args.tracks, args.grippers, args.distance):
+    for plan, tracks in itertools.product(args.plan, args.tracks):
+        if not 1 <= tracks <= MAX_TRACKS[plan]:
+            ap.error(f"--plan {plan} takes 1 to {MAX_TRACKS[plan]} tracks, not {tracks}")
+    print("| method | plan | tracks | gripper | start | grasped | steps | scans | attempts | path ratio | last error "
+          "| uncalibrated scans |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for method, plan, tracks, gripper, dist in itertools.product(args.methods, args.plan, args.tracks, args.grippers,
+                                                                 args.distance):
         rows = []
         t0 = time.perf_counter()
         for seed in range(args.first_seed, args.first_seed + args.seeds):
-            rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans))
+            rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan))
         ok = sum(r["ok"] for r in rows)
 
         def med(key, rs=rows):
             vals = [r[key] for r in rs if r[key] is not None]
             return statistics.median(vals) if vals else float("nan")
 
-        print(f"| {method} | {tracks} | {gripper} | {dist:.1f} m | {ok}/{len(rows)} | {med('steps'):.0f} | "
-              f"{med('scans'):.0f} | {med('attempts'):.0f} | {med('ratio'):.2f} | {med('err') * 100:.1f} cm |"
-              f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(f"| {method} | {plan} | {tracks} | {gripper} | {dist:.1f} m | {ok}/{len(rows)} | {med('steps'):.0f} | "
+              f"{med('scans'):.0f} | {med('attempts'):.0f} | {med('ratio'):.2f} | {med('err') * 100:.1f} cm | "
+              f"{sum(r['uncalibrated'] for r in rows)} |  ({time.perf_counter() - t0:.0f} s)", flush=True)
     return 0
 
 
