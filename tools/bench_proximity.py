@@ -5,7 +5,10 @@ Times, in-process and on the same profiles in the same run:
 - the whole ``proximity_matrix(sweep, ..., "sar_dtw")`` (profiles + our vectorised banded DTW),
 - our DTW alone on the 4 × 9 profile pairs,
 - ``dtaidistance`` (C DTW, ``use_c=True``) on the same 36 pairs, with the same band and squared cost,
-- the other methods' full matrices, for scale.
+- the other methods' full matrices, for scale;
+- ``multitrack``'s ``joint`` for one scan: 4 passes round the robot (``preset(..., n_tracks=4)``),
+  the 2 tags of table_leg_1 and the robot's 9 tags, references the base tags (the hand tags are
+  located like the part's) or base and hand tags (the arm's state known).
 
     python tools/bench_proximity.py [--repeat 200]
 """
@@ -20,8 +23,10 @@ import time
 
 import numpy as np
 
+from rfcompass.catalog.model import default_catalog
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.dtw import dtw_matrix
+from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.proximity.methods.sar_dtw import SarDtw
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World, preset
@@ -85,6 +90,17 @@ def main(argv=None) -> int:
     for name in ("sar_l1", "coherence", "nearfield", "phase_diff", "phase_along"):
         rep = args.repeat if name in ("sar_l1", "coherence") else max(3, args.repeat // 40)
         results.append((f"proximity_matrix {name}", timed(lambda n=name: proximity_matrix(sw, obj, rob, n), rep)))
+    scan = World(preset("small_lab", seed=0, part="table_leg_1", n_tracks=4))
+    sweeps = [assemble_sweep(scan.sar_pass(i)[0], SweepConfig(n_positions=200)) for i in range(4)]
+    s_obj = [t.epc for t in scan.tags() if t.body == "table_leg_1"]
+    s_rob = [t.epc for t in scan.tags() if t.body in ("hand", "base")]
+    youbot = default_catalog().robot(scan.scene.robot)
+    rep = max(3, args.repeat // 40)
+    for label, refs in (("base tags", robot_references(youbot)),
+                        ("base + hand tags", robot_references(youbot, scan.robot.hand2base))):
+        mt = MultiTrack(references=refs)
+        results.append((f"multitrack joint, 4 passes x {len(s_obj)} part + {len(s_rob)} robot tags, references "
+                        f"{label}", timed(lambda m=mt: m.joint(sweeps, s_obj, s_rob), rep)))
     print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; {args.repeat} runs")
     print(f"# {cpu_model()}, nproc {os.cpu_count()}, python {platform.python_version()}, numpy {np.__version__}")
     print(f"# load average before the run: {os.getloadavg()[0]:.2f}")

@@ -18,8 +18,10 @@ from rfcompass.core.errors import InputError
 from rfcompass.core.frames import Rigid2
 from rfcompass.proximity import batch, proximity_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, default_references, robot_references
-from rfcompass.tag_sensing import Sweep
-from rfcompass.world import track_at
+from rfcompass.tag_sensing import Sweep, assemble_sweep
+from rfcompass.world import World, scan_plan, track_at
+from rfcompass.world.room import Room
+from rfcompass.world.scene import Scene
 
 C = 299_792_458.0
 F = 920e6
@@ -159,3 +161,30 @@ def test_parallel_passes_keep_the_along_track_rule():
     d = MultiTrack(tag_height=TAG_Z).joint(sweeps, [PART[0]], robot)[0]
     along = np.array([0.5 - REFS[e][0] for e in robot])  # both tracks run along x
     np.testing.assert_allclose(d, np.hypot(along, 0.1), atol=0.03)
+
+
+def test_scan_plan_passes_in_an_empty_room_calibrate_and_locate_the_part():
+    # the whole chain without multipath: simulated reads and odometry, sweeps, scan_plan's side convention
+    base2world = Rigid2(4.0, 4.0, 0.6)
+    part_w = (5.2, 4.9, 0.3)
+    scene = Scene(room=Room(size=(8.0, 8.0, 3.0), max_order=0), body_scatterers=False,
+                  base_pose=base2world.as_list(), parts={"table_leg_1": part_w},
+                  tracks=tuple(scan_plan(base2world, (8.0, 8.0), 2)), seed=3)
+    world = World(scene)
+    w2b = base2world.inverse()
+    sweeps = [assemble_sweep(world.sar_pass(i)[0]) for i in range(2)]
+    part = [t.epc for t in world.tags() if t.body == "table_leg_1"]
+    pos, poses = MultiTrack(tag_height=TAG_Z).locate(sweeps, part, REFS)
+    for tr, pose in zip(scene.tracks, poses, strict=True):
+        u = np.array([math.cos(tr.heading), math.sin(tr.heading)])
+        mid = w2b.apply(np.asarray(tr.start) + 0.5 * tr.length * u)
+        assert angle_diff(pose.heading, tr.heading - base2world.yaw) < math.radians(1.0)
+        # the odometry's scale error (1 % std) is not in the pose: it biases the range by ~2 % of it
+        assert np.linalg.norm(np.subtract(pose.origin, mid)) < 0.08
+    truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
+    for e in part:
+        assert np.linalg.norm(pos[e] - truth[e]) < 0.05, (e, pos[e], truth[e])
+    # the mirror hypothesis does not fit the plan's passes
+    wrong = MultiTrack(tag_height=TAG_Z, side="right").calibrate(sweeps[0], REFS)
+    assert angle_diff(wrong.heading, scene.tracks[0].heading - base2world.yaw) > math.radians(5) or \
+        np.linalg.norm(np.subtract(wrong.origin, poses[0].origin)) > 0.5
