@@ -9,22 +9,30 @@ solver is a box of ±0.35 m around the hand (the part is known to be in reach).
 
     python tools/sensing_e2e.py                 # 3 rooms x LOS/NLOS x 4 seeds x 3 parts
     python tools/sensing_e2e.py --quick         # 1 room, 2 seeds
+    python tools/sensing_e2e.py --tracks 4 --methods oracle multitrack coherence
+
+``multitrack`` is given the robot's tag positions as references: the base tags and, with
+``--references robot`` (default), the hand tags at the hand's pose of each move (the arm knows
+it); ``--references base`` gives it the base tags only.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import sys
 import time
 
 import numpy as np
 
+from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InfeasibleError, ProblemError
 from rfcompass.core.frames import wrap_angle
 from rfcompass.localization import Problem, localize
 from rfcompass.proximity import proximity_matrix
+from rfcompass.proximity.methods.multitrack import robot_references
 from rfcompass.tag_sensing import assemble_sweep
 from rfcompass.world import World, load_catalog, preset
 
@@ -33,10 +41,24 @@ PAPER = {"table_leg_5": (4.03, None), "table_leg_1": (2.76, 6.0), "table_leg_6":
 HANDS = [(0.55, 0.0, 0.0), (0.48, 0.10, 0.3), (0.62, -0.10, -0.3)]
 
 
+def method_options(m: str, world: World, references: str) -> dict:
+    """Options of a proximity method for this move: ``multitrack`` gets the robot's reference tags."""
+    if m != "multitrack":
+        return {}
+    robot = default_catalog().robot(world.scene.robot)
+    return {"references": robot_references(robot, world.robot.hand2base if references == "robot" else None)}
+
+
 def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict,
-          n_tracks: int = 1) -> dict:
-    """Centre error (m) and orientation error (rad or None) per method, or an error string."""
-    world = World(preset(room, nlos=nlos, seed=seed, part=part, n_tracks=n_tracks), catalog)
+          n_tracks: int = 1, scene_tracks: int | None = None, hopping: bool = False, references: str = "robot",
+          nlos_every_track: bool = False) -> dict:
+    """Centre error (m) and orientation error (rad or None) per method, or an error string.
+
+    The scene is built with ``scene_tracks`` tracks (default ``n_tracks``; the furniture is kept
+    clear of all of them) and the first ``n_tracks`` are driven at every move.
+    """
+    world = World(preset(room, nlos=nlos, seed=seed, part=part, n_tracks=scene_tracks or n_tracks, hopping=hopping,
+                         nlos_every_track=nlos_every_track), catalog)
     cat_part = catalog["parts"][part]
     obj_epc = [t["epc"] for t in cat_part["tags"]]
     ids = {t["epc"]: t["id"] for t in cat_part["tags"]}
@@ -59,7 +81,7 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
                 prox = [{"object_tag": ids[o], "robot_tag": ids[r],
                          "distance": float(np.linalg.norm(truth[o] - truth[r]))} for o in obj_epc for r in rob_epc]
             else:
-                prox = proximity_matrix(sw, obj, rob, m).to_list(rename=ids)
+                prox = proximity_matrix(sw, obj, rob, m, **method_options(m, world, references)).to_list(rename=ids)
             moves[m].append({"pose": [0.0, 0.0, 0.0], "robot_tags": rt, "proximity": prox})
     # truth in the base frame (the base did not move)
     b2w = world.robot.base2world
@@ -95,7 +117,14 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", nargs="+", default=["oracle", "sar_dtw", "coherence", "phase_along"],
                     help="proximity methods; 'oracle' uses the true distances (checks the rest of the chain)")
     ap.add_argument("--moves", type=int, default=3, choices=(1, 2, 3), help="hand positions fused (≤ 3)")
-    ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="SAR tracks per move (2: at 90°)")
+    ap.add_argument("--tracks", type=int, default=1, choices=(1, 2, 3, 4),
+                    help="SAR tracks per move (2: at 90°; 3, 4: round the robot)")
+    ap.add_argument("--scene-tracks", type=int, choices=(1, 2, 3, 4),
+                    help="build the scenes with this many tracks (furniture clear of all), drive the first --tracks")
+    ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
+    ap.add_argument("--references", default="robot", choices=("robot", "base"),
+                    help="multitrack's references: base and hand tags (robot) or base tags only")
+    ap.add_argument("--nlos-every-track", action="store_true", help="NLOS: a board before every track")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
     seeds = range(2 if args.quick else args.seeds)
@@ -106,11 +135,15 @@ def main(argv=None) -> int:
         for part in PARTS:
             for room in rooms:
                 for seed in seeds:
-                    for m, r in trial(room, nlos, seed, part, args.methods, args.moves, catalog,
-                                       args.tracks).items():
+                    for m, r in trial(room, nlos, seed, part, args.methods, args.moves, catalog, args.tracks,
+                                      args.scene_tracks, args.hopping, args.references,
+                                      args.nlos_every_track).items():
                         res.setdefault((nlos, part, m), []).append(r)
     print(f"# end to end, rooms {', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.moves} hand positions fused, "
-          f"{args.tracks} track(s) per move, 920 MHz; {platform.processor() or platform.machine()}, "
+          f"{args.tracks} track(s) per move (scenes built with {args.scene_tracks or args.tracks}), "
+          f"{'FCC hopping' if args.hopping else '920 MHz'}, references {args.references}"
+          f"{', a board before every track' if args.nlos_every_track else ''}; "
+          f"{platform.processor() or platform.machine()}, nproc {os.cpu_count()}, "
           f"python {platform.python_version()}, {time.time() - t0:.0f} s")
     print("| setting | part tags | method | centre median (cm) | paper | orientation median (°) | paper | failed |")
     print("|---|---|---|---|---|---|---|---|")
