@@ -29,10 +29,12 @@ focus best:
    references at their catalog positions). With one pass only the along-track component is
    measured: the distance is ``hypot(along-track separation, range_floor)``, as ``phase_along``.
 
-The per-tag and per-channel phase offsets do not matter (magnitudes only); the errors shared by
-the references and the other tags (the track's true pose, the reader robot's odometry scale)
-are absorbed by the calibration. Hopping sweeps work as they come (phases stitched jointly by
-:func:`rfcompass.tag_sensing.sweep.stitch_joint`).
+The per-tag and per-channel phase offsets do not matter (magnitudes only); where the reader
+robot really drove (its odometry frame is its own) is what the calibration finds. The odometry's
+distance scale error is not in the pose model: it biases a pass's range by about twice the
+error (4 cm at 2 m for 1 %) and the bearings hardly. Hopping sweeps work as they come (phases
+stitched when the sweep is assembled, :func:`rfcompass.tag_sensing.sweep.stitch_joint`).
+Memory is bounded: the grids are at most a few 10^4 points and are focused in chunks.
 """
 
 from __future__ import annotations
