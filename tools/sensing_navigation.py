@@ -14,11 +14,16 @@ the bearing).
     python tools/sensing_navigation.py --quick
     python tools/sensing_navigation.py --tracks 2 --plan follow
     python tools/sensing_navigation.py --tracks 4 --plan scan --methods multitrack phase_along
+    python tools/sensing_navigation.py --tracks 4 --plan scan --no-body-scatterers   # ablation
+
+``--no-body-scatterers`` removes the four point scatterers of the manipulator's metal base from
+the simulation (an ablation: how much of the error the robot's own body causes).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import platform
@@ -48,10 +53,21 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
     return int((np.sign(dt[sel]) == np.sign(dm[sel])).sum()), int(sel.sum())
 
 
-def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str, part: str, hopping: bool):
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(x.split(":", 1)[1].strip() for x in f if x.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine()
+
+
+def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str, part: str, hopping: bool,
+                 body_scatterers: bool = True):
     """World, sweeps of one scan, part and robot EPCs read in all of them (or a reason string)."""
     cat = default_catalog()
     scene = fetch_scene(room, seed, part, distance, hopping=hopping)
+    if not body_scatterers:
+        scene = dataclasses.replace(scene, body_scatterers=False)
     world = World(scene, catalog=cat.to_file_dict())
     b2w = world.robot.base2world
     tracks = (follow_tracks(b2w, scene.room.size, n_tracks) if plan == "follow"
@@ -84,6 +100,8 @@ def main(argv=None) -> int:
                     help="follow: the world runner's follow_tracks (1-2); scan: world.tracks.scan_plan (1-4)")
     ap.add_argument("--part", default="table_leg_3", help="the fetch task's part (2 tags)")
     ap.add_argument("--hopping", action="store_true")
+    ap.add_argument("--no-body-scatterers", action="store_true",
+                    help="ablation: the manipulator's metal base does not scatter")
     args = ap.parse_args(argv)
     if args.plan == "follow" and args.tracks > 2:
         ap.error("--plan follow makes 1 or 2 passes; use --plan scan for 3 or 4")
@@ -100,7 +118,7 @@ def main(argv=None) -> int:
             for seed in seeds:
                 try:
                     world, sweeps, obj, rob, why = scene_sweeps(room, seed, dist, args.tracks, args.plan, args.part,
-                                                                args.hopping)
+                                                                args.hopping, not args.no_body_scatterers)
                 except ConfigError:
                     skipped[dist] = skipped.get(dist, 0) + 1  # the room has no spot that far
                     continue
@@ -133,7 +151,8 @@ def main(argv=None) -> int:
                         bearing.setdefault(dist, []).append((err, float(np.linalg.norm(c_est - c_true))))
     print(f"# navigation: part {args.part} {', '.join(f'{d:g}' for d in dists)} m from the robot, rooms "
           f"{', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.tracks} pass(es) ({args.plan}), "
-          f"{'FCC hopping' if args.hopping else '920 MHz'}; {platform.processor() or platform.machine()}, "
+          f"{'FCC hopping' if args.hopping else '920 MHz'}"
+          f"{', no body scatterers (ablation)' if args.no_body_scatterers else ''}; {cpu_model()}, "
           f"nproc {os.cpu_count()}, python {platform.python_version()}, {time.time() - t0:.0f} s")
     if skipped:
         print("# scenes left out (room too small for the distance, or the part not read in every pass): "
