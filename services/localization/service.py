@@ -11,6 +11,13 @@ the hand was), solves it with :func:`~rfcompass.localization.localize` and publi
 also when no pose agrees (``status: infeasible``). The same key answers queries ("where is
 table_leg_3?") with the latest estimate, or an ``rfc.error`` (``no_estimate``,
 ``unknown_part``).
+
+It also reads the planner's ``{prefix}/{robot}/task/state`` (``rfc.task.state``): while the
+task says ``positioning`` or ``grasping`` a part, the planner has decided that the part is
+within the arm's reach (§4.2.B), so the part's estimates are bounded by the box round the arm's
+reach disk (catalog ``arm.mount``, ``arm.reach``; setting ``reach_bound``). Without it, a few
+wrong comparisons can leave a feasible region that runs out to ``max_range`` and put the centre
+metres away from a part under the hand.
 """
 
 from __future__ import annotations
@@ -47,12 +54,16 @@ class Settings(ServiceSettings):
         ``max_range``, ``epsilon_step``, ...).
     history : int
         Odometry and arm samples kept to look poses up at sweep times.
+    reach_bound : bool
+        Bound a part's centre by the arm's reach while the planner's task state says it is
+        positioning the hand over that part or grasping it.
     """
 
     max_moves: int = 3
     max_travel: float = 2.0
     engine: dict = field(default_factory=dict)
     history: int = 5000
+    reach_bound: bool = True
 
     def check(self) -> None:
         from ..core.errors import ConfigError
@@ -110,11 +121,20 @@ def window(moves: list[MoveRecord], max_moves: int, max_travel: float) -> list[M
     return out
 
 
-def problem_dict(robot_layout: dict, part_layout: dict, moves: list[MoveRecord], pid: str) -> dict:
+def reach_box(robot) -> dict:
+    """``bounds`` of a problem: the box round a catalog robot's arm reach disk, in its base frame
+    at the last move (where the robot is when it positions the hand)."""
+    (mx, my), r = robot.arm_mount, robot.arm_reach
+    return {"frame": "last", "x": [mx - r, mx + r], "y": [my - r, my + r]}
+
+
+def problem_dict(robot_layout: dict, part_layout: dict, moves: list[MoveRecord], pid: str,
+                 bounds: dict | None = None) -> dict:
     """The ``rfcompass localize`` input for a window of moves (poses in the oldest move's frame)."""
     odom2first = moves[0].base2odom.inverse()
     return {
         "id": pid,
+        "bounds": bounds,
         "robot_tags": [{"id": k, "xy": list(v)} for k, v in robot_layout.items()],
         "object_tags": [{"id": k, "xy": list(v)} for k, v in part_layout.items()],
         "moves": [{"pose": concat(m.base2odom, odom2first).as_list(),
@@ -155,12 +175,24 @@ class LocalizationNode:
         self.solved = 0
         self.infeasible = 0
         self.trimmed = 0
+        self.in_reach: set[tuple[str, str]] = set()  # (robot, part) the planner holds to be in reach
 
     def on_odom(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
             raise Refused("unknown_robot", f"odometry of {msg['robot']!r}; this service localizes for {self.s.robot!r}")
         p = msg["pose"]
         self.odom.add(msg.stamp_ns, (Rigid2(p["x"], p["y"], p["yaw"]), float(msg["travel"])))
+
+    def on_task_state(self, msg: Message, key: str) -> None:
+        """Note which parts the planner holds to be within the arm's reach (see the module)."""
+        if not self.s.reach_bound:
+            return
+        robot = (keys.TASK_STATE.match(key, self.s.prefix) or {}).get("robot", self.s.robot)
+        b = msg.body
+        if b["state"] in ("positioning", "grasping") and b["part"]:
+            self.in_reach.add((robot, b["part"]))
+        elif b["state"] not in ("waiting", "accepted"):  # navigating, ended or idle: the part may be anywhere
+            self.in_reach = {(r, p) for r, p in self.in_reach if r != robot or (b["part"] and p != b["part"])}
 
     def on_arm(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
@@ -208,12 +240,13 @@ class LocalizationNode:
         base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win),
                 "window_travel": win[-1].travel - win[0].travel}
         est = None
+        bounds = reach_box(rob) if (robot, part) in self.in_reach else None
         # When the window's moves contradict each other (wrong comparisons, wheel slip), the
         # oldest moves go first: the latest move alone decides rather than nothing at all.
         for first in range(len(win)):
             try:
                 problem = Problem.from_json(problem_dict(win[-1].robot_tags, prt.tag_positions(), win[first:],
-                                                         sweep_id))
+                                                         sweep_id, bounds))
                 est = localize(problem, self.engine)
             except InfeasibleError as exc:
                 error = exc
@@ -267,9 +300,11 @@ def main(settings: Settings, zconf) -> int:
             p, r = settings.prefix, settings.robot
             svc.subscribe(keys.ODOM.key(p, robot=r), n.on_odom, expect="rfc.odom")
             svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
+            svc.subscribe(keys.TASK_STATE.key(p, robot=r), n.on_task_state, expect="rfc.task.state")
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
             svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
             svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible, "moves_dropped": n.trimmed,
+                                 "in_reach": sorted(f"{a}/{b}" for a, b in n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()
 

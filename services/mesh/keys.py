@@ -148,7 +148,7 @@ CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "r
                     "robot (world)", "planner")
 TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user")
 TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication", "rfc.task.state", None,
-                     "planner", "user, monitor")
+                     "planner", "user, monitor, localization (reach bound)")
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
                 "world", "evaluation tools only")
 SVC_TOKEN = KeySpec("svc_token", "{prefix}/svc/{service}/{instance}", "liveliness token", None, None,

@@ -1,0 +1,74 @@
+"""The localization service's reach bound: while the planner positions the hand over a part, the
+part's estimate stays within the arm's reach; outside that phase it is not bounded."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rfcompass.catalog.model import default_catalog
+from rfcompass.core.frames import Rigid2
+from rfcompass.localization.service import LocalizationNode, Settings
+from rfcompass.mesh import keys
+from rfcompass.mesh.codec import Message
+
+
+class FakeService:
+    """What the node needs of a service: ``publish`` (recorded)."""
+
+    def __init__(self):
+        self.published: list[tuple[str, str, dict]] = []
+
+    def publish(self, key, schema, body, frame=None, stamp_ns=None):
+        self.published.append((key, schema, body))
+
+
+def proximity_msg(robot, part, pose: Rigid2, sweep_id: str, stamp_ns: int) -> Message:
+    """True distances of the part at ``pose`` (base frame) to the robot's tags at their default places."""
+    tags = robot.tag_positions()
+    ptags = part.tag_positions()
+    world = {k: pose.apply(np.array(v)) for k, v in ptags.items()}
+    d = np.array([[math.dist(world[o], tags[r]) for r in tags] for o in ptags])
+    return Message("rfc.proximity", 1, stamp_ns, f"{robot.name}/base",
+                   {"sweep_id": sweep_id, "robot": robot.name, "part": part.name, "object_tags": list(ptags),
+                    "robot_tags": list(tags), "distance": d})
+
+
+def state_msg(part: str, state: str) -> Message:
+    return Message("rfc.task.state", 1, 0, "youbot/base", {"part": part, "state": state})
+
+
+def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning():
+    cat = default_catalog()
+    robot, part = cat.robot("youbot"), cat.part("table_leg_1")
+    svc = FakeService()
+    node = LocalizationNode(svc, Settings(), cat)
+    prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
+    state_key = keys.TASK_STATE.key("rfc", robot="youbot")
+    far = Rigid2(3.0, 0.8, 0.4)  # well beyond the arm: navigation would drive towards it
+
+    def estimate(sweep_id, stamp):
+        node.on_proximity(proximity_msg(robot, part, far, sweep_id, stamp), prox_key)
+        body = svc.published[-1][2]
+        assert body["status"] == "ok", body
+        return np.array([body["x"], body["y"]])
+
+    (mx, my), reach = robot.arm_mount, robot.arm_reach
+    free = estimate("s1", 1)
+    assert abs(free[0] - mx) > reach  # unbounded: the estimate follows the measurements out
+
+    node.on_task_state(state_msg(part.name, "positioning"), state_key)
+    bounded = estimate("s2", 2)
+    assert abs(bounded[0] - mx) <= reach + 1e-9 and abs(bounded[1] - my) <= reach + 1e-9
+
+    node.on_task_state(state_msg(part.name, "navigating"), state_key)
+    again = estimate("s3", 3)
+    assert abs(again[0] - mx) > reach
+
+
+def test_reach_bound_can_be_turned_off():
+    cat = default_catalog()
+    node = LocalizationNode(FakeService(), Settings(reach_bound=False), cat)
+    node.on_task_state(state_msg("table_leg_1", "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
+    assert not node.in_reach
