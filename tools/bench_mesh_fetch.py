@@ -185,7 +185,11 @@ def main() -> int:
         rows = []
         t0 = time.perf_counter()
         for seed in range(args.first_seed, args.first_seed + args.seeds):
+            t1 = time.perf_counter()
             rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan))
+            r = rows[-1]
+            print(f"  seed {seed}: {'grasped' if r['ok'] else 'not grasped'}, {r['steps']} steps, "
+                  f"{r['scans']} scans, {time.perf_counter() - t1:.0f} s ({r['reason']})", file=sys.stderr, flush=True)
         ok = sum(r["ok"] for r in rows)
 
         def med(key, rs=rows):
