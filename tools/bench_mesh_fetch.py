@@ -189,7 +189,9 @@ def main() -> int:
             rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan))
             r = rows[-1]
             print(f"  seed {seed}: {'grasped' if r['ok'] else 'not grasped'}, {r['steps']} steps, "
-                  f"{r['scans']} scans, {time.perf_counter() - t1:.0f} s ({r['reason']})", file=sys.stderr, flush=True)
+                  f"{r['scans']} scans, path ratio {r['ratio'] or float('nan'):.2f}, last error "
+                  f"{(r['err'] if r['err'] is not None else float('nan')) * 100:.1f} cm, "
+                  f"{time.perf_counter() - t1:.0f} s ({r['reason']})", file=sys.stderr, flush=True)
         ok = sum(r["ok"] for r in rows)
 
         def med(key, rs=rows):
