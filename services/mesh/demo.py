@@ -7,6 +7,8 @@ the robot 2–6 m from it, and prints one line per step: the estimate, the dista
 the error against the truth (only this evaluation side reads ``rfc/sim/truth/**``). It ends
 with a summary, ``summary.json``, a PNG of the path and every service's log in ``--out``, and
 exits 0 when the part was grasped (1 when the task failed, 2 when the mesh did not start).
+The services run the demo's chain (:data:`DEMO_CHAIN`: four passes round the robot per scan,
+proximity ``multitrack``) unless ``--set`` says otherwise.
 
 Everything that flows under the prefix is decoded and checked against its schema and the key
 table while the demo runs; the summary counts what did not validate.
@@ -33,6 +35,12 @@ from .procs import ALL_SERVICES, Mesh, client_config
 from .runtime import LivenessWatch, query, statuses
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+# Settings the demo gives the services (before --set): the scan plan and the proximity method
+# that reach the part most often (tools/bench_mesh_fetch.py, docs/mesh.md).
+DEMO_CHAIN: dict[str, list[str]] = {
+    "world": ["track_plan=scan", "tracks_per_scan=4"],
+    "proximity": ["method=multitrack", "group_timeout=20"],
+}
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -210,9 +218,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     overrides["world"] = [f"room={args.room}", f"seed={args.seed}", f"part={args.part}",
                           f"distance={args.distance}", *overrides.get("world", [])]
-    # the most accurate proximity method of the sensing chain (docs/sensing.md); the service's
-    # default stays the paper's SAR + DTW
-    overrides["proximity"] = ["method=phase_along", *overrides.get("proximity", [])]
+    # the chain that fetches best (docs/mesh.md, "Fetch success"): four passes round the robot,
+    # each calibrated on the robot's own tags; the services' defaults stay the paper's SAR + DTW
+    # on the follow plan. --set overrides either.
+    for name, items in DEMO_CHAIN.items():
+        overrides[name] = [*items, *overrides.get(name, [])]
     out.mkdir(parents=True, exist_ok=True)
     prefix, robot = keys.DEFAULT_PREFIX, "youbot"
     say = (lambda *a: None) if args.quiet else print
@@ -296,6 +306,7 @@ def run(args: argparse.Namespace) -> int:
         "grasped": grasped,
         "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
         "part": args.part, "room": args.room, "seed": args.seed,
+        "settings": {name: list(items) for name, items in overrides.items()},
         "start_distance_m": start_distance,
         "steps": len(steps), "scans": final["scans"] if final else None,
         "grasp_attempts": final["attempts"] if final else None,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pathlib
 from types import SimpleNamespace
 
 import numpy as np
@@ -215,3 +216,15 @@ def test_proximity_multitrack_refuses_a_scan_it_cannot_calibrate_and_goes_on(fou
 def test_proximity_settings_refuse_references_for_multitrack():
     with pytest.raises(ConfigError, match="from the catalog"):
         run_cmd.load("proximity", None, ["method=multitrack", 'options={"references": {}}'])
+
+
+def test_demo_chain_and_deploy_profiles_are_valid_settings():
+    from rfcompass.mesh.demo import DEMO_CHAIN
+
+    _, w = run_cmd.load("world", None, DEMO_CHAIN["world"])
+    _, p = run_cmd.load("proximity", None, DEMO_CHAIN["proximity"])
+    assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
+    root = pathlib.Path(__file__).resolve().parents[2] / "deploy" / "profiles"
+    _, w = run_cmd.load("world", str(root / "robot.toml"))
+    _, p = run_cmd.load("proximity", str(root / "workstation.toml"))
+    assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
