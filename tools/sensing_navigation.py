@@ -63,7 +63,8 @@ def cpu_model() -> str:
 
 def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str, part: str, hopping: bool,
                  body_scatterers: bool = True):
-    """World, sweeps of one scan, part and robot EPCs read in all of them (or a reason string)."""
+    """World, sweeps of one scan with their tracks, part and robot EPCs read in all of them, and a
+    reason string when the scene cannot be used (else empty)."""
     cat = default_catalog()
     scene = fetch_scene(room, seed, part, distance, hopping=hopping)
     if not body_scatterers:
@@ -72,20 +73,21 @@ def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str
     b2w = world.robot.base2world
     tracks = (follow_tracks(b2w, scene.room.size, n_tracks) if plan == "follow"
               else scan_plan(b2w, scene.room.size, n_tracks))
-    sweeps = []
+    sweeps, driven = [], []
     for i, tr in enumerate(tracks):
         try:
             sweeps.append(assemble_sweep(world.sar_pass(tr, pass_id=f"nav{i}")[0]))
+            driven.append(tr)
         except InputError:
             continue
     if not sweeps:
-        return world, [], [], [], "no pass read any tag often enough"
+        return world, [], [], [], [], "no pass read any tag often enough"
     common = set(sweeps[0].epcs).intersection(*(s.epcs for s in sweeps[1:]))
     obj = [t.epc for t in cat.part(part).tags if t.epc in common]
     rob = [t.epc for t in cat.robot(scene.robot).tags if t.epc in common]
     if not obj or len(rob) < 3:
-        return world, sweeps, obj, rob, f"part tags read in every pass: {len(obj)}, robot tags: {len(rob)}"
-    return world, sweeps, obj, rob, ""
+        return world, sweeps, driven, obj, rob, f"part tags read in every pass: {len(obj)}, robot tags: {len(rob)}"
+    return world, sweeps, driven, obj, rob, ""
 
 
 def main(argv=None) -> int:
@@ -112,13 +114,14 @@ def main(argv=None) -> int:
     t0 = time.time()
     tot: dict = {}
     bearing: dict = {}
+    calib: dict = {}
     skipped: dict = {}
     for dist in dists:
         for room in rooms:
             for seed in seeds:
                 try:
-                    world, sweeps, obj, rob, why = scene_sweeps(room, seed, dist, args.tracks, args.plan, args.part,
-                                                                args.hopping, not args.no_body_scatterers)
+                    world, sweeps, driven, obj, rob, why = scene_sweeps(
+                        room, seed, dist, args.tracks, args.plan, args.part, args.hopping, not args.no_body_scatterers)
                 except ConfigError:
                     skipped[dist] = skipped.get(dist, 0) + 1  # the room has no spot that far
                     continue
@@ -142,6 +145,11 @@ def main(argv=None) -> int:
                         acc = tot.setdefault((m, dist, g), [0, 0])
                         acc[0] += r
                         acc[1] += n
+                    if m == "multitrack":
+                        b2w = world.robot.base2world
+                        for tr, pose in zip(driven, poses, strict=True):
+                            calib.setdefault(dist, []).append(
+                                abs(math.remainder(tr.heading - b2w.yaw - pose.heading, 2 * math.pi)))
                     if m == "multitrack" and len(sweeps) >= 2:
                         c_est = np.mean([pos[e] for e in obj], axis=0)
                         w2b = world.robot.base2world.inverse()
@@ -178,6 +186,11 @@ def main(argv=None) -> int:
         print("| " + " | ".join(f"{np.degrees(np.median([b for b, _ in bearing[d]])):.1f}° / "
                                 f"{np.median([p for _, p in bearing[d]]) * 100:.0f} cm" for d in dists if d in bearing)
               + " |")
+        print("\nmultitrack, calibrated heading of each pass against the driven track: median / max error")
+        print("| " + " | ".join(f"{d:g} m" for d in dists if d in calib) + " |")
+        print("|---" * len(calib) + "|")
+        print("| " + " | ".join(f"{np.degrees(np.median(calib[d])):.1f}° / {np.degrees(np.max(calib[d])):.1f}°"
+                                for d in dists if d in calib) + " |")
     return 0
 
 
