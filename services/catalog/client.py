@@ -108,3 +108,29 @@ class CatalogCache:
             elif self._on_changed is not None:
                 self._on_changed(cat)
         return finish
+
+
+def run_with_catalog(svc: Service, start: Callable[[Catalog], object]) -> None:
+    """Run ``svc`` once the catalog is known.
+
+    ``start(catalog)`` builds the service's node, declares its keys and returns the node; every
+    later catalog goes to the node's ``set_catalog(catalog)`` if it has one, else to its
+    ``catalog`` attribute. Returns when the service stops.
+    """
+    node: list = []
+
+    def loaded(catalog: Catalog) -> None:
+        node.append(start(catalog))
+
+    def changed(catalog: Catalog) -> None:
+        if not node:
+            return
+        setter = getattr(node[0], "set_catalog", None)
+        if setter is not None:
+            setter(catalog)
+        else:
+            node[0].catalog = catalog
+
+    CatalogCache(svc, loaded, changed)
+    svc.set_state("waiting for the catalog")
+    svc.run()

@@ -76,22 +76,16 @@ class GraspNode:
 
 
 def main(settings: Settings, zconf) -> int:
-    from ..catalog.client import CatalogCache
+    from ..catalog.client import run_with_catalog
 
     with Service("grasp", settings, zconf) as svc:
-        node: dict = {}
-
-        def start(catalog: Catalog) -> None:
-            n = node["n"] = GraspNode(svc, settings, catalog)
+        def start(catalog: Catalog):
+            n = GraspNode(svc, settings, catalog)
             svc.serve(keys.GRASP.pattern(settings.prefix, robot=settings.robot), n.on_request,
                       expect="rfc.grasp.request")
             svc.extra = lambda: {"decisions": dict(n.decisions)}
             svc.ready()
+            return n
 
-        def changed(catalog: Catalog) -> None:
-            node["n"].catalog = catalog
-
-        CatalogCache(svc, start, changed)
-        svc.set_state("waiting for the catalog")
-        svc.run()
+        run_with_catalog(svc, start)
     return 0

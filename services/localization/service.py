@@ -290,13 +290,11 @@ class LocalizationNode:
 
 
 def main(settings: Settings, zconf) -> int:
-    from ..catalog.client import CatalogCache
+    from ..catalog.client import run_with_catalog
 
     with Service("localization", settings, zconf) as svc:
-        node: dict = {}
-
-        def start(catalog: Catalog) -> None:
-            n = node["n"] = LocalizationNode(svc, settings, catalog)
+        def start(catalog: Catalog):
+            n = LocalizationNode(svc, settings, catalog)
             p, r = settings.prefix, settings.robot
             svc.subscribe(keys.ODOM.key(p, robot=r), n.on_odom, expect="rfc.odom")
             svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
@@ -307,11 +305,7 @@ def main(settings: Settings, zconf) -> int:
                                  "in_reach": sorted(f"{a}/{b}" for a, b in n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()
+            return n
 
-        def changed(catalog: Catalog) -> None:
-            node["n"].catalog = catalog
-
-        CatalogCache(svc, start, changed)
-        svc.set_state("waiting for the catalog")
-        svc.run()
+        run_with_catalog(svc, start)
     return 0

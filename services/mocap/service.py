@@ -155,13 +155,11 @@ class MocapNode:
 
 
 def main(settings: Settings, zconf) -> int:
-    from ..catalog.client import CatalogCache
+    from ..catalog.client import run_with_catalog
 
     with Service("mocap", settings, zconf) as svc:
-        node: dict = {}
-
-        def start(catalog: Catalog) -> None:
-            n = node["n"] = MocapNode(svc, settings, catalog)
+        def start(catalog: Catalog):
+            n = MocapNode(svc, settings, catalog)
             p, r = settings.prefix, settings.robot
             svc.subscribe(keys.TRUTH.pattern(p), n.on_truth, expect="rfc.truth")
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
@@ -169,11 +167,7 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"scene": n.scene_name, "cameras": len(n.model.cameras), "tracked": n.tracked,
                                  "occluded": n.occluded}
             svc.ready()
+            return n
 
-        def changed(catalog: Catalog) -> None:
-            node["n"].catalog = catalog
-
-        CatalogCache(svc, start, changed)
-        svc.set_state("waiting for the catalog")
-        svc.run()
+        run_with_catalog(svc, start)
     return 0

@@ -443,17 +443,15 @@ def _describe(action: Action) -> str:
 
 
 def main(settings: Settings, zconf) -> int:
-    from ..catalog.client import CatalogCache
+    from ..catalog.client import run_with_catalog
 
     with Service("planner", settings, zconf) as svc:
-        node: dict = {}
-
-        def start(catalog: Catalog) -> None:
+        def start(catalog: Catalog):
             try:
                 catalog.robot(settings.robot)
             except CatalogError as exc:
                 raise ConfigError(str(exc)) from exc
-            n = node["n"] = PlannerNode(svc, settings, catalog)
+            n = PlannerNode(svc, settings, catalog)
             p, r = settings.prefix, settings.robot
             svc.watch(keys.SVC_TOKEN.pattern(p), n.on_token)
             svc.subscribe(keys.ESTIMATE.pattern(p, robot=r), n.on_estimate, expect="rfc.estimate")
@@ -465,11 +463,7 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused,
                                  "missing": sorted(n.missing()), "finished": n.finished}
             svc.ready("idle")
+            return n
 
-        def changed(catalog: Catalog) -> None:
-            node["n"].catalog = catalog
-
-        CatalogCache(svc, start, changed)
-        svc.set_state("waiting for the catalog")
-        svc.run()
+        run_with_catalog(svc, start)
     return 0

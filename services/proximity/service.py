@@ -205,13 +205,11 @@ class ProximityNode:
 
 
 def main(settings: Settings, zconf) -> int:
-    from ..catalog.client import CatalogCache
+    from ..catalog.client import run_with_catalog
 
     with Service("proximity", settings, zconf) as svc:
-        node: dict = {}
-
-        def start(catalog: Catalog) -> None:
-            n = node["n"] = ProximityNode(svc, settings, catalog)
+        def start(catalog: Catalog):
+            n = ProximityNode(svc, settings, catalog)
             svc.subscribe(keys.SWEEP.key(settings.prefix, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
             if settings.method in REFERENCED:
                 svc.subscribe(keys.ARM.pattern(settings.prefix), n.on_arm, expect="rfc.arm")
@@ -221,8 +219,7 @@ def main(settings: Settings, zconf) -> int:
                                  "uncalibrated": n.uncalibrated, "last_uncalibrated": n.last_uncalibrated[:300],
                                  "hands_known": sorted(n.hands)}
             svc.ready()
+            return n
 
-        CatalogCache(svc, start, lambda cat: node["n"].set_catalog(cat))
-        svc.set_state("waiting for the catalog")
-        svc.run()
+        run_with_catalog(svc, start)
     return 0
