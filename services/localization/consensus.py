@@ -17,6 +17,11 @@ from . import polygon as pg
 from .rows import RowSet
 
 MAX_BOXES = 60_000
+# Work of a whole search (boxes evaluated × comparisons) before it stops refining and returns
+# the best cells found so far. It bounds the worst case — many comparisons disagreeing over a
+# large bound, which took up to 14 s — to 1–2 s on one core; Fig. 8 problems (10 % flipped) need
+# a median of 0.2M (6/2 tags) and 0.9M (9/4), p99 5.7M and 18M, so about 1 % of the 9/4 ones stop early.
+MAX_WORK = 15_000_000
 
 
 @dataclass(frozen=True)
@@ -29,11 +34,16 @@ class Consensus:
         the cell sampled over the largest volume first.
     best : number of comparisons that hold there.
     points : list of (n, 3) arrays, the sampled (x, y, θ) of each of those cells.
+    evaluated : boxes evaluated by the search.
+    complete : False when the search stopped at its budget before reaching the resolution (the
+        cells are then the best found so far, not proven best).
     """
 
     keeps: list
     best: int
     points: list
+    evaluated: int = 0
+    complete: bool = True
 
     @property
     def keep(self) -> np.ndarray:
@@ -55,6 +65,7 @@ def max_consensus(
     box_h: np.ndarray,
     resolution: float = 0.002,
     max_boxes: int = MAX_BOXES,
+    max_work: int = MAX_WORK,
 ) -> Consensus:
     """Find the cell of (x, y, θ) where the most rows hold.
 
@@ -65,6 +76,7 @@ def max_consensus(
     box_n, box_h : half-planes bounding the centre.
     resolution : smallest box edge in x and y, metres; in θ, this over the part's radius.
     max_boxes : cap on boxes kept per level (those with the highest upper bounds are kept).
+    max_work : cap on boxes evaluated × comparisons over the whole search (see :data:`MAX_WORK`).
 
     A box is split until its edges reach the resolution unless no comparison's boundary crosses
     it (it then lies in one cell) or it cannot beat the best count found so far.
@@ -129,6 +141,7 @@ def max_consensus(
         remember(seed[None, :], lb0, sat0, 0.0)
     ub, lb, sat, pure = evaluate(centres, half)
     remember(centres, lb, sat, volume_of(half))
+    evaluated, complete = len(centres), True
     while True:
         keep = (ub > best) & ~pure
         centres, ub = centres[keep], ub[keep]
@@ -136,6 +149,9 @@ def max_consensus(
             centres = centres[np.argsort(-ub, kind="stable")[:max_boxes]]
         split = half > res
         if not split.any() or not len(centres):
+            break
+        if (evaluated + 2 * len(centres)) * len(h) > max_work:
+            complete = False
             break
         # Halve the boxes along the axis that is coarsest relative to its resolution.
         axis = int(np.argmax(np.where(split, half / res, -1.0)))
@@ -146,6 +162,7 @@ def max_consensus(
         half[axis] /= 2
         ub, lb, sat, pure = evaluate(centres, half)
         remember(centres, lb, sat, volume_of(half))
+        evaluated += len(centres)
 
     sig = np.concatenate([q for q, _, _ in cands])
     vol = np.concatenate([v for _, v, _ in cands])
@@ -156,7 +173,7 @@ def max_consensus(
     weight = np.bincount(inverse, weights=vol + 1e-30)
     order = np.argsort(-weight, kind="stable")
     return Consensus(keeps=[uniq[c].astype(bool) for c in order], best=best,
-                     points=[pts[inverse == c] for c in order])
+                     points=[pts[inverse == c] for c in order], evaluated=evaluated, complete=complete)
 
 
 def _elastic_seed(rows: RowSet, box_n, box_h, radius: float) -> np.ndarray | None:
