@@ -26,18 +26,12 @@ import time
 import numpy as np
 
 from rfcompass.experiments.partition_sim import make_trial
-from rfcompass.experiments.tables import markdown_table
+from rfcompass.experiments.tables import cpu_model, markdown_table
 from rfcompass.localization import LocalizeSettings, localize
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
+    return f"{cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
 
 
 def time_solver(problems, solver: str, repeat: int = 1):

@@ -32,6 +32,7 @@ import numpy as np
 import zenoh
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.experiments.tables import cpu_model
 from rfcompass.mesh import codec, keys
 from rfcompass.mesh.convert import Group, sweep_body
 from rfcompass.mesh.procs import ALL_SERVICES, Mesh, client_config, free_port
@@ -42,17 +43,9 @@ from rfcompass.world.service import fetch_scene, follow_tracks
 
 
 def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     from importlib.metadata import version
 
-    return (f"{os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, "
+    return (f"{os.cpu_count()} cores ({cpu_model()}), Python {platform.python_version()}, "
             f"eclipse-zenoh {version('eclipse-zenoh')}")
 
 

@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.experiments.tables import cpu_model
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.dtw import dtw_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
@@ -41,14 +42,6 @@ def timed(fn, repeat: int) -> tuple[float, float]:
         fn()
         ts.append(time.perf_counter() - t)
     return 1e3 * float(np.median(ts)), 1e3 * float(np.min(ts))
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(x.split(":", 1)[1].strip() for x in f if x.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def main(argv=None) -> int:

@@ -34,6 +34,7 @@ import numpy as np
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError, InputError
+from rfcompass.experiments.tables import cpu_model
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.tag_sensing import assemble_sweep
@@ -51,14 +52,6 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
     dm = dist_meas[:, iu] - dist_meas[:, ju]
     sel = np.abs(dt) >= gap
     return int((np.sign(dt[sel]) == np.sign(dm[sel])).sum()), int(sel.sum())
-
-
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next(x.split(":", 1)[1].strip() for x in f if x.startswith("model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or platform.machine()
 
 
 def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str, part: str, hopping: bool,

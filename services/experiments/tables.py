@@ -3,7 +3,17 @@
 from __future__ import annotations
 
 import math
+import platform
 from collections.abc import Sequence
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), else what :mod:`platform` knows, for benchmark headers."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            return next(x.split(":", 1)[1].strip() for x in f if x.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.processor() or platform.machine() or "unknown CPU"
 
 
 def fmt(value, digits: int = 2) -> str:
