@@ -34,7 +34,6 @@ class Consensus:
         the cell sampled over the largest volume first.
     best : number of comparisons that hold there.
     points : list of (n, 3) arrays, the sampled (x, y, θ) of each of those cells.
-    evaluated : boxes evaluated by the search.
     complete : False when the search stopped at its budget before reaching the resolution (the
         cells are then the best found so far, not proven best).
     """
@@ -42,7 +41,6 @@ class Consensus:
     keeps: list
     best: int
     points: list
-    evaluated: int = 0
     complete: bool = True
 
     @property
@@ -173,7 +171,7 @@ def max_consensus(
     weight = np.bincount(inverse, weights=vol + 1e-30)
     order = np.argsort(-weight, kind="stable")
     return Consensus(keeps=[uniq[c].astype(bool) for c in order], best=best,
-                     points=[pts[inverse == c] for c in order], evaluated=evaluated, complete=complete)
+                     points=[pts[inverse == c] for c in order], complete=complete)
 
 
 def _elastic_seed(rows: RowSet, box_n, box_h, radius: float) -> np.ndarray | None:

@@ -42,8 +42,9 @@ class Estimate:
     moves : int
         Moves combined (after the window of ``max_moves`` / ``max_travel``).
     method : str
-        ``epsilon`` (measured proximity, §4.3.A), ``consensus`` (most consistent comparisons) or
-        ``exact`` (bare comparisons that were all consistent).
+        ``epsilon`` (measured proximity, §4.3.A), ``consensus`` (most consistent comparisons),
+        ``consensus_partial`` (the same search stopped at its work budget: the best cell found,
+        not proven best) or ``exact`` (bare comparisons that were all consistent).
     solve_ms : float
         Wall time of ``localize``, milliseconds.
     rejected : tuple of (move, object_tag, closer, farther)
@@ -218,7 +219,8 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
         for t, k, i, j in zip(out.move, out.tag, out.closer, out.farther, strict=True)
     )
     return _estimate(region, eps=None, rows=kept, used=kept.pairs_kept,
-                     dropped=rows.pairs_total - kept.pairs_kept, method="consensus", rejected=rejected, **common)
+                     dropped=rows.pairs_total - kept.pairs_kept, rejected=rejected,
+                     method="consensus" if found.complete else "consensus_partial", **common)
 
 
 def _region_of_points(points: np.ndarray, resolution: float, single: bool) -> Region:

@@ -157,3 +157,20 @@ def test_malformed_problems_name_their_fault(trial_factory, mutate, message):
     mutate(d)
     with pytest.raises(ProblemError, match=message):
         Problem.from_json(d)
+
+
+def test_consensus_search_stops_at_its_work_budget_and_says_so(trial_factory):
+    """A budget too small to refine returns a cell all the same, marked as not proven best."""
+    from rfcompass.localization.consensus import max_consensus
+    from rfcompass.localization.engine import bounds_halfplanes
+    from rfcompass.localization.rows import Layout
+
+    trial = trial_factory(3, moves=3, robot_tags=6, part_tags=2, flip=0.1)
+    window = trial.problem.window(3, 100.0)
+    layout = Layout.from_problem(window)
+    rows = layout.rows(None, reduce=False)
+    box_n, box_h = bounds_halfplanes(window, LocalizeSettings())
+    full = max_consensus(rows, layout.pP, box_n, box_h)
+    cut = max_consensus(rows, layout.pP, box_n, box_h, max_work=1)
+    assert full.complete and not cut.complete
+    assert len(cut.keep) == len(rows.b) and cut.best <= full.best
