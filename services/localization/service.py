@@ -175,7 +175,7 @@ class LocalizationNode:
         self.solved = 0
         self.infeasible = 0
         self.trimmed = 0
-        self.in_reach: set[tuple[str, str]] = set()  # (robot, part) the planner holds to be in reach
+        self.in_reach: set[str] = set()  # parts the planner of this robot holds to be in reach
 
     def on_odom(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
@@ -187,12 +187,13 @@ class LocalizationNode:
         """Note which parts the planner holds to be within the arm's reach (see the module)."""
         if not self.s.reach_bound:
             return
-        robot = (keys.TASK_STATE.match(key, self.s.prefix) or {}).get("robot", self.s.robot)
-        b = msg.body
-        if b["state"] in ("positioning", "grasping") and b["part"]:
-            self.in_reach.add((robot, b["part"]))
-        elif b["state"] not in ("waiting", "accepted"):  # navigating, ended or idle: the part may be anywhere
-            self.in_reach = {(r, p) for r, p in self.in_reach if r != robot or (b["part"] and p != b["part"])}
+        state, part = msg["state"], msg["part"]
+        if state in ("positioning", "grasping") and part:
+            self.in_reach.add(part)
+        elif state not in ("waiting", "accepted") and part:  # navigating or ended: it may be anywhere
+            self.in_reach.discard(part)
+        elif state == "idle":
+            self.in_reach.clear()
 
     def on_arm(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
@@ -240,7 +241,7 @@ class LocalizationNode:
         base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win),
                 "window_travel": win[-1].travel - win[0].travel}
         est = None
-        bounds = reach_box(rob) if (robot, part) in self.in_reach else None
+        bounds = reach_box(rob) if part in self.in_reach else None
         # When the window's moves contradict each other (wrong comparisons, wheel slip), the
         # oldest moves go first: the latest move alone decides rather than nothing at all.
         for first in range(len(win)):
@@ -302,7 +303,7 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
             svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
             svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible, "moves_dropped": n.trimmed,
-                                 "in_reach": sorted(f"{a}/{b}" for a, b in n.in_reach),
+                                 "in_reach": sorted(n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()
             return n
