@@ -341,7 +341,8 @@ def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig
         L += ["## 1. Navigation (§6.1, Fig. 10/11)", "",
               "Fetch scenes: the robot 2–6 m from `table_leg_3` (2 part tags, as the paper's RF-Compass; the "
               "motion capture tracks 4 markers on it), drawn from the seed; world `reader_placement=between` (the "
-              "reader robot's two perpendicular passes stand 2 m beside the midpoint of the robot and the part, "
+              "reader robot's passes (world `track_plan`, `tracks_per_scan` above) stand round the midpoint of the "
+              "robot and the part rather than the robot, "
               "so that both stay within the tags' read range — the experiment's setup, as the paper's reader saw "
               "both). The planner in `navigate` mode moves the base D/2 towards the estimate after each scan and "
               "ends when its reach test passes (hand tags closer to the part than the base-end tags, centre within "
