@@ -129,22 +129,26 @@ def _med(vals):
     return float(np.median(vals)) if vals else None
 
 
-def summary_rows(runs: list[AccRun]) -> list[list]:
-    rows = []
+def _cells(runs: list[AccRun]):
+    """(setting, part, tag count, runs, centre errors cm, orientation errors °) per setting and part run."""
     for setting in ("los", "nlos"):
         for part, tags in PARTS.items():
             rs = [r for r in runs if r.setting == setting and r.part == part]
-            if not rs:
-                continue
-            ce = [r.centre_error * 100 for r in rs if r.centre_error is not None]
-            ye = [math.degrees(r.yaw_error) for r in rs if r.yaw_error is not None]
-            pc, py = PAPER_ACC[tags]
-            mc, my = _med(ce), _med(ye)
-            verdict = "—" if mc is None else ("meets" if mc <= pc and (py is None or (my is not None and my <= py))
-                                              else "short")
-            rows.append([setting.upper(), f"{tags} ({part})", len(rs), len(ce), mc,
-                         float(np.percentile(ce, 90)) if ce else None, pc, my,
-                         float(np.percentile(ye, 90)) if ye else None, py, verdict])
+            if rs:
+                yield (setting, part, tags, rs, [r.centre_error * 100 for r in rs if r.centre_error is not None],
+                       [math.degrees(r.yaw_error) for r in rs if r.yaw_error is not None])
+
+
+def summary_rows(runs: list[AccRun]) -> list[list]:
+    rows = []
+    for setting, part, tags, rs, ce, ye in _cells(runs):
+        pc, py = PAPER_ACC[tags]
+        mc, my = _med(ce), _med(ye)
+        verdict = "—" if mc is None else ("meets" if mc <= pc and (py is None or (my is not None and my <= py))
+                                          else "short")
+        rows.append([setting.upper(), f"{tags} ({part})", len(rs), len(ce), mc,
+                     float(np.percentile(ce, 90)) if ce else None, pc, my,
+                     float(np.percentile(ye, 90)) if ye else None, py, verdict])
     return rows
 
 
@@ -160,18 +164,12 @@ def plots(runs: list[AccRun], out) -> list[str]:
     """Fig. 12 (centre error CDF per tag count) and Fig. 13 (orientation, 2 and 4 tags)."""
     names = []
     centre, yaw, marks_c, marks_y = {}, {}, {}, {}
-    for setting in ("los", "nlos"):
-        for part, tags in PARTS.items():
-            rs = [r for r in runs if r.setting == setting and r.part == part]
-            if not rs:
-                continue
-            ce = [r.centre_error * 100 for r in rs if r.centre_error is not None]
-            centre[f"{tags} tag{'s' * (tags > 1)}, {setting.upper()} ({len(ce)})"] = ce
-            marks_c[f"paper {tags} tag{'s' * (tags > 1)}"] = PAPER_ACC[tags][0]
-            if tags > 1:
-                ye = [math.degrees(r.yaw_error) for r in rs if r.yaw_error is not None]
-                yaw[f"{tags} tags, {setting.upper()} ({len(ye)})"] = ye
-                marks_y[f"paper {tags} tags"] = PAPER_ACC[tags][1]
+    for setting, _part, tags, _rs, ce, ye in _cells(runs):
+        centre[f"{tags} tag{'s' * (tags > 1)}, {setting.upper()} ({len(ce)})"] = ce
+        marks_c[f"paper {tags} tag{'s' * (tags > 1)}"] = PAPER_ACC[tags][0]
+        if tags > 1:
+            yaw[f"{tags} tags, {setting.upper()} ({len(ye)})"] = ye
+            marks_y[f"paper {tags} tags"] = PAPER_ACC[tags][1]
     if centre and plot_cdfs(out / "fig12_centre.png", centre, "centre error (cm)",
                             "Fig. 12: centre accuracy through the services", marks=marks_c):
         names.append("fig12_centre.png")
