@@ -57,7 +57,8 @@ from rfcompass.world.service import MAX_TRACKS, fetch_scene, follow_tracks
 from rfcompass.world.tracks import scan_plan
 
 
-def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="follow"):
+def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="follow", stand=2.0, length=1.2,
+            estimator="comparisons"):
     cat = default_catalog()
     rob, part = cat.robot("youbot"), cat.part("table_leg_3")
     scene = fetch_scene(room, seed, part.name, distance)
@@ -67,7 +68,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
     model = GraspModel(part.width, part.length, grip.aperture)
     m = None if method == "multitrack" else get_method(method)
     task = FetchTask(rob, part, grip, PlannerSettings(max_scans=max_scans))
-    engine = LocalizeSettings()
+    engine = LocalizeSettings(estimator=estimator)
     moves: list[MoveRecord] = []
     start = world.robot.base2world
     base_path = 0.0
@@ -79,9 +80,9 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
         if isinstance(action, Scan):
             n_scan += 1
             if plan == "scan":
-                trs = scan_plan(world.robot.base2world, scene.room.size, tracks)
+                trs = scan_plan(world.robot.base2world, scene.room.size, tracks, stand, length)
             else:
-                trs = follow_tracks(world.robot.base2world, scene.room.size, tracks)
+                trs = follow_tracks(world.robot.base2world, scene.room.size, tracks, stand, length)
             sweeps = []
             for i, tr in enumerate(trs):
                 p, _ = world.sar_pass(tr, pass_id=f"s{n_scan}.{i}")
@@ -171,9 +172,14 @@ def main() -> int:
     ap.add_argument("--grippers", nargs="+", default=["youbot", "gripper_100"])
     ap.add_argument("--room", default="small_lab")
     ap.add_argument("--max-scans", type=int, default=60)
+    ap.add_argument("--stand", type=float, default=2.0, help="stand-off of the passes, m (world reader_stand)")
+    ap.add_argument("--estimator", default="comparisons", choices=("comparisons", "ranges"),
+                    help="localization estimator (engine setting)")
+    ap.add_argument("--length", type=float, default=1.2, help="length of a pass, metres (world track_length)")
     args = ap.parse_args()
     print(f"command: python tools/bench_mesh_fetch.py {' '.join(sys.argv[1:])}".rstrip())
-    print(f"room {args.room}, part table_leg_3 (2 tags), seeds {args.first_seed}..{args.first_seed + args.seeds - 1}")
+    print(f"room {args.room}, part table_leg_3 (2 tags), seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
+          f"passes {args.length:g} m long, {args.stand:g} m from the robot, estimator {args.estimator}")
     for plan, tracks in itertools.product(args.plan, args.tracks):
         if not 1 <= tracks <= MAX_TRACKS[plan]:
             ap.error(f"--plan {plan} takes 1 to {MAX_TRACKS[plan]} tracks, not {tracks}")
@@ -186,7 +192,8 @@ def main() -> int:
         t0 = time.perf_counter()
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             t1 = time.perf_counter()
-            rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan))
+            rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan, args.stand,
+                                args.length, args.estimator))
             r = rows[-1]
             print(f"  seed {seed}: {'grasped' if r['ok'] else 'not grasped'}, {r['steps']} steps, "
                   f"{r['scans']} scans, path ratio {r['ratio'] or float('nan'):.2f}, last error "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ from ..core.errors import InfeasibleError
 from ..core.frames import Rigid2, concat
 from .consensus import max_consensus
 from .problem import Problem
+from .ranges import fit_ranges, inside
 from .region import Region
 from .rows import Layout, RowSet
 from .settings import LocalizeSettings
@@ -42,7 +44,8 @@ class Estimate:
     moves : int
         Moves combined (after the window of ``max_moves`` / ``max_travel``).
     method : str
-        ``epsilon`` (measured proximity, §4.3.A), ``consensus`` (most consistent comparisons),
+        ``epsilon`` (measured proximity, §4.3.A), ``ranges`` (the ``ranges`` estimator's fit to
+        distances in metres, started from the comparisons), ``consensus`` (most consistent comparisons),
         ``consensus_partial`` (the same search stopped at its work budget: the best cell found,
         not proven best) or ``exact`` (bare comparisons that were all consistent).
     solve_ms : float
@@ -155,6 +158,10 @@ def _estimate(region: Region, *, eps, rows: RowSet, used, dropped, moves, method
 def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Estimate:
     """Estimate the part's centre and orientation relative to the robot.
 
+    With ``settings.estimator == "ranges"`` and measured proximity, the comparisons' estimate
+    below is refined by a fit to the distances (:mod:`rfcompass.localization.ranges`); a fit that
+    fails or leaves the bounds keeps the comparisons' estimate.
+
     Measured proximity goes through the paper's outlier rejection: ε starts at 0 and rises by
     ``epsilon_step`` while the region is empty, keeping "i closer than j" only where
     m(k, i) ≤ (1 − ε)·m(k, j). Bare comparisons are all used if they agree; otherwise — and when
@@ -168,6 +175,30 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
     """
     t0 = time.perf_counter()
     settings = settings or LocalizeSettings()
+    est = _localize_comparisons(problem, settings, t0)
+    if settings.estimator == "ranges":
+        est = _refine_ranges(problem, settings, est, t0)
+    return est
+
+
+def _refine_ranges(problem: Problem, settings: LocalizeSettings, est: Estimate, t0: float) -> Estimate:
+    window = problem.window(settings.max_moves, settings.max_travel)
+    if not any(m.proximity for m in window.moves):
+        return est  # bare comparisons only: nothing metric to fit
+    fit = fit_ranges(window, (est.x, est.y, est.yaw), settings.range_sigma)
+    box_n, box_h = bounds_halfplanes(window, settings)
+    if fit is None or not inside(fit[0], box_n, box_h):
+        return est
+    pose, cov, _rms, n = fit
+    sd = np.sqrt(np.diag(cov))
+    yaw = None if est.yaw is None else float(pose[2])
+    extent = ((pose[0] - 2 * sd[0], pose[0] + 2 * sd[0]), (pose[1] - 2 * sd[1], pose[1] + 2 * sd[1]),
+              None if yaw is None else (yaw - 2 * sd[2], yaw + 2 * sd[2]))
+    return dataclasses.replace(est, x=float(pose[0]), y=float(pose[1]), yaw=yaw, cov=cov, extent=extent,
+                               used=n, method="ranges", solve_ms=(time.perf_counter() - t0) * 1e3)
+
+
+def _localize_comparisons(problem: Problem, settings: LocalizeSettings, t0: float) -> Estimate:
     solve = SOLVERS[settings.solver]
     window = problem.window(settings.max_moves, settings.max_travel)
     layout = Layout.from_problem(window)

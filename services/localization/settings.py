@@ -7,6 +7,8 @@ from dataclasses import dataclass, fields
 
 from ..core.errors import ConfigError
 
+ESTIMATORS = ("comparisons", "ranges")
+
 
 @dataclass(frozen=True)
 class LocalizeSettings:
@@ -32,6 +34,15 @@ class LocalizeSettings:
     consensus_resolution : float
         Smallest box edge of the search for the region consistent with the most bare
         comparisons, metres (the θ edge is this over the part's radius).
+    estimator : str
+        ``comparisons`` (default, the paper: only the order of the proximities counts) or
+        ``ranges`` (the proximities are distances in metres, e.g. from ``multitrack``: the
+        comparisons' estimate refined by a robust least-squares fit to them,
+        :mod:`rfcompass.localization.ranges`).
+    range_sigma : float
+        ``ranges``: per-axis error of a located tag, metres — the robust loss's scale and the
+        floor of the estimate's covariance (1.5 cm: the median tag error of ``multitrack``
+        near the hand, tools/sensing_standoff.py).
     """
 
     solver: str = "slices"
@@ -42,6 +53,8 @@ class LocalizeSettings:
     max_range: float = 10.0
     theta_nodes: int = 8
     consensus_resolution: float = 0.002
+    estimator: str = "comparisons"
+    range_sigma: float = 0.015
 
     def __post_init__(self):
         from .solvers import SOLVERS
@@ -50,7 +63,9 @@ class LocalizeSettings:
             raise ConfigError(f"unknown solver {self.solver!r}; choose one of {sorted(SOLVERS)}")
         if self.max_moves < 1:
             raise ConfigError(f"max_moves must be >= 1, got {self.max_moves}")
-        for name in ("max_travel", "epsilon_step", "max_range", "consensus_resolution"):
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(f"unknown estimator {self.estimator!r}; choose one of {list(ESTIMATORS)}")
+        for name in ("max_travel", "epsilon_step", "max_range", "consensus_resolution", "range_sigma"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be a positive number, got {value}")

@@ -8,7 +8,7 @@ the error against the truth (only this evaluation side reads ``rfc/sim/truth/**`
 with a summary, ``summary.json``, a PNG of the path and every service's log in ``--out``, and
 exits 0 when the part was grasped (1 when the task failed, 2 when the mesh did not start).
 The services run the demo's chain (:data:`DEMO_CHAIN`: four passes round the robot per scan,
-proximity ``multitrack``) unless ``--set`` says otherwise.
+proximity ``multitrack``, localization estimator ``ranges``) unless ``--set`` says otherwise.
 
 Everything that flows under the prefix is decoded and checked against its schema and the key
 table while the demo runs; the summary counts what did not validate.
@@ -35,11 +35,14 @@ from .procs import ALL_SERVICES, Mesh, client_config
 from .runtime import LivenessWatch, query, statuses
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
-# Settings the demo gives the services (before --set): the scan plan and the proximity method
-# that reach the part most often (tools/bench_mesh_fetch.py, docs/mesh.md).
+# Settings the demo gives the services (before --set): the scan plan, proximity method and
+# localization estimator that grasp most often (tools/bench_mesh_fetch.py, docs/mesh.md): four
+# passes 1.2 m round the robot, 2 m long, each calibrated on the robot's own tags; the pose
+# fitted to multitrack's distances in metres.
 DEMO_CHAIN: dict[str, list[str]] = {
-    "world": ["track_plan=scan", "tracks_per_scan=4"],
+    "world": ["track_plan=scan", "tracks_per_scan=4", "reader_stand=1.2", "track_length=2.0"],
     "proximity": ["method=multitrack", "group_timeout=20"],
+    "localization": ['engine={"estimator": "ranges"}'],
 }
 
 

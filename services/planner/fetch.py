@@ -14,12 +14,20 @@ Phases
     ``navigating``: move the base D/2 towards φ (and turn to face the part) until the part is
     in reach — the hand tags closer to the part's tags than the base-end tags are (proximity as
     measured, §4.2.B / §6) and the estimated centre within the arm's reach.
-    ``positioning``: put the hand over the estimated part and measure again; each hand move adds
+    ``positioning``: if the part is nearer the base than ``standoff − backoff_tol`` (navigation
+    overshot on an estimate that was too far), back the base off to ``standoff`` first (at most
+    ``max_backoffs`` times): the robot's own metal disturbs the tags right at its base, and an arm
+    does not grasp at its own footprint. Then put the hand over the estimated part and measure
+    again; each hand move adds
     a new partition of space and the estimate refines. The hand is positioned when the hand tags'
     proximity to the part's tags is under ``positioned_ratio`` times that of the base tags and the
     hand target moved less than ``position_tol`` since the last hand move.
     ``grasping``: ask the grasp service; ``go`` closes the gripper, ``remeasure`` scans again
-    (at most ``max_remeasure`` times, then goes anyway). A failed grasp means the part may have
+    (at most ``max_remeasure`` times, then goes anyway). Scans from where the robot stands see
+    the same multipath and give about the same answer, so after ``reposition_after`` remeasures
+    in a row the base first turns in place (``reposition_turn``, to either side of the heading it
+    had, at most ``max_repositions`` times a task): the part is then seen past another part of the
+    robot's body and by passes along other lines. A failed grasp means the part may have
     been bumped: measure again and retry (§6.3), at most ``max_attempts`` attempts.
 
 Modes (``PlannerSettings.mode``, for the evaluation of one phase at a time, paper §6)
@@ -51,7 +59,15 @@ class PlannerSettings:
     min_step : float
         Shortest base move when navigating, metres.
     standoff : float
-        Never drive the base centre closer than this to the estimated part centre, metres.
+        Never drive the base centre closer than this to the estimated part centre, metres: where
+        the robot stops to position the hand and grasp, clear of its own footprint (0.29 m to the
+        front edge) and well inside the arm's reach (docs/sensing.md §5.2 on what it does to the
+        sensing).
+    backoff_tol : float
+        Positioning starts with a base move back to ``standoff`` when the part is nearer than
+        ``standoff − backoff_tol``, metres.
+    max_backoffs : int
+        At most this many such moves in a task.
     face_part : bool
         Turn the base to face the part while moving.
     positioned_ratio : float
@@ -60,6 +76,12 @@ class PlannerSettings:
         ... and the hand target moved less than this since the last hand move, metres.
     max_hand_moves : int
         Grasp after this many hand moves even if not positioned.
+    reposition_after : int
+        Remeasures in a row after which the base turns in place before scanning again (0: never).
+    reposition_turn : float
+        How far it turns from the heading it first grasped from, radians (alternately each side).
+    max_repositions : int
+        Turns at most this many times in a task.
     max_nav_steps, max_scans, max_remeasure, max_attempts : int
         Bounds that make the task end.
     lost_scans : int
@@ -71,11 +93,16 @@ class PlannerSettings:
 
     max_step: float = 1.5
     min_step: float = 0.05
-    standoff: float = 0.45
+    standoff: float = 0.65
+    backoff_tol: float = 0.1
+    max_backoffs: int = 2
     face_part: bool = True
     positioned_ratio: float = 0.8
     position_tol: float = 0.02
     max_hand_moves: int = 4
+    reposition_after: int = 2
+    reposition_turn: float = math.radians(25.0)
+    max_repositions: int = 2
     max_nav_steps: int = 20
     max_scans: int = 60
     max_remeasure: int = 3
@@ -216,6 +243,9 @@ class FetchTask:
         self.hand_moves = 0
         self.remeasures = 0
         self.attempts = 0
+        self.backoffs = 0
+        self.repositions = 0
+        self._turned = 0.0
         self.lost = 0
         self.path = 0.0
         self.last: Estimate | None = None
@@ -283,6 +313,12 @@ class FetchTask:
         yaw = phi if self.s.face_part else 0.0
         return Rigid2(d * math.cos(phi), d * math.sin(phi), yaw)
 
+    def back_off(self, e: Estimate) -> Rigid2:
+        """Straight back (away from the part) until it is ``standoff`` from the base centre, facing it."""
+        d = e.distance - self.s.standoff  # negative: backwards
+        phi = e.phi
+        return Rigid2(d * math.cos(phi), d * math.sin(phi), phi if self.s.face_part else 0.0)
+
     # -- events ----------------------------------------------------------------------------
     def start(self) -> Action:
         return self._do(Scan())
@@ -312,6 +348,14 @@ class FetchTask:
                 self.path += math.hypot(move.x, move.y)
                 return self._do(MoveBase(move))
         if self.phase == "positioning":
+            if (self.s.mode != "localize" and self.backoffs < self.s.max_backoffs
+                    and e.distance < self.s.standoff - self.s.backoff_tol):
+                self.backoffs += 1
+                self.hand_moves = 0
+                self._last_hand_target = None
+                move = self.back_off(e)
+                self.path += math.hypot(move.x, move.y)
+                return self._do(MoveBase(move))
             target = self.hand_target(e)
             if self.positioned(obs, target) or self.hand_moves >= self.s.max_hand_moves:
                 if self.s.mode == "localize":
@@ -344,6 +388,13 @@ class FetchTask:
             return self._do(CloseGripper(hand))
         if decision == "remeasure":
             self.remeasures += 1
+            if (self.s.mode == "fetch" and self.s.reposition_after and self.remeasures >= self.s.reposition_after
+                    and self.repositions < self.s.max_repositions):
+                self.repositions += 1
+                self.remeasures = 0
+                target = self.s.reposition_turn * (1.0 if self.repositions % 2 else -1.0)
+                turn, self._turned = target - self._turned, target
+                return self._do(MoveBase(Rigid2(0.0, 0.0, turn)))
             return self._do(Scan())
         if decision == "out_of_reach":
             self.phase = "navigating"

@@ -71,8 +71,12 @@ def test_noise_free_truth_lies_in_the_feasible_region(seed, moves, robot_tags, p
         assert any(lo - 1e-9 <= truth.yaw + s <= hi + 1e-9 for lo, hi in support for s in turns)
     assert region is not None
     if region.share == 1.0:  # one piece: its extent holds the truth (else the truth may be in the other)
+        # the extent is taken over the θ slices: between two of them the region may reach a
+        # little further, by at most the part's radius times the slice step
+        width = 2 * math.pi if support is None else sum(hi - lo for lo, hi in support)
+        tol = 1e-9 + float(np.max(np.linalg.norm(layout.pP, axis=1))) * width / 12
         (xlo, xhi), (ylo, yhi), _ = region.extent
-        assert xlo - 1e-9 <= truth.x <= xhi + 1e-9 and ylo - 1e-9 <= truth.y <= yhi + 1e-9
+        assert xlo - tol <= truth.x <= xhi + tol and ylo - tol <= truth.y <= yhi + tol
 
 
 def test_single_tag_has_no_orientation(trial_factory):

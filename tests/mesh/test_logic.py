@@ -212,8 +212,8 @@ def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
     assert (m.x, m.y, m.yaw) == pytest.approx((1.0, 0.0, 0.0))
     m = task.nav_move(Estimate(0.0, 6.0, None))
     assert math.hypot(m.x, m.y) == pytest.approx(1.5) and m.yaw == pytest.approx(math.pi / 2)
-    m = task.nav_move(Estimate(0.6, 0.0, None))
-    assert m.x == pytest.approx(0.15)  # never closer than the standoff (0.45 m)
+    m = task.nav_move(Estimate(0.8, 0.0, None))
+    assert m.x == pytest.approx(0.15)  # never closer than the standoff (0.65 m)
 
 
 def test_blocked_base_move_is_halved_then_measured_again():
@@ -227,3 +227,59 @@ def test_blocked_base_move_is_halved_then_measured_again():
     assert isinstance(quarter, MoveBase) and quarter.target.x == pytest.approx(0.375)
     assert isinstance(task.on_motion_done(False, "would leave the room"), Scan)
     assert task.path == pytest.approx(0.0)  # none of the moves happened
+
+
+def _in_reach_proximity(robot):
+    """Hand tags nearer the part's tag than every base tag (the §4.2.B reach test passes)."""
+    return {("P1", t.id): (0.1 if t.body == "hand" else 0.5) for t in robot.tags}
+
+
+def test_part_at_the_base_backs_off_to_the_standoff_first():
+    rob = CAT.robot("youbot")
+    task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    prox = _in_reach_proximity(rob)
+    act = task.on_observation(Observation(Estimate(0.40, 0.0, 0.0), prox, rob.default_hand))
+    assert isinstance(act, MoveBase) and task.phase == "positioning" and task.backoffs == 1
+    assert (act.target.x, act.target.y) == pytest.approx((-0.25, 0.0))  # back to the 0.65 m standoff
+    assert isinstance(task.on_motion_done(True), Scan)
+    act = task.on_observation(Observation(Estimate(0.65, 0.0, 0.0), prox, rob.default_hand))
+    assert isinstance(act, MoveHand)
+
+
+def test_back_offs_are_bounded_and_never_in_localize_mode():
+    rob = CAT.robot("youbot")
+    prox = _in_reach_proximity(rob)
+    task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_backoffs=2))
+    task.start()
+    kinds = []
+    for _ in range(3):
+        act = task.on_observation(Observation(Estimate(0.35, 0.1, 0.0), prox, rob.default_hand))
+        kinds.append(type(act).__name__)
+        task.on_motion_done(True)
+    assert kinds == ["MoveBase", "MoveBase", "MoveHand"]
+    local = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(mode="localize"))
+    local.start()
+    assert isinstance(local.on_observation(Observation(Estimate(0.35, 0.1, 0.0), prox, rob.default_hand)), MoveHand)
+
+
+def test_remeasures_in_a_row_turn_the_base_to_either_side_then_go():
+    rob = CAT.robot("youbot")
+    task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                     PlannerSettings(reposition_after=2, reposition_turn=0.4, max_repositions=2, max_remeasure=3))
+    task.start()
+    task.phase = "grasping"
+    hand = rob.default_hand
+    seen = []
+    for _ in range(12):
+        act = task.on_grasp_plan("remeasure", hand)
+        seen.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
+        if isinstance(act, CloseGripper):
+            break
+    assert seen == ["Scan", 0.4, "Scan", -0.8, "Scan", "Scan", "Scan", "CloseGripper"]
+    assert task.repositions == 2 and task.attempts == 1
+    # the experiments' localize mode never moves the base
+    local = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(mode="localize"))
+    local.start()
+    local.phase = "grasping"
+    assert not any(isinstance(local.on_grasp_plan("remeasure", hand), MoveBase) for _ in range(3))

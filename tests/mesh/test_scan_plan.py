@@ -223,8 +223,12 @@ def test_demo_chain_and_deploy_profiles_are_valid_settings():
 
     _, w = run_cmd.load("world", None, DEMO_CHAIN["world"])
     _, p = run_cmd.load("proximity", None, DEMO_CHAIN["proximity"])
+    _, loc = run_cmd.load("localization", None, DEMO_CHAIN["localization"])
     assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
+    assert (w.reader_stand, w.track_length, loc.engine_settings().estimator) == (1.2, 2.0, "ranges")
     root = pathlib.Path(__file__).resolve().parents[2] / "deploy" / "profiles"
     _, w = run_cmd.load("world", str(root / "robot.toml"))
     _, p = run_cmd.load("proximity", str(root / "workstation.toml"))
+    _, loc = run_cmd.load("localization", str(root / "workstation.toml"))
     assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
+    assert (w.reader_stand, w.track_length, loc.engine_settings().estimator) == (1.2, 2.0, "ranges")
