@@ -66,7 +66,8 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     side (whichever leaves more room), then its front or back (more room), then the two
     opposite sides, so that ``n`` = 1, 2, 4 give the side track, the L and the square loop. A
     track that would leave the room (``margin`` m inside the walls) is moved along its look
-    direction towards the manipulator (stand-off down to 1 m), else replaced by the candidate at
+    direction towards the manipulator (stand-off down to 1 m), else shortened (to 80 %, then
+    60 % of ``length``, each again from ``stand`` down to 1 m), else replaced by the candidate at
     45° from it that fits best, else left out (fewer passes; :class:`ValueError` if none fits);
     ``n`` is at most 4.
 
@@ -83,10 +84,13 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     yaw = base2world.yaw
 
     def fitted(angle: float) -> Track | None:
-        for st in np.arange(stand, 0.999, -0.25):
-            tr = track_at(base, angle, float(st), length, speed, height)
-            if _inside(tr, size, margin):
-                return tr
+        # nearer first, then shorter (down to 60 % of the length): a pass kept beats a pass dropped
+        stands = [*np.arange(stand, 0.999, -0.25), *([1.0] if stand > 1.0 else [])]
+        for ln in (length, 0.8 * length, 0.6 * length):
+            for st in sorted(set(stands), reverse=True):
+                tr = track_at(base, angle, float(st), ln, speed, height)
+                if _inside(tr, size, margin):
+                    return tr
         return None
 
     def room(angle: float) -> float:

@@ -11,6 +11,7 @@ import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError
+from rfcompass.core.frames import Rigid2
 from rfcompass.mesh import run as run_cmd
 from rfcompass.mesh.codec import Message
 from rfcompass.world.service import Settings as WorldSettings
@@ -232,3 +233,11 @@ def test_demo_chain_and_deploy_profiles_are_valid_settings():
     _, loc = run_cmd.load("localization", str(root / "workstation.toml"))
     assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
     assert (w.reader_stand, w.track_length, loc.engine_settings().estimator) == (1.2, 2.0, "ranges")
+
+
+def test_scan_plan_comes_nearer_before_it_drops_a_pass_by_a_wall():
+    from rfcompass.world.tracks import _inside, scan_plan
+
+    tracks = scan_plan(Rigid2(1.3, 1.3, 0.0), (6.0, 5.0), 4, stand=1.2, length=2.0)
+    assert len(tracks) == 4  # the two passes towards the walls come in to 1 m instead of dropping out
+    assert all(_inside(t, np.array([6.0, 5.0]), 0.2) for t in tracks)
