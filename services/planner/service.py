@@ -329,9 +329,11 @@ class PlannerNode:
             self.finish(Finish(False, f"grasp service refused: {reply.describe()}"))
             return
         g = reply.msg.body
-        self.publish_state("grasp_plan", f"{g['decision']}: {g['reason']}")
+        action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]))
+        turn = f"; {_describe(action)} to measure from elsewhere" if isinstance(action, MoveBase) else ""
+        self.publish_state("grasp_plan", f"{g['decision']}: {g['reason']}{turn}")
         self.wait = None
-        self.execute(self.task.on_grasp_plan(g["decision"], _pose(g["hand"])))
+        self.execute(action)
 
     def on_grasp_timeout(self) -> None:
         self.timer = None
