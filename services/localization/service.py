@@ -232,7 +232,13 @@ class LocalizationNode:
         if odo is None and win:
             win.clear()  # without odometry, earlier moves cannot be placed relative to this one
         win.append(MoveRecord(b["sweep_id"], msg.stamp_ns, base2odom, travel, rob.tag_positions(hand), prox))
+        # a proximity may come late (a scan group completed by its timeout): keep the moves in time order
+        win.sort(key=lambda m: m.stamp_ns)
         win[:] = window(win, self.s.max_moves, self.s.max_travel)
+        if all(m.sweep_id != b["sweep_id"] for m in win):
+            self.svc.log.info("proximity of sweep %s came after newer ones and is older than the window of %d "
+                              "move(s): not used", b["sweep_id"], len(win))
+            return
         self.solve(robot, part, rob, prt, win, msg.stamp_ns, b["sweep_id"])
 
     def solve(self, robot, part, rob, prt, win, stamp_ns, sweep_id) -> None:

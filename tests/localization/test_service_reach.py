@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.frames import Rigid2
@@ -72,3 +73,32 @@ def test_reach_bound_can_be_turned_off():
     node = LocalizationNode(FakeService(), Settings(reach_bound=False), cat)
     node.on_task_state(state_msg("table_leg_1", "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
     assert not node.in_reach
+
+
+def test_late_proximity_is_placed_in_time_order_and_a_stale_one_is_not_used():
+    import logging
+
+    cat = default_catalog()
+    robot, part = cat.robot("youbot"), cat.part("table_leg_1")
+    svc = FakeService()
+    svc.log = logging.getLogger("test-localization")
+    node = LocalizationNode(svc, Settings(max_moves=3, max_travel=10.0), cat)
+    odom_key = keys.ODOM.key("rfc", robot="youbot")
+    for i in range(6):  # the base drives 0.2 m between odometry samples
+        node.on_odom(Message("rfc.odom", 1, 10 * i, "youbot/odom",
+                             {"robot": "youbot", "pose": {"x": 0.2 * i, "y": 0.0, "yaw": 0.0}, "travel": 0.2 * i}),
+                     odom_key)
+    prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
+
+    def send(sweep_id, stamp):
+        pose = Rigid2(1.5 - 0.2 * stamp / 10, 0.3, 0.2)  # the part stays put in the odometry frame
+        n = len(svc.published)
+        node.on_proximity(proximity_msg(robot, part, pose, sweep_id, stamp), prox_key)
+        return svc.published[n:]
+
+    for sid, stamp in (("s1", 10), ("s3", 30), ("s4", 40)):
+        assert send(sid, stamp)[-1][2]["window_travel"] >= 0
+    late = send("s2", 20)  # arrives after s3 and s4: it goes between them, s1 leaves the window
+    assert late and late[-1][2]["window_travel"] == pytest.approx(0.4) and late[-1][2]["moves"] == 3
+    assert [m.sweep_id for m in node.moves[("youbot", part.name)]] == ["s2", "s3", "s4"]
+    assert send("s0", 0) == []  # older than every move of the window: not used, nothing published
