@@ -71,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
             if rec.get("kind") == "delete":
                 session.delete(key)
             else:
-                session.put(key, rec["payload"], encoding=zenoh.Encoding(rec.get("encoding") or "zenoh/bytes"))
+                session.put(key, rec["payload"], encoding=zenoh.Encoding(rec.get("encoding") or "zenoh/bytes"),
+                            congestion_control=zenoh.CongestionControl.BLOCK)
             n += 1
     print(f"replayed {n} samples from {args.file} (recorded {header.get('keyexpr')})", file=sys.stderr)
     return 0

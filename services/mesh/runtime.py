@@ -303,7 +303,11 @@ class Service:
     def publisher(self, key: str, schema: str) -> Publisher:
         """A publisher of ``schema`` messages on ``key`` (declared once, reused)."""
         if key not in self._publishers:
-            pub = self.session.declare_publisher(key, encoding=_encoding(schema))
+            import zenoh
+
+            # BLOCK, not Zenoh's default DROP: a reads batch dropped under load loses its whole pass
+            pub = self.session.declare_publisher(key, encoding=_encoding(schema),
+                                                 congestion_control=zenoh.CongestionControl.BLOCK)
             self._stack.callback(pub.undeclare)
             self._publishers[key] = Publisher(self, key, schema, pub)
         return self._publishers[key]
