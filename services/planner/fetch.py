@@ -25,9 +25,9 @@ Phases
     ``grasping``: ask the grasp service; ``go`` closes the gripper, ``remeasure`` scans again
     (at most ``max_remeasure`` times, then goes anyway). Scans from where the robot stands see
     the same multipath and give about the same answer, so after ``reposition_after`` remeasures
-    in a row the base first turns in place (``reposition_turn``, to either side of the heading it
-    had, at most ``max_repositions`` times a task): the part is then seen past another part of the
-    robot's body and by passes along other lines. A failed grasp means the part may have
+    in a row, and after a failed grasp, the base first turns in place (``reposition_turn``, to
+    either side of the heading it had, at most ``max_repositions`` times a task): the part is then
+    seen past another part of the robot's body and by passes along other lines. A failed grasp means the part may have
     been bumped: measure again and retry (§6.3), at most ``max_attempts`` attempts.
 
 Modes (``PlannerSettings.mode``, for the evaluation of one phase at a time, paper §6)
@@ -77,7 +77,8 @@ class PlannerSettings:
     max_hand_moves : int
         Grasp after this many hand moves even if not positioned.
     reposition_after : int
-        Remeasures in a row after which the base turns in place before scanning again (0: never).
+        Remeasures in a row after which the base turns in place before scanning again; a failed
+        grasp turns it too (0: never).
     reposition_turn : float
         How far it turns from the heading it first grasped from, radians (alternately each side).
     max_repositions : int
@@ -102,7 +103,7 @@ class PlannerSettings:
     max_hand_moves: int = 4
     reposition_after: int = 2
     reposition_turn: float = math.radians(25.0)
-    max_repositions: int = 2
+    max_repositions: int = 4
     max_nav_steps: int = 20
     max_scans: int = 60
     max_remeasure: int = 3
@@ -388,13 +389,8 @@ class FetchTask:
             return self._do(CloseGripper(hand))
         if decision == "remeasure":
             self.remeasures += 1
-            if (self.s.mode == "fetch" and self.s.reposition_after and self.remeasures >= self.s.reposition_after
-                    and self.repositions < self.s.max_repositions):
-                self.repositions += 1
-                self.remeasures = 0
-                target = self.s.reposition_turn * (1.0 if self.repositions % 2 else -1.0)
-                turn, self._turned = target - self._turned, target
-                return self._do(MoveBase(Rigid2(0.0, 0.0, turn)))
+            if self.remeasures >= self.s.reposition_after and self._may_turn():
+                return self._turn()
             return self._do(Scan())
         if decision == "out_of_reach":
             self.phase = "navigating"
@@ -408,9 +404,23 @@ class FetchTask:
             return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
         if self.attempts >= self.s.max_attempts:
             return self._do(Finish(False, f"{self.attempts} grasp attempts failed"))
-        # §6.3: the part may have been bumped; measure again and retry
+        # §6.3: the part may have been bumped; measure again and retry — from another heading
+        # while turns remain, as the estimate that missed would come again from here
         self.phase = "grasping"
+        if self._may_turn():
+            return self._turn()
         return self._do(Scan())
+
+    def _may_turn(self) -> bool:
+        return self.s.mode == "fetch" and self.s.reposition_after > 0 and self.repositions < self.s.max_repositions
+
+    def _turn(self) -> Action:
+        """Turn the base in place to ``±reposition_turn`` from its first heading, the other side each time."""
+        self.repositions += 1
+        self.remeasures = 0
+        target = self.s.reposition_turn * (1.0 if self.repositions % 2 else -1.0)
+        turn, self._turned = target - self._turned, target
+        return self._do(MoveBase(Rigid2(0.0, 0.0, turn)))
 
     def after_base_move(self, executed_odom: Rigid2) -> None:
         """Keep the last estimate in the new base frame (for distance_to_go between scans)."""

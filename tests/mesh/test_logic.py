@@ -283,3 +283,17 @@ def test_remeasures_in_a_row_turn_the_base_to_either_side_then_go():
     local.start()
     local.phase = "grasping"
     assert not any(isinstance(local.on_grasp_plan("remeasure", hand), MoveBase) for _ in range(3))
+
+
+def test_a_failed_grasp_turns_the_base_before_measuring_again_while_turns_remain():
+    rob = CAT.robot("youbot")
+    task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                     PlannerSettings(reposition_turn=0.3, max_repositions=2, max_attempts=5))
+    task.start()
+    task.phase = "grasping"
+    kinds = []
+    for _ in range(3):
+        task.on_grasp_plan("go", rob.default_hand)
+        act = task.on_grasp_result(False)
+        kinds.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
+    assert kinds == [0.3, -0.6, "Scan"] and task.attempts == 3
