@@ -83,11 +83,16 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     base = np.array([base2world.x, base2world.y])
     yaw = base2world.yaw
 
+    # stand-offs tried: from ``stand`` in 0.25 m steps, then 1 m (a stand-off under 1 m: only itself)
+    nearest = min(stand, 1.0)
+    stands = [stand - 0.25 * i for i in range(int((stand - nearest) / 0.25 + 1e-9) + 1)]
+    if stands[-1] - nearest > 1e-9:
+        stands.append(nearest)
+
     def fitted(angle: float) -> Track | None:
         # nearer first, then shorter (down to 60 % of the length): a pass kept beats a pass dropped
-        stands = [*np.arange(stand, 0.999, -0.25), *([1.0] if stand > 1.0 else [])]
         for ln in (length, 0.8 * length, 0.6 * length):
-            for st in sorted(set(stands), reverse=True):
+            for st in stands:
                 tr = track_at(base, angle, float(st), ln, speed, height)
                 if _inside(tr, size, margin):
                     return tr

@@ -241,3 +241,14 @@ def test_scan_plan_comes_nearer_before_it_drops_a_pass_by_a_wall():
     tracks = scan_plan(Rigid2(1.3, 1.3, 0.0), (6.0, 5.0), 4, stand=1.2, length=2.0)
     assert len(tracks) == 4  # the two passes towards the walls come in to 1 m instead of dropping out
     assert all(_inside(t, np.array([6.0, 5.0]), 0.2) for t in tracks)
+
+
+def test_scan_plan_takes_a_stand_off_under_one_metre_as_given():
+    from rfcompass.world.tracks import scan_plan
+
+    tracks = scan_plan(Rigid2(5.0, 5.0, 0.0), (10.0, 10.0), 4, stand=0.8, length=1.2)
+    assert len(tracks) == 4
+    for t in tracks:  # each track's middle 0.8 m from the manipulator
+        u = np.array([math.cos(t.heading), math.sin(t.heading)])
+        mid = np.asarray(t.start) + 0.5 * t.length * u
+        assert math.hypot(mid[0] - 5.0, mid[1] - 5.0) == pytest.approx(0.8)
