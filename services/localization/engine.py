@@ -175,18 +175,18 @@ def localize(problem: Problem, settings: LocalizeSettings | None = None) -> Esti
     """
     t0 = time.perf_counter()
     settings = settings or LocalizeSettings()
-    est = _localize_comparisons(problem, settings, t0)
+    window = problem.window(settings.max_moves, settings.max_travel)
+    box_n, box_h = bounds_halfplanes(window, settings)
+    est = _localize_comparisons(problem, window, box_n, box_h, settings, t0)
     if settings.estimator == "ranges":
-        est = _refine_ranges(problem, settings, est, t0)
+        est = _refine_ranges(window, box_n, box_h, settings, est, t0)
     return est
 
 
-def _refine_ranges(problem: Problem, settings: LocalizeSettings, est: Estimate, t0: float) -> Estimate:
-    window = problem.window(settings.max_moves, settings.max_travel)
+def _refine_ranges(window: Problem, box_n, box_h, settings: LocalizeSettings, est: Estimate, t0: float) -> Estimate:
     if not any(m.proximity for m in window.moves):
         return est  # bare comparisons only: nothing metric to fit
     fit = fit_ranges(window, (est.x, est.y, est.yaw), settings.range_sigma)
-    box_n, box_h = bounds_halfplanes(window, settings)
     if fit is None or not inside(fit[0], box_n, box_h):
         return est
     pose, cov, _rms, n = fit
@@ -198,11 +198,10 @@ def _refine_ranges(problem: Problem, settings: LocalizeSettings, est: Estimate, 
                                used=n, method="ranges", solve_ms=(time.perf_counter() - t0) * 1e3)
 
 
-def _localize_comparisons(problem: Problem, settings: LocalizeSettings, t0: float) -> Estimate:
+def _localize_comparisons(problem: Problem, window: Problem, box_n, box_h, settings: LocalizeSettings,
+                          t0: float) -> Estimate:
     solve = SOLVERS[settings.solver]
-    window = problem.window(settings.max_moves, settings.max_travel)
     layout = Layout.from_problem(window)
-    box_n, box_h = bounds_halfplanes(window, settings)
     pP = layout.pP
     common = dict(moves=len(window.moves), t0=t0, problem=problem, settings=settings)
 

@@ -18,17 +18,18 @@ Phases
     overshot on an estimate that was too far), back the base off to ``standoff`` first (at most
     ``max_backoffs`` times): the robot's own metal disturbs the tags right at its base, and an arm
     does not grasp at its own footprint. Then put the hand over the estimated part and measure
-    again; each hand move adds
-    a new partition of space and the estimate refines. The hand is positioned when the hand tags'
-    proximity to the part's tags is under ``positioned_ratio`` times that of the base tags and the
-    hand target moved less than ``position_tol`` since the last hand move.
+    again; each hand move adds a new partition of space and the estimate refines. The hand is
+    positioned when the hand tags' proximity to the part's tags is under ``positioned_ratio``
+    times that of the base tags and the hand target moved less than ``position_tol`` since the
+    last hand move.
     ``grasping``: ask the grasp service; ``go`` closes the gripper, ``remeasure`` scans again
-    (at most ``max_remeasure`` times, then goes anyway). Scans from where the robot stands see
-    the same multipath and give about the same answer, so after ``reposition_after`` remeasures
-    in a row, and after a failed grasp, the base first turns in place (``reposition_turn``, to
-    either side of the heading it had, at most ``max_repositions`` times a task): the part is then
-    seen past another part of the robot's body and by passes along other lines. A failed grasp means the part may have
-    been bumped: measure again and retry (§6.3), at most ``max_attempts`` attempts.
+    (at most ``max_remeasure`` times, then goes anyway). A failed grasp means the part may have
+    been bumped: measure again and retry (§6.3), at most ``max_attempts`` attempts. Scans from
+    where the robot stands see the same multipath and give about the same answer, so after
+    ``reposition_after`` remeasures in a row, and after a failed grasp, the base first turns in
+    place (``reposition_turn``, to either side of the heading it had, at most ``max_repositions``
+    times a task): the part is then seen past another part of the robot's body and by passes
+    along other lines.
 
 Modes (``PlannerSettings.mode``, for the evaluation of one phase at a time, paper §6)
     ``fetch`` (default): all three phases. ``navigate``: the task ends, successfully, as soon as
