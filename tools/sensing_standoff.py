@@ -36,10 +36,9 @@ from rfcompass.world import World, load_catalog, preset
 PART = "table_leg_3"
 
 
-def trial(room: str, seed: int, distance: float, stand: float, length: float, catalog: dict,
+def trial(room: str, seed: int, distance: float, stand: float, length: float, catalog: dict, robot,
           body_scatterers: bool = True) -> tuple[list[float], float, float] | str:
     """(tag errors m, centre error m, orientation error rad), or why the trial was left out."""
-    robot = default_catalog().robot("youbot")
     try:
         scene = preset(room, seed=seed, part=PART, n_tracks=4, stand=stand, track_length=length)
     except InputError as exc:
@@ -80,6 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-body-scatterers", action="store_true", help="the robot base's own metal left out")
     args = ap.parse_args(argv)
     catalog = load_catalog()
+    robot = default_catalog().robot("youbot")
     geoms = []
     for g in args.geometry:
         try:
@@ -100,7 +100,7 @@ def main(argv=None) -> int:
             tags, centres, yaws, out = [], [], [], 0
             for room in args.rooms:
                 for seed in range(args.seeds):
-                    r = trial(room, seed, dist, stand, length, catalog, not args.no_body_scatterers)
+                    r = trial(room, seed, dist, stand, length, catalog, robot, not args.no_body_scatterers)
                     if isinstance(r, str):
                         out += 1
                         print(f"  {room} seed {seed}: left out: {r}", file=sys.stderr)
