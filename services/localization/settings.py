@@ -41,8 +41,9 @@ class LocalizeSettings:
         :mod:`rfcompass.localization.ranges`).
     range_sigma : float
         ``ranges``: per-axis error of a located tag, metres — the robust loss's scale and the
-        floor of the estimate's covariance (1.5 cm: the median tag error of ``multitrack``
-        near the hand, tools/sensing_standoff.py).
+        floor of the estimate's covariance (1.5 cm: a little under the median tag error of
+        ``multitrack`` near the hand with the demo's passes, 1.7–2.6 cm in
+        tools/sensing_standoff.py; the grasp decisions it gives are on the optimistic side).
     """
 
     solver: str = "slices"
