@@ -49,6 +49,63 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
+# Who may use a key: service names, and three identities that are not services.
+OPERATOR = "operator"      # a person or tool that gives tasks and the e-stop
+MONITOR = "monitor"        # read-only watchers (rfcompass monitor, record, view)
+EVALUATION = "evaluation"  # the demo's and the report's evaluation side (the only readers of the truth)
+SERVICES = ("catalog", "world", "tag_sensing", "odometry", "proximity", "localization", "grasp", "planner",
+            "mocap")
+CATALOG_USERS = ("world", "proximity", "localization", "grasp", "planner", "mocap")
+PRIORITIES = ("real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background")
+
+
+@dataclass(frozen=True, slots=True)
+class QoS:
+    """How a key's publications travel (Zenoh publisher options).
+
+    Attributes
+    ----------
+    congestion : {"block", "drop"}
+        ``block`` where a lost message would cost a pass or a command; ``drop`` for state that is
+        published again soon (the next one replaces it).
+    priority : str
+        Zenoh priority, one of :data:`PRIORITIES` (``real_time`` highest): the e-stop and
+        commands above data.
+    express : bool
+        Send at once instead of batching (small messages where latency matters).
+    reliable : bool
+        Reliable transport (retransmitted by the link) rather than best effort.
+    """
+
+    congestion: str = "block"
+    priority: str = "data"
+    express: bool = False
+    reliable: bool = True
+
+    def __post_init__(self):
+        if self.congestion not in ("block", "drop"):
+            raise ValueError(f"congestion is 'block' or 'drop', not {self.congestion!r}")
+        if self.priority not in PRIORITIES:
+            raise ValueError(f"priority is one of {PRIORITIES}, not {self.priority!r}")
+
+    def describe(self) -> str:
+        return (f"{'reliable' if self.reliable else 'best effort'}, {self.congestion}, {self.priority}"
+                + (", express" if self.express else ""))
+
+    def zenoh_options(self) -> dict:
+        """Keyword arguments for ``Session.declare_publisher`` / ``put``."""
+        import zenoh
+
+        return {"congestion_control": (zenoh.CongestionControl.BLOCK if self.congestion == "block"
+                                       else zenoh.CongestionControl.DROP),
+                "priority": getattr(zenoh.Priority, self.priority.upper()),
+                "express": self.express,
+                "reliability": zenoh.Reliability.RELIABLE if self.reliable else zenoh.Reliability.BEST_EFFORT}
+
+
+DEFAULT_QOS = QoS()
+
+
 @dataclass(frozen=True, slots=True)
 class KeySpec:
     """One row of the key table.
@@ -67,7 +124,14 @@ class KeySpec:
     reply : str or None
         Schema of the replies of a queryable (errors are always ``rfc.error``).
     producer, consumers : str
-        Who publishes or answers, and who listens or asks.
+        Who publishes or answers, and who listens or asks, in words (the README's table).
+    put, sub, serve, get : tuple of str
+        The same, exactly: the services (or :data:`OPERATOR`, :data:`MONITOR`,
+        :data:`EVALUATION`) that put on the key, subscribe to it, answer queries on it (declare
+        the queryable or the liveliness token) and send queries (or watch the token). Access
+        control is generated from these.
+    qos : QoS
+        Publisher options of its publications.
     """
 
     name: str
@@ -77,7 +141,11 @@ class KeySpec:
     reply: str | None
     producer: str
     consumers: str
-
+    put: tuple[str, ...] = ()
+    sub: tuple[str, ...] = ()
+    serve: tuple[str, ...] = ()
+    get: tuple[str, ...] = ()
+    qos: QoS = DEFAULT_QOS
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(f for f in _FIELD.findall(self.template) if f != "prefix")
@@ -117,44 +185,58 @@ class KeySpec:
 
 
 CATALOG_ROBOT = KeySpec("catalog_robot", "{prefix}/catalog/robot/{robot}", "queryable", None,
-                        "rfc.catalog.robot", "catalog", "all")
+                        "rfc.catalog.robot", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR))
 CATALOG_PART = KeySpec("catalog_part", "{prefix}/catalog/part/{part}", "queryable", None,
-                       "rfc.catalog.part", "catalog", "all")
+                       "rfc.catalog.part", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR))
 CATALOG_GRIPPER = KeySpec("catalog_gripper", "{prefix}/catalog/gripper/{gripper}", "queryable", None,
-                          "rfc.catalog.gripper", "catalog", "grasp, planner")
+                          "rfc.catalog.gripper", "catalog", "grasp, planner", serve=("catalog",),
+                          get=(*CATALOG_USERS, MONITOR))
 CATALOG_CHANGED = KeySpec("catalog_changed", "{prefix}/catalog/changed", "publication", "rfc.catalog.changed",
-                          None, "catalog", "caches everywhere")
+                          None, "catalog", "caches everywhere", put=("catalog",), sub=(*CATALOG_USERS, MONITOR))
 SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request", "rfc.scan.reply",
-               "reader (world in simulation)", "planner")
+               "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR, MONITOR))
 READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
-                "reader (world, LLRP)", "tag_sensing")
+                "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR))
 WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", None,
-                "robot base (world)", "odometry")
+                "robot base (world)", "odometry", put=("world",), sub=("odometry", MONITOR),
+                qos=QoS(priority="data_high"))
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
-               "odometry", "localization, planner")
+               "odometry", "localization, planner", put=("odometry",), sub=("localization", "planner", MONITOR),
+               qos=QoS(congestion="drop", priority="data_high"))
 ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
-              "robot arm (world)", "localization, planner, proximity (multitrack)")
+              "robot arm (world)", "localization, planner, proximity (multitrack)", put=("world",),
+              sub=("localization", "planner", "proximity", MONITOR), qos=QoS(priority="data_high"))
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
-                "tag_sensing", "proximity")
+                "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR))
 PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
-                    "proximity", "localization, planner")
+                    "proximity", "localization, planner", put=("proximity",),
+                    sub=("localization", "planner", "mocap", MONITOR))
 ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
-                   "rfc.estimate", "localization", "planner, anyone")
+                   "rfc.estimate", "localization", "planner, anyone", put=("localization", "mocap"),
+                   sub=("planner", MONITOR, EVALUATION), serve=("localization", "mocap"),
+                   get=("planner", OPERATOR, MONITOR, EVALUATION))
 GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
-                "grasp", "planner")
+                "grasp", "planner", serve=("grasp",), get=("planner", OPERATOR))
 CMD = KeySpec("cmd", "{prefix}/{robot}/cmd", "publication", "rfc.cmd", None,
-              "planner", "robot base and arm (world)")
+              "planner", "robot base and arm (world)", put=("planner",), sub=("world", MONITOR),
+              qos=QoS(priority="interactive_high", express=True))
 CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "rfc.cmd.state", None,
-                    "robot (world)", "planner")
-TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user")
+                    "robot (world)", "planner", put=("world",), sub=("planner", MONITOR, EVALUATION),
+                    qos=QoS(priority="interactive_high", express=True))
+TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user",
+               serve=("planner",), get=(OPERATOR, EVALUATION))
 TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication", "rfc.task.state", None,
-                     "planner", "user, monitor, localization (reach bound)")
+                     "planner", "user, monitor, localization (reach bound)", put=("planner",),
+                     sub=("localization", OPERATOR, MONITOR, EVALUATION), qos=QoS(priority="interactive_low"))
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
-                "world", "evaluation tools only")
+                "world", "evaluation tools only", put=("world",), sub=(EVALUATION, "mocap"),
+                qos=QoS(priority="data_low"))
 SVC_TOKEN = KeySpec("svc_token", "{prefix}/svc/{service}/{instance}", "liveliness token", None, None,
-                    "every service", "planner, demo, monitor")
+                    "every service", "planner, demo, monitor", serve=SERVICES,
+                    get=(*SERVICES, OPERATOR, MONITOR, EVALUATION))
 SVC_STATUS = KeySpec("svc_status", "{prefix}/svc/{service}/{instance}/status", "queryable", None, "rfc.status",
-                     "every service", "monitor, planner, demo")
+                     "every service", "monitor, planner, demo", serve=SERVICES,
+                     get=(*SERVICES, OPERATOR, MONITOR, EVALUATION))
 
 KEYS: tuple[KeySpec, ...] = (
     CATALOG_ROBOT, CATALOG_PART, CATALOG_GRIPPER, CATALOG_CHANGED,
@@ -185,11 +267,17 @@ def identify(key: str, prefix: str = DEFAULT_PREFIX) -> tuple[KeySpec, dict[str,
     return None
 
 
+def qos_of(key: str, prefix: str = DEFAULT_PREFIX) -> QoS:
+    """Publisher options of a concrete key (the table's row; :data:`DEFAULT_QOS` outside the table)."""
+    hit = identify(key, prefix)
+    return hit[0].qos if hit is not None else DEFAULT_QOS
+
+
 def markdown_table() -> str:
     """The README's key table, generated from :data:`KEYS`."""
     lines = [
-        "| key | kind | schema | producer → consumers |",
-        "|---|---|---|---|",
+        "| key | kind | schema | producer → consumers | QoS of publications |",
+        "|---|---|---|---|---|",
     ]
     for k in KEYS:
         if k.kind == "liveliness token":
@@ -199,7 +287,8 @@ def markdown_table() -> str:
         else:
             schema = f"`{k.schema or k.reply}`"
         key = k.template.replace("{prefix}", DEFAULT_PREFIX)
-        lines.append(f"| `{key}` | {k.kind} | {schema} | {k.producer} → {k.consumers} |")
+        qos = k.qos.describe() if "publication" in k.kind else "—"
+        lines.append(f"| `{key}` | {k.kind} | {schema} | {k.producer} → {k.consumers} | {qos} |")
     return "\n".join(lines)
 
 

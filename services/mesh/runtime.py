@@ -303,11 +303,10 @@ class Service:
     def publisher(self, key: str, schema: str) -> Publisher:
         """A publisher of ``schema`` messages on ``key`` (declared once, reused)."""
         if key not in self._publishers:
-            import zenoh
-
-            # BLOCK, not Zenoh's default DROP: a reads batch dropped under load loses its whole pass
+            # the key table's QoS: BLOCK where a lost message costs a pass or a command (Zenoh's
+            # default DROP lost reads batches, and so whole passes, under load), priorities, express
             pub = self.session.declare_publisher(key, encoding=_encoding(schema),
-                                                 congestion_control=zenoh.CongestionControl.BLOCK)
+                                                 **keys.qos_of(key, self.prefix).zenoh_options())
             self._stack.callback(pub.undeclare)
             self._publishers[key] = Publisher(self, key, schema, pub)
         return self._publishers[key]

@@ -52,6 +52,24 @@ def test_readme_key_table_matches_module():
     assert table == keys.markdown_table(), "README key table differs from rfcompass.mesh.keys (regenerate it)"
 
 
+def test_key_roles_are_exact_and_complete():
+    """Every key names who puts, subscribes, answers and asks, with known names only."""
+    known = {*keys.SERVICES, keys.OPERATOR, keys.MONITOR, keys.EVALUATION}
+    for k in keys.KEYS:
+        for role in ("put", "sub", "serve", "get"):
+            names = getattr(k, role)
+            assert set(names) <= known, f"{k.name}.{role} names {set(names) - known}"
+        if "publication" in k.kind:
+            assert k.put and k.sub, f"{k.name} is published: it needs publishers and subscribers"
+        if "queryable" in k.kind or k.kind == "liveliness token":
+            assert k.serve and k.get, f"{k.name} is answered: it needs answerers and askers"
+        if k.kind == "queryable":
+            assert not k.put and not k.sub, f"{k.name} is only a queryable"
+    assert keys.qos_of("rfc/youbot/cmd").priority == "interactive_high"
+    assert keys.qos_of("rfc/youbot/odom").congestion == "drop"
+    assert keys.qos_of("rfc/nothing/here/at/all") == keys.DEFAULT_QOS
+
+
 def test_key_fill_match_and_reserved_names():
     k = keys.PROXIMITY.key("rfc", robot="youbot", part="table_leg_3")
     assert k == "rfc/youbot/proximity/table_leg_3"
