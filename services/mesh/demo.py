@@ -199,6 +199,23 @@ def plot(path: pathlib.Path, rec: Recorder, robot: str, part: str, steps: list[d
     return None
 
 
+def robot_costs(before: dict, after: dict) -> dict:
+    """What the task cost the robots, from the world's status before and after it.
+
+    ``robot_time_s`` is the world's clock from the task request to the task end (real time while
+    the robots wait for the other stages, physical durations while they move and scan; see
+    :class:`rfcompass.world.clock.SimClock`); ``reader_path_m`` what the reader robot drove,
+    ``passes`` and ``scans`` what it made. None where the world did not say.
+    """
+    def diff(name, scale=1.0):
+        if name not in before or name not in after:
+            return None
+        return (after[name] - before[name]) * scale
+
+    return {"robot_time_s": diff("clock_ns", 1e-9), "reader_path_m": diff("reader_path_m"),
+            "passes": diff("passes"), "scans": diff("scans")}
+
+
 def _split_overrides(items: list[str]) -> dict[str, list[str]]:
     out: dict[str, list[str]] = defaultdict(list)
     for item in items:
@@ -250,6 +267,7 @@ def run(args: argparse.Namespace) -> int:
             t_ready = time.monotonic()
             say(f"mesh up in {t_ready - t_start:.1f} s: router on {args.listen}, "
                 f"{len(ALL_SERVICES)} services as separate processes (logs in {out / 'logs'})")
+            world0 = statuses(session, prefix, service="world", timeout=5.0).get("world/main", {}).get("extra", {})
             task_id = f"fetch-{args.part}-{int(time.time())}"
             body = {"task_id": task_id, "action": "fetch", "part": args.part}
             if args.gripper:
@@ -305,18 +323,22 @@ def run(args: argparse.Namespace) -> int:
     start_distance = (math.hypot(part0.x - base_path[0].x, part0.y - base_path[0].y)
                       if part0 is not None and base_path else None)
     last = steps[-1] if steps else None
+    world1 = stats.get("world/main", {}).get("extra", {})
+    costs = robot_costs(world0, world1)
     summary = {
         "grasped": grasped,
         "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
         "part": args.part, "room": args.room, "seed": args.seed,
         "settings": {name: list(items) for name, items in overrides.items()},
         "start_distance_m": start_distance,
-        "steps": len(steps), "scans": (final or last or {}).get("scans"),
+        "steps": len(steps),
         "grasp_attempts": (final or last or {}).get("attempts"),
         "base_path_m": travelled, "straight_line_m": straight,
         "path_ratio": travelled / straight if straight > 0.05 else None,
         "final_error_m": last["error"] if last else None,
         "final_yaw_error_deg": math.degrees(last["yaw_error"]) if last and last["yaw_error"] is not None else None,
+        **costs,
+        "scans": costs["scans"] if costs["scans"] is not None else (final or last or {}).get("scans"),
         "mesh_start_s": t_ready - t_start, "task_s": t_end - t_ready, "total_s": time.monotonic() - t_start,
         "messages": rec.count, "invalid": rec.invalid[:50], "keys": rec.seen,
         "rejected": {k: v["counters"]["rejected"] for k, v in stats.items()},
@@ -340,7 +362,11 @@ def run(args: argparse.Namespace) -> int:
     if last and last["error"] is not None:
         ye = "" if last["yaw_error"] is None else f", orientation {math.degrees(last['yaw_error']):.1f}°"
         print(f"  last estimate off by {last['error'] * 100:.1f} cm{ye}")
-    print(f"  mesh start {summary['mesh_start_s']:.1f} s, task {summary['task_s']:.1f} s, "
+    if summary["robot_time_s"] is not None:
+        print(f"  robot time {summary['robot_time_s']:.0f} s ({summary['robot_time_s'] / 60:.1f} min of the robots' "
+              f"clock): {summary['scans']} scans, {summary['passes']} passes, reader robot drove "
+              f"{summary['reader_path_m']:.1f} m")
+    print(f"  wall time: mesh start {summary['mesh_start_s']:.1f} s, task {summary['task_s']:.1f} s, "
           f"total {summary['total_s']:.1f} s")
     print(f"  {rec.count} messages checked against their schemas: {len(rec.invalid)} invalid")
     bad = {k: v for k, v in summary["rejected"].items() if v}

@@ -95,6 +95,7 @@ class Reply:
     msg: Message | None = None
     error: Message | None = None
     problem: str | None = None
+    timed_out: bool = False
 
     @property
     def ok(self) -> bool:
@@ -105,11 +106,18 @@ class Reply:
             return f"{self.key}: {self.msg.schema}"
         if self.error is not None:
             return f"{self.key}: error {self.error['code']}: {self.error['message']}"
+        if self.timed_out:
+            return str(self.problem)
         return f"{self.key}: unreadable reply ({self.problem})"
 
 
-def reply_from_zenoh(reply, expect: str | Iterable[str] | None = None) -> Reply:
-    """Decode a ``zenoh.Reply`` (an ok sample or an error) into a :class:`Reply`."""
+def reply_from_zenoh(reply, expect: str | Iterable[str] | None = None, selector: str = "",
+                     timeout: float | None = None) -> Reply:
+    """Decode a ``zenoh.Reply`` (an ok sample or an error) into a :class:`Reply`.
+
+    Zenoh's own error when nobody answered in time (``Timeout`` as a string) becomes the
+    problem "timed out after N s waiting for SELECTOR", not an unreadable payload.
+    """
     if reply.ok is not None:
         sample = reply.ok
         key = str(sample.key_expr)
@@ -118,10 +126,14 @@ def reply_from_zenoh(reply, expect: str | Iterable[str] | None = None) -> Reply:
         except WireError as exc:
             return Reply(key, problem=str(exc))
     err = reply.err
+    raw = err.payload.to_bytes()
+    if raw.strip().lower() == b"timeout":
+        after = f" after {timeout:g} s" if timeout is not None else ""
+        return Reply(selector, problem=f"timed out{after} waiting for {selector or 'a reply'}", timed_out=True)
     try:
-        return Reply("", error=codec.decode(err.payload.to_bytes(), keys.ERROR_SCHEMA))
+        return Reply(selector, error=codec.decode(raw, keys.ERROR_SCHEMA))
     except WireError as exc:
-        return Reply("", problem=f"error reply that is not rfc.error: {exc}")
+        return Reply(selector, problem=f"error reply that is not rfc.error: {exc}")
 
 
 class Request:
@@ -323,7 +335,7 @@ class Service:
 
         payload = None if schema is None else codec.encode(schema, body or {}, frame=frame)
         handler = zenoh.handlers.Callback(
-            lambda r: self._put(("reply", on_reply, r, expect)),
+            lambda r: self._put(("reply", on_reply, r, expect, selector, timeout)),
             lambda: self._put(("call", on_done)) if on_done else None,
         )
         kwargs = {"payload": payload, "encoding": _encoding(schema)} if payload is not None else {}
@@ -335,6 +347,13 @@ class Service:
         that must stay responsive)."""
         return query(self.session, selector, schema=schema, body=body, frame=frame, expect=expect,
                      timeout=timeout)
+
+    def post(self, fn: Callable[[], Any]) -> None:
+        """Run ``fn()`` in the loop soon; safe to call from any thread (a worker handing a result back).
+
+        Unlike samples, posted calls are never dropped: a full inbox makes the caller wait.
+        """
+        self._inbox.put(("call", fn))
 
     # -- timers ----------------------------------------------------------------------------
     def call_later(self, delay: float, fn: Callable[[], Any]) -> _Timer:
@@ -497,8 +516,8 @@ class Service:
         elif kind == "query":
             self._on_query(*event[1:])
         elif kind == "reply":
-            _, on_reply, zreply, expect = event
-            self._guard("reply", lambda: on_reply(reply_from_zenoh(zreply, expect)))
+            _, on_reply, zreply, expect, selector, timeout = event
+            self._guard("reply", lambda: on_reply(reply_from_zenoh(zreply, expect, selector, timeout)))
         elif kind == "live":
             _, handler, key, alive = event
             self._guard(f"liveliness {key}", handler, key, alive)
@@ -582,7 +601,7 @@ def query(session, selector: str, *, schema: str | None = None, body: dict | Non
     payload = None if schema is None else codec.encode(schema, body or {}, frame=frame)
     kwargs = {"payload": payload, "encoding": _encoding(schema)} if payload is not None else {}
     replies = session.get(selector, timeout=timeout, **_every_reply(), **kwargs)
-    return [reply_from_zenoh(r, expect) for r in replies]
+    return [reply_from_zenoh(r, expect, selector, timeout) for r in replies]
 
 
 class LivenessWatch:

@@ -123,7 +123,19 @@ MODES = ("fetch", "navigate", "localize")
 # -- actions -------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Scan:
-    """Make a SAR pass and wait for the estimate of this sweep."""
+    """Ask the reader robot for a scan and wait for the estimate of its sweeps.
+
+    Attributes
+    ----------
+    plan : dict or None
+        The ``rfc.scan.request`` plan (``passes``, ``looks``, ``stand``, ``length``, ``speed``);
+        None: the reader's configured scan.
+    why : str
+        What the scan is for (logged in the task state).
+    """
+
+    plan: dict | None = None
+    why: str = ""
 
 
 @dataclass(frozen=True)

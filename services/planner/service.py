@@ -58,9 +58,10 @@ class Settings(ServiceSettings):
     requires : list of str
         Services a task needs; while one is missing the task waits.
     scan_timeout : float
-        Seconds a scan (the reader's pass) may take before scanning again.
+        Seconds of wall time a scan may take, from the request to the reader's "done", before
+        scanning again (a simulated reader computes its passes in this time).
     estimate_timeout : float
-        Seconds to wait, once the pass is done, for its estimate before scanning again.
+        Seconds to wait, once the scan is done, for its estimate before scanning again.
     cmd_timeout : float
         Seconds to wait for a motion command to finish before giving the task up.
     query_timeout : float
@@ -72,8 +73,8 @@ class Settings(ServiceSettings):
     """
 
     requires: list[str] = field(default_factory=lambda: list(DEFAULT_REQUIRES))
-    scan_timeout: float = 30.0
-    estimate_timeout: float = 5.0
+    scan_timeout: float = 120.0
+    estimate_timeout: float = 30.0
     cmd_timeout: float = 30.0
     query_timeout: float = 20.0
     max_retries: int = 3
@@ -237,7 +238,7 @@ class PlannerNode:
             self.wait = ("deferred",)
             return
         if isinstance(action, Scan):
-            self.scan()
+            self.scan(action)
         elif isinstance(action, MoveBase | MoveHand | CloseGripper):
             self.command(action)
         elif isinstance(action, PlanGrasp):
@@ -247,11 +248,15 @@ class PlannerNode:
         if self.task is None or self.action is None:
             return
         if isinstance(self.action, Scan) or (self.wait and self.wait[0] in ("scan", "sweep")):
-            self.execute(Scan())  # the measurement may have been lost with the service: measure again
+            self.execute(self.last_scan())  # the measurement may have been lost with the service: measure again
         elif self.wait and self.wait[0] == "cmd":
             self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
         else:
             self.execute(self.action)
+
+    def last_scan(self) -> Scan:
+        """The scan to make again (the task's last one, with its plan)."""
+        return self.action if isinstance(self.action, Scan) else Scan()
 
     def _cancel_timer(self) -> None:
         if self.timer is not None:
@@ -262,21 +267,31 @@ class PlannerNode:
         self._cancel_timer()
         self.timer = self.svc.call_later(seconds, fn)
 
-    def scan(self) -> None:
+    def scan(self, action: Scan | None = None) -> None:
         scan_id = f"{self.task_id}-scan{next(self.ids)}"
-        self.wait = ("scan", scan_id)
+        self.wait = ("scan", scan_id, None)
+        body = {"scan_id": scan_id, "requester": "planner"}
+        if action is not None and action.plan:
+            body["plan"] = action.plan
         self.svc.request(keys.SCAN.key(self.s.prefix, reader=self.s.reader), self.on_scan_reply,
-                         schema="rfc.scan.request", body={"scan_id": scan_id, "requester": "planner"},
-                         expect="rfc.scan.reply", timeout=self.s.query_timeout)
+                         schema="rfc.scan.request", body=body, expect="rfc.scan.reply", timeout=self.s.scan_timeout)
         self._arm_timer(self.s.scan_timeout, self.on_scan_timeout)
 
     def on_scan_reply(self, reply: Reply) -> None:
         if self.wait is None or self.wait[0] != "scan":
             return
-        if reply.msg is None or reply.msg["scan_id"] != self.wait[1] or reply.msg["state"] != "done":
-            self.svc.log.warning("scan failed: %s", reply.describe())
+        m = reply.msg
+        if m is None or m["scan_id"] != self.wait[1] or m["state"] == "failed":
+            self.svc.log.warning("scan failed: %s", reply.describe() if m is None else m.get("message", m["state"]))
+            if not (m is None and reply.timed_out):
+                self.publish_state("retry", f"scan failed: {reply.describe() if m is None else m.get('message')}")
             return  # the timer will scan again
-        self.wait = ("sweep", reply.msg["pass_id"])
+        if m["state"] == "accepted":
+            # the sweeps of this scan will carry its group id: an estimate may even come first
+            self.wait = ("scan", self.wait[1], m["pass_id"])
+            self.try_observe()
+            return
+        self.wait = ("sweep", m["pass_id"])
         self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         self.try_observe()
 
@@ -289,7 +304,7 @@ class PlannerNode:
             self.finish(Finish(False, f"no estimate after {self.retries} scans in a row timed out"))
             return
         self.publish_state("retry", "no estimate of the last scan in time; scanning again")
-        self.execute(Scan())
+        self.execute(self.last_scan())
 
     def command(self, action: Action) -> None:
         cmd_id = f"{self.task_id}-cmd{next(self.ids)}"
@@ -375,9 +390,14 @@ class PlannerNode:
         self.hand = _pose(msg["hand"])
 
     def try_observe(self) -> None:
-        if self.task is None or self.wait is None or self.wait[0] != "sweep" or self.paused:
+        if self.task is None or self.wait is None or self.paused:
             return
-        sid = self.wait[1]
+        if self.wait[0] == "sweep":
+            sid = self.wait[1]
+        elif self.wait[0] == "scan" and self.wait[2] is not None:
+            sid = self.wait[2]
+        else:
+            return
         est = self.estimates.get(sid)
         prox = self.proximity.get(sid)
         if sid in self.sweeps_without_part:

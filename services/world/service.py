@@ -29,10 +29,11 @@ grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
-import time
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +49,8 @@ from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
 from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
-from .tracks import plan_time, scan_plan
+from .clock import SimClock
+from .tracks import scan_plan
 
 LAYOUTS = ("fetch", "reach")
 TRACK_PLANS = ("follow", "scan")
@@ -130,8 +132,14 @@ class Settings(SceneSettings, ServiceSettings):
     reader_stand, track_length : float
         Metres.
     transit_speed : float
-        m/s of the reader robot between the passes of a ``scan`` plan (simulated time,
-        :func:`rfcompass.world.tracks.plan_time`).
+        m/s of the reader robot driving to a scan's first pass and between its passes (simulated
+        time, :func:`rfcompass.world.tracks.plan_time`).
+    pass_speed : float
+        Antenna speed of a pass when the scan request does not say, m/s.
+    reader_max_speed : float
+        The reader robot's top speed, m/s: a scan asking for faster passes is refused.
+    pass_overhead : float
+        Seconds each pass costs beyond its travel (the reader robot stops, turns and starts).
     base_speed, turn_speed, hand_speed : float
         m/s, rad/s, m/s: how long motions take in simulated time.
     wheel_rate : float
@@ -148,6 +156,9 @@ class Settings(SceneSettings, ServiceSettings):
 
     reader_placement: str = "follow"
     track_plan: str = "follow"
+    pass_speed: float = 0.1
+    reader_max_speed: float = 0.5
+    pass_overhead: float = 1.0
     tracks_per_scan: int = 2
     reader_stand: float = 2.0
     track_length: float = 1.2
@@ -167,7 +178,12 @@ class Settings(SceneSettings, ServiceSettings):
         if self.reader_placement not in ("follow", "between", "scene"):
             raise ConfigError("reader_placement is 'follow', 'between' or 'scene'")
         self.positive("reader_stand", "track_length", "transit_speed", "base_speed", "turn_speed", "hand_speed",
-                      "wheel_rate")
+                      "wheel_rate", "pass_speed", "reader_max_speed")
+        if not (isinstance(self.pass_overhead, int | float) and self.pass_overhead >= 0):
+            raise ConfigError(f"pass_overhead must be >= 0 s, got {self.pass_overhead!r}")
+        if self.pass_speed > self.reader_max_speed:
+            raise ConfigError(f"pass_speed {self.pass_speed} m/s is above the reader robot's top speed "
+                              f"{self.reader_max_speed} m/s")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
         if self.track_plan not in TRACK_PLANS:
@@ -329,10 +345,15 @@ def follow_tracks(base2world: Rigid2, room_size, n: int = 1, stand: float = 2.0,
 
 
 class WorldNode:
-    """The simulation and its handlers."""
+    """The simulation and its handlers.
 
-    def __init__(self, svc: Service, s: Settings, catalog: Catalog):
+    ``background`` (default) simulates a scan's passes in a worker thread, so that the loop
+    keeps answering while it computes; False computes them in the handler (in-process use).
+    """
+
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog, background: bool = True):
         self.svc = svc
+        self.background = background
         self.s = s
         p, r, rd = s.prefix, s.robot, s.reader
         scene = scene_for(s)
@@ -340,7 +361,7 @@ class WorldNode:
             raise ConfigError(f"the scene's robot is {scene.robot!r} but settings.robot is {r!r}")
         self.scene = scene
         self.world = World(scene, catalog=catalog.to_file_dict())
-        self.world.clock_us = time.time_ns() // 1000
+        self.clock = SimClock()
         self.catalog = catalog
         self.robot_entry = catalog.robot(r)
         self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)
@@ -356,16 +377,18 @@ class WorldNode:
         self.k_state = keys.CMD_STATE.key(p, robot=r)
         self.tracks: list[Track] = []
         self.wheel_seq = 0
+        self.reader_at: np.ndarray | None = None  # where the reader robot stands (room frame), after its last pass
+        self.reader_path = 0.0
+        self.base_path = 0.0
+        self.scanning: str | None = None  # scan id while a scan is simulated in the background
+        self.held: list[tuple[Message, str]] = []  # commands that came during a scan, run after it
 
     # -- time ------------------------------------------------------------------------------
     def now_ns(self) -> int:
-        self.world.clock_us = max(self.world.clock_us, time.time_ns() // 1000)
-        return self.world.clock_us * 1000
+        return self.clock.now_ns()
 
     def advance(self, seconds: float) -> int:
-        self.now_ns()
-        self.world.clock_us += round(seconds * 1e6)
-        return self.world.clock_us * 1000
+        return self.clock.advance(seconds)
 
     # -- outputs ---------------------------------------------------------------------------
     def publish_truth(self) -> None:
@@ -418,55 +441,160 @@ class WorldNode:
         self.publish_truth()
 
     # -- scan ------------------------------------------------------------------------------
+    def plan_scan(self, plan: dict) -> list[Track]:
+        """The tracks of a scan from the request's ``plan`` (fields missing: the settings)."""
+        n = int(plan.get("passes", self.s.tracks_per_scan))
+        stand = float(plan.get("stand", self.s.reader_stand))
+        length = float(plan.get("length", self.s.track_length))
+        speed = float(plan.get("speed", self.s.pass_speed))
+        looks = plan.get("looks")
+        if speed > self.s.reader_max_speed:
+            raise Refused("geometry", f"a pass at {speed:g} m/s is faster than the reader robot's top speed "
+                          f"{self.s.reader_max_speed:g} m/s")
+        if self.s.reader_placement == "scene":
+            if looks is not None or "stand" in plan or "length" in plan:
+                raise Refused("bad_request", "this reader makes the scene's fixed tracks (reader_placement 'scene'): "
+                              "a plan may only give the number of passes and their speed")
+            tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n)]
+            return [dataclasses.replace(t, speed=speed) for t in tracks]
+        anchor = self.world.robot.base2world
+        part = self.world.parts.get(self.s.part)
+        if self.s.reader_placement == "between" and part is not None:
+            anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
+        if self.s.track_plan == "scan":
+            try:
+                return scan_plan(anchor, self.scene.room.size, n, stand, length, speed=speed, looks=looks)
+            except ValueError as exc:
+                raise Refused("geometry", f"no scan possible here: {exc}") from exc
+        if looks is not None:
+            raise Refused("bad_request", "look directions need track_plan 'scan' (this reader follows the robot)")
+        return follow_tracks(anchor, self.scene.room.size, min(n, MAX_TRACKS["follow"]), stand, length, speed)
+
+    def scan_cost(self, tracks: list[Track]) -> tuple[float, float, list[float]]:
+        """(duration s, reader path m, transit before each pass s) of driving ``tracks`` from where
+        the reader robot stands."""
+        transits = []
+        path = 0.0
+        at = self.reader_at
+        for tr in tracks:
+            start = np.asarray(tr.start, float)
+            d = 0.0 if at is None else float(np.linalg.norm(start - at))
+            transits.append(d / self.s.transit_speed)
+            path += d + tr.length
+            at = start + tr.length * np.array([math.cos(tr.heading), math.sin(tr.heading)])
+        duration = sum(transits) + sum(tr.length / tr.speed + self.s.pass_overhead for tr in tracks)
+        return duration, path, transits
+
+    def pass_geometry(self, tr: Track) -> dict:
+        """Look direction (base frame) and stand-off of a track's middle from the manipulator."""
+        base = self.world.robot.base2world
+        mid = np.asarray(tr.start) + 0.5 * tr.length * np.array([math.cos(tr.heading), math.sin(tr.heading)])
+        v = mid - np.array([base.x, base.y])
+        return {"look": float(wrap_angle(math.atan2(v[1], v[0]) - base.yaw)), "stand": float(np.hypot(*v)),
+                "length": float(tr.length), "speed": float(tr.speed)}
+
     def on_scan(self, request: Request) -> None:
         body = request.msg.body
-        n_tracks = self.s.tracks_per_scan
-        if self.s.reader_placement in ("follow", "between"):
-            anchor = self.world.robot.base2world
-            part = self.world.parts.get(self.s.part)
-            if self.s.reader_placement == "between" and part is not None:
-                anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
-            if self.s.track_plan == "scan":
-                try:
-                    self.tracks = scan_plan(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
-                                            self.s.track_length)
-                except ValueError as exc:
-                    raise Refused("geometry", f"no scan possible here: {exc}") from exc
-            else:
-                self.tracks = follow_tracks(anchor, self.scene.room.size, n_tracks, self.s.reader_stand,
-                                            self.s.track_length)
-        else:
-            self.tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n_tracks)]
-        self.now_ns()
+        if self.scanning is not None:
+            raise Refused("busy", f"scan {self.scanning} is under way; ask again when it is done")
+        tracks = self.plan_scan(body.get("plan") or {})
+        duration, path, transits = self.scan_cost(tracks)
+        self.tracks = tracks
         self.scans += 1
-        group_id = f"{self.s.reader}-{self.scans}-{self.world.clock_us}"
-        n, t0, t1 = 0, None, 0
-        for i, track in enumerate(self.tracks):
-            if i and self.s.track_plan == "scan":
-                # the reader robot drives from the end of the last pass to the start of this one
-                self.advance(plan_time(self.tracks[i - 1:i + 1], self.s.transit_speed)[1])
-            self.passes += 1
+        t0 = self.clock.begin(duration)
+        group_id = f"{self.s.reader}-{self.scans}-{t0 // 1000}"
+        self.scanning = body["scan_id"]
+        passes = [{"index": i, **self.pass_geometry(tr)} for i, tr in enumerate(tracks)]
+        reply = {"scan_id": body["scan_id"], "pass_id": group_id, "reader": self.s.reader, "reads": 0,
+                 "t_start_ns": t0, "t_end_ns": t0 + round(duration * 1e9), "duration_s": duration,
+                 "reader_path_m": path}
+        request.reply("rfc.scan.reply", {**reply, "state": "accepted", "passes": passes}, frame="reader/odom",
+                      stamp_ns=t0)
+        request.defer()
+        base_xy = self.world.robot.base2world.translation
+        scene = self.scene
+
+        post = self.svc.post if self.background else (lambda fn: fn())
+
+        def work() -> None:
+            try:
+                made = self.simulate(tracks, transits, group_id, t0, base_xy, scene)
+            except Exception as exc:  # handed to the loop, which logs it and answers the request
+                post(lambda e=exc: self.scan_failed(request, reply, e))
+                return
+            post(lambda: self.scan_done(request, reply, passes, made, path))
+
+        if self.background:
+            # the RF simulation of the passes runs beside the loop, which keeps answering (status, say)
+            threading.Thread(target=work, name=f"scan {group_id}", daemon=True).start()
+        else:
+            work()
+
+    def simulate(self, tracks: list[Track], transits: list[float], group_id: str, t0_ns: int, base_xy,
+                 scene: Scene) -> list:
+        """The passes of one scan (runs in a worker thread; the world is not touched meanwhile)."""
+        made = []
+        t_us = t0_ns // 1000
+        for i, (track, transit) in enumerate(zip(tracks, transits, strict=True)):
+            t_us += round(transit * 1e6)
             if self.s.nlos:
                 # §6.1: the board stands between this pass's track and the robot
-                board, posts = board_for(track, self.world.robot.base2world.translation, self.board_rng)
-                self.world.scene = dataclasses.replace(self.scene, panels=(*self.scene.panels, board),
-                                                       scatterers=(*self.scene.scatterers, *posts))
+                board, posts = board_for(track, base_xy, self.board_rng)
+                self.world.scene = dataclasses.replace(scene, panels=(*scene.panels, board),
+                                                       scatterers=(*scene.scatterers, *posts))
+            self.world.clock_us = t_us
             p, _truth = self.world.sar_pass(track, pass_id=f"{group_id}.{i}")
-            group = Group(group_id, len(self.tracks), i)
+            t_us = int(p.odometry.timestamp_us[-1]) + round(self.s.pass_overhead * 1e6)
+            made.append(p)
+        return made
+
+    def scan_done(self, request: Request, reply: dict, passes: list[dict], made: list, path: float) -> None:
+        group_id = reply["pass_id"]
+        n = 0
+        for i, p in enumerate(made):
+            group = Group(group_id, len(made), i)
+            reads = 0
             for b in pass_batches(p, self.s.reader, self.s.reads_batch, group):
-                n += len(b["tag_index"])
+                reads += len(b["tag_index"])
                 self.svc.publish(self.k_reads, "rfc.reads", b, frame="reader/odom",
                                  stamp_ns=int(b["timestamp_us"][-1]) * 1000 if len(b["timestamp_us"])
-                                 else self.now_ns())
-            t0 = int(p.odometry.timestamp_us[0]) * 1000 if t0 is None else t0
-            t1 = int(p.odometry.timestamp_us[-1]) * 1000
+                                 else int(p.odometry.timestamp_us[-1]) * 1000)
+            passes[i] = {**passes[i], "reads": reads, "t_start_ns": int(p.odometry.timestamp_us[0]) * 1000,
+                         "t_end_ns": int(p.odometry.timestamp_us[-1]) * 1000}
+            n += reads
+        self.passes += len(made)
+        last = self.tracks[-1]
+        self.reader_at = np.asarray(last.start) + last.length * np.array([math.cos(last.heading),
+                                                                          math.sin(last.heading)])
+        self.reader_path += path
+        t_end = self.clock.end()
+        self.scanning = None
         self.publish_truth()
-        request.reply("rfc.scan.reply", {"scan_id": body["scan_id"], "pass_id": group_id, "reader": self.s.reader,
-                                         "state": "done", "reads": n, "t_start_ns": t0, "t_end_ns": t1},
-                      frame="reader/odom", stamp_ns=t1)
+        request.reply("rfc.scan.reply", {**reply, "state": "done", "reads": n, "passes": passes, "t_end_ns": t_end},
+                      frame="reader/odom", stamp_ns=t_end)
+        request.finish()
+        self.run_held()
+
+    def scan_failed(self, request: Request, reply: dict, exc: Exception) -> None:
+        self.clock.end()
+        self.scanning = None
+        self.svc.log.error("scan %s failed: %s", reply["pass_id"], exc)
+        with contextlib.suppress(Exception):
+            request.reply("rfc.scan.reply", {**reply, "state": "failed", "message": f"{type(exc).__name__}: {exc}"},
+                          frame="reader/odom", stamp_ns=self.now_ns())
+        request.finish()
+        self.run_held()
+
+    def run_held(self) -> None:
+        held, self.held = self.held, []
+        for msg, key in held:
+            self.svc._guard(f"command on {key}", self.on_cmd, msg, key)
 
     # -- commands --------------------------------------------------------------------------
     def on_cmd(self, msg: Message, key: str) -> None:
+        if self.scanning is not None:
+            self.held.append((msg, key))  # the robot stands still while the reader robot scans it
+            return
         b = msg.body
         if b["robot"] != self.s.robot:
             raise Refused("unknown_robot", f"command for robot {b['robot']!r}; this world drives {self.s.robot!r}")
@@ -503,7 +631,8 @@ class WorldNode:
         size = self.scene.room.size
         if not (half <= goal.x <= size[0] - half and half <= goal.y <= size[1] - half):
             raise Refused("geometry", f"the base would leave the room at ({goal.x:.2f}, {goal.y:.2f})")
-        self.world.robot.move_relative(cmd.x, cmd.y, float(wrap_angle(cmd.yaw)))
+        executed = self.world.robot.move_relative(cmd.x, cmd.y, float(wrap_angle(cmd.yaw)))
+        self.base_path += math.hypot(executed.x, executed.y)
         duration = max(d / self.s.base_speed, abs(cmd.yaw) / self.s.turn_speed)
         self.publish_wheel(cmd, duration)
         if self.holding:
@@ -559,7 +688,8 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"scene": n.scene.name, "room_size": list(n.scene.room.size[:2]),
                                  "layout": settings.layout, "nlos": settings.nlos,
                                  "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
-                                 "holding": n.holding}
+                                 "holding": n.holding, "clock_ns": n.now_ns(), "scanning": n.scanning,
+                                 "reader_path_m": round(n.reader_path, 4), "base_path_m": round(n.base_path, 4)}
             n.start()
             svc.ready()
 

@@ -59,7 +59,8 @@ def _room_left(track: Track, size: np.ndarray) -> float:
 
 
 def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand: float = 2.0, length: float = 1.2,
-              speed: float = 0.1, height: float = 0.3, margin: float = 0.2) -> list[Track]:
+              speed: float = 0.1, height: float = 0.3, margin: float = 0.2,
+              looks: Sequence[float] | None = None) -> list[Track]:
     """The passes of one scan, around the manipulator at ``base2world``.
 
     Look directions are taken relative to the manipulator's heading: first its left or right
@@ -69,7 +70,9 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     direction towards the manipulator (stand-off down to 1 m), else shortened (to 80 %, then
     60 % of ``length``, each again from ``stand`` down to 1 m), else replaced by the candidate at
     45° from it that fits best, else left out (fewer passes; :class:`ValueError` if none fits);
-    ``n`` is at most 4.
+    ``n`` is at most 4. ``looks`` (radians in the manipulator's base frame, 0 = ahead, counter-
+    clockwise) replaces the automatic choice of look directions: one pass per entry, in that
+    order, fitted into the room the same way (``n`` is then ``len(looks)``).
 
     Returns
     -------
@@ -77,6 +80,8 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
         In driving order (counter-clockwise round the manipulator when ``n`` ≥ 3; with 3 the
         side with least room is left out).
     """
+    if looks is not None:
+        n = len(looks)
     if not 1 <= n <= 4:
         raise ValueError(f"a scan has 1 to 4 passes, not {n}")
     size = np.asarray(room_size[:2], float)
@@ -102,7 +107,9 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
         return _room_left(track_at(base, angle, stand, length, speed, height), size)
 
     side = max((yaw + 0.5 * math.pi, yaw - 0.5 * math.pi), key=room)
-    if n <= 2:
+    if looks is not None:
+        angles = [yaw + float(a) for a in looks]
+    elif n <= 2:
         angles = [side, max((yaw, yaw + math.pi), key=room)][:n]
     else:
         # the square loop, counter-clockwise from the side track; with 3, the side with least room is left out

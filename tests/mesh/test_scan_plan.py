@@ -43,6 +43,12 @@ class FakeRequest:
     def reply(self, schema, body, *, frame="", stamp_ns=None):
         self.replies.append((schema, body, stamp_ns))
 
+    def defer(self):
+        pass
+
+    def finish(self):
+        pass
+
 
 @pytest.mark.parametrize("override,match", [
     (["track_plan=loop"], "track_plan is one of"),
@@ -62,17 +68,20 @@ def test_world_default_plan_unchanged():
     assert (s.track_plan, s.tracks_per_scan) == ("follow", 2)
 
 
-def _scan(node, n=1):
-    req = FakeRequest({"scan_id": f"t{n}", "reader": node.s.reader})
+def _scan(node, n=1, plan=None):
+    req = FakeRequest({"scan_id": f"t{n}", "reader": node.s.reader, **({"plan": plan} if plan else {})})
     node.on_scan(req)
-    return req.replies[0][1]
+    accepted, done = (r[1] for r in req.replies)
+    assert accepted["state"] == "accepted" and accepted["pass_id"] == done["pass_id"]
+    assert accepted["t_end_ns"] == done["t_end_ns"], "the scan took another time than it said"
+    return done
 
 
 def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follows():
     s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False)
     s.check()
     svc = FakeService()
-    node = WorldNode(svc, s, CAT)
+    node = WorldNode(svc, s, CAT, background=False)
     base = node.world.robot.base2world
     expected = scan_plan(base, node.scene.room.size, 4, s.reader_stand, s.track_length)
     clock0 = node.now_ns()
@@ -92,18 +101,41 @@ def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follow
     assert {b[2]["group_index"] for b in batches} == {0, 1, 2, 3}
     assert {b[2]["group_size"] for b in batches} == {4}
     assert reply["state"] == "done" and reply["reads"] > 0
-    # simulated time: at least the plan's measuring plus transit time went by
+    # simulated time: the plan's measuring and transit time and the stop after each pass, no more,
+    # however long the simulation took
     measuring, transit = plan_time(node.tracks, s.transit_speed)
     assert transit > 1.0
     elapsed = (reply["t_end_ns"] - clock0) / 1e9
-    assert elapsed >= measuring + transit - 1e-3
-    # and no more than that plus the simulator's one second after each pass
-    assert elapsed <= measuring + transit + 4 * 1.0 + 1.0
+    assert elapsed == pytest.approx(measuring + transit + 4 * s.pass_overhead, abs=0.05)
+    assert reply["duration_s"] == pytest.approx(measuring + transit + 4 * s.pass_overhead)
+    assert reply["reader_path_m"] == pytest.approx(sum(t.length for t in node.tracks) + transit * s.transit_speed)
+    assert [p["index"] for p in reply["passes"]] == [0, 1, 2, 3]
+    assert sum(p["reads"] for p in reply["passes"]) == reply["reads"]
+
+
+def test_world_scan_follows_the_request_plan_and_counts_the_reader_robot_s_transit():
+    s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False)
+    node = WorldNode(FakeService(), s, CAT, background=False)
+    first = _scan(node, 1, plan={"looks": [math.pi / 2], "stand": 1.2, "length": 1.0, "speed": 0.4})
+    assert len(node.tracks) == 1 and len(first["passes"]) == 1
+    p = first["passes"][0]
+    assert p["look"] == pytest.approx(math.pi / 2, abs=1e-6)
+    assert (p["stand"], p["length"], p["speed"]) == pytest.approx((1.2, 1.0, 0.4))
+    assert first["duration_s"] == pytest.approx(1.0 / 0.4 + s.pass_overhead)  # no transit before the first scan
+    # the reader robot stands at the end of that pass: the next scan starts with its drive round the robot
+    second = _scan(node, 2, plan={"looks": [-math.pi / 2], "stand": 1.2, "length": 1.0, "speed": 0.4})
+    transit = second["duration_s"] - (1.0 / 0.4 + s.pass_overhead)
+    assert transit == pytest.approx((second["reader_path_m"] - 1.0) / s.transit_speed)
+    assert 2.4 / s.transit_speed * 0.9 < transit < 4.0 / s.transit_speed, "it drove round the robot"
+    # faster than the reader robot goes: refused, nothing moves
+    with pytest.raises(Exception, match="top speed"):
+        _scan(node, 3, plan={"speed": 2.0})
+    assert node.scanning is None
 
 
 def test_world_follow_plan_is_as_before():
     s = WorldSettings(seed=2, distance=2.0, publish_truth=False)
-    node = WorldNode(FakeService(), s, CAT)
+    node = WorldNode(FakeService(), s, CAT, background=False)
     from rfcompass.world.service import follow_tracks
 
     want = follow_tracks(node.world.robot.base2world, node.scene.room.size, 2, s.reader_stand, s.track_length)
