@@ -97,14 +97,14 @@ class ExperimentMesh:
 
     def __init__(self, out: pathlib.Path, overrides: Mapping[str, Sequence[str]] | None = None,
                  endpoint: str | None = None, start_timeout: float = 60.0,
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None, profile: str | None = None):
         self.out = pathlib.Path(out)
         self.endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
         self.user = {k: list(v) for k, v in (overrides or {}).items()}
         self.start_timeout = start_timeout
         self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
         self.prefix, self.robot = keys.DEFAULT_PREFIX, "youbot"
-        self.mesh = Mesh(self.endpoint, self.out / "logs", overrides=dict(self.user))
+        self.mesh = Mesh(self.endpoint, self.out / "logs", overrides=dict(self.user), profile=profile)
         self.rec: Recorder | None = None
         self.tasks = 0
         self._session = None

@@ -103,6 +103,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fig8-runs", type=int, help="Fig. 8 runs per configuration (default 200, quick 3)")
     parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
                         help="a setting of one service for every run, e.g. --set proximity.method=coherence")
+    from ..mesh.run import add_profile_argument
+
+    add_profile_argument(parser)
 
 
 def _split(items: list[str]) -> dict[str, list[str]]:
@@ -117,12 +120,12 @@ def _split(items: list[str]) -> dict[str, list[str]]:
     return dict(out)
 
 
-def _settings_used(overrides: dict[str, list[str]]) -> dict:
-    """The settings the services run with (defaults plus --set) that decide the numbers."""
+def _settings_used(overrides: dict[str, list[str]], profile: str | None = None) -> dict:
+    """The settings the services run with (profile, defaults, --set) that decide the numbers."""
     from ..mesh.run import load
 
     def get(name):
-        return load(name, None, overrides.get(name, ()))[1]
+        return load(name, None, overrides.get(name, ()), profile)[1]
 
     prox, loc, world = get("proximity"), get("localization"), get("world")
     return {"proximity.method": prox.method, "localization.max_moves": loc.max_moves,
@@ -417,7 +420,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         plan = Plan.from_args(args)
         overrides = _split(args.overrides)
-        settings = _settings_used(overrides)
+        settings = _settings_used(overrides, args.profile)
     except ConfigError as exc:
         print(f"rfcompass report: {exc}", file=sys.stderr)
         return 2
@@ -428,7 +431,7 @@ def run(args: argparse.Namespace) -> int:
     command = "rfcompass report " + " ".join(called) if called is not None else "rfcompass report (in process)"
     meta = {"command": command,
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), "machine": _machine(),
-            "settings": settings, "plan": plan.__dict__}
+            "settings": settings, "profile": args.profile, "plan": plan.__dict__}
     nav = acc = grasp = None
     fig_text: dict = {}
     figs: list[str] = []
@@ -437,7 +440,7 @@ def run(args: argparse.Namespace) -> int:
     if "navigation" in plan.only or "accuracy" in plan.only or "grasping" in plan.only:
         log(f"starting the services (logs in {out / 'logs'})")
         try:
-            with ExperimentMesh(out, overrides, log=log) as em:
+            with ExperimentMesh(out, overrides, log=log, profile=args.profile) as em:
                 log(f"services up on {em.endpoint}")
                 if "navigation" in plan.only:
                     nav = navigation.run_navigation(em, seeds_nav, room=plan.room, settings=plan.nav_settings,

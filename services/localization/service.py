@@ -50,8 +50,9 @@ class Settings(ServiceSettings):
     max_travel : float
         ... within this much travel, metres (paper: 2 m).
     engine : dict
-        Further :class:`~rfcompass.localization.LocalizeSettings` fields (``solver``,
-        ``max_range``, ``epsilon_step``, ...).
+        Further :class:`~rfcompass.localization.LocalizeSettings` fields (``estimator``: default
+        ``ranges``, the fit to distances in metres; the ``paper`` profile's ``comparisons``;
+        ``solver``, ``max_range``, ``epsilon_step``, ...).
     history : int
         Odometry and arm samples kept to look poses up at sweep times.
     reach_bound : bool
@@ -61,7 +62,7 @@ class Settings(ServiceSettings):
 
     max_moves: int = 3
     max_travel: float = 2.0
-    engine: dict = field(default_factory=dict)
+    engine: dict = field(default_factory=lambda: {"estimator": "ranges"})
     history: int = 5000
     reach_bound: bool = True
 

@@ -7,8 +7,8 @@ the robot 2–6 m from it, and prints one line per step: the estimate, the dista
 the error against the truth (only this evaluation side reads ``rfc/sim/truth/**``). It ends
 with a summary, ``summary.json``, a PNG of the path and every service's log in ``--out``, and
 exits 0 when the part was grasped (1 when the task failed, 2 when the mesh did not start).
-The services run the demo's chain (:data:`DEMO_CHAIN`: four passes round the robot per scan,
-proximity ``multitrack``, localization estimator ``ranges``) unless ``--set`` says otherwise.
+The services run with their defaults — the chain that works best as measured — or the
+``--profile`` given (``paper``: the paper's chain), ``--settings`` and ``--set`` on top.
 
 Everything that flows under the prefix is decoded and checked against its schema and the key
 table while the demo runs; the summary counts what did not validate.
@@ -35,18 +35,10 @@ from .procs import ALL_SERVICES, Mesh, client_config
 from .runtime import LivenessWatch, query, statuses
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
-# Settings the demo gives the services (before --set): the scan plan, proximity method and
-# localization estimator that grasp most often (tools/bench_mesh_fetch.py, docs/mesh.md): four
-# passes 1.2 m round the robot, 2 m long, each calibrated on the robot's own tags; the pose
-# fitted to multitrack's distances in metres.
-DEMO_CHAIN: dict[str, list[str]] = {
-    "world": ["track_plan=scan", "tracks_per_scan=4", "reader_stand=1.2", "track_length=2.0"],
-    "proximity": ["method=multitrack", "group_timeout=20"],
-    "localization": ['engine={"estimator": "ranges"}'],
-}
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
+    from .run import add_profile_argument
+
+    add_profile_argument(parser)
     parser.add_argument("--part", default="table_leg_3", help="part to fetch (default table_leg_3)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the room and of every random draw")
     parser.add_argument("--room", default="small_lab", help="room preset (small_lab, cluttered_office, large_hall)")
@@ -238,15 +230,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     overrides["world"] = [f"room={args.room}", f"seed={args.seed}", f"part={args.part}",
                           f"distance={args.distance}", *overrides.get("world", [])]
-    # the chain that fetches best (docs/mesh.md, "Fetch success"): four passes round the robot,
-    # each calibrated on the robot's own tags; the services' defaults stay the paper's SAR + DTW
-    # on the follow plan. --set overrides either.
-    for name, items in DEMO_CHAIN.items():
-        overrides[name] = [*items, *overrides.get(name, [])]
     out.mkdir(parents=True, exist_ok=True)
     prefix, robot = keys.DEFAULT_PREFIX, "youbot"
     say = (lambda *a: None) if args.quiet else print
-    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides)
+    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile)
     with mesh:
         mesh.start(["router", *ALL_SERVICES])
         conf = client_config(args.listen)
@@ -328,7 +315,7 @@ def run(args: argparse.Namespace) -> int:
     summary = {
         "grasped": grasped,
         "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
-        "part": args.part, "room": args.room, "seed": args.seed,
+        "part": args.part, "room": args.room, "seed": args.seed, "profile": args.profile,
         "settings": {name: list(items) for name, items in overrides.items()},
         "start_distance_m": start_distance,
         "steps": len(steps),

@@ -57,6 +57,8 @@ class Mesh:
         Command prefix per service (e.g. ``ip netns exec NS``), for network-namespace tests.
     connect : mapping name -> str
         Router endpoint per service when it differs from ``endpoint``.
+    profile : str, optional
+        Settings profile of every service (``rfcompass run --profile``).
     """
 
     endpoint: str
@@ -67,6 +69,7 @@ class Mesh:
     prefix_cmd: Mapping[str, Sequence[str]] = field(default_factory=dict)
     connect: Mapping[str, str] = field(default_factory=dict)
     router_listen: Sequence[str] = ()
+    profile: str | None = None
     python: str = sys.executable
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
 
@@ -77,6 +80,8 @@ class Mesh:
                 cmd += ["--listen", ep]
         else:
             cmd += ["--mode", "peer", "--connect", self.connect.get(name, self.endpoint), "--listen", self.listen]
+        if self.profile and name != "router":
+            cmd += ["--profile", self.profile]
         if self.settings_file:
             cmd += ["--settings", str(self.settings_file)]
         for kv in self.overrides.get(name, ()):

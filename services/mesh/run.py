@@ -2,11 +2,13 @@
 
 Every service module provides a ``Settings`` dataclass (deriving from
 :class:`~rfcompass.mesh.settings.ServiceSettings`) and ``main(settings, zconf) -> int``.
-Settings come from ``--settings FILE`` (TOML or JSON: common keys at the top, one table per
+Settings come from the defaults (the chain that works best as measured), a named profile
+(``--profile paper``: the paper's chain), ``--settings FILE`` (TOML or JSON: common keys at the top, one table per
 service) and ``--set KEY=VALUE`` overrides; the Zenoh options are the usual
 ``--mode/--connect/--listen/--config/--cfg KEY:VALUE``::
 
     rfcompass run localization --connect tcp/127.0.0.1:7447 --set max_moves=3
+    rfcompass run proximity --profile paper          # the paper's SAR + DTW instead of the default chain
     rfcompass run catalog --settings deploy/profiles/workstation.toml --config deploy/zenoh/workstation.json5
 """
 
@@ -37,6 +39,7 @@ SERVICES: dict[str, str] = {
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("service", choices=sorted(SERVICES), help="which service to run")
+    add_profile_argument(parser)
     parser.add_argument("--settings", metavar="FILE", help="settings file (TOML or JSON)")
     parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="override one setting (VALUE as JSON, else text); repeatable")
@@ -44,12 +47,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     _settings.add_zenoh_arguments(parser)
 
 
-def load(name: str, settings_file: str | None = None, overrides=()):
-    """(module, settings) of service ``name`` from a settings file and overrides."""
+def add_profile_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--profile", default=_settings.DEFAULT_PROFILE, choices=_settings.profiles(),
+                        help="set of defaults: 'default' is the chain that works best as measured, 'paper' the "
+                             "paper's chain (the baseline); a settings file and --set apply on top")
+
+
+def load(name: str, settings_file: str | None = None, overrides=(), profile: str | None = None):
+    """(module, settings) of service ``name`` from a profile, a settings file and overrides (in that order)."""
     if name not in SERVICES:
         raise ConfigError(f"unknown service {name!r}; choose one of {sorted(SERVICES)}")
     module = importlib.import_module(SERVICES[name])
-    data = _settings.read_file(settings_file) if settings_file else {}
+    data = _settings.merge(_settings.profile(profile), _settings.read_file(settings_file) if settings_file else {})
     # a launch profile's [deploy] table says which services run where (deploy/launch.py)
     settings = _settings.build(module.Settings, name, data, overrides, known_sections=[*SERVICES, "deploy"])
     return module, settings
@@ -57,7 +66,7 @@ def load(name: str, settings_file: str | None = None, overrides=()):
 
 def run(args: argparse.Namespace) -> int:
     try:
-        module, settings = load(args.service, args.settings, args.overrides)
+        module, settings = load(args.service, args.settings, args.overrides, args.profile)
         if args.print_settings:
             print(json.dumps(settings.as_dict(), indent=1))
             return 0

@@ -157,6 +157,38 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
     raise ConfigError(f"{where}: cannot read a value of type {annotation}")
 
 
+DEFAULT_PROFILE = "default"
+
+
+def profiles() -> list[str]:
+    """Names of the shipped profiles: ``default`` (the dataclass defaults) and the files under
+    ``rfcompass/mesh/profiles/``."""
+    from importlib import resources
+
+    root = resources.files("rfcompass.mesh").joinpath("profiles")
+    return [DEFAULT_PROFILE, *sorted(e.name[:-5] for e in root.iterdir() if e.name.endswith(".toml"))]
+
+
+def profile(name: str | None) -> dict[str, Any]:
+    """The settings of a profile (``default`` or None: none beyond the defaults)."""
+    if name in (None, DEFAULT_PROFILE):
+        return {}
+    if name not in profiles():
+        raise ConfigError(f"unknown profile {name!r}; known: {', '.join(profiles())}")
+    from importlib import resources
+
+    text = resources.files("rfcompass.mesh").joinpath("profiles", f"{name}.toml").read_text(encoding="utf-8")
+    return tomllib.loads(text)
+
+
+def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    """Settings ``over`` on top of ``base``: tables merged key by key (at every depth), the rest replaced."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
+
+
 def read_file(path: str | pathlib.Path) -> dict[str, Any]:
     """Read a TOML (``.toml``) or JSON settings file."""
     path = pathlib.Path(path)
@@ -224,7 +256,9 @@ def build(cls: type[T], service: str, data: Mapping[str, Any] | None = None,
         key, value = parse_override(text)
         if key not in names:
             raise ConfigError(f"--set {key}: {service} has no such setting; known: {sorted(names)}")
-        values[key] = value
+        # a table given on the command line refines the one of the profile or file, key by key
+        values[key] = merge(values[key], value) if isinstance(value, Mapping) and isinstance(
+            values.get(key), Mapping) else value
     typed = {k: _coerce(v, hints[k], f"{service}.{k}") for k, v in values.items()}
     try:
         return cls(**typed)

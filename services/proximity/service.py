@@ -50,7 +50,8 @@ class Settings(ServiceSettings):
     Attributes
     ----------
     method : str
-        Proximity method (``sar_dtw`` is the paper's; see ``rfcompass.proximity.REGISTRY``).
+        Proximity method (default ``multitrack``, the one that fetches best; ``sar_dtw`` is the
+        paper's, the ``paper`` profile; see ``rfcompass.proximity.REGISTRY``).
     options : dict
         Keyword options of the method.
     robots : list of str
@@ -59,10 +60,10 @@ class Settings(ServiceSettings):
         Seconds to wait for the other sweeps of a scan before using those that came.
     """
 
-    method: str = "sar_dtw"
+    method: str = "multitrack"
     options: dict = field(default_factory=dict)
     robots: list[str] = field(default_factory=list)
-    group_timeout: float = 5.0
+    group_timeout: float = 20.0
 
     def check(self) -> None:
         from ..core.errors import ConfigError

@@ -128,9 +128,13 @@ class Settings(SceneSettings, ServiceSettings):
         (:func:`rfcompass.world.tracks.scan_plan`: the side track, the L, then the square loop
         round it). Both keep the manipulator on the antenna's left during every pass.
     tracks_per_scan : int
-        Passes per scan request (their sweeps are combined): ``follow`` 1 or 2, ``scan`` 1 to 4.
+        Passes per scan request without a plan (their sweeps are combined): ``follow`` 1 or 2,
+        ``scan`` 1 to 4.
     reader_stand, track_length : float
-        Metres.
+        Metres, for a request without a plan: by default four passes 2 m long, 1.2 m from the
+        robot (0.4 m clear of the arm's reach), which resolves the part's tags from the ghosts of
+        the robot's own base (docs/sensing.md §5.2); the ``paper`` profile makes the paper's
+        1.2 m passes 2 m away, one beside the robot and one in front or behind (``follow``).
     transit_speed : float
         m/s of the reader robot driving to a scan's first pass and between its passes (simulated
         time, :func:`rfcompass.world.tracks.plan_time`).
@@ -155,13 +159,13 @@ class Settings(SceneSettings, ServiceSettings):
     """
 
     reader_placement: str = "follow"
-    track_plan: str = "follow"
+    track_plan: str = "scan"
     pass_speed: float = 0.1
     reader_max_speed: float = 0.5
     pass_overhead: float = 1.0
-    tracks_per_scan: int = 2
-    reader_stand: float = 2.0
-    track_length: float = 1.2
+    tracks_per_scan: int = 4
+    reader_stand: float = 1.2
+    track_length: float = 2.0
     transit_speed: float = 0.3
     base_speed: float = 0.3
     turn_speed: float = 0.6

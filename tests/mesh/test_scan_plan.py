@@ -52,10 +52,11 @@ class FakeRequest:
 
 @pytest.mark.parametrize("override,match", [
     (["track_plan=loop"], "track_plan is one of"),
-    (["tracks_per_scan=3"], "1 to 2 with track_plan 'follow'.*up to 4"),
+    (["track_plan=follow", "tracks_per_scan=3"], "1 to 2 with track_plan 'follow'.*up to 4"),
     (["track_plan=scan", "tracks_per_scan=5"], "1 to 4 with track_plan 'scan'"),
     (["track_plan=scan", "tracks_per_scan=0"], "1 to 4"),
     (["track_plan=scan", "reader_placement=scene"], "fixed tracks"),
+    (["pass_speed=0.8"], "top speed"),
     (["track_plan=scan", "transit_speed=0"], "positive"),
 ])
 def test_world_refuses_bad_scan_plans(override, match):
@@ -63,9 +64,9 @@ def test_world_refuses_bad_scan_plans(override, match):
         run_cmd.load("world", None, override)
 
 
-def test_world_default_plan_unchanged():
+def test_world_default_plan():
     _, s = run_cmd.load("world")
-    assert (s.track_plan, s.tracks_per_scan) == ("follow", 2)
+    assert (s.track_plan, s.tracks_per_scan) == ("scan", 4)
 
 
 def _scan(node, n=1, plan=None):
@@ -134,7 +135,8 @@ def test_world_scan_follows_the_request_plan_and_counts_the_reader_robot_s_trans
 
 
 def test_world_follow_plan_is_as_before():
-    s = WorldSettings(seed=2, distance=2.0, publish_truth=False)
+    s = WorldSettings(seed=2, distance=2.0, publish_truth=False, track_plan="follow", tracks_per_scan=2,
+                      reader_stand=2.0, track_length=1.2)
     node = WorldNode(FakeService(), s, CAT, background=False)
     from rfcompass.world.service import follow_tracks
 
@@ -251,14 +253,24 @@ def test_proximity_settings_refuse_references_for_multitrack():
         run_cmd.load("proximity", None, ["method=multitrack", 'options={"references": {}}'])
 
 
-def test_demo_chain_and_deploy_profiles_are_valid_settings():
-    from rfcompass.mesh.demo import DEMO_CHAIN
-
-    _, w = run_cmd.load("world", None, DEMO_CHAIN["world"])
-    _, p = run_cmd.load("proximity", None, DEMO_CHAIN["proximity"])
-    _, loc = run_cmd.load("localization", None, DEMO_CHAIN["localization"])
+def test_defaults_are_the_best_chain_and_the_paper_is_a_profile():
+    _, w = run_cmd.load("world")
+    _, p = run_cmd.load("proximity")
+    _, loc = run_cmd.load("localization")
     assert (w.track_plan, w.tracks_per_scan, p.method) == ("scan", 4, "multitrack")
     assert (w.reader_stand, w.track_length, loc.engine_settings().estimator) == (1.2, 2.0, "ranges")
+    _, w = run_cmd.load("world", profile="paper")
+    _, p = run_cmd.load("proximity", profile="paper")
+    _, loc = run_cmd.load("localization", profile="paper")
+    _, plan = run_cmd.load("planner", profile="paper")
+    assert (w.track_plan, w.reader_stand, w.track_length, p.method) == ("follow", 2.0, 1.2, "sar_dtw")
+    assert (loc.max_moves, loc.max_travel, loc.engine_settings().estimator) == (3, 2.0, "comparisons")
+    assert plan.fetch_settings().standoff == 0.0 and plan.fetch_settings().reposition_after == 0
+    # a table on the command line refines the profile's, key by key
+    _, loc = run_cmd.load("localization", None, ['engine={"solver": "analytic"}'], profile="paper")
+    assert (loc.engine_settings().estimator, loc.engine_settings().solver) == ("comparisons", "analytic")
+    with pytest.raises(ConfigError, match="unknown profile"):
+        run_cmd.load("world", profile="nonsense")
     root = pathlib.Path(__file__).resolve().parents[2] / "deploy" / "profiles"
     _, w = run_cmd.load("world", str(root / "robot.toml"))
     _, p = run_cmd.load("proximity", str(root / "workstation.toml"))
