@@ -5,7 +5,17 @@ Input line::
     {"id": "s1", "frequency_hz": 920e6, "antenna_xyz": [[x, y, z], ...],
      "tags": [{"epc": "E280...", "iq": [[re, im], ...]}, ...],
      "object_tags": ["E280...", ...], "robot_tags": ["E280...", ...],
-     "method": "sar_dtw"}                      (optional, default from --method)
+     "robot_layout": [{"epc": "E280...", "xy": [x, y], "z": 0.12}, ...],   (optional)
+     "method": "multitrack"}                   (optional, default from --method)
+
+or, for a scan of several passes, ``"sweeps": [{"id", "frequency_hz", "antenna_xyz", "tags"}, ...]``
+in place of the one sweep's fields.
+
+``robot_layout`` is where the robot's tags are in its own frame (metres; ``z`` optional, the
+tags' height above the floor): methods that calibrate the passes on the robot's tags
+(``multitrack``, the default) need it — without it they use the shipped catalog's robots when the
+sweep's robot tags are theirs, and otherwise the line gets an error saying what to add. Methods
+that do not need it ignore it.
 
 Output line: ``{"id": "s1", "method": ..., "proximity": [{"object_tag", "robot_tag", "distance"}, ...]}``
 or ``{"id": "s1", "error": "what is wrong"}``; the next line is processed either way.
@@ -21,11 +31,16 @@ import sys
 from collections.abc import Iterable, Iterator
 from typing import IO
 
+import numpy as np
+
 from ..core.errors import InputError
 from ..tag_sensing.reads import normalise_epc
 from ..tag_sensing.sweep import Sweep
 from .matrix import proximity_matrix
 from .methods import DEFAULT_METHOD, REGISTRY
+
+# methods that calibrate each pass on the robot's own tags (option ``references``)
+NEEDS_LAYOUT = ("multitrack",)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -48,19 +63,22 @@ def process_line(line: str, method: str = DEFAULT_METHOD) -> dict:
     try:
         if not isinstance(d, dict):
             raise InputError("a line must be a JSON object")
-        sweep = Sweep.from_dict(d)
+        sweeps = _sweeps(d)
         for key in ("object_tags", "robot_tags"):
             if not isinstance(d.get(key), list) or not d[key]:
                 raise InputError(f"'{key}' must be a non-empty list of EPCs")
         obj = [normalise_epc(e) for e in d["object_tags"]]
         rob = [normalise_epc(e) for e in d["robot_tags"]]
-        for e in obj + rob:
-            if e not in sweep.epcs:
-                raise InputError(f"unknown tag {e}: not among the sweep's tags")
+        for i, sw in enumerate(sweeps):
+            for e in obj + rob:
+                if e not in sw.epcs:
+                    where = "the sweep's" if len(sweeps) == 1 else f"sweeps[{i}]'s"
+                    raise InputError(f"unknown tag {e}: not among {where} tags")
         name = d.get("method", method)
         if name not in REGISTRY:
             raise InputError(f"unknown method {name!r}; known: {', '.join(REGISTRY)}")
-        pm = proximity_matrix(sweep, obj, rob, name)
+        layout = parse_layout(d["robot_layout"]) if "robot_layout" in d else None
+        pm = proximity_matrix(sweeps, obj, rob, name, **_layout_options(name, layout, rob))
         # report EPCs as the caller spelt them
         spelt = {normalise_epc(e): e for e in d["object_tags"] + d["robot_tags"]}
         out = pm.to_list(rename=spelt)
@@ -69,6 +87,65 @@ def process_line(line: str, method: str = DEFAULT_METHOD) -> dict:
         return {"id": ident, "method": pm.method, "proximity": out}
     except InputError as exc:
         return {"id": ident, "error": str(exc)}
+
+
+def _sweeps(d: dict) -> list[Sweep]:
+    if "sweeps" not in d:
+        return [Sweep.from_dict(d)]
+    if not isinstance(d["sweeps"], list) or not d["sweeps"]:
+        raise InputError("'sweeps' must be a non-empty list of sweeps ({frequency_hz, antenna_xyz, tags})")
+    out = []
+    for i, sd in enumerate(d["sweeps"]):
+        try:
+            out.append(Sweep.from_dict(sd))
+        except InputError as exc:
+            raise InputError(f"sweeps[{i}]: {exc}") from exc
+    return out
+
+
+def parse_layout(layout) -> dict[str, tuple[float, float, float | None]]:
+    """``robot_layout`` → EPC → (x, y, z or None), robot frame, metres; :class:`InputError` says what is wrong."""
+    if not isinstance(layout, list) or not layout:
+        raise InputError("'robot_layout' must be a non-empty list of {\"epc\": ..., \"xy\": [x, y], \"z\": height}")
+    out: dict[str, tuple[float, float, float | None]] = {}
+    for i, t in enumerate(layout):
+        if not isinstance(t, dict) or "epc" not in t or "xy" not in t:
+            raise InputError(f"robot_layout[{i}] must have 'epc' and 'xy' ([x, y] in the robot frame, metres)")
+        epc = normalise_epc(t["epc"])
+        xy = t["xy"]
+        if (not isinstance(xy, list) or len(xy) != 2 or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                                                                   and math.isfinite(v) for v in xy)):
+            raise InputError(f"robot_layout[{i}].xy must be two finite numbers [x, y] in metres, got {xy!r}")
+        z = t.get("z")
+        if z is not None and not (isinstance(z, int | float) and not isinstance(z, bool) and math.isfinite(z)):
+            raise InputError(f"robot_layout[{i}].z must be a finite height in metres, got {z!r}")
+        if epc in out:
+            raise InputError(f"robot_layout lists {epc} twice")
+        out[epc] = (float(xy[0]), float(xy[1]), None if z is None else float(z))
+    return out
+
+
+def _layout_options(method: str, layout, robot_tags: list[str]) -> dict:
+    """Options that give a method needing the robot's layout its references (see the module doc)."""
+    if method not in NEEDS_LAYOUT:
+        return {}
+    if layout is None:
+        from .methods.multitrack import default_references
+
+        known = default_references()
+        if sum(e in known for e in robot_tags) >= 3:
+            return {}
+        raise InputError(f"method {method} calibrates each pass on the robot's own tags and needs their layout: "
+                         "add \"robot_layout\": [{\"epc\": ..., \"xy\": [x, y], \"z\": height}, ...] (robot frame, "
+                         "metres) to the line, or choose a method that does not (e.g. --method phase_along)")
+    missing = [e for e in robot_tags if e not in layout]
+    if missing:
+        raise InputError(f"robot_layout does not place the robot tags {missing}")
+    options: dict = {"references": {e: layout[e][:2] for e in robot_tags}}
+    heights = [layout[e][2] for e in robot_tags if layout[e][2] is not None]
+    if heights:
+        options["tag_height"] = float(np.median(heights))
+    return options
 
 
 def process(lines: Iterable[str], method: str = DEFAULT_METHOD) -> Iterator[dict]:

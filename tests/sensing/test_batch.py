@@ -72,3 +72,73 @@ def test_unreadable_input_file_is_a_usage_error(tmp_path):
     parser = argparse.ArgumentParser()
     batch.configure(parser)
     assert batch.run(parser.parse_args(["--input", str(tmp_path / "missing.jsonl")])) == 2
+
+
+# -- robot_layout: multitrack on sweeps from any source ------------------------------------------
+def _world_line(n_passes=1, rename=True):
+    """Sweeps of the world (part within 25 cm of the hand), EPCs renamed as another robot's would be."""
+    from rfcompass.catalog.model import default_catalog
+    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+    from rfcompass.world import World, preset
+    from rfcompass.world.tracks import scan_plan
+
+    scene = preset("small_lab", seed=1003, part="table_leg_3")
+    world = World(scene)
+    tracks = scan_plan(world.robot.base2world, scene.room.size, n_passes, stand=1.2, length=2.0)
+    sweeps = [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)]
+    robot = default_catalog().robot("youbot")
+    pos = robot.tag_positions(world.robot.hand2base)
+    new = {t.epc: (f"3000{t.epc[4:]}" if rename else t.epc) for t in robot.tags}
+    part = [t["epc"] for t in world.catalog["parts"]["table_leg_3"]["tags"]]
+    docs = []
+    for sw in sweeps:
+        d = sw.to_dict()
+        for t in d["tags"]:
+            t["epc"] = new.get(t["epc"], t["epc"])
+        docs.append(d)
+    layout = [{"epc": new[t.epc], "xy": list(pos[t.id]), "z": 0.1 if t.body == "hand" else 0.12}
+              for t in robot.tags]
+    robot_tags = [new[t.epc] for t in robot.tags]
+    body = {"id": "w", "object_tags": part, "robot_tags": robot_tags, "robot_layout": layout}
+    body.update(docs[0] if n_passes == 1 else {"sweeps": docs})
+    return body, {new[t.epc]: t for t in robot.tags}
+
+
+def test_multitrack_runs_on_any_robot_given_its_layout():
+    body, tags = _world_line(1)
+    rc, out = run(json.dumps(body) + "\n", "multitrack")
+    assert rc == 0 and "error" not in out[0], out[0]
+    d = {(p["object_tag"], p["robot_tag"]): p["distance"] for p in out[0]["proximity"]}
+    assert len(d) == 2 * 9 and all(np.isfinite(v) and v >= 0 for v in d.values())
+    # without the layout, another robot's tags cannot be calibrated on: a clear error, not a crash
+    del body["robot_layout"]
+    rc, out = run(json.dumps(body) + "\n", "multitrack")
+    assert "robot_layout" in out[0]["error"]
+
+
+def test_multitrack_scan_of_four_passes_on_one_line_locates_the_part_near_the_hand():
+    body, tags = _world_line(4)
+    rc, out = run(json.dumps(body) + "\n", "multitrack")
+    assert "error" not in out[0], out[0]
+    hand = [e for e, t in tags.items() if t.body == "hand"]
+    ends = [e for e, t in tags.items() if t.role == "base_end"]
+    d = {(p["object_tag"], p["robot_tag"]): p["distance"] for p in out[0]["proximity"]}
+    for part in body["object_tags"]:
+        # the part lies within 25 cm of the hand, ~0.85 m from the base's far end
+        assert max(d[(part, h)] for h in hand) < 0.45 < min(d[(part, e)] for e in ends)
+
+
+@pytest.mark.parametrize("layout,match", [
+    ("nope", "non-empty list"),
+    ([{"epc": H}], "'epc' and 'xy'"),
+    ([{"epc": H, "xy": [0.0]}], "two finite numbers"),
+    ([{"epc": H, "xy": [0.0, "x"]}], "two finite numbers"),
+    ([{"epc": H, "xy": [0.0, 0.0], "z": "high"}], "finite height"),
+    ([{"epc": H, "xy": [0.0, 0.0]}, {"epc": H, "xy": [1.0, 0.0]}], "twice"),
+    ([{"epc": H, "xy": [0.0, 0.0]}], "does not place"),
+])
+def test_bad_layouts_get_errors_and_the_next_line_still_runs(layout, match):
+    bad = line(id="bad", robot_layout=layout)
+    rc, out = run(bad + "\n" + line(id="ok") + "\n", "multitrack")
+    assert rc == 0 and out[0]["id"] == "bad" and match in out[0]["error"], out[0]
+    assert out[1]["id"] == "ok"  # the shipped catalog's robot tags: calibrated without a layout, or a clear error

@@ -40,7 +40,7 @@ _MODULES: dict[str, tuple[str, str]] = {
 }
 
 REGISTRY = tuple(_MODULES)
-DEFAULT_METHOD = "sar_dtw"
+DEFAULT_METHOD = "multitrack"  # the one that fetches best; the paper's is "sar_dtw"
 
 
 def get_method(name: str = DEFAULT_METHOD, **options) -> ProximityMethod:
