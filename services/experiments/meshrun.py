@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from ..core.errors import ConfigError
 from ..core.frames import Rigid2
 from ..mesh import keys
-from ..mesh.demo import Recorder
+from ..mesh.demo import Recorder, robot_costs
 from ..mesh.procs import Mesh, client_config, free_port
-from ..mesh.runtime import LivenessWatch, query
+from ..mesh.runtime import LivenessWatch, query, statuses
 from ..world.service import SceneSettings
 
 STABLE = ("catalog", "tag_sensing", "proximity", "grasp")
@@ -61,6 +61,9 @@ class TaskRun:
         body → [(stamp_ns, Rigid2 in the room)] in arrival order (world clock stamps).
     seconds : float
         Wall-clock time of the task.
+    costs : dict
+        What the task cost the robots (:func:`rfcompass.mesh.demo.robot_costs`: ``robot_time_s``,
+        ``reader_path_m``, ``passes``, ``scans``), from the world's status before and after it.
     """
 
     task_id: str
@@ -72,6 +75,7 @@ class TaskRun:
     truth: dict[str, list[tuple[int, Rigid2]]]
     seconds: float
     recorder: Recorder = field(repr=False)
+    costs: dict = field(default_factory=dict)
 
     def poses(self, body: str) -> list[Rigid2]:
         return [p for _, p in self.truth.get(body, [])]
@@ -225,6 +229,7 @@ class ExperimentMesh:
         body = {"task_id": task_id, "action": "fetch", "part": part}
         if gripper:
             body["gripper"] = gripper
+        before = self.world_status()
         t0 = time.monotonic()
         replies = query(self._session, keys.TASK.key(self.prefix, robot=self.robot), schema="rfc.task", body=body,
                         expect="rfc.task.state", timeout=10.0)
@@ -237,12 +242,17 @@ class ExperimentMesh:
             query(self._session, keys.TASK.key(self.prefix, robot=self.robot), schema="rfc.task",
                   body={"task_id": task_id, "action": "cancel"}, expect="rfc.task.state", timeout=5.0)
         seconds = time.monotonic() - t0
+        costs = robot_costs(before, self.world_status())
         with rec.lock:
             states = [m.body for m in rec.states if m.body["task_id"] == task_id]
             truth = {k: list(v) for k, v in rec.truth.items()}
         obs = [s for s in states if s["event"] == "observation"]
         return TaskRun(task_id, bool(final and final["state"] == "done"), reason, final, obs, states, truth,
-                       seconds, rec)
+                       seconds, rec, costs)
+
+    def world_status(self) -> dict:
+        """The world's status extras (its clock, passes, scans, reader path), or {} if it did not answer."""
+        return statuses(self._session, self.prefix, service="world", timeout=5.0).get("world/main", {}).get("extra", {})
 
     @staticmethod
     def _wait_finished(rec: Recorder, task_id: str, timeout: float) -> dict | None:

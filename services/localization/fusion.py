@@ -1,0 +1,329 @@
+"""Task-long fusion: every scan of a task places the part's tags; all of them, carried to the robot's
+current frame by the odometry, make one estimate whose uncertainty is what they jointly leave.
+
+The paper combines the last three moves within 2 m (§4.3) and forgets the rest. A fetch of a few
+minutes gathers many more scans, and the odometry that links them is good to a few centimetres per
+metre driven: old scans are worth less, not nothing. Here each scan is a :class:`Sighting` — where
+a proximity method located each part tag in the robot frame at that scan, with the fix's covariance
+— and :func:`fuse` combines all of them in the frame of the newest pose:
+
+1. **carried by the odometry**: a fix from a scan made ``d`` metres and ``ψ`` radians of motion
+   ago is moved into the current frame by the odometry's relative pose, and its covariance grows
+   by what that relative pose may be wrong by (the odometry's slip model: ``trans · d`` per axis,
+   ``rot · ψ + rot_per_m · d`` in heading, the heading error acting on the fix's lever arm from
+   the robot's centre) — old evidence is discounted by drift, not dropped by count;
+2. **scans from one viewpoint share their multipath**: scans made with the base and the hand where
+   they were (within ``viewpoint_move`` / ``viewpoint_turn`` / ``viewpoint_hand``) see the same
+   reflections, so repeating a scan halves only the part of the error that is noise: a group of
+   ``n`` fixes with mean covariance ``C`` counts as ``bias_share · C + (1 − bias_share) · C / n``;
+3. **groups are independent** and are combined in information form;
+4. **outliers** — a fix more than ``gate`` Mahalanobis units from the fusion of the others — are
+   left out, one at a time, worst first;
+5. **the part's pose** is the weighted least-squares fit of its tag layout to the fused tag points
+   (Gauss–Newton on ``(x, y, θ)``), its covariance the inverse of the fit's information.
+
+Pure code (no Zenoh); :class:`Sighting` and :class:`FusionSettings` are plain data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.errors import InfeasibleError, InputError
+from ..core.frames import Rigid2, concat
+
+_J = np.array([[0.0, -1.0], [1.0, 0.0]])  # d/dψ of a rotation at ψ = 0
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """One scan's fixes of a part's tags, in the robot's base frame at the scan.
+
+    Attributes
+    ----------
+    sweep_id : str
+    stamp_ns : int
+    base2odom : Rigid2
+        Odometry pose of the base at the scan.
+    travel, turned : float
+        Odometry path length (m) and accumulated absolute turn (rad) at the scan.
+    hand2base : Rigid2
+        Where the hand was (the scans' multipath depends on it).
+    fixes : mapping tag id → ((2,) position m, (2, 2) covariance m²)
+    """
+
+    sweep_id: str
+    stamp_ns: int
+    base2odom: Rigid2
+    travel: float
+    turned: float
+    hand2base: Rigid2
+    fixes: Mapping[str, tuple[np.ndarray, np.ndarray]]
+
+    def __post_init__(self):
+        for tag, (xy, cov) in self.fixes.items():
+            xy, cov = np.asarray(xy, float), np.asarray(cov, float)
+            if xy.shape != (2,) or cov.shape != (2, 2) or not (np.all(np.isfinite(xy)) and np.all(np.isfinite(cov))):
+                raise InputError(f"fix of tag {tag} in sweep {self.sweep_id} needs a finite (2,) position and "
+                                 "(2, 2) covariance")
+            if np.linalg.eigvalsh(0.5 * (cov + cov.T)).min() <= 0:
+                raise InputError(f"fix of tag {tag} in sweep {self.sweep_id} has a covariance that is not positive")
+
+
+@dataclass(frozen=True)
+class FusionSettings:
+    """How sightings are combined (see the module doc).
+
+    Attributes
+    ----------
+    drift_trans : float
+        Odometry translation error per metre driven, m/m (1σ, per axis).
+    drift_rot : float
+        Heading error per radian turned, rad/rad.
+    drift_rot_per_m : float
+        Heading error per metre driven, rad/m.
+    viewpoint_move, viewpoint_turn, viewpoint_hand : float
+        A scan belongs to the viewpoint of the scan before it when the base moved less than this
+        (m), turned less than this (rad) and the hand moved less than this (m).
+    bias_share : float
+        Share (0–1) of a fix's variance common to every scan of one viewpoint.
+    gate : float
+        Mahalanobis distance beyond which a fix is an outlier.
+    max_sightings : int
+        At most this many (the newest) are kept.
+    """
+
+    drift_trans: float = 0.02
+    drift_rot: float = 0.02
+    drift_rot_per_m: float = math.radians(0.5)
+    viewpoint_move: float = 0.10
+    viewpoint_turn: float = math.radians(10.0)
+    viewpoint_hand: float = 0.03
+    bias_share: float = 0.7
+    gate: float = 4.0
+    max_sightings: int = 60
+
+    def __post_init__(self):
+        for name in ("drift_trans", "drift_rot", "drift_rot_per_m", "viewpoint_move", "viewpoint_turn",
+                     "viewpoint_hand", "gate"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InputError(f"fusion {name} must be >= 0, got {v}")
+        if not 0.0 <= self.bias_share <= 1.0:
+            raise InputError(f"fusion bias_share is a share in [0, 1], got {self.bias_share}")
+        if self.max_sightings < 1:
+            raise InputError(f"fusion max_sightings must be >= 1, got {self.max_sightings}")
+
+
+@dataclass(frozen=True)
+class Fused:
+    """The fusion's result in the robot frame of the newest pose.
+
+    Attributes
+    ----------
+    x, y : float
+        Part centre, m.
+    yaw : float or None
+        Part orientation, rad (None with one part tag).
+    cov : (3, 3) ndarray
+        Covariance of (x, y, yaw) (yaw row/column 0 when yaw is None).
+    tags : dict tag id → ((2,) point, (2, 2) covariance)
+        The fused tag points.
+    used, dropped : int
+        Fixes used and left out as outliers.
+    sightings, viewpoints : int
+        Sightings that contributed and the viewpoints they form.
+    span_m : float
+        Odometry travel between the oldest sighting used and now.
+    """
+
+    x: float
+    y: float
+    yaw: float | None
+    cov: np.ndarray
+    tags: dict = field(default_factory=dict)
+    used: int = 0
+    dropped: int = 0
+    sightings: int = 0
+    viewpoints: int = 0
+    span_m: float = 0.0
+
+
+def viewpoints(sightings: Sequence[Sighting], s: FusionSettings) -> list[int]:
+    """Viewpoint index of each sighting (in order; a new one starts when the robot moved)."""
+    out: list[int] = []
+    first: Sighting | None = None
+    for sg in sightings:
+        if first is not None:
+            rel = concat(sg.base2odom, first.base2odom.inverse())
+            moved = math.hypot(rel.x, rel.y) > s.viewpoint_move or abs(rel.yaw) > s.viewpoint_turn
+            hand = math.hypot(sg.hand2base.x - first.hand2base.x, sg.hand2base.y - first.hand2base.y)
+            if moved or hand > s.viewpoint_hand:
+                first = None
+        if first is None:
+            first = sg
+            out.append(out[-1] + 1 if out else 0)
+        else:
+            out.append(out[-1])
+    return out
+
+
+def carried(sg: Sighting, now2odom: Rigid2, now_travel: float, now_turned: float, s: FusionSettings
+            ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """A sighting's fixes in the current frame, with the odometry's drift added to their covariance."""
+    then2now = concat(sg.base2odom, now2odom.inverse())
+    R = then2now.rotation
+    d = max(0.0, now_travel - sg.travel)
+    psi = max(0.0, now_turned - sg.turned)
+    st = s.drift_trans * d
+    sr = s.drift_rot * psi + s.drift_rot_per_m * d
+    out = {}
+    for tag, (xy, cov) in sg.fixes.items():
+        p = then2now.apply(np.asarray(xy, float))
+        lever = _J @ p
+        c = R @ np.asarray(cov, float) @ R.T + st * st * np.eye(2) + sr * sr * np.outer(lever, lever)
+        out[tag] = (p, 0.5 * (c + c.T))
+    return out
+
+
+def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float) -> tuple[np.ndarray, np.ndarray]:
+    """Fixes (viewpoint, point, cov) of one tag → fused point and covariance."""
+    info = np.zeros((2, 2))
+    vec = np.zeros(2)
+    for vp in sorted({f[0] for f in fixes}):
+        grp = [f for f in fixes if f[0] == vp]
+        n = len(grp)
+        mean_cov = sum(f[2] for f in grp) / n
+        w = [np.linalg.inv(f[2]) for f in grp]
+        wsum = sum(w)
+        p = np.linalg.solve(wsum, sum(wi @ f[1] for wi, f in zip(w, grp, strict=True)))
+        c = bias_share * mean_cov + (1.0 - bias_share) * mean_cov / n
+        ci = np.linalg.inv(c)
+        info += ci
+        vec += ci @ p
+    cov = np.linalg.inv(info)
+    return cov @ vec, cov
+
+
+def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_travel: float, now_turned: float,
+              s: FusionSettings | None = None) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], int, int, set]:
+    """Every tag's fused point in the current frame.
+
+    Returns
+    -------
+    (tags, used, dropped, sightings used)
+        ``tags``: tag id → (point (2,), covariance (2, 2)); ``sightings used``: their indices.
+    """
+    s = s or FusionSettings()
+    vps = viewpoints(sightings, s)
+    per_tag: dict[str, list[tuple[int, int, np.ndarray, np.ndarray]]] = {}
+    for i, (sg, vp) in enumerate(zip(sightings, vps, strict=True)):
+        for tag, (p, c) in carried(sg, now2odom, now_travel, now_turned, s).items():
+            per_tag.setdefault(tag, []).append((i, vp, p, c))
+    out, used, dropped, contributing = {}, 0, 0, set()
+    for tag, fixes in per_tag.items():
+        fixes = list(fixes)
+        while True:
+            p, c = _combine([(f[1], f[2], f[3]) for f in fixes], s.bias_share)
+            if len(fixes) < 3:
+                break
+            # the fix least consistent with the others (leave-one-out), if beyond the gate
+            worst, worst_m = None, 0.0
+            for j, f in enumerate(fixes):
+                rest = fixes[:j] + fixes[j + 1:]
+                pr, cr = _combine([(g[1], g[2], g[3]) for g in rest], s.bias_share)
+                dv = f[2] - pr
+                m = math.sqrt(max(0.0, float(dv @ np.linalg.solve(cr + f[3], dv))))
+                if m > worst_m:
+                    worst, worst_m = j, m
+            if worst is None or worst_m <= s.gate:
+                break
+            fixes.pop(worst)
+            dropped += 1
+        out[tag] = (p, c)
+        used += len(fixes)
+        contributing.update(f[0] for f in fixes)
+    return out, used, dropped, contributing
+
+
+def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[str, Sequence[float]],
+             start_yaw: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Part pose ``(x, y, θ)`` whose layout best fits the fused tag points (weighted least squares).
+
+    Parameters
+    ----------
+    tags : tag id → ((2,) point, (2, 2) covariance), robot frame
+    layout : tag id → (x, y) in the part frame (the catalog)
+    start_yaw : float, optional
+        Starting orientation (default: from the two tags furthest apart).
+
+    Returns
+    -------
+    pose (3,), cov (3, 3)
+        With one tag the orientation is unknown: ``pose[2]`` is 0 and ``cov``'s yaw row/column 0.
+    """
+    ids = [t for t in layout if t in tags]
+    if not ids:
+        raise InfeasibleError("no tag of the part was located")
+    q = np.array([layout[t] for t in ids], float)
+    p = np.array([tags[t][0] for t in ids], float)
+    W = [np.linalg.inv(tags[t][1]) for t in ids]
+    if len(ids) == 1:
+        # the single tag's offset from the part centre cannot be turned without an orientation
+        cov = np.zeros((3, 3))
+        cov[:2, :2] = tags[ids[0]][1]
+        return np.array([p[0, 0] - q[0, 0], p[0, 1] - q[0, 1], 0.0]), cov
+    if start_yaw is None:
+        i, j = max(((a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))),
+                   key=lambda ab: np.linalg.norm(q[ab[0]] - q[ab[1]]))
+        dq, dp = q[j] - q[i], p[j] - p[i]
+        start_yaw = math.atan2(dp[1], dp[0]) - math.atan2(dq[1], dq[0])
+    th = float(start_yaw)
+    c0 = p.mean(axis=0) - q.mean(axis=0) @ np.array([[math.cos(th), math.sin(th)], [-math.sin(th), math.cos(th)]])
+    z = np.array([c0[0], c0[1], th])
+    for _ in range(20):
+        R = np.array([[math.cos(z[2]), -math.sin(z[2])], [math.sin(z[2]), math.cos(z[2])]])
+        H = np.zeros((3, 3))
+        g = np.zeros(3)
+        for qk, pk, Wk in zip(q, p, W, strict=True):
+            r = z[:2] + R @ qk - pk
+            J = np.column_stack([np.eye(2), R @ _J @ qk])
+            H += J.T @ Wk @ J
+            g += J.T @ Wk @ r
+        step = np.linalg.solve(H, -g)
+        z = z + step
+        if np.linalg.norm(step[:2]) < 1e-9 and abs(step[2]) < 1e-9:
+            break
+    z[2] = math.remainder(z[2], 2 * math.pi)
+    R = np.array([[math.cos(z[2]), -math.sin(z[2])], [math.sin(z[2]), math.cos(z[2])]])
+    H = np.zeros((3, 3))
+    for qk, Wk in zip(q, W, strict=True):
+        J = np.column_stack([np.eye(2), R @ _J @ qk])
+        H += J.T @ Wk @ J
+    return z, np.linalg.inv(H)
+
+
+def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], now2odom: Rigid2,
+         now_travel: float, now_turned: float, s: FusionSettings | None = None) -> Fused:
+    """The part's pose in the current robot frame from every sighting (see the module doc).
+
+    Raises
+    ------
+    InfeasibleError
+        No sighting located a tag of the part.
+    """
+    s = s or FusionSettings()
+    sightings = list(sightings)[-s.max_sightings:]
+    if not sightings:
+        raise InfeasibleError("no sighting of the part yet")
+    tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_travel, now_turned, s)
+    pose, cov = fit_pose(tags, layout)
+    single = sum(t in tags for t in layout) == 1
+    oldest = min(contributing) if contributing else len(sightings) - 1
+    vps = viewpoints(sightings, s)
+    return Fused(float(pose[0]), float(pose[1]), None if single else float(pose[2]), cov, tags, used, dropped,
+                 len(contributing), len({vps[i] for i in contributing}), max(0.0, now_travel - sightings[oldest].travel))
