@@ -7,11 +7,11 @@ metre driven: old scans are worth less, not nothing. Here each scan is a :class:
 a proximity method located each part tag in the robot frame at that scan, with the fix's covariance
 — and :func:`fuse` combines all of them in the frame of the newest pose:
 
-1. **carried by the odometry**: a fix from a scan made ``d`` metres and ``ψ`` radians of motion
-   ago is moved into the current frame by the odometry's relative pose, and its covariance grows
-   by what that relative pose may be wrong by (the odometry's slip model: ``trans · d`` per axis,
-   ``rot · ψ + rot_per_m · d`` in heading, the heading error acting on the fix's lever arm from
-   the robot's centre) — old evidence is discounted by drift, not dropped by count;
+1. **carried by the odometry**: a fix from an earlier scan is moved into the current frame by the
+   odometry's relative pose, and its covariance grows by what that relative pose may be wrong by:
+   the growth of the odometry's own covariance since that scan (``cov_now − cov_then``, kept
+   positive), its heading part acting on the fix's lever arm from the robot's centre — old evidence
+   is discounted by the drift the odometry reports, not dropped by count;
 2. **scans from one viewpoint share their multipath**: scans made with the base and the hand where
    they were (within ``viewpoint_move`` / ``viewpoint_turn`` / ``viewpoint_hand``) see the same
    reflections, so repeating a scan halves only the part of the error that is noise: a group of
@@ -49,8 +49,10 @@ class Sighting:
     stamp_ns : int
     base2odom : Rigid2
         Odometry pose of the base at the scan.
-    travel, turned : float
-        Odometry path length (m) and accumulated absolute turn (rad) at the scan.
+    odom_cov : (3, 3) ndarray
+        The odometry's covariance of ``base2odom`` (x, y, yaw) at the scan.
+    travel : float
+        Odometry path length at the scan, m.
     hand2base : Rigid2
         Where the hand was (the scans' multipath depends on it).
     fixes : mapping tag id → ((2,) position m, (2, 2) covariance m²)
@@ -59,12 +61,15 @@ class Sighting:
     sweep_id: str
     stamp_ns: int
     base2odom: Rigid2
+    odom_cov: np.ndarray
     travel: float
-    turned: float
     hand2base: Rigid2
     fixes: Mapping[str, tuple[np.ndarray, np.ndarray]]
 
     def __post_init__(self):
+        c = np.asarray(self.odom_cov, float)
+        if c.shape != (3, 3) or not np.all(np.isfinite(c)):
+            raise InputError(f"sweep {self.sweep_id}: the odometry covariance must be a finite 3 x 3 matrix")
         for tag, (xy, cov) in self.fixes.items():
             xy, cov = np.asarray(xy, float), np.asarray(cov, float)
             if xy.shape != (2,) or cov.shape != (2, 2) or not (np.all(np.isfinite(xy)) and np.all(np.isfinite(cov))):
@@ -80,12 +85,8 @@ class FusionSettings:
 
     Attributes
     ----------
-    drift_trans : float
-        Odometry translation error per metre driven, m/m (1σ, per axis).
-    drift_rot : float
-        Heading error per radian turned, rad/rad.
-    drift_rot_per_m : float
-        Heading error per metre driven, rad/m.
+    drift_scale : float
+        Factor on the odometry's reported covariance growth (1: take it as it comes).
     viewpoint_move, viewpoint_turn, viewpoint_hand : float
         A scan belongs to the viewpoint of the scan before it when the base moved less than this
         (m), turned less than this (rad) and the hand moved less than this (m).
@@ -97,9 +98,7 @@ class FusionSettings:
         At most this many (the newest) are kept.
     """
 
-    drift_trans: float = 0.02
-    drift_rot: float = 0.02
-    drift_rot_per_m: float = math.radians(0.5)
+    drift_scale: float = 1.0
     viewpoint_move: float = 0.10
     viewpoint_turn: float = math.radians(10.0)
     viewpoint_hand: float = 0.03
@@ -108,8 +107,7 @@ class FusionSettings:
     max_sightings: int = 60
 
     def __post_init__(self):
-        for name in ("drift_trans", "drift_rot", "drift_rot_per_m", "viewpoint_move", "viewpoint_turn",
-                     "viewpoint_hand", "gate"):
+        for name in ("drift_scale", "viewpoint_move", "viewpoint_turn", "viewpoint_hand", "gate"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"fusion {name} must be >= 0, got {v}")
@@ -172,20 +170,28 @@ def viewpoints(sightings: Sequence[Sighting], s: FusionSettings) -> list[int]:
     return out
 
 
-def carried(sg: Sighting, now2odom: Rigid2, now_travel: float, now_turned: float, s: FusionSettings
+def drift_between(then_cov: np.ndarray, now_cov: np.ndarray) -> np.ndarray:
+    """Covariance (odometry frame, x y yaw) the odometry gathered between two poses: the growth of its
+    reported covariance, its negative part dropped."""
+    g = np.asarray(now_cov, float) - np.asarray(then_cov, float)
+    g = 0.5 * (g + g.T)
+    w, v = np.linalg.eigh(g)
+    return (v * np.maximum(w, 0.0)) @ v.T
+
+
+def carried(sg: Sighting, now2odom: Rigid2, now_cov: np.ndarray, s: FusionSettings
             ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """A sighting's fixes in the current frame, with the odometry's drift added to their covariance."""
     then2now = concat(sg.base2odom, now2odom.inverse())
     R = then2now.rotation
-    d = max(0.0, now_travel - sg.travel)
-    psi = max(0.0, now_turned - sg.turned)
-    st = s.drift_trans * d
-    sr = s.drift_rot * psi + s.drift_rot_per_m * d
+    drift = s.drift_scale * drift_between(sg.odom_cov, now_cov)
+    odom2now = now2odom.inverse().rotation
     out = {}
     for tag, (xy, cov) in sg.fixes.items():
         p = then2now.apply(np.asarray(xy, float))
-        lever = _J @ p
-        c = R @ np.asarray(cov, float) @ R.T + st * st * np.eye(2) + sr * sr * np.outer(lever, lever)
+        # an error (dx, dy) of the current pose (odometry frame) and dψ of its heading move the point by
+        G = np.column_stack([-odom2now, -(_J @ p)])
+        c = R @ np.asarray(cov, float) @ R.T + G @ drift @ G.T
         out[tag] = (p, 0.5 * (c + c.T))
     return out
 
@@ -209,7 +215,7 @@ def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float)
     return cov @ vec, cov
 
 
-def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_travel: float, now_turned: float,
+def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarray,
               s: FusionSettings | None = None) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], int, int, set]:
     """Every tag's fused point in the current frame.
 
@@ -222,7 +228,7 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_travel: float
     vps = viewpoints(sightings, s)
     per_tag: dict[str, list[tuple[int, int, np.ndarray, np.ndarray]]] = {}
     for i, (sg, vp) in enumerate(zip(sightings, vps, strict=True)):
-        for tag, (p, c) in carried(sg, now2odom, now_travel, now_turned, s).items():
+        for tag, (p, c) in carried(sg, now2odom, now_cov, s).items():
             per_tag.setdefault(tag, []).append((i, vp, p, c))
     out, used, dropped, contributing = {}, 0, 0, set()
     for tag, fixes in per_tag.items():
@@ -308,7 +314,7 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
 
 
 def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], now2odom: Rigid2,
-         now_travel: float, now_turned: float, s: FusionSettings | None = None) -> Fused:
+         now_cov: np.ndarray, now_travel: float, s: FusionSettings | None = None) -> Fused:
     """The part's pose in the current robot frame from every sighting (see the module doc).
 
     Raises
@@ -320,7 +326,7 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     sightings = list(sightings)[-s.max_sightings:]
     if not sightings:
         raise InfeasibleError("no sighting of the part yet")
-    tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_travel, now_turned, s)
+    tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
     pose, cov = fit_pose(tags, layout)
     single = sum(t in tags for t in layout) == 1
     oldest = min(contributing) if contributing else len(sightings) - 1

@@ -8,34 +8,35 @@ import pytest
 from rfcompass.core.errors import InfeasibleError, InputError
 from rfcompass.core.frames import Rigid2, concat
 from rfcompass.localization.fusion import FusionSettings, Sighting, carried, fit_pose, fuse, viewpoints
+from rfcompass.odometry.model import Odometry
+
+Z3 = np.zeros((3, 3))
 
 LAYOUT = {"P1": (-0.19, 0.0), "P2": (0.19, 0.0)}
 HAND = Rigid2(0.55, 0.0, 0.0)
 
 
-def sighting(i, base2odom, part2odom, rng, sigma=0.02, travel=0.0, turned=0.0, hand=HAND, bias=None):
+def sighting(i, base2odom, part2odom, rng, sigma=0.02, cov=Z3, travel=0.0, hand=HAND, bias=None):
     """Fixes of the part's tags from ``base2odom``, each off by ``sigma`` (plus an optional common ``bias``)."""
     part2base = concat(part2odom, base2odom.inverse())
     fixes = {}
     for t, q in LAYOUT.items():
         p = part2base.apply(np.array(q)) + rng.normal(0.0, sigma, 2) + (0 if bias is None else bias)
         fixes[t] = (p, sigma**2 * np.eye(2))
-    return Sighting(f"s{i}", i, base2odom, travel, turned, hand, fixes)
+    return Sighting(f"s{i}", i, base2odom, cov, travel, hand, fixes)
 
 
 def path(n, step=0.4):
-    """A robot driving towards the part in ``n`` scans, turning a little each time (exact odometry)."""
-    poses, travel, turned = [], [], []
-    pose, d, psi = Rigid2(0.0, 0.0, 0.0), 0.0, 0.0
+    """A robot driving towards the part in ``n`` scans, turning a little each time: odometry poses,
+    covariances (the odometry's own model) and travel at each scan."""
+    odo = Odometry()
+    poses, covs, travel = [], [], []
     for i in range(n):
-        poses.append(pose)
-        travel.append(d)
-        turned.append(psi)
-        move = Rigid2(step, 0.05 * (-1) ** i, 0.1 * (-1) ** i)
-        pose = concat(move, pose)
-        d += math.hypot(move.x, move.y)
-        psi += abs(move.yaw)
-    return poses, travel, turned
+        poses.append(odo.pose)
+        covs.append(odo.cov.copy())
+        travel.append(odo.travel)
+        odo.add(i + 1, (step, 0.05 * (-1) ** i, 0.1 * (-1) ** i))
+    return poses, covs, travel
 
 
 def test_fit_pose_recovers_an_exact_layout_and_one_tag_has_no_orientation():
@@ -56,14 +57,13 @@ def test_all_scans_of_a_moving_robot_beat_the_last_three_on_the_same_evidence():
     part2odom = Rigid2(3.0, 0.3, 0.4)
     errs_all, errs_last3 = [], []
     for _ in range(60):
-        poses, travel, turned = path(8)
-        sights = [sighting(i, p, part2odom, rng, travel=d, turned=t) for i, (p, d, t) in
-                  enumerate(zip(poses, travel, turned, strict=True))]
-        now, dn, tn = poses[-1], travel[-1], turned[-1]
-        true = concat(part2odom, now.inverse())
-        s = FusionSettings(drift_trans=0.0, drift_rot=0.0, drift_rot_per_m=0.0)  # the odometry is exact here
+        poses, covs, travel = path(8)
+        sights = [sighting(i, p, part2odom, rng, cov=c, travel=d) for i, (p, c, d) in
+                  enumerate(zip(poses, covs, travel, strict=True))]
+        now, cn, dn = poses[-1], covs[-1], travel[-1]
+        true = concat(part2odom, now.inverse())  # the odometry is exact here (its covariance still counts)
         for sub, errs in ((sights, errs_all), (sights[-3:], errs_last3)):
-            f = fuse(sub, LAYOUT, now, dn, tn, s)
+            f = fuse(sub, LAYOUT, now, cn, dn)
             errs.append(math.hypot(f.x - true.x, f.y - true.y))
     assert np.mean(errs_all) < 0.75 * np.mean(errs_last3)
     # with independent fixes of 2 cm per tag, 8 viewpoints: the centre to about 2/sqrt(16) cm
@@ -74,24 +74,27 @@ def test_drift_discounts_old_evidence():
     s = FusionSettings()
     rng = np.random.default_rng(1)
     part2odom = Rigid2(2.0, 0.0, 0.0)
-    old = sighting(0, Rigid2(0.0, 0.0, 0.0), part2odom, rng, travel=0.0)
-    near = carried(old, Rigid2(0.0, 0.0, 0.0), 0.0, 0.0, s)
-    far = carried(old, Rigid2(0.0, 0.0, 0.0), 5.0, 3.0, s)  # 5 m driven and 3 rad turned since
+    odo = Odometry()
+    old = sighting(0, odo.pose, part2odom, rng, cov=odo.cov.copy())
+    near = carried(old, odo.pose, odo.cov, s)
+    for i in range(12):  # 6 m driven and turned back and forth since
+        odo.add(i + 1, (0.5, 0.0, 0.4 * (-1) ** i))
+    far = carried(old, odo.pose, odo.cov, s)
     for t in LAYOUT:
         assert np.trace(far[t][1]) > 10 * np.trace(near[t][1])
     # an old sighting whose odometry has drifted (the robot is not where odometry says) is outweighed
     # by a recent one: the estimate stays near the recent one's truth
-    now_true = Rigid2(1.5, 0.0, 0.0)
-    now_odo = Rigid2(1.5, 0.08, 0.05)  # 8 cm and 3° of drift over 6 m
+    now_odo = odo.pose
+    now_true = concat(Rigid2(-0.08, 0.06, 0.05), now_odo)  # several cm and 3° of drift over 6 m
     recent = sighting(1, now_odo, concat(concat(part2odom, now_true.inverse()), now_odo), rng, sigma=0.01,
-                      travel=6.0, turned=2.0)
-    old_drifted = sighting(0, Rigid2(0.0, 0.0, 0.0), part2odom, rng, sigma=0.01, travel=0.0, turned=0.0)
-    f = fuse([old_drifted, recent], LAYOUT, now_odo, 6.0, 2.0, s)
+                      cov=odo.cov.copy(), travel=odo.travel)
+    old_drifted = sighting(0, Rigid2(0.0, 0.0, 0.0), part2odom, rng, sigma=0.01)
+    f = fuse([old_drifted, recent], LAYOUT, now_odo, odo.cov, odo.travel, s)
     true = concat(part2odom, now_true.inverse())
-    ignore_drift = fuse([old_drifted, recent], LAYOUT, now_odo, 6.0, 2.0,
-                        FusionSettings(drift_trans=0.0, drift_rot=0.0, drift_rot_per_m=0.0))
+    ignore_drift = fuse([old_drifted, recent], LAYOUT, now_odo, odo.cov, odo.travel, FusionSettings(drift_scale=0.0))
     err = math.hypot(f.x - true.x, f.y - true.y)
     assert err < 0.02 and err < math.hypot(ignore_drift.x - true.x, ignore_drift.y - true.y)
+    assert f.span_m == pytest.approx(odo.travel)
 
 
 def test_repeating_a_scan_from_one_viewpoint_shrinks_only_its_noise():
@@ -99,10 +102,10 @@ def test_repeating_a_scan_from_one_viewpoint_shrinks_only_its_noise():
     rng = np.random.default_rng(2)
     part2odom = Rigid2(0.6, 0.0, 0.0)
     base = Rigid2(0.0, 0.0, 0.0)
-    one = fuse([sighting(0, base, part2odom, rng)], LAYOUT, base, 0.0, 0.0, s)
+    one = fuse([sighting(0, base, part2odom, rng)], LAYOUT, base, Z3, 0.0, s)
     many = [sighting(i, base, part2odom, rng) for i in range(10)]
     assert viewpoints(many, s) == [0] * 10
-    ten = fuse(many, LAYOUT, base, 0.0, 0.0, s)
+    ten = fuse(many, LAYOUT, base, Z3, 0.0, s)
     ratio = ten.cov[0, 0] / one.cov[0, 0]
     assert ratio == pytest.approx(0.7 + 0.3 / 10, rel=1e-6)
     assert ten.viewpoints == 1 and ten.sightings == 10
@@ -114,24 +117,24 @@ def test_repeating_a_scan_from_one_viewpoint_shrinks_only_its_noise():
 def test_a_wild_fix_is_left_out():
     rng = np.random.default_rng(3)
     part2odom = Rigid2(0.7, 0.1, 0.2)
-    poses, travel, turned = path(5, step=0.05)
-    sights = [sighting(i, p, part2odom, rng, travel=d, turned=t) for i, (p, d, t) in
-              enumerate(zip(poses, travel, turned, strict=True))]
+    poses, covs, travel = path(5, step=0.05)
+    sights = [sighting(i, p, part2odom, rng, cov=c, travel=d) for i, (p, c, d) in
+              enumerate(zip(poses, covs, travel, strict=True))]
     bad = sights[2]
     bad_fixes = dict(bad.fixes)
     bad_fixes["P1"] = (bad_fixes["P1"][0] + np.array([0.5, -0.4]), bad_fixes["P1"][1])
-    sights[2] = Sighting(bad.sweep_id, bad.stamp_ns, bad.base2odom, bad.travel, bad.turned, bad.hand2base, bad_fixes)
-    f = fuse(sights, LAYOUT, poses[-1], travel[-1], turned[-1])
+    sights[2] = Sighting(bad.sweep_id, bad.stamp_ns, bad.base2odom, bad.odom_cov, bad.travel, bad.hand2base, bad_fixes)
+    f = fuse(sights, LAYOUT, poses[-1], covs[-1], travel[-1])
     true = concat(part2odom, poses[-1].inverse())
     assert f.dropped == 1 and math.hypot(f.x - true.x, f.y - true.y) < 0.04
 
 
 def test_bad_sightings_are_refused():
     with pytest.raises(InputError, match="finite"):
-        Sighting("s", 0, Rigid2.identity(), 0, 0, HAND, {"P1": (np.array([np.nan, 0.0]), np.eye(2))})
+        Sighting("s", 0, Rigid2.identity(), Z3, 0, HAND, {"P1": (np.array([np.nan, 0.0]), np.eye(2))})
     with pytest.raises(InputError, match="positive"):
-        Sighting("s", 0, Rigid2.identity(), 0, 0, HAND, {"P1": (np.zeros(2), np.zeros((2, 2)))})
+        Sighting("s", 0, Rigid2.identity(), Z3, 0, HAND, {"P1": (np.zeros(2), np.zeros((2, 2)))})
     with pytest.raises(InputError, match="bias_share"):
         FusionSettings(bias_share=2.0)
     with pytest.raises(InfeasibleError):
-        fuse([], LAYOUT, Rigid2.identity(), 0, 0)
+        fuse([], LAYOUT, Rigid2.identity(), Z3, 0)
