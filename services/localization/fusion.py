@@ -331,5 +331,6 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     single = sum(t in tags for t in layout) == 1
     oldest = min(contributing) if contributing else len(sightings) - 1
     vps = viewpoints(sightings, s)
+    span = max(0.0, now_travel - sightings[oldest].travel)
     return Fused(float(pose[0]), float(pose[1]), None if single else float(pose[2]), cov, tags, used, dropped,
-                 len(contributing), len({vps[i] for i in contributing}), max(0.0, now_travel - sightings[oldest].travel))
+                 len(contributing), len({vps[i] for i in contributing}), span)

@@ -105,7 +105,7 @@ def _world_line(n_passes=1, rename=True):
 
 
 def test_multitrack_runs_on_any_robot_given_its_layout():
-    body, tags = _world_line(1)
+    body, _tags = _world_line(1)
     rc, out = run(json.dumps(body) + "\n", "multitrack")
     assert rc == 0 and "error" not in out[0], out[0]
     d = {(p["object_tag"], p["robot_tag"]): p["distance"] for p in out[0]["proximity"]}
@@ -118,7 +118,7 @@ def test_multitrack_runs_on_any_robot_given_its_layout():
 
 def test_multitrack_scan_of_four_passes_on_one_line_locates_the_part_near_the_hand():
     body, tags = _world_line(4)
-    rc, out = run(json.dumps(body) + "\n", "multitrack")
+    _rc, out = run(json.dumps(body) + "\n", "multitrack")
     assert "error" not in out[0], out[0]
     hand = [e for e, t in tags.items() if t.body == "hand"]
     ends = [e for e, t in tags.items() if t.role == "base_end"]
