@@ -334,3 +334,35 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     span = max(0.0, now_travel - sightings[oldest].travel)
     return Fused(float(pose[0]), float(pose[1]), None if single else float(pose[2]), cov, tags, used, dropped,
                  len(contributing), len({vps[i] for i in contributing}), span)
+
+
+def trilaterate(distances: np.ndarray, robot_xy: np.ndarray) -> tuple[np.ndarray, float]:
+    """The point whose distances to ``robot_xy`` (N, 2) best match ``distances`` (N,), and the rms misfit.
+
+    Linear least squares on differences of squared distances for a start, then Gauss–Newton on
+    the distances themselves. Needs three robot tags not on one line.
+
+    Raises
+    ------
+    InputError
+        Fewer than three robot tags, or all on one line.
+    """
+    r = np.asarray(robot_xy, float)
+    d = np.asarray(distances, float)
+    if len(r) < 3:
+        raise InputError(f"a tag is placed from its distances to at least 3 robot tags, got {len(r)}")
+    A = 2.0 * (r[1:] - r[0])
+    b = (r[1:] ** 2).sum(axis=1) - (r[0] ** 2).sum() - d[1:] ** 2 + d[0] ** 2
+    if np.linalg.matrix_rank(A) < 2:
+        raise InputError("the robot tags used lie on one line: a distance fix is ambiguous")
+    p = np.linalg.lstsq(A, b, rcond=None)[0]
+    for _ in range(30):
+        v = p - r
+        n = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
+        J = v / n[:, None]
+        step = np.linalg.lstsq(J, -(n - d), rcond=None)[0]
+        p = p + step
+        if np.linalg.norm(step) < 1e-9:
+            break
+    rms = float(np.sqrt(np.mean((np.linalg.norm(p - r, axis=1) - d) ** 2)))
+    return p, rms

@@ -23,7 +23,9 @@ metres away from a part under the hand.
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -37,6 +39,9 @@ from ..mesh.codec import Message
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from . import LocalizeSettings, Problem, localize
+from .fusion import FusionSettings, Sighting, fuse, trilaterate
+
+FUSIONS = ("task", "window")
 
 
 @dataclass
@@ -45,10 +50,23 @@ class Settings(ServiceSettings):
 
     Attributes
     ----------
+    fusion : str
+        ``task`` (default): every scan of the task, carried by the odometry to the robot's frame
+        at the newest scan (:mod:`rfcompass.localization.fusion`; needs proximity in metres, as
+        ``multitrack`` measures it); ``window``: the paper's last ``max_moves`` scans within
+        ``max_travel`` through the engine (``engine``), the ``paper`` profile.
+    fusion_settings : dict
+        Fields of :class:`~rfcompass.localization.fusion.FusionSettings`.
+    fix_sigma : float
+        Standard deviation per axis of a tag's fix placed from its distances, metres, when the
+        proximity message does not say (task fusion).
+    bump_sigma : float
+        A grasp that missed may have bumped the part: every earlier fix of it gets this much more
+        uncertainty per axis, metres (task fusion).
     max_moves : int
-        Moves combined per estimate (paper: 3).
+        Moves combined per estimate (paper: 3; ``window``).
     max_travel : float
-        ... within this much travel, metres (paper: 2 m).
+        ... within this much travel, metres (paper: 2 m; ``window``).
     engine : dict
         Further :class:`~rfcompass.localization.LocalizeSettings` fields (``estimator``: default
         ``ranges``, the fit to distances in metres; the ``paper`` profile's ``comparisons``;
@@ -60,6 +78,10 @@ class Settings(ServiceSettings):
         positioning the hand over that part or grasping it.
     """
 
+    fusion: str = "task"
+    fusion_settings: dict = field(default_factory=dict)
+    fix_sigma: float = 0.02
+    bump_sigma: float = 0.015
     max_moves: int = 3
     max_travel: float = 2.0
     engine: dict = field(default_factory=lambda: {"estimator": "ranges"})
@@ -69,11 +91,19 @@ class Settings(ServiceSettings):
     def check(self) -> None:
         from ..core.errors import ConfigError
 
-        self.positive("max_moves", "max_travel", "history")
+        self.positive("max_moves", "max_travel", "history", "fix_sigma")
+        if not (isinstance(self.bump_sigma, int | float) and self.bump_sigma >= 0):
+            raise ConfigError(f"bump_sigma must be >= 0 m, got {self.bump_sigma!r}")
+        if self.fusion not in FUSIONS:
+            raise ConfigError(f"fusion is one of {FUSIONS}, got {self.fusion!r}")
         try:
             self.engine_settings()
-        except (ConfigError, TypeError) as exc:
+            self.fusion_config()
+        except (ConfigError, InputError, TypeError) as exc:
             raise ConfigError(f"localization engine settings: {exc}") from exc
+
+    def fusion_config(self) -> FusionSettings:
+        return FusionSettings(**self.fusion_settings)
 
     def engine_settings(self) -> LocalizeSettings:
         return LocalizeSettings.from_mapping({**self.engine, "max_moves": self.max_moves,
@@ -177,18 +207,31 @@ class LocalizationNode:
         self.infeasible = 0
         self.trimmed = 0
         self.in_reach: set[str] = set()  # parts the planner of this robot holds to be in reach
+        self.fusion = s.fusion_config()
+        self.sightings: dict[tuple[str, str], list[Sighting]] = {}
+        self.bumps = 0
+        self.task_parts: dict[str, str] = {}  # task id -> part (a new task starts a part's track afresh)
 
     def on_odom(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
             raise Refused("unknown_robot", f"odometry of {msg['robot']!r}; this service localizes for {self.s.robot!r}")
         p = msg["pose"]
-        self.odom.add(msg.stamp_ns, (Rigid2(p["x"], p["y"], p["yaw"]), float(msg["travel"])))
+        self.odom.add(msg.stamp_ns, (Rigid2(p["x"], p["y"], p["yaw"]), float(msg["travel"]),
+                                     np.asarray(msg["covariance"], dtype=float)))
 
     def on_task_state(self, msg: Message, key: str) -> None:
-        """Note which parts the planner holds to be within the arm's reach (see the module)."""
+        """Note which parts the planner holds to be within the arm's reach (see the module), when a
+        task starts (a part's track starts afresh) and when a grasp missed (the part may have moved)."""
+        state, part = msg["state"], msg["part"]
+        event, task = msg.body.get("event"), msg.body.get("task_id")
+        if part and event == "accepted" and self.task_parts.get(task) != part:
+            self.task_parts[task] = part
+            self.sightings.pop((self.s.robot, part), None)
+            self.moves.pop((self.s.robot, part), None)
+        if part and event == "grasp_result" and msg.body.get("message") != "grasped":
+            self.bump(part)
         if not self.s.reach_bound:
             return
-        state, part = msg["state"], msg["part"]
         if state in ("positioning", "grasping") and part:
             self.in_reach.add(part)
         elif state not in ("waiting", "accepted") and part:  # navigating or ended: it may be anywhere
@@ -226,8 +269,11 @@ class LocalizationNode:
         if any(m.sweep_id == b["sweep_id"] for m in win):
             raise Refused("bad_request", f"sweep {b['sweep_id']} of {part} already used")
         odo = self.odom.at(msg.stamp_ns)
-        base2odom, travel = odo if odo is not None else (Rigid2.identity(), 0.0)
+        base2odom, travel, odom_cov = odo if odo is not None else (Rigid2.identity(), 0.0, np.zeros((3, 3)))
         hand = self.arm.at(msg.stamp_ns) or rob.default_hand
+        if self.s.fusion == "task":
+            self.sight(b, msg.stamp_ns, rob, prt, base2odom, odom_cov, travel, hand, odo is not None)
+            return
         prox = [{"object_tag": o, "robot_tag": r, "distance": float(d[i, j])}
                 for i, o in enumerate(b["object_tags"]) for j, r in enumerate(b["robot_tags"])]
         if odo is None and win:
@@ -241,6 +287,72 @@ class LocalizationNode:
                               "move(s): not used", b["sweep_id"], len(win))
             return
         self.solve(robot, part, rob, prt, win, msg.stamp_ns, b["sweep_id"])
+
+    # -- task-long fusion ---------------------------------------------------------------------
+    def fixes(self, b: dict, robot_xy: dict) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Where this proximity places each part tag (robot frame), with the fix's covariance."""
+        d = b["distance"]
+        rows = [j for j, r in enumerate(b["robot_tags"]) if r in robot_xy]
+        if len(rows) < 3:
+            raise Refused("geometry", f"task fusion places a tag from its distances to >= 3 robot tags; sweep "
+                          f"{b['sweep_id']} gives {len(rows)}")
+        r = np.array([robot_xy[b["robot_tags"][j]] for j in rows], dtype=float)
+        out = {}
+        for i, tag in enumerate(b["object_tags"]):
+            p, rms = trilaterate(d[i, rows], r)
+            sigma = max(self.s.fix_sigma, rms)
+            out[tag] = (p, sigma * sigma * np.eye(2))
+        return out
+
+    def sight(self, b, stamp_ns, rob, prt, base2odom, odom_cov, travel, hand, have_odom) -> None:
+        robot, part = b["robot"], b["part"]
+        lst = self.sightings.setdefault((robot, part), [])
+        if any(sg.sweep_id == b["sweep_id"] for sg in lst):
+            raise Refused("bad_request", f"sweep {b['sweep_id']} of {part} already used")
+        if not have_odom and lst:
+            lst.clear()  # without odometry, earlier scans cannot be placed relative to this one
+        sg = Sighting(b["sweep_id"], stamp_ns, base2odom, odom_cov, travel, hand,
+                      self.fixes(b, rob.tag_positions(hand)))
+        lst.append(sg)
+        lst.sort(key=lambda x: x.stamp_ns)
+        del lst[:-self.fusion.max_sightings]
+        newest = lst[-1]
+        key = keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part)
+        frame = f"{robot}/base"
+        t0 = time.perf_counter()
+        try:
+            f = fuse(lst, prt.tag_positions(), newest.base2odom, newest.odom_cov, newest.travel, self.fusion)
+        except InfeasibleError as exc:
+            self.infeasible += 1
+            self.svc.publish(key, "rfc.estimate", {"robot": robot, "part": part, "sweep_id": b["sweep_id"],
+                                                   "status": "infeasible", "message": str(exc), "moves": len(lst),
+                                                   "window_travel": 0.0}, frame=frame, stamp_ns=newest.stamp_ns)
+            return
+        cov = np.array(f.cov, dtype="<f8")
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        body = {
+            "robot": robot, "part": part, "sweep_id": newest.sweep_id, "status": "ok", "message": "",
+            "moves": f.sightings, "window_travel": f.span_m,
+            "x": f.x, "y": f.y, "yaw": f.yaw, "phi": math.atan2(f.y, f.x), "distance": math.hypot(f.x, f.y),
+            "uncertainty": {"sigma_x": float(sd[0]), "sigma_y": float(sd[1]),
+                            "sigma_yaw": None if f.yaw is None else float(sd[2]),
+                            "radius": 2.0 * math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2]).max()))),
+                            "covariance": cov},
+            "epsilon": 0.0, "used": int(f.used), "dropped": int(f.dropped),
+            "solve_ms": (time.perf_counter() - t0) * 1e3,
+        }
+        self.solved += 1
+        self.latest[(robot, part)] = (body, frame, newest.stamp_ns)
+        self.svc.publish(key, "rfc.estimate", body, frame=frame, stamp_ns=newest.stamp_ns)
+
+    def bump(self, part: str) -> None:
+        """A grasp of ``part`` missed: its earlier fixes get ``bump_sigma`` more uncertainty."""
+        lst = self.sightings.get((self.s.robot, part))
+        if not lst or self.s.bump_sigma <= 0:
+            return
+        extra = self.s.bump_sigma ** 2 * np.eye(2)
+        lst[:] = [dataclasses.replace(sg, fixes={t: (p, c + extra) for t, (p, c) in sg.fixes.items()}) for sg in lst]
+        self.bumps += 1
 
     def solve(self, robot, part, rob, prt, win, stamp_ns, sweep_id) -> None:
         key = keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part)
@@ -309,7 +421,9 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.TASK_STATE.key(p, robot=r), n.on_task_state, expect="rfc.task.state")
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
             svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
-            svc.extra = lambda: {"solved": n.solved, "infeasible": n.infeasible, "moves_dropped": n.trimmed,
+            svc.extra = lambda: {"fusion": settings.fusion, "solved": n.solved, "infeasible": n.infeasible,
+                                 "moves_dropped": n.trimmed, "bumps": n.bumps,
+                                 "sightings": {f"{a}/{b}": len(v) for (a, b), v in n.sightings.items()},
                                  "in_reach": sorted(n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()

@@ -91,6 +91,10 @@ class PlannerSettings:
     mode : str
         ``fetch`` (navigate, position, grasp), ``navigate`` (end once the part is in reach) or
         ``localize`` (start positioning, end where the grasp would be planned).
+    policy : str
+        ``informed`` (default: :class:`rfcompass.planner.informed.InformedFetch`, scans chosen for
+        the decision at hand) or ``steps`` (this class: the paper's D/2 steps and the same scan
+        every time, the ``paper`` profile).
     """
 
     max_step: float = 1.5
@@ -111,13 +115,17 @@ class PlannerSettings:
     max_attempts: int = 10
     lost_scans: int = 4
     mode: str = "fetch"
+    policy: str = "informed"
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ConfigError(f"planner mode must be one of {MODES}, got {self.mode!r}")
+        if self.policy not in POLICIES:
+            raise ConfigError(f"planner policy must be one of {POLICIES}, got {self.policy!r}")
 
 
 MODES = ("fetch", "navigate", "localize")
+POLICIES = ("informed", "steps")
 
 
 # -- actions -------------------------------------------------------------------------------------

@@ -45,6 +45,7 @@ from .fetch import (
     PlannerSettings,
     Scan,
 )
+from .informed import InformedSettings, make_task
 
 DEFAULT_REQUIRES = ["world", "tag_sensing", "proximity", "localization", "grasp", "odometry"]
 
@@ -70,6 +71,9 @@ class Settings(ServiceSettings):
         Timed-out scans in a row before the task fails.
     fetch : dict
         Fields of :class:`rfcompass.planner.fetch.PlannerSettings` (thresholds of the task).
+    informed : dict
+        Fields of :class:`rfcompass.planner.informed.InformedSettings` (the scans of the default
+        policy).
     """
 
     requires: list[str] = field(default_factory=lambda: list(DEFAULT_REQUIRES))
@@ -79,16 +83,21 @@ class Settings(ServiceSettings):
     query_timeout: float = 20.0
     max_retries: int = 3
     fetch: dict = field(default_factory=dict)
+    informed: dict = field(default_factory=dict)
 
     def check(self) -> None:
         self.positive("scan_timeout", "estimate_timeout", "cmd_timeout", "query_timeout", "max_retries")
         try:
             self.fetch_settings()
+            self.informed_settings()
         except TypeError as exc:
             raise ConfigError(f"planner fetch settings: {exc}") from exc
 
     def fetch_settings(self) -> PlannerSettings:
         return PlannerSettings(**self.fetch)
+
+    def informed_settings(self) -> InformedSettings:
+        return InformedSettings(**self.informed)
 
 
 def _pose(p: dict) -> Rigid2:
@@ -172,7 +181,7 @@ class PlannerNode:
         except CatalogError as exc:
             code = "unknown_gripper" if "gripper" in str(exc) else "unknown_part"
             raise Refused(code, str(exc)) from exc
-        self.task = FetchTask(robot, part, gripper, self.s.fetch_settings())
+        self.task = make_task(robot, part, gripper, self.s.fetch_settings(), self.s.informed_settings())
         self.task_id = b["task_id"]
         self.t0 = time.monotonic()
         self.retries = 0

@@ -7,7 +7,15 @@ import pytest
 
 from rfcompass.core.errors import InfeasibleError, InputError
 from rfcompass.core.frames import Rigid2, concat
-from rfcompass.localization.fusion import FusionSettings, Sighting, carried, fit_pose, fuse, viewpoints
+from rfcompass.localization.fusion import (
+    FusionSettings,
+    Sighting,
+    carried,
+    fit_pose,
+    fuse,
+    trilaterate,
+    viewpoints,
+)
 from rfcompass.odometry.model import Odometry
 
 Z3 = np.zeros((3, 3))
@@ -138,3 +146,17 @@ def test_bad_sightings_are_refused():
         FusionSettings(bias_share=2.0)
     with pytest.raises(InfeasibleError):
         fuse([], LAYOUT, Rigid2.identity(), Z3, 0)
+
+
+def test_trilaterate_places_a_tag_from_its_distances():
+    robot = np.array([[0.29, 0.19], [0.29, -0.19], [-0.29, 0.19], [-0.29, -0.19], [0.55, 0.04]])
+    p = np.array([0.7, 0.12])
+    d = np.linalg.norm(robot - p, axis=1)
+    q, rms = trilaterate(d, robot)
+    assert q == pytest.approx(p, abs=1e-9) and rms < 1e-9
+    q, rms = trilaterate(d + np.array([0.01, -0.01, 0.0, 0.01, 0.0]), robot)
+    assert np.linalg.norm(q - p) < 0.03 and 0 < rms < 0.02
+    with pytest.raises(InputError, match="at least 3"):
+        trilaterate(d[:2], robot[:2])
+    with pytest.raises(InputError, match="one line"):
+        trilaterate(np.array([1.0, 1.1, 1.2]), np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]]))

@@ -44,7 +44,7 @@ def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning():
     cat = default_catalog()
     robot, part = cat.robot("youbot"), cat.part("table_leg_1")
     svc = FakeService()
-    node = LocalizationNode(svc, Settings(), cat)
+    node = LocalizationNode(svc, Settings(fusion="window"), cat)
     prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
     state_key = keys.TASK_STATE.key("rfc", robot="youbot")
     far = Rigid2(3.0, 0.8, 0.4)  # well beyond the arm: navigation would drive towards it
@@ -70,7 +70,7 @@ def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning():
 
 def test_reach_bound_can_be_turned_off():
     cat = default_catalog()
-    node = LocalizationNode(FakeService(), Settings(reach_bound=False), cat)
+    node = LocalizationNode(FakeService(), Settings(fusion="window", reach_bound=False), cat)
     node.on_task_state(state_msg("table_leg_1", "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
     assert not node.in_reach
 
@@ -82,11 +82,12 @@ def test_late_proximity_is_placed_in_time_order_and_a_stale_one_is_not_used():
     robot, part = cat.robot("youbot"), cat.part("table_leg_1")
     svc = FakeService()
     svc.log = logging.getLogger("test-localization")
-    node = LocalizationNode(svc, Settings(max_moves=3, max_travel=10.0), cat)
+    node = LocalizationNode(svc, Settings(fusion="window", max_moves=3, max_travel=10.0), cat)
     odom_key = keys.ODOM.key("rfc", robot="youbot")
     for i in range(6):  # the base drives 0.2 m between odometry samples
         node.on_odom(Message("rfc.odom", 1, 10 * i, "youbot/odom",
-                             {"robot": "youbot", "pose": {"x": 0.2 * i, "y": 0.0, "yaw": 0.0}, "travel": 0.2 * i}),
+                             {"robot": "youbot", "pose": {"x": 0.2 * i, "y": 0.0, "yaw": 0.0}, "travel": 0.2 * i,
+                              "covariance": np.zeros((3, 3))}),
                      odom_key)
     prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
 

@@ -1,0 +1,239 @@
+"""The default fetch policy: measure what the next decision needs, and no more.
+
+A scan costs the reader robot 10–100 s; a grasp that misses costs more. The paper's policy
+(:class:`rfcompass.planner.fetch.FetchTask`) scans the same way at every step and moves D/2 at a
+time. :class:`InformedFetch` keeps the same phases and events but chooses by what each decision
+depends on, using the estimate's uncertainty (the localization's task-long fusion):
+
+navigating — the decision is where to drive. A **coarse scan** (few, fast passes) gives the
+    direction and distance. The base then drives straight to the stand-off from the part
+    (``standoff``), less ``nav_sigmas`` times the distance's uncertainty so that it never
+    overshoots, capped at ``max_step``, turning to face it. When the estimate, carried through the
+    move by the odometry, puts the part within the arm's reach (its centre ``reach_sigmas``
+    standard deviations inside), the task positions the hand **without scanning first**;
+    otherwise it scans coarsely again.
+positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
+    own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
+    grasp service is asked.
+grasping — the grasp service answers ``go`` when the chance that the grasp holds reaches its
+    threshold; then the gripper closes at once: **no scan once the margin is met**. Otherwise a
+    **fine scan** (more, slower passes round the robot; each repeat from the same spot turns its
+    passes by ``fine_turn`` so that they see other multipath), and the hand follows the estimate if
+    it moved by more than ``position_tol``. A grasp that missed may have bumped the part: fine scan
+    and try again.
+
+The scans are described as ``rfc.scan.request`` plans (:attr:`InformedSettings.coarse` /
+``fine``); the planner's robot time is what they cost, so both are settings.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..catalog.model import Gripper, Part, Robot
+from ..core.frames import Rigid2
+from .fetch import (
+    Action,
+    CloseGripper,
+    Estimate,
+    FetchTask,
+    Finish,
+    MoveBase,
+    MoveHand,
+    Observation,
+    PlanGrasp,
+    PlannerSettings,
+    Scan,
+)
+
+
+def _coarse() -> dict:
+    return {"passes": 2, "length": 2.0, "stand": 1.2, "speed": 0.5}
+
+
+def _fine() -> dict:
+    return {"passes": 4, "length": 2.0, "stand": 1.2, "speed": 0.25}
+
+
+@dataclass(frozen=True)
+class InformedSettings:
+    """What :class:`InformedFetch` adds to :class:`~rfcompass.planner.fetch.PlannerSettings`.
+
+    Attributes
+    ----------
+    coarse, fine : dict
+        Scan plans (``rfc.scan.request`` ``plan``) while navigating and for the grasp.
+    nav_sigmas : float
+        A navigation move stops this many standard deviations of the distance short of the stand-off.
+    reach_sigmas : float
+        The part is in reach when its centre lies this many standard deviations inside the arm's reach.
+    fine_turn : float
+        Each fine scan from the same spot turns its look directions by this much, radians.
+    max_fine : int
+        Fine scans per grasp attempt before closing anyway.
+    """
+
+    coarse: dict = field(default_factory=_coarse)
+    fine: dict = field(default_factory=_fine)
+    nav_sigmas: float = 2.0
+    reach_sigmas: float = 2.0
+    fine_turn: float = math.radians(45.0)
+    max_fine: int = 4
+
+
+def sigma_along(e: Estimate, direction: float) -> float:
+    """Standard deviation of the estimate's centre along ``direction`` (radians, base frame)."""
+    u = np.array([math.cos(direction), math.sin(direction)])
+    return math.sqrt(max(0.0, float(u @ np.asarray(e.cov)[:2, :2] @ u)))
+
+
+class InformedFetch(FetchTask):
+    """The fetch task with the scans chosen for the decision at hand (see the module doc)."""
+
+    def __init__(self, robot: Robot, part: Part, gripper: Gripper, settings: PlannerSettings | None = None,
+                 informed: InformedSettings | None = None):
+        super().__init__(robot, part, gripper, settings)
+        self.i = informed or InformedSettings()
+        self.fine_scans = 0  # fine scans since the last base move or grasp attempt
+        self.fine_round = 0  # fine scans from the current spot (turns the passes)
+
+    # -- scans -----------------------------------------------------------------------------
+    def coarse_scan(self) -> Action:
+        return self._do(Scan(dict(self.i.coarse), "coarse: where to drive"))
+
+    def fine_scan(self) -> Action:
+        plan = dict(self.i.fine)
+        n = int(plan.get("passes", 4))
+        turn = self.i.fine_turn * self.fine_round
+        # the square round the robot, starting beside it, turned on every repeat from here
+        plan["looks"] = [math.remainder(0.5 * math.pi + turn + k * 2 * math.pi / n, 2 * math.pi) for k in range(n)]
+        plan.pop("passes", None)
+        self.fine_round += 1
+        self.fine_scans += 1
+        return self._do(Scan(plan, "fine: for the grasp"))
+
+    # -- geometry --------------------------------------------------------------------------
+    def too_close(self, e: Estimate) -> bool:
+        """Nearer the base than the stand-off allows, with a back-off left to fix it."""
+        return e.distance < self.s.standoff - self.s.backoff_tol and self.backoffs < self.s.max_backoffs
+
+    def reachable(self, e: Estimate) -> bool:
+        """The centre lies ``reach_sigmas`` standard deviations inside the arm's reach (and not too close)."""
+        mx, my = self.robot.arm_mount
+        r = math.hypot(e.x - mx, e.y - my)
+        s = sigma_along(e, math.atan2(e.y - my, e.x - mx))
+        return r + self.i.reach_sigmas * s <= self.robot.arm_reach and not self.too_close(e)
+
+    def nav_move(self, e: Estimate) -> Rigid2:
+        """Straight to the stand-off, short by ``nav_sigmas`` σ of the distance, capped; facing the part."""
+        sd = sigma_along(e, e.phi)
+        d = e.distance - self.s.standoff - self.i.nav_sigmas * sd
+        d = min(self.s.max_step, max(self.s.min_step, d))
+        yaw = e.phi if self.s.face_part else 0.0
+        return Rigid2(d * math.cos(e.phi), d * math.sin(e.phi), yaw)
+
+    # -- events ----------------------------------------------------------------------------
+    def start(self) -> Action:
+        return self.coarse_scan()
+
+    def on_observation(self, obs: Observation) -> Action:
+        if self.phase in ("done", "failed"):
+            return self.pending
+        self.hand = obs.hand
+        if obs.estimate is None:
+            self.lost += 1
+            if self.lost >= self.s.lost_scans:
+                return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
+            return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
+        self.lost = 0
+        self.step += 1
+        self.last = e = obs.estimate
+        if self.phase == "navigating":
+            return self._navigate(e)
+        return self._position(e)
+
+    def _navigate(self, e: Estimate) -> Action:
+        if self.too_close(e):
+            self.backoffs += 1
+            move = self.back_off(e)
+            self.path += math.hypot(move.x, move.y)
+            return self._do(MoveBase(move))
+        if self.reachable(e):
+            if self.s.mode == "navigate":
+                return self._do(Finish(True, f"{self.part.name} in reach after {self.nav_steps} base move(s)"))
+            self.phase = "positioning"
+            return self._position(e)
+        self.nav_steps += 1
+        if self.nav_steps > self.s.max_nav_steps:
+            return self._do(Finish(False, f"part not in reach after {self.s.max_nav_steps} moves"))
+        move = self.nav_move(e)
+        self.path += math.hypot(move.x, move.y)
+        return self._do(MoveBase(move))
+
+    def _position(self, e: Estimate) -> Action:
+        target = self.hand_target(e)
+        if math.hypot(target.x - self.hand.x, target.y - self.hand.y) > self.s.position_tol or \
+                abs(math.remainder(target.yaw - self.hand.yaw, 2 * math.pi)) > math.radians(5.0):
+            self.hand_moves += 1
+            self._last_hand_target = target
+            return self._do(MoveHand(target))
+        if self.s.mode == "localize":
+            return self._do(Finish(True, f"localized {self.part.name} after {self.fine_scans} fine scan(s)"))
+        self.phase = "grasping"
+        return self._do(PlanGrasp(e))
+
+    def on_motion_done(self, ok: bool, message: str = "") -> Action:
+        last = self.pending
+        if isinstance(last, MoveBase):
+            if not ok:
+                return super().on_motion_done(ok, message)
+            self.fine_round = 0
+            self.fine_scans = 0
+            if self.phase == "navigating" and self.last is not None and self.reachable(self.last):
+                # the estimate carried through the move puts the part in reach: hand first, no scan
+                self.phase = "positioning"
+                return self._position(self.last)
+            if self.phase == "navigating":
+                return self.coarse_scan()
+            return self.fine_scan()
+        if isinstance(last, MoveHand):
+            if not ok:
+                return self.fine_scan()  # out of reach after all: measure again
+            self.hand = last.target
+            if self.s.mode == "localize" or self.fine_scans == 0:
+                return self.fine_scan()  # the hand is where the grasp will be: measure there once
+            self.phase = "grasping"
+            return self._do(PlanGrasp(self.last))
+        return self.fine_scan()
+
+    def on_grasp_plan(self, decision: str, hand: Rigid2) -> Action:
+        if decision == "go" or (decision == "remeasure" and self.fine_scans >= self.i.max_fine):
+            self.attempts += 1
+            self.fine_scans = 0
+            return self._do(CloseGripper(hand))
+        if decision == "remeasure":
+            self.remeasures += 1
+            return self.fine_scan()
+        if decision == "out_of_reach":
+            self.phase = "navigating"
+            return self.coarse_scan()
+        return super().on_grasp_plan(decision, hand)
+
+    def on_grasp_result(self, success: bool) -> Action:
+        if success:
+            return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
+        if self.attempts >= self.s.max_attempts:
+            return self._do(Finish(False, f"{self.attempts} grasp attempts failed"))
+        self.phase = "grasping"
+        return self.fine_scan()
+
+
+def make_task(robot: Robot, part: Part, gripper: Gripper, settings: PlannerSettings,
+              informed: InformedSettings | None = None) -> FetchTask:
+    """The task of ``settings.policy``: ``informed`` (default) or ``steps`` (the paper's D/2 steps)."""
+    if settings.policy == "steps":
+        return FetchTask(robot, part, gripper, settings)
+    return InformedFetch(robot, part, gripper, settings, informed)
