@@ -33,8 +33,8 @@ def proximity(part2base: Rigid2, sweep_id: str, stamp_ns: int, rng, sigma=0.01) 
         p = part2base.apply(np.array(q)) + rng.normal(0.0, sigma, 2)
         d.append([math.dist(p, tags[r]) for r in tags])
     return Message("rfc.proximity", 1, stamp_ns, "youbot/base",
-                   {"sweep_id": sweep_id, "robot": "youbot", "part": PART.name, "object_tags": list(PART.tag_positions()),
-                    "robot_tags": list(tags), "distance": np.array(d)})
+                   {"sweep_id": sweep_id, "robot": "youbot", "part": PART.name,
+                    "object_tags": list(PART.tag_positions()), "robot_tags": list(tags), "distance": np.array(d)})
 
 
 def odom(o: Odometry, stamp: int) -> Message:
