@@ -16,14 +16,25 @@ Success (the same model in the simulator and in the decision)
 
         |e_lat| + w / (2 cos Δθ) <= a / 2      and      |e_along| <= L / 2 - finger_half_width
 
-Go or re-measure
+    The finger pads have a length ``pad`` along the hand's x: at an orientation error the bar's
+    cross-section under them widens by ``(pad / 2) |tan Δθ|``; beyond ``max_misalign`` the closing
+    fingers cannot square the bar up and it slips (defaults 0 and 90°: the paper's trace-driven
+    model of §6.3; the grasp service sets the gripper's own).
+
+Go or re-measure (``p_go`` given: the default)
+    The chance that the grasp holds, over the estimate's covariance and the arm's repeatability
+    (:func:`success_probability`, a fixed set of samples so that the same estimate always gives the
+    same answer), must reach ``p_go``; otherwise the decision is ``remeasure``. With calibrated
+    covariances the share of "go" decisions that grasp is then about ``p_go``.
+
+Go or re-measure (``k`` only: the paper profile)
     The estimate's spread along the closing axis ``σ_lat`` and in orientation ``σ_θ`` (from the
     estimate's covariance) must leave that margin at ``k`` standard deviations::
 
         k σ_lat + w / (2 cos(k σ_θ)) <= a / 2
 
     otherwise the decision is ``remeasure``. A hand pose beyond the arm's reach gives
-    ``out_of_reach``.
+    ``out_of_reach`` either way.
 """
 
 from __future__ import annotations
@@ -56,6 +67,8 @@ class GraspModel:
     length: float
     aperture: float
     finger_half_width: float = 0.01
+    pad: float = 0.0
+    max_misalign: float = math.pi / 2
 
     def __post_init__(self):
         for name in ("width", "length", "aperture"):
@@ -75,10 +88,16 @@ class GraspModel:
     def succeeds(self, hand2base: Rigid2, part2base: Rigid2) -> bool:
         """Whether closing the gripper at ``hand2base`` grasps the part truly at ``part2base``."""
         rel = hand2base.inverse().apply(np.array([part2base.x, part2base.y]))
-        along, lateral = float(rel[0]), float(rel[1])
-        dyaw = part2base.yaw - hand2base.yaw
-        return (self.needed(lateral, dyaw) <= self.aperture / 2.0
-                and abs(along) <= self.length / 2.0 - self.finger_half_width)
+        return bool(self.holds(np.array([rel[0]]), np.array([rel[1]]),
+                               np.array([part2base.yaw - hand2base.yaw]))[0])
+
+    def holds(self, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
+        """Vectorised :meth:`succeeds`: part centre ``(along, lateral)`` in the hand frame, turn ``dyaw``."""
+        d = np.asarray(wrap_angle(2.0 * np.asarray(dyaw, float)) / 2.0)  # a bar looks the same turned by π
+        c = np.maximum(np.cos(d), self.width / max(self.length, self.width))
+        need = np.abs(lateral) + self.width / (2.0 * c) + 0.5 * self.pad * np.abs(np.tan(d))
+        return ((need <= self.aperture / 2.0) & (np.abs(along) <= self.length / 2.0 - self.finger_half_width)
+                & (np.abs(d) <= self.max_misalign))
 
     @property
     def slack(self) -> float:
@@ -109,6 +128,8 @@ class GraspPlan:
         That need, metres.
     reason : str
         One sentence for logs and the task state.
+    probability : float or None
+        Chance the grasp holds (the ``p_go`` decision), else None.
     """
 
     hand: Rigid2
@@ -116,10 +137,41 @@ class GraspPlan:
     margin: float
     needed: float
     reason: str
+    probability: float | None = None
+
+
+_SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: one estimate, one answer
+_UNIFORM = np.random.default_rng(20131004).uniform(-np.pi / 2, np.pi / 2, 4000)
+
+
+def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw: float | None,
+                        cov: np.ndarray, hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> float:
+    """Chance that closing at ``hand`` holds a part estimated at ``(x, y, yaw)`` with covariance ``cov``.
+
+    The true pose is taken as Gaussian about the estimate (``cov`` of x, y, yaw in the base
+    frame), the hand as landing within ``hand_sigma`` (m, per axis) and ``hand_yaw_sigma`` (rad)
+    of where it is sent; an unknown orientation (``yaw`` None) is uniform. 4000 fixed samples.
+    """
+    c = np.array(cov, float, copy=True)
+    c[0, 0] += hand_sigma**2
+    c[1, 1] += hand_sigma**2
+    c[2, 2] += hand_yaw_sigma**2
+    if yaw is None:
+        c[2, :] = 0.0
+        c[:, 2] = 0.0
+    w, v = np.linalg.eigh(0.5 * (c + c.T))
+    e = (_SAMPLES * np.sqrt(np.maximum(w, 0.0))) @ v.T
+    px, py = x + e[:, 0], y + e[:, 1]
+    pyaw = (_UNIFORM if yaw is None else yaw + e[:, 2])
+    ch, sh = math.cos(hand.yaw), math.sin(hand.yaw)
+    dx, dy = px - hand.x, py - hand.y
+    along, lateral = ch * dx + sh * dy, -sh * dx + ch * dy
+    return float(np.mean(model.holds(along, lateral, pyaw - hand.yaw)))
 
 
 def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
-               k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655) -> GraspPlan:
+               k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
+               hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -130,9 +182,13 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     cov : (3, 3) ndarray or None
         Covariance of (x, y, yaw); ``None`` is taken as certainty.
     k : float
-        How many standard deviations of error the margin must absorb.
+        How many standard deviations of error the margin must absorb (when ``p_go`` is None).
     arm_mount, reach : (float, float), float
         The arm's shoulder in the base frame and its reach, metres.
+    p_go : float, optional
+        Go when :func:`success_probability` reaches it (the default decision of the grasp service).
+    hand_sigma, hand_yaw_sigma : float
+        The arm's repeatability (m per axis, rad), added to the estimate's uncertainty.
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -152,6 +208,13 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
         return GraspPlan(hand, "out_of_reach", margin, needed,
                          f"part centre is {math.hypot(x - arm_mount[0], y - arm_mount[1]):.2f} m from the arm "
                          f"mount, beyond its reach of {reach:.2f} m")
+    if p_go is not None:
+        p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
+        spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None
+                  else "orientation unknown (one part tag)")
+        decision = "go" if p >= p_go else "remeasure"
+        return GraspPlan(hand, decision, margin, needed, f"{spread}: the grasp holds with a chance of {p:.1%} "
+                         f"({'at least' if decision == 'go' else 'under'} {p_go:.0%})", probability=p)
     if margin >= 0:
         return GraspPlan(hand, "go", margin, needed,
                          f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}° leave "

@@ -7,6 +7,7 @@ arm's reach come from the catalog. The model is described in :mod:`rfcompass.gra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,21 +25,45 @@ class Settings(ServiceSettings):
 
     Attributes
     ----------
+    decision : str
+        ``probability`` (default): ``go`` when the chance the grasp holds, over the estimate's
+        covariance and the arm's repeatability, reaches ``p_go``; ``margin`` (the paper profile):
+        when the margin at ``k`` standard deviations is met.
+    p_go : float
+        Chance of holding needed for ``go``.
+    hand_sigma, hand_yaw_sigma : float
+        The arm's repeatability, m per axis and rad (1σ).
     k : float
-        Standard deviations of estimate error the margin must absorb before ``go``.
+        Standard deviations of estimate error the margin must absorb before ``go`` (``margin``).
     finger_half_width : float
         Half the finger width, metres (the part's ends must stay clear of it).
+    pad, max_misalign : float
+        Finger pad length along the hand's x (m) and the largest turn of the part the closing
+        fingers square up (rad).
     """
 
+    decision: str = "probability"
+    p_go: float = 0.97
+    hand_sigma: float = 0.002
+    hand_yaw_sigma: float = math.radians(0.2)
     k: float = 1.0
     finger_half_width: float = 0.01
+    pad: float = 0.02
+    max_misalign: float = math.radians(20.0)
 
     def check(self) -> None:
-        self.positive("finger_half_width")
-        if self.k < 0:
-            from ..core.errors import ConfigError
+        from ..core.errors import ConfigError
 
-            raise ConfigError(f"k must be >= 0, got {self.k}")
+        self.positive("finger_half_width")
+        if self.decision not in ("probability", "margin"):
+            raise ConfigError(f"decision is 'probability' or 'margin', got {self.decision!r}")
+        if not 0.0 < self.p_go < 1.0:
+            raise ConfigError(f"p_go is a probability in (0, 1), got {self.p_go}")
+        for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.max_misalign <= math.pi / 2:
+            raise ConfigError(f"max_misalign is an angle in (0, π/2], got {self.max_misalign}")
 
 
 class GraspNode:
@@ -62,11 +87,13 @@ class GraspNode:
             text = str(exc)
             code = "unknown_gripper" if "gripper" in text else "unknown_part" if "part" in text else "unknown_robot"
             raise Refused(code, text) from exc
-        model = GraspModel(part.width, part.length, gripper.aperture, self.s.finger_half_width)
+        model = GraspModel(part.width, part.length, gripper.aperture, self.s.finger_half_width, self.s.pad,
+                           self.s.max_misalign)
         e = b["estimate"]
         cov = np.asarray(e["uncertainty"]["covariance"], dtype=float)
         plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
-                          reach=robot.arm_reach)
+                          reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
+                          hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {
             "robot": robot.name, "part": part.name, "gripper": gripper.name, "aperture": gripper.aperture,

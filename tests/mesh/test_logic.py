@@ -297,3 +297,36 @@ def test_a_failed_grasp_turns_the_base_before_measuring_again_while_turns_remain
         act = task.on_grasp_result(False)
         kinds.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
     assert kinds == [0.3, -0.6, "Scan"] and task.attempts == 3
+
+
+def test_success_probability_follows_the_gaussian_and_decides_go():
+    from scipy.stats import norm
+
+    from rfcompass.grasp.model import success_probability
+
+    m = GraspModel(width=0.05, length=0.4, aperture=0.075)
+    hand = Rigid2(0.5, 0.0, 0.0)
+    exact = np.zeros((3, 3))
+    assert success_probability(m, hand, 0.5, 0.0, 0.0, exact) == 1.0
+    # lateral error of σ = slack / 2 only: holds within ±2σ
+    cov = np.diag([1e-8, (m.slack / 2) ** 2, 1e-12])
+    p = success_probability(m, hand, 0.5, 0.0, 0.0, cov)
+    assert p == pytest.approx(norm.cdf(2) - norm.cdf(-2), abs=0.01)
+    assert success_probability(m, hand, 0.5, 0.0, None, exact) < 0.6  # orientation unknown: a coin toss
+    go = plan_grasp(m, 0.5, 0.0, 0.0, np.diag([1e-6, 1e-6, 1e-4]), p_go=0.97)
+    again = plan_grasp(m, 0.5, 0.0, 0.0, cov, p_go=0.97)
+    assert (go.decision, again.decision) == ("go", "remeasure") and again.probability == pytest.approx(p)
+    # a synthetic estimator whose errors follow its covariance: its "go"s hold at least p_go of the time
+    rng = np.random.default_rng(0)
+    model = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20))
+    held = gos = 0
+    for _ in range(400):
+        s = rng.uniform(0.002, 0.009)
+        c = np.diag([s * s, s * s, (s / 0.19) ** 2])
+        err = rng.multivariate_normal(np.zeros(3), c)
+        est = (0.5, 0.0, 0.3)
+        plan = plan_grasp(model, *est, c, p_go=0.9)
+        if plan.decision == "go":
+            gos += 1
+            held += model.succeeds(plan.hand, Rigid2(est[0] + err[0], est[1] + err[1], est[2] + err[2]))
+    assert gos > 50 and held / gos >= 0.9 - 2 * math.sqrt(0.09 / gos)
