@@ -43,6 +43,7 @@ import time
 import numpy as np
 
 from rfcompass.core.frames import concat, wrap_angle
+from rfcompass.experiments.calibration import coverage, mahalanobis2
 from rfcompass.experiments.meshrun import ExperimentMesh, TaskRun
 from rfcompass.experiments.tables import cpu_model
 
@@ -71,11 +72,7 @@ def error_of(run: TaskRun, state: dict, part: str) -> tuple[float, float | None,
     true = concat(prt, base.inverse())
     d = np.array([e["x"] - true.x, e["y"] - true.y])
     yerr = None if e["yaw"] is None else abs(float(wrap_angle(2 * (e["yaw"] - true.yaw)) / 2))
-    cov = np.asarray(e["uncertainty"]["covariance"], float)[:2, :2]
-    try:
-        m2 = float(d @ np.linalg.solve(cov, d)) if np.all(np.isfinite(cov)) and np.linalg.det(cov) > 0 else None
-    except np.linalg.LinAlgError:
-        m2 = None
+    m2 = mahalanobis2(d, np.asarray(e["uncertainty"]["covariance"], float)[:2, :2])
     return float(np.hypot(*d)), yerr, m2
 
 
@@ -128,8 +125,7 @@ def row(label: str, rs: list[dict]) -> str:
     ok = sum(r["ok"] for r in rs)
     first = sum(r["first"] for r in rs)
     m2 = [v for r in rs for v in r["m2"]]
-    cov1 = 100 * np.mean([v <= 1.0 for v in m2]) if m2 else float("nan")
-    cov2 = 100 * np.mean([v <= 4.0 for v in m2]) if m2 else float("nan")
+    cov1, cov2 = (100 * c for c in coverage(m2))
     gos = sum(r["gos"] for r in rs)
     prec = 100 * sum(r["go_ok"] for r in rs) / gos if gos else float("nan")
     ratios = [r["ratio"] for r in rs if r["ratio"] is not None]
