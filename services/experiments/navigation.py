@@ -94,8 +94,12 @@ def nav_metrics(base_poses: list[Rigid2], part2world: Rigid2 | None, robot: Robo
 def run_navigation(em: ExperimentMesh, seeds: Iterable[int], *, room: str = "large_hall",
                    settings: Iterable[str] = ("los", "nlos"), systems: Iterable[str] = ("rf-compass", "mocap"),
                    fetch: dict | None = None, reader_placement: str = "between", timeout: float = 600.0,
-                   progress: Callable[[str], None] | None = None) -> list[NavRun]:
-    """Every (setting, system, seed) run through the services; see the module doc."""
+                   progress: Callable[[str], None] | None = None, label: str | None = None) -> list[NavRun]:
+    """Every (setting, system, seed) run through the services; see the module doc.
+
+    ``label`` names the system in the results instead of ``systems``' names (e.g. the paper's chain
+    run as ``rf-compass`` on a mesh of the ``paper`` profile).
+    """
     robot = default_catalog().robot("youbot")
     seeds, settings, systems = list(seeds), list(settings), list(systems)
     total, done = len(seeds) * len(settings) * len(systems), 0
@@ -111,7 +115,8 @@ def run_navigation(em: ExperimentMesh, seeds: Iterable[int], *, room: str = "lar
                 parts = r.poses(PART)
                 m = nav_metrics(r.poses("youbot"), parts[0] if parts else None, robot)
                 final = r.final or {}
-                run = NavRun(setting, system, seed, r.ok, r.reason, m["start_distance"], m["path"], m["straight"],
+                run = NavRun(setting, label or system, seed, r.ok, r.reason, m["start_distance"], m["path"],
+                             m["straight"],
                              m["ratio"], m["end_reach"], m["reached"], int(final.get("step", 0)),
                              int(final.get("scans", 0)), time.monotonic() - t0)
                 runs.append(run)
@@ -138,7 +143,7 @@ def summary_rows(runs: list[NavRun]) -> list[list]:
         good = [r.ratio for r in rs if r.ok and r.reached and r.ratio is not None]
         mean, mx = _stats(good)
         all_mean, _ = _stats([r.ratio for r in rs if r.ratio is not None])
-        paper = PAPER_NAV[setting] if system == "rf-compass" else (
+        paper = PAPER_NAV[setting] if system.startswith("rf-compass") else (
             {"mean": 1.0, "max": 1.0} if setting == "los" else None)
         rows.append([setting.upper(), system, len(rs), sum(r.ok for r in rs), sum(r.ok and r.reached for r in rs),
                      mean, mx, all_mean,
@@ -159,7 +164,7 @@ def plots(runs: list[NavRun], out) -> list[str]:
     names = []
     for setting, fig in (("los", "fig10"), ("nlos", "fig11")):
         series = {}
-        for system in SYSTEMS:
+        for system in sorted({r.system for r in runs}, key=lambda x: (x != "rf-compass", x)):
             vals = [r.ratio for r in runs if r.setting == setting and r.system == system and r.ok and r.reached
                     and r.ratio is not None]
             n = sum(1 for r in runs if r.setting == setting and r.system == system)

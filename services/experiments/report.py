@@ -11,7 +11,13 @@ loopback port) and:
 3. **grasping** (§6.3, Fig. 14/15): attempts until a grasp succeeds, trace-driven by the errors of
    (2), 1000 runs per gripper (7.5 / 8.5 / 10 cm), and the same with the paper's own error
    figures as a check of the grasp model;
-4. **Fig. 7/8** (§4): :func:`rfcompass.experiments.fig78.run_fig7` / ``run_fig8``.
+4. **Fig. 7/8** (§4): :func:`rfcompass.experiments.fig78.run_fig7` / ``run_fig8``;
+5. **fetch**: whole tasks (:mod:`rfcompass.experiments.fetching`): grasped, first attempt, robot time
+   (median, p90), wall time, error at the grasp, the calibration of the uncertainty (coverage of the
+   1σ / 2σ ellipses, LOS and NLOS) and the precision of "go".
+
+With ``--baseline`` (on unless ``--quick``) navigation and fetch run again on a mesh of the ``paper``
+profile (the paper's chain: SAR + DTW, comparisons, the last 3 moves, D/2 steps), a column beside ours.
 
 Writes ``OUT/report.md`` (our numbers beside the paper's, world, seeds, settings and machine
 stated), ``OUT/results.json`` (every run) and PNG figures; progress goes to stderr. The services
@@ -43,10 +49,11 @@ import numpy as np
 from ..catalog.model import default_catalog
 from ..core.errors import ConfigError
 from ..grasp.model import GraspModel
-from . import accuracy, grasping, navigation
+from . import accuracy, fetching, grasping, navigation
+from .calibration import table as calibration_table
 from .tables import can_plot, fmt, markdown_table, plot_cdfs
 
-EXPERIMENTS = ("navigation", "accuracy", "grasping", "fig78")
+EXPERIMENTS = ("navigation", "accuracy", "grasping", "fig78", "fetch")
 
 
 @dataclass
@@ -65,6 +72,9 @@ class Plan:
     grasp_cap: int
     fig7_runs: int
     fig8_runs: int
+    fetch_runs: int = 10
+    fetch_settings: tuple[str, ...] = ("los", "nlos")
+    baseline: bool = True
     fetch: dict = field(default_factory=dict)
 
     @classmethod
@@ -80,9 +90,12 @@ class Plan:
                 raise ConfigError(f"--only takes {', '.join(EXPERIMENTS)}, got {name!r}")
         # quick: fewer base moves, hand moves and lost scans per task, so that every task is short
         fetch = {"max_nav_steps": 3, "lost_scans": 2, "max_hand_moves": 2} if q else {}
+        baseline = (not q) if getattr(a, "baseline", None) is None else a.baseline
         return cls(q, only, a.room, a.seed, pick(a.nav_runs, 10, 1), tuple(a.nav_settings or ("los", "nlos")),
                    pick(a.acc_trials, 10, 1), tuple(a.acc_settings or (("los",) if q else ("los", "nlos"))),
-                   pick(a.grasp_runs, 1000, 200), 100, pick(a.fig7_runs, 1000, 20), pick(a.fig8_runs, 200, 3), fetch)
+                   pick(a.grasp_runs, 1000, 200), 100, pick(a.fig7_runs, 1000, 20), pick(a.fig8_runs, 200, 3),
+                   pick(getattr(a, "fetch_runs", None), 10, 1),
+                   tuple(getattr(a, "fetch_settings", None) or (("los",) if q else ("los", "nlos"))), baseline, fetch)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -101,6 +114,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grasp-runs", type=int, help="grasping runs per gripper (default 1000, quick 200)")
     parser.add_argument("--fig7-runs", type=int, help="Fig. 7 runs per configuration (default 1000, quick 20)")
     parser.add_argument("--fig8-runs", type=int, help="Fig. 8 runs per configuration (default 200, quick 3)")
+    parser.add_argument("--fetch-runs", type=int, help="fetch scenes per setting (default 10, quick 1)")
+    parser.add_argument("--fetch-settings", nargs="+", choices=("los", "nlos"), help="default: los nlos (quick: los)")
+    parser.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=None,
+                        help="run navigation and fetch with the paper profile too (default: yes, no with --quick)")
     parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
                         help="a setting of one service for every run, e.g. --set proximity.method=coherence")
     from ..mesh.run import add_profile_argument
@@ -303,7 +320,52 @@ def _acc_words(acc: list[accuracy.AccRun]) -> list[str]:
     return lines
 
 
-def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig_text: dict, figs: list[str]) -> str:
+def _fetch_words(fetch: dict) -> list[str]:
+    lines = []
+    for chain, runs in fetch.items():
+        for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
+            rs = [r for r in runs if r["setting"] == setting]
+            n = len(rs)
+            ok = sum(r["ok"] for r in rs)
+            first = sum(r["first"] for r in rs)
+            robot = [r["robot_s"] for r in rs if r["robot_s"] is not None]
+            med = f"{np.median(robot) / 60:.1f}" if robot else "—"
+            p90 = f"{np.percentile(robot, 90) / 60:.1f}" if robot else "—"
+            lines.append(f"{setting.upper()}, fetch with {chain}: {ok} of {n} grasped, {first} at the first attempt, "
+                         f"robot time median {med} min (p90 {p90} min); the targets are ≥ 98 % grasped, ≥ 90 % at "
+                         "the first attempt, median ≤ 2 min, p90 ≤ 4 min.")
+    return lines
+
+
+def fetch_section(fetch: dict) -> list[str]:
+    """The report's fetch section: one row per chain and setting, then the calibration table."""
+    L = ["## 5. Fetch: robot time, first-attempt grasps, calibration", "",
+         "Whole fetch tasks of `table_leg_3` with the youBot's 7.5 cm gripper, the robot 2–6 m from the part as "
+         "the room allows, each in a fresh world (`rfcompass.experiments.fetching`). Robot time is the world's "
+         "clock from the task request to its end: physical durations of passes, transits and motions, and real "
+         "time while the robots wait for the other stages (the simulation's own compute does not count). Wall "
+         "time is the task's time on this machine. Error at the grasp: of the estimate the last grasp was planned "
+         "on. Coverage: share of the estimates near the part whose true centre lies in their 1σ / 2σ ellipse "
+         "(Gaussian: 39 % / 86 %).", "", fetching.HEADER]
+    for chain, runs in fetch.items():
+        for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
+            L.append(fetching.row(f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]))
+    L += ["", "Calibration of the estimates near the part (centre, 2-D):", "",
+          calibration_table({f"{chain}, {setting.upper()}": [v for r in runs if r["setting"] == setting
+                                                               for v in r["m2"]]
+                             for chain, runs in fetch.items() for setting in sorted({r["setting"] for r in runs})}),
+          "", "Every run:", "",
+          markdown_table(["chain", "room", "setting", "seed", "grasped", "attempts", "robot min", "wall s", "passes",
+                          "error cm", "reason"],
+                         [[chain, r["room"], r["setting"].upper(), r["seed"], "yes" if r["ok"] else "no", r["attempts"],
+                           None if r["robot_s"] is None else r["robot_s"] / 60, r["wall_s"], r["passes"],
+                           None if r["err_m"] is None else r["err_m"] * 100, r["reason"]]
+                          for chain, runs in fetch.items() for r in runs]), ""]
+    return L
+
+
+def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig_text: dict, figs: list[str],
+                 fetch: dict | None = None) -> str:
     L: list[str] = []
     L += ["# RF-Compass evaluation (paper §6), through the running services", ""]
     if plan.quick:
@@ -338,6 +400,8 @@ def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig
         words += _acc_words(acc)
     if grasp is not None:
         words += _grasp_verdicts(grasp)
+    if fetch:
+        words += _fetch_words(fetch)
     L += [f"- {w}" for w in words] + [""]
 
     if nav is not None:
@@ -403,6 +467,8 @@ def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig
                           ("fig8_centre.png", "Fig. 8 centre"), ("fig8_orientation.png", "Fig. 8 orientation")):
             if (out / name).exists():
                 L += [f"![{cap}]({name})", ""]
+    if fetch:
+        L += fetch_section(fetch)
     L += ["## Not covered here", "",
           "- The sensing end to end in one process (`tools/sensing_e2e.py`, docs/sensing.md §4.2) is the same "
           "setting as §2 without the transport; it is not rerun by this report.",
@@ -433,11 +499,15 @@ def run(args: argparse.Namespace) -> int:
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), "machine": _machine(),
             "settings": settings, "profile": args.profile, "plan": plan.__dict__}
     nav = acc = grasp = None
+    fetch: dict = {}
     fig_text: dict = {}
     figs: list[str] = []
     seeds_nav = range(plan.seed, plan.seed + plan.nav_runs)
     seeds_acc = range(plan.seed, plan.seed + plan.acc_trials)
-    if "navigation" in plan.only or "accuracy" in plan.only or "grasping" in plan.only:
+    scenes = [(plan.room, setting, seed) for setting in plan.fetch_settings
+              for seed in range(plan.seed, plan.seed + plan.fetch_runs)]
+    ours = "our chain" if args.profile in (None, "default") else f"profile {args.profile}"
+    if {"navigation", "accuracy", "grasping", "fetch"} & set(plan.only):
         log(f"starting the services (logs in {out / 'logs'})")
         try:
             with ExperimentMesh(out, overrides, log=log, profile=args.profile) as em:
@@ -448,6 +518,19 @@ def run(args: argparse.Namespace) -> int:
                 if "accuracy" in plan.only or "grasping" in plan.only:
                     acc = accuracy.run_accuracy(em, seeds_acc, room=plan.room, settings=plan.acc_settings,
                                                 fetch=plan.fetch, progress=log)
+                if "fetch" in plan.only:
+                    fetch[ours] = fetching.run_fetches(em, scenes, lambda line: log(f"[fetch] {line}"),
+                                                       fetch=plan.fetch or None)
+            if plan.baseline and args.profile != "paper" and {"navigation", "fetch"} & set(plan.only):
+                log("the paper's chain as the baseline (profile paper)")
+                with ExperimentMesh(out / "baseline", overrides, log=log, profile="paper") as em:
+                    if nav is not None:
+                        nav += navigation.run_navigation(em, seeds_nav, room=plan.room, settings=plan.nav_settings,
+                                                         systems=("rf-compass",), fetch=plan.fetch, progress=log,
+                                                         label="rf-compass, paper chain")
+                    if "fetch" in plan.only:
+                        fetch["the paper's chain"] = fetching.run_fetches(
+                            em, scenes, lambda line: log(f"[fetch, paper chain] {line}"), fetch=plan.fetch or None)
         except ConfigError as exc:
             print(f"rfcompass report: {exc}", file=sys.stderr)
             return 2
@@ -467,11 +550,12 @@ def run(args: argparse.Namespace) -> int:
         fig_text["fig8"], _ = run_fig8(plan.fig8_runs, 3, plot_to)
         log("[fig78] Fig. 8 done")
     meta["seconds"] = time.monotonic() - t_start
-    write_report(out, plan, meta, nav, acc, grasp, fig_text, figs)
+    write_report(out, plan, meta, nav, acc, grasp, fig_text, figs, fetch)
     results = {"meta": meta,
                "navigation": navigation.as_dicts(nav) if nav is not None else None,
                "accuracy": accuracy.as_dicts(acc) if acc is not None else None,
-               "grasping": grasp["rows"] if grasp is not None else None}
+               "grasping": grasp["rows"] if grasp is not None else None,
+               "fetch": fetch or None}
     (out / "results.json").write_text(json.dumps(results, indent=1, default=_jsonable) + "\n", encoding="utf-8")
     log(f"report: {out / 'report.md'} ({meta['seconds']:.0f} s)")
     return 0
