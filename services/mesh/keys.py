@@ -132,6 +132,12 @@ class KeySpec:
         control is generated from these.
     qos : QoS
         Publisher options of its publications.
+    frame, reply_frame : str or None
+        Frame every message in ``schema`` (published, or sent as a query's payload) and every
+        reply in ``reply`` carries, as a template over the key's fields and the deployment's
+        ``{robot}`` and ``{reader}`` (:meth:`frame_of`); ``""`` for messages without
+        coordinates (catalog entries, status), ``None`` where the key carries no such message.
+        Error replies (``rfc.error``) carry ``""``.
     """
 
     name: str
@@ -146,6 +152,9 @@ class KeySpec:
     serve: tuple[str, ...] = ()
     get: tuple[str, ...] = ()
     qos: QoS = DEFAULT_QOS
+    frame: str | None = None
+    reply_frame: str | None = None
+
     @property
     def fields(self) -> tuple[str, ...]:
         return tuple(f for f in _FIELD.findall(self.template) if f != "prefix")
@@ -178,6 +187,20 @@ class KeySpec:
         m = re.match(regex + "$", key)
         return m.groupdict() if m else None
 
+    def frame_of(self, kind: str, key: str, prefix: str = DEFAULT_PREFIX, *, robot: str = "youbot",
+                 reader: str = "reader") -> str | None:
+        """The frame a message on the concrete ``key`` must carry.
+
+        ``kind`` is ``message`` (a publication or a query's payload) or ``reply``; ``robot`` and
+        ``reader`` fill the template where the key does not name them. ``None`` when this key
+        carries no such message.
+        """
+        template = self.frame if kind == "message" else self.reply_frame
+        if template is None:
+            return None
+        fields = {"robot": robot, "reader": reader, **(self.match(key, prefix) or {})}
+        return template.format(**fields)
+
     @property
     def schemas(self) -> tuple[str, ...]:
         """Every schema this key carries (payload, then reply)."""
@@ -185,58 +208,77 @@ class KeySpec:
 
 
 CATALOG_ROBOT = KeySpec("catalog_robot", "{prefix}/catalog/robot/{robot}", "queryable", None,
-                        "rfc.catalog.robot", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR))
+                        "rfc.catalog.robot", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR),
+                        reply_frame="")
 CATALOG_PART = KeySpec("catalog_part", "{prefix}/catalog/part/{part}", "queryable", None,
-                       "rfc.catalog.part", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR))
+                       "rfc.catalog.part", "catalog", "all", serve=("catalog",), get=(*CATALOG_USERS, MONITOR),
+                       reply_frame="")
 CATALOG_GRIPPER = KeySpec("catalog_gripper", "{prefix}/catalog/gripper/{gripper}", "queryable", None,
                           "rfc.catalog.gripper", "catalog", "grasp, planner", serve=("catalog",),
-                          get=(*CATALOG_USERS, MONITOR))
+                          get=(*CATALOG_USERS, MONITOR),
+                          reply_frame="")
 CATALOG_CHANGED = KeySpec("catalog_changed", "{prefix}/catalog/changed", "publication", "rfc.catalog.changed",
-                          None, "catalog", "caches everywhere", put=("catalog",), sub=(*CATALOG_USERS, MONITOR))
+                          None, "catalog", "caches everywhere", put=("catalog",), sub=(*CATALOG_USERS, MONITOR),
+                          frame="")
 SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request", "rfc.scan.reply",
-               "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR, MONITOR))
+               "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR, MONITOR),
+               frame="", reply_frame="{reader}/odom")
 READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
-                "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR))
+                "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR),
+                frame="{reader}/odom")
 WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", None,
                 "robot base (world)", "odometry", put=("world",), sub=("odometry", MONITOR),
-                qos=QoS(priority="data_high"))
+                qos=QoS(priority="data_high"),
+                frame="{robot}/base")
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
                "odometry", "localization, planner", put=("odometry",), sub=("localization", "planner", MONITOR),
-               qos=QoS(congestion="drop", priority="data_high"))
+               qos=QoS(congestion="drop", priority="data_high"),
+               frame="{robot}/odom")
 ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
               "robot arm (world)", "localization, planner, proximity (multitrack)", put=("world",),
-              sub=("localization", "planner", "proximity", MONITOR), qos=QoS(priority="data_high"))
+              sub=("localization", "planner", "proximity", MONITOR), qos=QoS(priority="data_high"),
+              frame="{robot}/base")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
-                "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR))
+                "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR),
+                frame="{reader}/odom")
 PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
                     "proximity", "localization, planner", put=("proximity",),
-                    sub=("localization", "planner", "mocap", MONITOR))
+                    sub=("localization", "planner", "mocap", MONITOR),
+                    frame="{reader}/odom")
 ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
                    "rfc.estimate", "localization", "planner, anyone", put=("localization", "mocap"),
                    sub=("planner", MONITOR, EVALUATION), serve=("localization", "mocap"),
-                   get=("planner", OPERATOR, MONITOR, EVALUATION))
+                   get=("planner", OPERATOR, MONITOR, EVALUATION),
+                   frame="{robot}/base", reply_frame="{robot}/base")
 GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
-                "grasp", "planner", serve=("grasp",), get=("planner", OPERATOR))
+                "grasp", "planner", serve=("grasp",), get=("planner", OPERATOR),
+                frame="{robot}/base", reply_frame="{robot}/base")
 CMD = KeySpec("cmd", "{prefix}/{robot}/cmd", "publication", "rfc.cmd", None,
               "planner", "robot base and arm (world)", put=("planner",), sub=("world", MONITOR),
-              qos=QoS(priority="interactive_high", express=True))
+              qos=QoS(priority="interactive_high", express=True),
+              frame="{robot}/base")
 CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "rfc.cmd.state", None,
                     "robot (world)", "planner", put=("world",), sub=("planner", MONITOR, EVALUATION),
-                    qos=QoS(priority="interactive_high", express=True))
+                    qos=QoS(priority="interactive_high", express=True),
+                    frame="{robot}/base")
 TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user",
-               serve=("planner",), get=(OPERATOR, EVALUATION))
+               serve=("planner",), get=(OPERATOR, EVALUATION),
+               frame="", reply_frame="{robot}/base")
 TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication", "rfc.task.state", None,
                      "planner", "user, monitor, localization (reach bound)", put=("planner",),
-                     sub=("localization", OPERATOR, MONITOR, EVALUATION), qos=QoS(priority="interactive_low"))
+                     sub=("localization", OPERATOR, MONITOR, EVALUATION), qos=QoS(priority="interactive_low"),
+                     frame="{robot}/base")
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
                 "world", "evaluation tools only", put=("world",), sub=(EVALUATION, "mocap"),
-                qos=QoS(priority="data_low"))
+                qos=QoS(priority="data_low"),
+                frame="world")
 SVC_TOKEN = KeySpec("svc_token", "{prefix}/svc/{service}/{instance}", "liveliness token", None, None,
                     "every service", "planner, demo, monitor", serve=SERVICES,
                     get=(*SERVICES, OPERATOR, MONITOR, EVALUATION))
 SVC_STATUS = KeySpec("svc_status", "{prefix}/svc/{service}/{instance}/status", "queryable", None, "rfc.status",
                      "every service", "monitor, planner, demo", serve=SERVICES,
-                     get=(*SERVICES, OPERATOR, MONITOR, EVALUATION))
+                     get=(*SERVICES, OPERATOR, MONITOR, EVALUATION),
+                     reply_frame="")
 
 KEYS: tuple[KeySpec, ...] = (
     CATALOG_ROBOT, CATALOG_PART, CATALOG_GRIPPER, CATALOG_CHANGED,
