@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("rfcompass.mesh.replay", "publish a recording again, with its timing"),
     "catalog": ("rfcompass.catalog.cli", "import, export and list the tag catalog"),
     "report": ("rfcompass.experiments.report", "run the paper's experiments and write a report"),
+    "schemas": ("rfcompass.mesh.wire", "export the JSON Schemas, or print the wire contract (docs/wire.md)"),
 }
 
 

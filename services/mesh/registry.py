@@ -80,6 +80,11 @@ def latest_version(name: str) -> int:
     return max(vs)
 
 
+def documents() -> dict[tuple[str, int], dict[str, Any]]:
+    """Every schema file: (name, version) → its JSON Schema document (``rfc.defs`` included)."""
+    return dict(_load()[0])
+
+
 def document(name: str, version: int) -> dict[str, Any]:
     """The JSON Schema document of one message version."""
     try:
