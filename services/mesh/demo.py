@@ -12,6 +12,12 @@ The services run with their defaults — the chain that works best as measured �
 
 Everything that flows under the prefix is decoded and checked against its schema and the key
 table while the demo runs; the summary counts what did not validate.
+
+``--replace SERVICE=CMD`` runs another implementation in place of one of ours: ``CMD`` (split
+as a shell would) is started as that service's process with ``--connect ENDPOINT`` (the router)
+appended, and is waited for through the service's liveliness token like ours::
+
+    rfcompass demo --replace odometry="python tools/minimal_odometry.py --schemas /tmp/rfc-schemas"
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import itertools
 import json
 import math
 import pathlib
+import shlex
 import sys
 import threading
 import time
@@ -53,6 +60,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=110.0, help="seconds the task may take")
     parser.add_argument("--start-timeout", type=float, default=60.0, help="seconds the services may take to start")
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
+    parser.add_argument("--replace", metavar="SERVICE=CMD", action="append", default=[],
+                        help="run CMD in place of one of our services, e.g. --replace odometry='python "
+                             "tools/minimal_odometry.py --schemas DIR'; CMD gets --connect ENDPOINT (the router) "
+                             "as its last arguments (repeatable)")
 
 
 class Recorder:
@@ -218,6 +229,18 @@ def _split_overrides(items: list[str]) -> dict[str, list[str]]:
     return out
 
 
+def _replacements(items: list[str]) -> dict[str, list[str]]:
+    """``SERVICE=CMD`` items → service → argv of the command that takes its place."""
+    out = {}
+    for item in items:
+        name, eq, cmd = item.partition("=")
+        argv = shlex.split(cmd)
+        if not eq or name not in ALL_SERVICES or not argv:
+            raise ConfigError(f"--replace expects SERVICE=CMD with a service of {list(ALL_SERVICES)}, got {item!r}")
+        out[name] = argv
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
@@ -225,6 +248,7 @@ def run(args: argparse.Namespace) -> int:
     out = pathlib.Path(args.out)
     try:
         overrides = _split_overrides(args.overrides)
+        commands = _replacements(args.replace)
     except ConfigError as exc:
         print(f"rfcompass demo: {exc}", file=sys.stderr)
         return 2
@@ -233,7 +257,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     prefix, robot = keys.DEFAULT_PREFIX, "youbot"
     say = (lambda *a: None) if args.quiet else print
-    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile)
+    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile,
+                commands=commands)
     with mesh:
         mesh.start(["router", *ALL_SERVICES])
         conf = client_config(args.listen)
@@ -255,6 +280,8 @@ def run(args: argparse.Namespace) -> int:
             say(f"mesh up in {t_ready - t_start:.1f} s: router on {args.listen}, "
                 f"{len(ALL_SERVICES)} services as separate processes (logs in {out / 'logs'})")
             world0 = statuses(session, prefix, service="world", timeout=5.0).get("world/main", {}).get("extra", {})
+            for name, argv in commands.items():
+                say(f"  {name}: replaced by {shlex.join(argv)}")
             task_id = f"fetch-{args.part}-{int(time.time())}"
             body = {"task_id": task_id, "action": "fetch", "part": args.part}
             if args.gripper:
@@ -317,6 +344,7 @@ def run(args: argparse.Namespace) -> int:
         "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
         "part": args.part, "room": args.room, "seed": args.seed, "profile": args.profile,
         "settings": {name: list(items) for name, items in overrides.items()},
+        "replaced": {name: shlex.join(argv) for name, argv in commands.items()},
         "start_distance_m": start_distance,
         "steps": len(steps),
         "grasp_attempts": (final or last or {}).get("attempts"),

@@ -59,6 +59,9 @@ class Mesh:
         Router endpoint per service when it differs from ``endpoint``.
     profile : str, optional
         Settings profile of every service (``rfcompass run --profile``).
+    commands : mapping name -> list of str
+        A command to run in place of ``rfcompass run NAME`` (another implementation of the
+        stage); it is given ``--connect ENDPOINT`` (the router) as its last arguments.
     """
 
     endpoint: str
@@ -70,10 +73,14 @@ class Mesh:
     connect: Mapping[str, str] = field(default_factory=dict)
     router_listen: Sequence[str] = ()
     profile: str | None = None
+    commands: Mapping[str, Sequence[str]] = field(default_factory=dict)
     python: str = sys.executable
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
 
     def argv(self, name: str) -> list[str]:
+        if name in self.commands:
+            return [*self.prefix_cmd.get(name, ()), *self.commands[name], "--connect",
+                    self.connect.get(name, self.endpoint)]
         cmd = [*self.prefix_cmd.get(name, ()), self.python, "-m", "rfcompass.cli", "run", name]
         if name == "router":
             for ep in (self.router_listen or [self.endpoint]):
