@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "catalog": ("rfcompass.catalog.cli", "import, export and list the tag catalog"),
     "report": ("rfcompass.experiments.report", "run the paper's experiments and write a report"),
     "schemas": ("rfcompass.mesh.wire", "export the JSON Schemas, or print the wire contract (docs/wire.md)"),
+    "conformance": ("rfcompass.conformance.cli", "check that a running stage keeps the keys, schemas and behaviour"),
 }
 
 
