@@ -53,7 +53,7 @@ class Options:
         Seconds to keep listening after an answer (several messages may answer one input).
     gap : float
         Seconds between the inputs on other keys and an input that makes the stage answer (they
-        may otherwise arrive after it: see :func:`_run_stream`).
+        may otherwise arrive after it: see ``docs/conformance.md``).
     task_timeout : float
         Seconds the planner's task may take.
     """

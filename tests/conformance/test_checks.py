@@ -190,3 +190,11 @@ def test_planner_script_has_scans_and_commands(rec):
     s = planner_script(rec)
     assert s["task"] is not None and len(s["scans"]) >= 2 and s["cmds"]
     assert all(x["reply"] for x in s["scans"])
+
+
+def test_every_row_is_explained_in_the_docs():
+    text = " ".join((ROOT / "docs" / "conformance.md").read_text(encoding="utf-8").split())
+    for name in [checks.TOKEN, checks.ALONE, checks.STATUS, checks.OUTPUT_KEYS, checks.SCHEMAS, checks.FRAMES,
+                 checks.STAMPS, checks.QUERIES, checks.PAUSE, checks.BAD_INPUT, checks.REFERENCE,
+                 *checks.BEHAVIOUR.values()]:
+        assert f"| {name} |" in text or f"*{name}*" in text, f"docs/conformance.md does not explain {name!r}"
