@@ -42,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"rfcompass conformance: {exc}", file=sys.stderr)
         return 2
     if args.print_settings:
-        print(" ".join(f"--set {kv}" for kv in stage_settings(args.stage, rec)))
+        items = stage_settings(args.stage, rec)
+        print(" ".join(f"--set {kv}" for kv in items) if items else f"({args.stage}: its defaults)")
         return 0
     stale = rec.problems()
     if stale:
