@@ -1,12 +1,18 @@
-"""``rfcompass record KEYEXPR -o FILE``: everything published under a key expression, to a file.
+"""``rfcompass record -o FILE.mcap [KEYEXPR]``: everything published under a key expression, to a file.
 
-The file is a msgpack stream: a header ``{"format": "rfcompass.recording", "version": 1,
-"keyexpr": ..., "started_ns": ...}`` then one record per sample ``{"t_ns": arrival time,
-"key": ..., "payload": <bin>, "encoding": ..., "kind": "put" | "delete"}``. Payloads are kept as
-they arrived (valid or not): ``rfcompass replay`` publishes them again with the same timing.
-Stops on Ctrl-C/SIGTERM, after ``--duration`` seconds or ``--count`` samples::
+A name ending in ``.mcap`` (the default, ``rfcompass-<date>-<time>.mcap``) writes MCAP
+(:mod:`rfcompass.mesh.mcapfile`, extra ``record``): one channel per key with its bundled JSON
+Schema, messages in ``msgpack`` as on the wire or ``--encoding json``, and — with the ``view``
+extra's Foxglove SDK — the scene of :mod:`rfcompass.view.scene` on ``/rfcompass/scene`` and
+``/rfcompass/tf``, so Foxglove plays the recording as a movie. Any other name writes our own
+msgpack stream: a header ``{"format": "rfcompass.recording", "version": 1, "keyexpr": ...,
+"started_ns": ...}`` then one record per sample ``{"t_ns": arrival time, "key": ...,
+"payload": <bin>, "encoding": ..., "kind": "put" | "delete"}``. Payloads are kept as they
+arrived (valid or not): ``rfcompass replay`` publishes them again with the same timing. Stops
+on Ctrl-C/SIGTERM, after ``--duration`` seconds or ``--count`` samples::
 
-    rfcompass record 'rfc/**' -o fetch.rfcrec --duration 60
+    rfcompass record -o fetch.mcap --duration 60            # rfc/** to MCAP
+    rfcompass record 'rfc/youbot/**' -o odom.rfcrec         # our own format
 """
 
 from __future__ import annotations
@@ -19,6 +25,9 @@ import time
 
 import msgpack
 
+from ..core.errors import BackendUnavailable, InputError
+from .mcapfile import ENCODINGS, McapRecording, Record, is_mcap
+from .mcapfile import read as read_mcap
 from .monitor import tool_config
 from .settings import add_zenoh_arguments
 
@@ -27,24 +36,74 @@ VERSION = 1
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("keyexpr", help="what to record, e.g. 'rfc/**'")
-    parser.add_argument("-o", "--output", required=True, help="recording file to write")
+    parser.add_argument("keyexpr", nargs="?", default="rfc/**", help="what to record (default rfc/**)")
+    parser.add_argument("-o", "--output", default=None,
+                        help="file to write: *.mcap is MCAP (default rfcompass-<date>-<time>.mcap), else our format")
+    parser.add_argument("--encoding", choices=ENCODINGS, default="msgpack",
+                        help="MCAP message encoding: msgpack as on the wire (default) or json")
+    parser.add_argument("--no-scene", dest="scene", action="store_false",
+                        help="MCAP: leave out the Foxglove scene channels")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--count", type=int, help="stop after this many samples")
     add_zenoh_arguments(parser)
 
 
+class _Legacy:
+    """Our own msgpack stream (see the module's text)."""
+
+    def __init__(self, f, keyexpr: str):
+        self.f = f
+        self.packer = msgpack.Packer(use_bin_type=True)
+        f.write(self.packer.pack({"format": FORMAT, "version": VERSION, "keyexpr": keyexpr,
+                                  "started_ns": time.time_ns()}))
+
+    def add(self, rec: Record) -> None:
+        self.f.write(self.packer.pack(rec.as_dict()))
+
+    def finish(self) -> None:
+        self.f.flush()
+
+
+def _sink(f, args):
+    if not args.output.endswith(".mcap"):
+        return _Legacy(f, args.keyexpr), None
+    rec = McapRecording(f, args.encoding, args.keyexpr)
+    scene = None
+    if args.scene:
+        try:
+            from ..view.scene import McapScene
+        except ImportError:
+            print("rfcompass record: no Foxglove SDK (pip install 'rf-compass[view]'): the MCAP file has the wire "
+                  "channels only, no scene", file=sys.stderr)
+        else:
+            scene = McapScene(rec, prefix=args.keyexpr.split("/", 1)[0])
+    return rec, scene
+
+
+def sample_record(sample, zenoh) -> Record:
+    """A :class:`Record` of a Zenoh sample, arrival time now."""
+    ts = sample.timestamp
+    return Record(time.time_ns(), str(sample.key_expr), sample.payload.to_bytes(), str(sample.encoding),
+                  "delete" if sample.kind == zenoh.SampleKind.DELETE else "put",
+                  ts.get_time_as_ntp64().as_nanos() if ts is not None else None)
+
+
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
+    if args.output is None:
+        args.output = time.strftime("rfcompass-%Y%m%d-%H%M%S.mcap")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     count = {"n": 0}
-    with zenoh.open(tool_config(args)) as session, open(args.output, "wb") as f:
-        packer = msgpack.Packer(use_bin_type=True)
-        f.write(packer.pack({"format": FORMAT, "version": VERSION, "keyexpr": args.keyexpr,
-                             "started_ns": time.time_ns()}))
+    try:
+        f = open(args.output, "wb")  # noqa: SIM115 - closed below, after the writer finished
+        sink, scene = _sink(f, args)
+    except (OSError, BackendUnavailable, InputError) as exc:
+        print(f"rfcompass record: {exc}", file=sys.stderr)
+        return 2
+    with f, zenoh.open(tool_config(args)) as session:
         sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(100_000))
 
         def write_all() -> None:
@@ -52,9 +111,10 @@ def run(args: argparse.Namespace) -> int:
             for sample in sub:
                 if stop.is_set():
                     break
-                f.write(packer.pack({"t_ns": time.time_ns(), "key": str(sample.key_expr),
-                                     "payload": sample.payload.to_bytes(), "encoding": str(sample.encoding),
-                                     "kind": "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"}))
+                rec = sample_record(sample, zenoh)
+                sink.add(rec)
+                if scene is not None:
+                    scene.add(rec)
                 count["n"] += 1
                 if args.count is not None and count["n"] >= args.count:
                     stop.set()
@@ -66,12 +126,15 @@ def run(args: argparse.Namespace) -> int:
         stop.set()
         sub.undeclare()
         writer.join(5.0)
+        sink.finish()
     print(f"recorded {count['n']} samples", file=sys.stderr)
     return 0
 
 
 def read(path: str):
-    """Header and records of a recording (a generator of records after the header)."""
+    """Header and records of a recording, ours or MCAP (a generator of records after the header)."""
+    if is_mcap(path):
+        return read_mcap(path)
     f = open(path, "rb")  # noqa: SIM115 - closed when the generator ends
     unpacker = msgpack.Unpacker(f, raw=False)
     try:

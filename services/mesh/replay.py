@@ -1,5 +1,8 @@
 """``rfcompass replay FILE``: publish a recording again, with its timing.
 
+The file is an MCAP recording (``rfcompass record -o FILE.mcap``: its wire channels, in log-time
+order; ``json`` messages go out as msgpack again) or one in our own format.
+
 Samples go out on their recorded keys (``--prefix NEW`` swaps the first chunk, ``--only``
 keeps those matching a key expression), spaced as recorded divided by ``--rate`` (``0``: as
 fast as possible). ``--wait-for a,b`` waits for those services' liveliness tokens first::
@@ -15,6 +18,7 @@ import sys
 import threading
 import time
 
+from ..core.errors import BackendUnavailable
 from . import keys
 from .monitor import tool_config
 from .record import read
@@ -23,7 +27,7 @@ from .settings import add_zenoh_arguments
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", help="a recording written by 'rfcompass record'")
+    parser.add_argument("file", help="a recording written by 'rfcompass record' (MCAP or our format)")
     parser.add_argument("--rate", type=float, default=1.0, help="speed-up of the recorded timing (0: no waiting)")
     parser.add_argument("--only", metavar="KEYEXPR", help="replay only keys matching this key expression")
     parser.add_argument("--prefix", help="replace the recorded keys' first chunk with this prefix")
@@ -40,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: stop.set())
     try:
         header, records = read(args.file)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, BackendUnavailable) as exc:
         print(f"rfcompass replay: {exc}", file=sys.stderr)
         return 2
     only = zenoh.KeyExpr(args.only) if args.only else None
