@@ -22,6 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("rfcompass.mesh.monitor", "live view of keys, schemas, rates and last values"),
     "record": ("rfcompass.mesh.record", "record everything under a key expression to a file"),
     "replay": ("rfcompass.mesh.replay", "publish a recording again, with its timing"),
+    "view": ("rfcompass.view.cli", "live view of a deployment for Foxglove (WebSocket server)"),
     "catalog": ("rfcompass.catalog.cli", "import, export and list the tag catalog"),
     "report": ("rfcompass.experiments.report", "run the paper's experiments and write a report"),
     "schemas": ("rfcompass.mesh.wire", "export the JSON Schemas, or print the wire contract (docs/wire.md)"),

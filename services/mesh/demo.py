@@ -23,6 +23,7 @@ appended, and is waited for through the service's liveliness token like ours::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import itertools
 import json
 import math
@@ -40,6 +41,13 @@ from ..core.frames import Rigid2, concat, wrap_angle
 from . import codec, keys
 from .procs import ALL_SERVICES, Mesh, client_config
 from .runtime import LivenessWatch, query, statuses
+
+
+def view_child(endpoint: str, log_path, port: int):
+    """The live view as a child process (``rfcompass view``), imported only when asked for."""
+    from ..view.cli import child
+
+    return child(endpoint, log_path, port)
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -64,6 +72,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="run CMD in place of one of our services, e.g. --replace odometry='python "
                              "tools/minimal_odometry.py --schemas DIR'; CMD gets --connect ENDPOINT (the router) "
                              "as its last arguments (repeatable)")
+    parser.add_argument("--view", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                        help="serve the live view for Foxglove on ws://127.0.0.1:PORT (8765) while it runs "
+                             "(extra 'view')")
+    parser.add_argument("--ros2", action="store_true",
+                        help="run the ros2 service too: estimates, odometry and /tf in ROS 2 (extra 'ros2')")
 
 
 class Recorder:
@@ -259,8 +272,11 @@ def run(args: argparse.Namespace) -> int:
     say = (lambda *a: None) if args.quiet else print
     mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile,
                 commands=commands)
-    with mesh:
-        mesh.start(["router", *ALL_SERVICES])
+    services = [*ALL_SERVICES, *(["ros2"] if args.ros2 else [])]
+    view = (view_child(args.listen, out / "logs" / "view.log", args.view) if args.view is not None
+            else contextlib.nullcontext())
+    with mesh, view:
+        mesh.start(["router", *services])
         conf = client_config(args.listen)
         with zenoh.open(conf) as session, LivenessWatch(session, prefix) as live:
             rec = Recorder(prefix, robot)
@@ -268,9 +284,9 @@ def run(args: argparse.Namespace) -> int:
             sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(100_000))
             worker = threading.Thread(target=lambda: [rec.on_sample(s) for s in sub], daemon=True)
             worker.start()
-            problem = mesh.wait_ready(live, ["router", *ALL_SERVICES], args.start_timeout)
+            problem = mesh.wait_ready(live, ["router", *services], args.start_timeout)
             if problem:
-                missing = sorted(set(["router", *ALL_SERVICES]) - set(live.services()))
+                missing = sorted(set(["router", *services]) - set(live.services()))
                 print(f"rfcompass demo: the mesh did not start ({problem}); logs in {out / 'logs'}",
                       file=sys.stderr)
                 for name in missing:
@@ -278,7 +294,8 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             t_ready = time.monotonic()
             say(f"mesh up in {t_ready - t_start:.1f} s: router on {args.listen}, "
-                f"{len(ALL_SERVICES)} services as separate processes (logs in {out / 'logs'})")
+                f"{len(services)} services as separate processes (logs in {out / 'logs'})"
+                + (f", view on ws://127.0.0.1:{args.view}" if args.view is not None else ""))
             world0 = statuses(session, prefix, service="world", timeout=5.0).get("world/main", {}).get("extra", {})
             for name, argv in commands.items():
                 say(f"  {name}: replaced by {shlex.join(argv)}")

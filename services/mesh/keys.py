@@ -54,8 +54,8 @@ OPERATOR = "operator"      # a person or tool that gives tasks and the e-stop
 MONITOR = "monitor"        # read-only watchers (rfcompass monitor, record, view)
 EVALUATION = "evaluation"  # the demo's and the report's evaluation side (the only readers of the truth)
 SERVICES = ("catalog", "world", "tag_sensing", "odometry", "proximity", "localization", "grasp", "planner",
-            "mocap")
-CATALOG_USERS = ("world", "proximity", "localization", "grasp", "planner", "mocap")
+            "mocap", "ros2")
+CATALOG_USERS = ("world", "proximity", "localization", "grasp", "planner", "mocap", "ros2")
 PRIORITIES = ("real_time", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background")
 
 
@@ -138,6 +138,9 @@ class KeySpec:
         ``{robot}`` and ``{reader}`` (:meth:`frame_of`); ``""`` for messages without
         coordinates (catalog entries, status), ``None`` where the key carries no such message.
         Error replies (``rfc.error``) carry ``""``.
+    ros_types : tuple of str
+        For ROS 2's own keys (rmw_zenoh's layout, outside our prefix): the ROS types they carry
+        (CDR, no schema of ours).
     """
 
     name: str
@@ -154,6 +157,7 @@ class KeySpec:
     qos: QoS = DEFAULT_QOS
     frame: str | None = None
     reply_frame: str | None = None
+    ros_types: tuple[str, ...] = ()
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -231,12 +235,13 @@ WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", N
                 qos=QoS(priority="data_high"),
                 frame="{robot}/base")
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
-               "odometry", "localization, planner", put=("odometry",), sub=("localization", "planner", MONITOR),
+               "odometry", "localization, planner, ros2", put=("odometry",),
+               sub=("localization", "planner", "ros2", MONITOR),
                qos=QoS(congestion="drop", priority="data_high"),
                frame="{robot}/odom")
 ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
-              "robot arm (world)", "localization, planner, proximity (multitrack)", put=("world",),
-              sub=("localization", "planner", "proximity", MONITOR), qos=QoS(priority="data_high"),
+              "robot arm (world)", "localization, planner, proximity (multitrack), ros2", put=("world",),
+              sub=("localization", "planner", "proximity", "ros2", MONITOR), qos=QoS(priority="data_high"),
               frame="{robot}/base")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
                 "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR),
@@ -246,8 +251,8 @@ PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publicati
                     sub=("localization", "planner", "mocap", MONITOR),
                     frame="{reader}/odom")
 ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
-                   "rfc.estimate", "localization", "planner, anyone", put=("localization", "mocap"),
-                   sub=("planner", MONITOR, EVALUATION), serve=("localization", "mocap"),
+                   "rfc.estimate", "localization", "planner, ros2, anyone", put=("localization", "mocap"),
+                   sub=("planner", "ros2", MONITOR, EVALUATION), serve=("localization", "mocap"),
                    get=("planner", OPERATOR, MONITOR, EVALUATION),
                    frame="{robot}/base", reply_frame="{robot}/base")
 GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
@@ -280,10 +285,21 @@ SVC_STATUS = KeySpec("svc_status", "{prefix}/svc/{service}/{instance}/status", "
                      get=(*SERVICES, OPERATOR, MONITOR, EVALUATION),
                      reply_frame="")
 
+# ROS 2's own keys (rmw_zenoh_cpp's layout, docs/design.md), outside our prefix: the ros2 service's
+# topics are /rfcompass/... and /tf on domain {domain}; its entities' liveliness tokens make ROS see them.
+ROS2_TOPICS = KeySpec("ros2_topics", "{domain}/rfcompass/**", "publication", None, None, "ros2",
+                      "ROS 2 nodes (rmw_zenoh)", put=("ros2",), sub=(OPERATOR, MONITOR),
+                      ros_types=("geometry_msgs/msg/PoseWithCovarianceStamped", "nav_msgs/msg/Odometry"))
+ROS2_TF = KeySpec("ros2_tf", "{domain}/tf/**", "publication", None, None, "ros2", "ROS 2 nodes (rmw_zenoh)",
+                  put=("ros2",), sub=(OPERATOR, MONITOR), ros_types=("tf2_msgs/msg/TFMessage",))
+ROS2_TOKEN = KeySpec("ros2_token", "@ros2_lv/{domain}/**", "liveliness token", None, None, "ros2",
+                     "ROS 2 graph (ros2 topic list)", serve=("ros2",), get=(OPERATOR, MONITOR))
+
 KEYS: tuple[KeySpec, ...] = (
     CATALOG_ROBOT, CATALOG_PART, CATALOG_GRIPPER, CATALOG_CHANGED,
     SCAN, READS, WHEEL, ODOM, ARM, SWEEP, PROXIMITY, ESTIMATE, GRASP,
     CMD, CMD_STATE, TASK, TASK_STATE, TRUTH, SVC_TOKEN, SVC_STATUS,
+    ROS2_TOPICS, ROS2_TF, ROS2_TOKEN,
 )
 
 BY_NAME: dict[str, KeySpec] = {k.name: k for k in KEYS}
@@ -322,7 +338,9 @@ def markdown_table() -> str:
         "|---|---|---|---|---|",
     ]
     for k in KEYS:
-        if k.kind == "liveliness token":
+        if k.ros_types:
+            schema = ", ".join(f"`{t}` (CDR)" for t in k.ros_types)
+        elif k.kind == "liveliness token":
             schema = "—"
         elif k.schema and k.reply and k.schema != k.reply:
             schema = f"`{k.schema}` → `{k.reply}`"

@@ -26,6 +26,7 @@ import time
 import msgpack
 
 from ..core.errors import BackendUnavailable, InputError
+from . import keys
 from .mcapfile import ENCODINGS, McapRecording, Record, is_mcap
 from .mcapfile import read as read_mcap
 from .monitor import tool_config
@@ -76,8 +77,13 @@ def _sink(f, args):
             print("rfcompass record: no Foxglove SDK (pip install 'rf-compass[view]'): the MCAP file has the wire "
                   "channels only, no scene", file=sys.stderr)
         else:
-            scene = McapScene(rec, prefix=args.keyexpr.split("/", 1)[0])
+            scene = McapScene(rec, prefix=_prefix_of(args.keyexpr))
     return rec, scene
+
+
+def _prefix_of(keyexpr: str) -> str:
+    first = keyexpr.split("/", 1)[0]
+    return first if first and not set(first) & set("*$?#") else keys.DEFAULT_PREFIX
 
 
 def sample_record(sample, zenoh) -> Record:
@@ -105,6 +111,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     with f, zenoh.open(tool_config(args)) as session:
         sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(100_000))
+        if scene is not None:
+            from ..view.cli import fetch_context
+
+            scene.write(fetch_context(scene.scene, session, scene.scene.prefix), time.time_ns())
 
         def write_all() -> None:
             # our own thread drains the channel (the Zenoh callback does no work)

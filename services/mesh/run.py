@@ -34,6 +34,7 @@ SERVICES: dict[str, str] = {
     "grasp": "rfcompass.grasp.service",
     "planner": "rfcompass.planner.service",
     "mocap": "rfcompass.mocap.service",
+    "ros2": "rfcompass.ros2.service",
 }
 
 

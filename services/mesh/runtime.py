@@ -312,6 +312,10 @@ class Service:
         sub = self.session.liveliness().declare_subscriber(keyexpr, cb, history=True)
         self._stack.callback(sub.undeclare)
 
+    def on_close(self, fn: Callable[[], Any]) -> None:
+        """Call ``fn()`` when the service closes, before its session does (undeclare what it declared)."""
+        self._stack.callback(fn)
+
     def publisher(self, key: str, schema: str) -> Publisher:
         """A publisher of ``schema`` messages on ``key`` (declared once, reused)."""
         if key not in self._publishers:

@@ -1,0 +1,1 @@
+"""A live view of a deployment for Foxglove (``rfcompass view``), and the same scene in MCAP recordings."""
