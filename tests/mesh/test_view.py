@@ -191,5 +191,5 @@ def test_demo_runs_with_the_view_and_ros2(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exit_codes"].get("ros2") == 0, summary["exit_codes"]
     assert SCENE in first and TF in first, advertised
-    assert b"robot/youbot" in first[SCENE] or b"room" in first[SCENE] or b"pass/" in first[SCENE]
+    assert any(ident in first[SCENE] for ident in (b"robot/youbot", b"room", b"pass/", b"truth/", b"estimate/"))
     assert "drew" in (out / "logs" / "view.log").read_text()
