@@ -74,10 +74,26 @@ def test_monitor_once_json_shows_keys_schemas_and_services(threaded, endpoint, s
     assert st["ready"] and st["counters"]["out"] > 5
 
 
-def test_record_then_replay(endpoint, session, tmp_path):
-    rec_file = tmp_path / "odom.rfcrec"
+@pytest.mark.parametrize("name, encoding", [("odom.rfcrec", "msgpack"), ("odom.mcap", "msgpack"),
+                                            ("odom.mcap", "json")])
+def check_mcap(path, encoding, payloads):
+    """One channel for the key, in the asked encoding; publish time: the sample's Zenoh time stamp (near the
+    log time) when it has one, else the message's stamp_ns."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        got = [(c, m) for _s, c, m in make_reader(f).iter_messages() if c.topic == "rfc/youbot/odom"]
+    assert len(got) == len(payloads) and {c.message_encoding for c, _ in got} == {encoding}
+    for (_c, m), p in zip(got, payloads, strict=True):
+        assert m.publish_time == codec.decode(p).stamp_ns or abs(m.publish_time - m.log_time) < 10e9
+
+
+def test_record_then_replay(endpoint, session, tmp_path, name, encoding):
+    if name.endswith(".mcap"):
+        pytest.importorskip("mcap", reason="MCAP is the optional 'record' extra")
+    rec_file = tmp_path / name
     rec = subprocess.Popen([*CLI, "record", "rfc/youbot/**", "-o", str(rec_file), "--count", "20",
-                            "--connect", endpoint], stderr=subprocess.PIPE, text=True)
+                            "--encoding", encoding, "--connect", endpoint], stderr=subprocess.PIPE, text=True)
     try:
         pub = session.declare_publisher("rfc/youbot/odom")
         assert wait_matching(pub), "the recorder never subscribed"
@@ -94,6 +110,8 @@ def test_record_then_replay(endpoint, session, tmp_path):
     got = list(records)
     assert header["keyexpr"] == "rfc/youbot/**"
     assert [r["payload"] for r in got] == payloads and all(r["key"] == "rfc/youbot/odom" for r in got)
+    if name.endswith(".mcap"):
+        check_mcap(rec_file, encoding, payloads)
 
     received: list[bytes] = []
     done = threading.Event()

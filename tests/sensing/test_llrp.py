@@ -54,3 +54,115 @@ def test_config_is_accepted_by_sllurp_when_installed():
     llrp = pytest.importorskip("sllurp.llrp", reason="sllurp is the optional 'llrp' extra")
     conf = llrp.LLRPReaderConfig(llrp_config())
     assert conf.impinj_tag_content_selector["EnableRFPhaseAngle"] is True
+
+
+# -- a real LLRP session over TCP (sllurp against the loopback reader of llrp_emulator.py) ---------------------------
+
+
+@pytest.fixture(scope="module")
+def sim_pass():
+    """One SAR pass of the simulated world: its reads (hopping on the FCC plan), odometry and plan."""
+    from rfcompass.tag_sensing.backends import get_source
+    from rfcompass.world import World, preset
+    from rfcompass.world.tracks import scan_plan
+
+    scene = preset("small_lab", seed=1003, part="table_leg_3", hopping=True)
+    world = World(scene)
+    track = scan_plan(world.robot.base2world, scene.room.size, 1, stand=1.2, length=0.8)[0]
+    (p,) = list(get_source("sim", world=_OneTrack(world, track), tracks=[0]).passes())
+    return p
+
+
+class _OneTrack:
+    """The world, its pass on a given track (the sim source asks by index)."""
+
+    def __init__(self, world, track):
+        self.world, self.track = world, track
+
+    def sar_pass(self, _i):
+        return self.world.sar_pass(self.track, pass_id="p0")
+
+
+def emulator():
+    """tests/sensing/llrp_emulator.py (loaded by path: the tests are not a package)."""
+    import importlib.util
+    import pathlib
+    import sys
+
+    pytest.importorskip("sllurp.llrp", reason="sllurp is the optional 'llrp' extra")
+    name = "rfcompass_tests_llrp_emulator"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, pathlib.Path(__file__).with_name("llrp_emulator.py"))
+        sys.modules[name] = module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+def _emulated(p):
+    return [emulator().Read(*r.values()) for r in p.reads.to_records()]
+
+
+def _llrp_pass(p, emulator, **options):
+    from rfcompass.tag_sensing.backends import get_source
+
+    src = get_source("llrp", host="127.0.0.1", port=emulator.port, odometry_passes=[(p.pass_id, p.odometry)],
+                     plan=p.plan, **options)
+    (got,) = list(src.passes())
+    return got, src
+
+
+@pytest.fixture(scope="module")
+def sim_sweep(sim_pass):
+    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+
+    return assemble_sweep(sim_pass, SweepConfig())
+
+
+def _same_reads_and_sweep(got, p, b):
+    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+
+    for col in ("epc", "antenna_id", "channel_index", "phase_raw", "rssi_dbm", "timestamp_us"):
+        np.testing.assert_array_equal(getattr(got.reads, col), getattr(p.reads, col), err_msg=col)
+    a = assemble_sweep(got, SweepConfig())
+    assert a.epcs == b.epcs and len(a.epcs) > 3
+    np.testing.assert_array_equal(a.iq, b.iq)
+    np.testing.assert_array_equal(a.antenna_xyz, b.antenna_xyz)
+
+
+def test_llrp_session_gives_the_sim_backends_reads_and_sweep(sim_pass, sim_sweep):
+    LlrpEmulator = emulator().LlrpEmulator
+
+    reads = _emulated(sim_pass)
+    assert len(set(sim_pass.reads.channel_index.tolist())) > 5  # the pass hops: channel indices matter
+    with LlrpEmulator(reads) as reader:
+        got, src = _llrp_pass(sim_pass, reader)
+    _same_reads_and_sweep(got, sim_pass, sim_sweep)
+    assert src.rejected == [] and reader.connections == 1
+    # the ROSpec sllurp set up asks for Impinj phase and peak RSSI, and for the channel, antenna and time
+    (asked,) = reader.rospecs
+    assert asked["impinj_phase"] and asked["impinj_peak_rssi"] and asked["start_trigger"] == 1
+    sel = asked["selector"]
+    assert sel["EnableChannelIndex"] and sel["EnableAntennaID"] and sel["EnableFirstSeenTimestamp"]
+    assert reader.received[:1] == ["IMPINJ_ENABLE_EXTENSIONS"] and "ADD_ROSPEC" in reader.received
+
+
+def test_llrp_session_survives_a_dropped_connection(sim_pass, sim_sweep):
+    LlrpEmulator = emulator().LlrpEmulator
+
+    reads = _emulated(sim_pass)
+    with LlrpEmulator(reads, drop_after=len(reads) // 2) as reader:
+        got, src = _llrp_pass(sim_pass, reader)
+    assert reader.connections == 2 and src.connections == 2
+    assert reader.received.count("ADD_ROSPEC") == 2 and reader.received.count("ENABLE_ROSPEC") == 2
+    _same_reads_and_sweep(got, sim_pass, sim_sweep)
+
+
+def test_llrp_reader_that_is_not_there_says_so():
+    from rfcompass.core.errors import BackendUnavailable
+    from rfcompass.mesh.procs import free_port
+    from rfcompass.tag_sensing.backends import get_source
+
+    pytest.importorskip("sllurp.llrp", reason="sllurp is the optional 'llrp' extra")
+    src = get_source("llrp", host="127.0.0.1", port=free_port(), odometry_passes=[])
+    with pytest.raises(BackendUnavailable, match="cannot connect"):
+        list(src.passes())
