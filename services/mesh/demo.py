@@ -236,7 +236,7 @@ def _split_overrides(items: list[str]) -> dict[str, list[str]]:
     out: dict[str, list[str]] = defaultdict(list)
     for item in items:
         name, dot, kv = item.partition(".")
-        if not dot or "=" not in kv or name not in (*ALL_SERVICES, "router"):
+        if not dot or "=" not in kv or name not in (*ALL_SERVICES, "router", "ros2"):
             raise ConfigError(f"--set expects SERVICE.KEY=VALUE with a service of {list(ALL_SERVICES)}, got {item!r}")
         out[name].append(kv)
     return out
