@@ -83,6 +83,22 @@ def test_planar_covariance_and_unknown_yaw():
     assert no_yaw[5, 5] == rosmsg.UNKNOWN_VARIANCE and no_yaw[0, 5] == 0.0 and no_yaw[0, 1] == 2e-5
 
 
+def test_estimate_without_yaw_and_names_ros_refuses():
+    from rfcompass.mesh import codec
+
+    store = rz.typestore()
+    build = rosmsg.Builder(store)
+    body = codec.decode(estimate_payload(yaw=None)).body
+    msg = store.deserialize_cdr(build.cdr(build.pose_with_covariance(body, 5, "youbot/base"), rosmsg.POSE),
+                                rosmsg.POSE)
+    q = msg.pose.pose.orientation
+    assert (q.x, q.y, q.z, q.w) == (0.0, 0.0, 0.0, 1.0)
+    assert msg.pose.covariance[35] == rosmsg.UNKNOWN_VARIANCE
+    assert rz.ros_chunk("leg-3.b") == "leg_3_b" and rz.ros_chunk("3d") == "n3d"
+    with pytest.raises(ValueError, match="no pose"):
+        build.pose_with_covariance({**body, "status": "infeasible"}, 5, "youbot/base")
+
+
 # -- the service over Zenoh --------------------------------------------------------------------------------
 
 zenoh = pytest.importorskip("zenoh")
@@ -91,11 +107,12 @@ zenoh = pytest.importorskip("zenoh")
 def estimate_payload(part="table_leg_3", x=1.25, y=-0.4, yaw=0.3, stamp=1_700_000_000_123_456_789):
     from rfcompass.mesh import codec
 
-    cov = np.diag([4e-4, 9e-4, 1e-2])
+    cov = np.diag([4e-4, 9e-4, 1e-2 if yaw is not None else 0.0])
     return codec.encode("rfc.estimate", {
         "robot": "youbot", "part": part, "sweep_id": "s1", "status": "ok", "message": "", "moves": 1,
         "window_travel": 0.0, "x": x, "y": y, "yaw": yaw, "phi": math.atan2(y, x), "distance": math.hypot(x, y),
-        "uncertainty": {"sigma_x": 0.02, "sigma_y": 0.03, "sigma_yaw": 0.1, "radius": 0.05, "covariance": cov},
+        "uncertainty": {"sigma_x": 0.02, "sigma_y": 0.03, "sigma_yaw": None if yaw is None else 0.1, "radius": 0.05,
+                        "covariance": cov},
         "epsilon": 0.0, "used": 10, "dropped": 0, "solve_ms": 1.0}, frame="youbot/base", stamp_ns=stamp)
 
 
