@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     channels = {SCENE: SceneUpdateChannel(SCENE), TF: FrameTransformsChannel(TF), LOG: LogChannel(LOG)}
     scene = Scene(args.prefix)
     lock = threading.Lock()
-    counts = {"messages": 0, "invalid": 0}
+    counts = {"messages": 0, "invalid": 0, "errors": 0}
 
     def show(items) -> None:
         for topic, m in items:
@@ -94,7 +94,12 @@ def run(args: argparse.Namespace) -> int:
                         continue
                     with lock:
                         counts["messages"] += 1
-                        show(scene.update(str(sample.key_expr), msg))
+                        try:
+                            show(scene.update(str(sample.key_expr), msg))
+                        except Exception as exc:  # a message the scene cannot draw must not stop the view
+                            counts["errors"] += 1
+                            print(f"view: cannot draw {sample.key_expr}: {type(exc).__name__}: {exc}",
+                                  file=sys.stderr)
 
             worker = threading.Thread(target=draw_all, daemon=True)
             worker.start()
@@ -116,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
             worker.join(2.0)
     finally:
         server.stop()
-    print(f"view: drew {counts['messages']} messages ({counts['invalid']} invalid skipped)", file=sys.stderr)
+    print(f"view: drew {counts['messages']} messages ({counts['invalid']} invalid skipped, "
+          f"{counts['errors']} not drawable)", file=sys.stderr)
     return 0
 
 

@@ -142,6 +142,8 @@ class Scene:
     def _on_sweep(self, msg):
         fm = _fg()
         ant = np.asarray(msg["antenna"], float)
+        if ant.ndim != 2 or len(ant) == 0:
+            return []
         i = msg.get("group_index", 0)
         reader = msg["reader"] if i == 0 else f"{msg['reader']}.{i}"
         frame = f"truth/{reader}" if reader in self.truth else msg.frame
@@ -278,6 +280,7 @@ class McapScene:
 
         self.recording = recording
         self.scene = Scene(prefix)
+        self.errors = 0
 
     def write(self, items: list[tuple[str, Any]], log_ns: int) -> None:
         for topic, m in items:
@@ -293,4 +296,9 @@ class McapScene:
             msg = codec.decode(rec.payload)
         except codec.WireError:
             return
-        self.write(self.scene.update(rec.key, msg), rec.t_ns)
+        try:
+            items = self.scene.update(rec.key, msg)
+        except Exception:  # what the scene cannot draw is still recorded on its wire channel
+            self.errors += 1
+            return
+        self.write(items, rec.t_ns)
