@@ -82,6 +82,8 @@ class Scene:
         """Robot and part bodies (``rfc.catalog.robot`` / ``rfc.catalog.part``): footprints, sizes, tags."""
         self.robots.update({b["name"]: b for b in robots})
         self.parts.update({b["name"]: b for b in parts})
+        if not self.robots:
+            return []
         return [(SCENE, self._update([e for r in self.robots for e in (self._robot_entity(r), self._hand_entity(r))]))]
 
     def set_room(self, size: tuple[float, float] | None) -> list[tuple[str, Any]]:
@@ -198,7 +200,8 @@ class Scene:
     def _robot_entity(self, name: str):
         fm = _fg()
         body = self.robots.get(name, {})
-        lx, ly = body.get("footprint", _DEFAULT_FOOTPRINT)
+        fp = body.get("footprint")
+        lx, ly = (fp["length"], fp["width"]) if fp else _DEFAULT_FOOTPRINT
         base = fm.CubePrimitive(pose=self._pose(0, 0, 0, z=0.05), size=fm.Vector3(x=lx, y=ly, z=0.1),
                                 color=_rgba(*COLORS["robot"]))
         tags = self._tags([(t["x"], t["y"]) for t in body.get("tags", ()) if t["body"] == "base"], 0.12)
@@ -231,7 +234,8 @@ class Scene:
         return [self._tf(WORLD, f"{robot}/odom", x, y, dyaw, max(t_stamp, o_stamp))]
 
     def _part_size(self, part: str) -> tuple[float, float]:
-        return tuple(self.parts.get(part, {}).get("size", _DEFAULT_PART))[:2]
+        size = self.parts.get(part, {}).get("size")
+        return (size["length"], size["width"]) if size else _DEFAULT_PART
 
     def _update(self, entities: list[tuple[str, Any]]):
         """Remember the entities by id (for :meth:`snapshot`) and wrap them in a ``SceneUpdate``."""

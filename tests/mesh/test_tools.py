@@ -74,8 +74,6 @@ def test_monitor_once_json_shows_keys_schemas_and_services(threaded, endpoint, s
     assert st["ready"] and st["counters"]["out"] > 5
 
 
-@pytest.mark.parametrize("name, encoding", [("odom.rfcrec", "msgpack"), ("odom.mcap", "msgpack"),
-                                            ("odom.mcap", "json")])
 def check_mcap(path, encoding, payloads):
     """One channel for the key, in the asked encoding; publish time: the sample's Zenoh time stamp (near the
     log time) when it has one, else the message's stamp_ns."""
@@ -88,6 +86,8 @@ def check_mcap(path, encoding, payloads):
         assert m.publish_time == codec.decode(p).stamp_ns or abs(m.publish_time - m.log_time) < 10e9
 
 
+@pytest.mark.parametrize("name, encoding", [("odom.rfcrec", "msgpack"), ("odom.mcap", "msgpack"),
+                                            ("odom.mcap", "json")])
 def test_record_then_replay(endpoint, session, tmp_path, name, encoding):
     if name.endswith(".mcap"):
         pytest.importorskip("mcap", reason="MCAP is the optional 'record' extra")

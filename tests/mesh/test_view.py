@@ -56,11 +56,13 @@ def test_ellipse_is_two_sigma_along_the_principal_axes():
 
 
 def test_scene_from_messages():
+    from rfcompass.catalog.model import default_catalog, part_body, robot_body
+
+    catalog = default_catalog()
     scene = Scene()
-    out = scene.set_catalog([{"name": "youbot", "footprint": [0.58, 0.38], "tags": [
-        {"id": "b1", "epc": "E2", "body": "base", "role": "base_front", "x": 0.2, "y": 0.1},
-        {"id": "h1", "epc": "E3", "body": "hand", "role": "hand", "x": 0.0, "y": 0.02}]}],
-        [{"name": "table_leg_3", "size": [0.05, 0.05], "tags": [{"id": "p1", "epc": "E4", "x": 0.02, "y": 0.0}]}])
+    # the bodies exactly as the catalog service sends them
+    out = scene.set_catalog([robot_body(r) for r in catalog.robots.values()],
+                            [part_body(p) for p in catalog.parts.values()])
     assert [t for t, _ in out] == [SCENE]
     assert scene.set_room((6.0, 5.0))[0][0] == SCENE
     topics = []
@@ -104,8 +106,9 @@ def test_mcap_recording_carries_the_scene():
     assert any(b"estimate/table_leg_3" in d for *_, d in chans["/rfcompass/scene"])
 
 
-def receive_channels(url: str, want: set[str], timeout: float = 30.0) -> tuple[dict, dict[str, bytes]]:
-    """Connect as a Foxglove client, subscribe to ``want`` and return (advertised topics, first message per topic)."""
+def receive_channels(url: str, want: dict[str, bytes], timeout: float = 30.0) -> tuple[dict, dict[str, bytes]]:
+    """Connect as a Foxglove client, subscribe to the topics of ``want`` and return (advertised topics, per topic
+    the first message that holds the bytes ``want`` names, b"" for any)."""
     end = time.monotonic() + timeout
     while True:
         try:
@@ -119,7 +122,7 @@ def receive_channels(url: str, want: set[str], timeout: float = 30.0) -> tuple[d
     first: dict[str, bytes] = {}
     with ws:
         subs: dict[int, str] = {}
-        while set(first) < want and time.monotonic() < end:
+        while set(first) < set(want) and time.monotonic() < end:
             try:
                 frame = ws.recv(timeout=max(0.1, end - time.monotonic()))
             except TimeoutError:
@@ -136,7 +139,9 @@ def receive_channels(url: str, want: set[str], timeout: float = 30.0) -> tuple[d
                                                 "subscriptions": [{"id": sid, "channelId": ch["id"]}]}))
             elif frame[0] == 0x01:  # message data: opcode, subscription id, log time, payload
                 sid, _t = struct.unpack_from("<IQ", frame, 1)
-                first.setdefault(subs.get(sid, "?"), bytes(frame[13:]))
+                topic, data = subs.get(sid, "?"), bytes(frame[13:])
+                if topic in want and want[topic] in data:
+                    first.setdefault(topic, data)
     return advertised, first
 
 
@@ -157,7 +162,8 @@ def test_view_serves_the_channels_to_a_websocket_client(endpoint, session):
     t = threading.Thread(target=feed, daemon=True)
     t.start()
     try:
-        advertised, first = receive_channels(f"ws://127.0.0.1:{port}", {SCENE, TF})
+        advertised, first = receive_channels(f"ws://127.0.0.1:{port}",
+                                             {SCENE: b"estimate/table_leg_3", TF: b"youbot/base"})
     finally:
         stop.set()
         t.join(5)
@@ -181,7 +187,8 @@ def test_demo_runs_with_the_view_and_ros2(tmp_path):
                           "--timeout", "20", "--view", str(port), "--ros2"],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        advertised, first = receive_channels(f"ws://127.0.0.1:{port}", {SCENE, TF}, timeout=90)
+        advertised, first = receive_channels(f"ws://127.0.0.1:{port}", {SCENE: b"robot/youbot", TF: b"youbot/base"},
+                                             timeout=90)
         stdout, stderr = p.communicate(timeout=150)
     finally:
         if p.poll() is None:
@@ -190,6 +197,5 @@ def test_demo_runs_with_the_view_and_ros2(tmp_path):
     assert p.returncode in (0, 1), stdout + stderr  # 1: not grasped within the short timeout, which is fine here
     summary = json.loads((out / "summary.json").read_text())
     assert summary["exit_codes"].get("ros2") == 0, summary["exit_codes"]
-    assert SCENE in first and TF in first, advertised
-    assert any(ident in first[SCENE] for ident in (b"robot/youbot", b"room", b"pass/", b"truth/", b"estimate/"))
+    assert SCENE in first and TF in first, advertised  # the robot drawn (from the catalog), its frames
     assert "drew" in (out / "logs" / "view.log").read_text()
