@@ -105,8 +105,13 @@ def run(args: argparse.Namespace) -> int:
     count = {"n": 0}
     try:
         f = open(args.output, "wb")  # noqa: SIM115 - closed below, after the writer finished
+    except OSError as exc:
+        print(f"rfcompass record: {exc}", file=sys.stderr)
+        return 2
+    try:
         sink, scene = _sink(f, args)
-    except (OSError, BackendUnavailable, InputError) as exc:
+    except (BackendUnavailable, InputError) as exc:
+        f.close()
         print(f"rfcompass record: {exc}", file=sys.stderr)
         return 2
     with f, zenoh.open(tool_config(args)) as session:

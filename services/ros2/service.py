@@ -21,7 +21,7 @@ from __future__ import annotations
 import contextlib
 from dataclasses import dataclass
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, InputError
 from ..mesh import codec, keys
 from ..mesh.codec import Message
 from ..mesh.runtime import Service
@@ -140,7 +140,7 @@ class Ros2Node:
 
     def on_catalog(self, catalog) -> None:
         self.tags.clear()
-        with contextlib.suppress(Exception):
+        with contextlib.suppress(InputError):  # a catalog without our robot: its tags are not drawn
             robot = catalog.robot(self.robot)
             for t in robot.tags:
                 parent = f"{self.robot}/{'hand' if t.body == 'hand' else 'base'}"
