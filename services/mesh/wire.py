@@ -298,7 +298,11 @@ def _key_table() -> list[str]:
             msg = f"{msg} → {sv(k.reply)}" if k.kind == "queryable" or k.reply != k.schema else msg
         if k.kind == "liveliness token":
             msg = "—"
+        if k.ros_types:  # ROS 2's own keys: CDR of ROS types, each message's frame in its header
+            msg = ", ".join(f"`{t}` (CDR)" for t in k.ros_types)
         frame = "—" if k.frame is None else f"`{k.frame}`" if k.frame else '`""`'
+        if k.ros_types:
+            frame = "in the ROS header"
         if k.reply_frame is not None:
             rf = f"`{k.reply_frame}`" if k.reply_frame else '`""`'
             frame = rf if k.frame is None else f"{frame} → {rf}"

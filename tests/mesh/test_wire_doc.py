@@ -45,7 +45,7 @@ def test_worked_example_decodes_to_what_the_annotation_says():
 
 def test_every_key_states_the_frames_of_its_messages():
     for k in keys.KEYS:
-        if k.kind == "liveliness token":
+        if k.kind == "liveliness token" or k.ros_types:  # ROS 2's keys: the frame is in each message's header
             continue
         if "publication" in k.kind or (k.kind == "queryable" and k.schema):
             assert k.frame is not None, f"{k.name}: frame of its messages not stated"
