@@ -1,8 +1,9 @@
-"""Convex polygon kernels on plain Python floats.
+"""Convex polygon kernels.
 
-The polygons here have a handful of vertices; at that size a loop over Python floats is about
-ten times faster than numpy, whose per-call overhead dominates. Polygons are lists of (x, y)
-tuples, counter-clockwise; an empty polygon is an empty list.
+The polygons here have a handful of vertices; at that size numpy's per-call overhead dominates,
+so the small ones are loops over Python floats and clipping by a chain of half-planes — most of
+the region's time — is compiled (``_polygon.pyx``: :func:`clip_many`). Polygons are lists of
+(x, y) tuples, counter-clockwise; an empty polygon is an empty list.
 """
 
 from __future__ import annotations
@@ -10,40 +11,22 @@ from __future__ import annotations
 import itertools
 import math
 
+from ._polygon import clip_many
+
 TAU = 2.0 * math.pi
 # Vertices within this distance (m, times the normal's length) of a line count as on it: clipping
 # then never makes a new vertex a rounding error away from an old one, whose edge would have an
-# arbitrary direction.
+# arbitrary direction. (The compiled clip holds its own copy.)
 EPS = 1e-12
 
 
 def clip(poly: list, nx: float, ny: float, h: float) -> list:
-    """Clip a convex polygon by the half-plane ``nx·x + ny·y ≤ h`` (Sutherland–Hodgman)."""
-    if not poly:
-        return poly
-    out = []
-    tol = EPS * (abs(nx) + abs(ny))
-    h += tol
-    px, py = poly[-1]
-    dp = nx * px + ny * py - h
-    changed = False
-    for q in poly:
-        qx, qy = q
-        dq = nx * qx + ny * qy - h
-        if dq <= 0.0:
-            if dp > 0.0:
-                t = dp / (dp - dq)
-                out.append((px + t * (qx - px), py + t * (qy - py)))
-            out.append(q)
-        else:
-            changed = True
-            if dp <= 0.0:
-                t = dp / (dp - dq)
-                out.append((px + t * (qx - px), py + t * (qy - py)))
-        px, py, dp = qx, qy, dq
-    if not changed:
-        return poly
-    return out if len(out) >= 3 else []
+    """Clip a convex polygon by the half-plane ``nx·x + ny·y ≤ h`` (Sutherland–Hodgman).
+
+    A vertex within ``EPS·(|nx| + |ny|)`` of the line counts as inside; fewer than 3 vertices
+    left is the empty polygon.
+    """
+    return clip_many(poly, ((nx, ny, h),))
 
 
 def box(xlo: float, xhi: float, ylo: float, yhi: float) -> list:
@@ -53,18 +36,6 @@ def box(xlo: float, xhi: float, ylo: float, yhi: float) -> list:
 def intersect_halfplanes(poly: list, normals, offsets) -> list:
     """Clip ``poly`` by every half-plane ``normals[i]·p ≤ offsets[i]``; [] as soon as it is empty."""
     return clip_many(poly, [(nx, ny, h) for (nx, ny), h in zip(normals, offsets, strict=True)])
-
-
-def clip_many(poly: list, planes, dx: float = 0.0, dy: float = 0.0) -> list:
-    """Clip ``poly`` by half-planes ``(nx, ny, h)``, each shifted by (dx, dy): nx·(x + dx) + ny·(y + dy) ≤ h.
-
-    Returns [] as soon as the polygon is empty.
-    """
-    for nx, ny, h in planes:
-        if not poly:
-            return poly
-        poly = clip(poly, nx, ny, h - nx * dx - ny * dy)
-    return poly
 
 
 def edges(poly: list) -> list[tuple[float, float, float]]:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import polygon as pg
+from ._polygon import slice_moments
 from .rows import RowSet
 
 # Regions thinner than this are coincidences of rounding, not room for a part: a tag's region
@@ -68,9 +69,8 @@ def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndar
     one Q_k is empty.
     """
     K = len(pP)
-    per_tag: list[list] = [[] for _ in range(K)]
-    for k, n, h in zip(rows.tag.tolist(), rows.A[:, :2].tolist(), rows.b.tolist(), strict=True):
-        per_tag[k].append((n[0], n[1], h))
+    planes = np.column_stack([rows.A[:, :2], rows.b])
+    per_tag = [planes[rows.tag == k] for k in range(K)]
     norms = np.hypot(box_n[:, 0], box_n[:, 1])
     far = float(np.abs(box_h).max() / norms.min()) * 4.0 + 10.0
     axis_box = box_n.shape == (4, 2) and np.array_equal(box_n, _AXES)
@@ -159,24 +159,7 @@ def solve_region(
         thetas, weights, piece = [0.0], [1.0], [0]
     else:
         thetas, weights, piece = _nodes(support, nodes)
-    later = [pg.edges(q) for q in Q[1:]]
-    m = np.zeros((len(thetas), 6))
-    bb = np.zeros((len(thetas), 4))
-    for t, th in enumerate(thetas):
-        c, s = math.cos(th), math.sin(th)
-        ux, uy = u[0]
-        poly = pg.translate(Q[0], -(c * ux - s * uy), -(s * ux + c * uy))
-        for k, es in enumerate(later, start=1):
-            ux, uy = u[k]
-            poly = pg.clip_many(poly, es, c * ux - s * uy, s * ux + c * uy)
-            if not poly:
-                break
-        poly = pg.clip_many(poly, C)
-        if poly:
-            m[t] = pg.moments(poly)
-            xs = [p[0] for p in poly]
-            ys = [p[1] for p in poly]
-            bb[t] = (min(xs), max(xs), min(ys), max(ys))
+    m, bb = slice_moments(Q[0], [pg.edges(q) for q in Q[1:]], u, C, thetas)
     area = np.maximum(m[:, 0], 0.0)
     w = np.asarray(weights)
     th = np.asarray(thetas)
