@@ -99,6 +99,43 @@ cdef inline double _centre(double lo, int64_t i, double half) noexcept nogil:
     return lo + (2 * i + 1) * half
 
 
+cdef void _first_level_tables(const double* rw, Py_ssize_t R, const double[::1] lo, const double* half,
+                              const int64_t* fac, bint use_theta, double cphi, double sphi, const double* ac,
+                              double* t_lin, double* t_g) noexcept:
+    """Row terms of the first level's boxes: the children of the root are a full grid."""
+    cdef Py_ssize_t jx, jy, jt, r
+    cdef double x, y, ct, st, g, gq, gc
+    cdef const double* rr
+    cdef double* out
+    for jx in range(fac[0]):
+        x = _centre(lo[0], jx, half[0])
+        for jy in range(fac[1]):
+            y = _centre(lo[1], jy, half[1])
+            out = t_lin + (jx * fac[1] + jy) * R
+            for r in range(R):
+                rr = rw + NF * r
+                out[r] = rr[NX] * x + rr[NY] * y - rr[H]
+    for jt in range(fac[2]):
+        out = t_g + 3 * jt * R
+        if use_theta:
+            ct = cos(_centre(lo[2], jt, half[2]))
+            st = sin(_centre(lo[2], jt, half[2]))
+        else:
+            ct, st = 1.0, 0.0
+        for r in range(R):
+            rr = rw + NF * r
+            g = rr[A2] * ct + rr[A3] * st
+            out[r] = g
+            if use_theta:
+                gq = fabs(rr[A2] * st - rr[A3] * ct) * sphi
+                gc = g * cphi
+                out[R + r] = rr[AMP] if g >= ac[r] else gc + gq
+                out[2 * R + r] = -rr[AMP] if g <= -ac[r] else gc - gq
+            else:
+                out[R + r] = g
+                out[2 * R + r] = g
+
+
 def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1] bh,
            const double[::1] lo, const double[::1] span, const int64_t[::1] grid,
            const double[::1] res, bint use_theta, int64_t max_boxes, int64_t max_work):
@@ -133,6 +170,15 @@ def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1]
         raise MemoryError()
     cdef double* sp = rw + NF * R  # per level: |nx|·hx + |ny|·hy
     cdef double* ac = sp + R  # per level: amp·cos(hθ)
+    cdef int64_t g0 = grid[0] * grid[1], g2 = grid[2] if use_theta else 1
+    # First level: a·x + b·y − h per x-y cell and row; g, max g, min g per θ cell and row.
+    cdef double* t_lin = <double*>malloc((g0 * R + 3 * g2 * R + 1) * sizeof(double))
+    if t_lin == NULL:
+        free(rw)
+        raise MemoryError()
+    cdef double* t_g = t_lin + g0 * R
+    cdef double* tl
+    cdef double* tg
     for r in range(R):
         rw[NF * r + NX] = rows[r, 0]
         rw[NF * r + NY] = rows[r, 1]
@@ -191,7 +237,7 @@ def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1]
     cdef int64_t ix, iy, it, q0, q1
     cdef double x, y, ct, st, cphi = 1.0, sphi = 0.0, lin, g, gq, gc, spread, vol, lc, sc
     cdef double* rr
-    cdef int ne, nu, ns, n_out, slack
+    cdef int ne, nu, ns, n_out, slack, f_sat, f_every, f_some
     cdef uint64_t hs, he
     cdef bint reach, inside, centre_in
 
@@ -218,13 +264,15 @@ def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1]
                 sp[r] = fabs(rr[NX]) * half[0] + fabs(rr[NY]) * half[1]
                 ac[r] = rr[AMP] * cphi
             n_child = P * m
-            kid.reserve(n_child, npairs * m)
+            kid.reserve(n_child, npairs * m + 1)  # + 1: a row index is written before it is counted
             if len(ub_a) < n_child:
                 ub_a = np.empty(2 * n_child, dtype=np.int32)
                 lb_a = np.empty(2 * n_child, dtype=np.int32)
                 sig_a = np.empty(2 * n_child, dtype=np.uint64)
                 pure_a = np.empty(2 * n_child, dtype=np.int8)
                 ub, lb, sig, pure = ub_a, lb_a, sig_a, pure_a
+            if level == 0:
+                _first_level_tables(rw, R, lo, half, fac, use_theta, cphi, sphi, ac, t_lin, t_g)
             cursor = 0
             top_lb = -1
             c = 0
@@ -255,42 +303,48 @@ def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1]
                             # A box whose bound falls below the best count cannot hold a better
                             # cell nor tie it: its evaluation stops there.
                             slack = par.base[p] + <int>(q1 - q0) - best
-                            for q in range(q0, q1):
+                            if level == 0:
+                                # The first level is a full grid: its rows' terms come from
+                                # tables per x-y cell and per θ cell (the same arithmetic).
+                                tl = t_lin + (jx * fac[1] + jy) * R
+                                tg = t_g + 3 * jt * R
+                                for r in range(R):
+                                    lin = tl[r]
+                                    f_sat = lin + tg[r] < 0
+                                    f_every = lin + sp[r] + tg[R + r] <= 0
+                                    f_some = lin - sp[r] + tg[2 * R + r] <= 0
+                                    # Counted without branches: which way a row goes is a coin toss.
+                                    ns += f_sat
+                                    hs += W[r] * <uint64_t>f_sat
+                                    ne += f_every
+                                    he += W[r] * <uint64_t>f_every
+                                    f_some = f_some & (1 - f_every)
+                                    kid.row[cursor] = <int32_t>r
+                                    cursor += f_some
+                                    nu += f_some
+                                    n_out += 1 - f_every - f_some
+                            for q in range(q0, q0 if level == 0 else q1):
                                 r = par.row[q]
                                 rr = rw + NF * r
                                 lin = rr[NX] * x + rr[NY] * y - rr[H]
                                 g = rr[A2] * ct + rr[A3] * st
-                                if lin + g < 0:  # strict: a centre on a boundary is in no cell
-                                    ns += 1
-                                    hs += W[r]
-                                spread = sp[r]
-                                if use_theta:
-                                    # Closed-form extremes of a2 cos + a3 sin over the box's θ interval.
-                                    gq = fabs(rr[A2] * st - rr[A3] * ct) * sphi
-                                    gc = g * cphi
-                                    if lin + spread + (rr[AMP] if g >= ac[r] else gc + gq) <= 0:
-                                        ne += 1
-                                        he += W[r]
-                                    elif lin - spread + (-rr[AMP] if g <= -ac[r] else gc - gq) <= 0:
-                                        kid.row[cursor] = <int32_t>r
-                                        cursor += 1
-                                        nu += 1
-                                    else:
-                                        n_out += 1
-                                        if n_out > slack:
-                                            break
-                                else:
-                                    if lin + spread + g <= 0:
-                                        ne += 1
-                                        he += W[r]
-                                    elif lin - spread + g <= 0:
-                                        kid.row[cursor] = <int32_t>r
-                                        cursor += 1
-                                        nu += 1
-                                    else:
-                                        n_out += 1
-                                        if n_out > slack:
-                                            break
+                                f_sat = lin + g < 0  # strict: a centre on a boundary is in no cell
+                                # Closed-form extremes of a2 cos + a3 sin over the box's θ interval.
+                                gq = fabs(rr[A2] * st - rr[A3] * ct) * sphi
+                                gc = g * cphi
+                                f_every = lin + sp[r] + (rr[AMP] if g >= ac[r] else gc + gq) <= 0
+                                f_some = lin - sp[r] + (-rr[AMP] if g <= -ac[r] else gc - gq) <= 0
+                                ns += f_sat
+                                hs += W[r] * <uint64_t>f_sat
+                                ne += f_every
+                                he += W[r] * <uint64_t>f_every
+                                f_some = f_some & (1 - f_every)
+                                kid.row[cursor] = <int32_t>r
+                                cursor += f_some
+                                nu += f_some
+                                n_out += 1 - f_every - f_some
+                                if n_out > slack:
+                                    break
                             evaluated += ne + nu + n_out
                             if n_out > slack:
                                 cursor = kid.start[c]
@@ -394,5 +448,6 @@ def search(const double[:, ::1] rows, const double[:, ::1] bn, const double[::1]
                 fac[a] = 2 if half[a] > res[a] else 1
     finally:
         free(rw)
+        free(t_lin)
 
     return best, bool(complete), ch_a[:n_cand].copy(), cv_a[:n_cand].copy(), cp_a[:n_cand].copy(), int(evaluated)

@@ -8,7 +8,7 @@ arithmetic is the Python version's, operation for operation, so the results are 
 
 import numpy as np
 
-from libc.math cimport cos, fabs, sin
+from libc.math cimport acos, atan2, copysign, cos, fabs, fmod, hypot, sin
 from libc.stdlib cimport free, malloc
 
 cdef double EPS = 1e-12
@@ -265,3 +265,146 @@ cdef bint _slices(list Q0, double** eptr, Py_ssize_t* ecount, Py_ssize_t K, cons
         return True
     finally:
         free(buf)
+
+
+cdef double TAU = 2.0 * 3.141592653589793
+cdef double PI = 3.141592653589793
+
+
+cdef inline double _pymod(double v, double w) noexcept nogil:
+    """``v % w`` as Python computes it for floats (the sign of w)."""
+    cdef double mod = fmod(v, w)
+    if mod != 0.0:
+        if (w < 0) != (mod < 0):
+            mod += w
+    else:
+        mod = copysign(0.0, w)
+    return mod
+
+
+cdef Py_ssize_t _edges(list poly, double* ex, double* ey, double* eh) except -1:
+    """Outward normal and offset of each edge of a counter-clockwise polygon, as polygon.edges."""
+    cdef Py_ssize_t n = len(poly), i, m = 0
+    cdef double px, py, qx, qy, nx, ny
+    px, py = poly[n - 1]
+    for i in range(n):
+        qx, qy = poly[i]
+        nx = qy - py
+        ny = px - qx
+        if fabs(nx) + fabs(ny) > EPS:
+            ex[m] = nx
+            ey[m] = ny
+            eh[m] = nx * px + ny * py
+            m += 1
+        px = qx
+        py = qy
+    return m
+
+
+def arcs_inside(list poly, double wx, double wy):
+    """Angles θ for which R(θ)·(wx, wy) lies inside a convex polygon.
+
+    Returns a list of intervals (lo, hi), hi > lo, or None when every θ qualifies.
+    """
+    cdef Py_ssize_t n = len(poly), m, i, j, n_cut = 0
+    cdef double* buf = <double*>malloc((5 * n + 2) * sizeof(double))
+    if buf == NULL:
+        raise MemoryError()
+    cdef double* ex = buf
+    cdef double* ey = buf + n
+    cdef double* eh = buf + 2 * n
+    cdef double* cuts = buf + 3 * n
+    cdef double rho = hypot(wx, wy), phi_w = atan2(wy, wx), dist, base, half, lo, hi, mid, qx, qy, key
+    cdef bint ok
+    out = []
+    try:
+        m = _edges(poly, ex, ey, eh)
+        for i in range(m):
+            dist = eh[i] / hypot(ex[i], ey[i])
+            if dist < -rho:
+                return []
+            if dist < rho:
+                base = atan2(ey[i], ex[i])
+                half = acos(dist / rho)
+                cuts[n_cut] = _pymod(base - half - phi_w + PI, TAU) - PI
+                cuts[n_cut + 1] = _pymod(base + half - phi_w + PI, TAU) - PI
+                n_cut += 2
+        if n_cut == 0:
+            return None
+        for i in range(1, n_cut):  # insertion sort: a handful of cuts
+            key = cuts[i]
+            j = i - 1
+            while j >= 0 and cuts[j] > key:
+                cuts[j + 1] = cuts[j]
+                j -= 1
+            cuts[j + 1] = key
+        cuts[n_cut] = cuts[0] + TAU
+        for i in range(n_cut):
+            lo = cuts[i]
+            hi = cuts[i + 1]
+            mid = 0.5 * (lo + hi) + phi_w
+            qx = rho * cos(mid)
+            qy = rho * sin(mid)
+            ok = True
+            for j in range(m):
+                if not (ex[j] * qx + ey[j] * qy <= eh[j] + 1e-12 * (1.0 + fabs(eh[j]))):
+                    ok = False
+                    break
+            if ok:
+                out.append((lo, hi))
+        return out
+    finally:
+        free(buf)
+
+
+def minkowski_sum(list P, list Q):
+    """Minkowski sum of two convex counter-clockwise polygons (merge of their edges by angle)."""
+    cdef Py_ssize_t np_ = len(P), nq = len(Q), n = np_ + nq, i, j, k, kp, kq
+    cdef double* buf = <double*>malloc(3 * n * sizeof(double))
+    if buf == NULL:
+        raise MemoryError()
+    cdef double* vx = buf
+    cdef double* vy = buf + n
+    cdef double* ang = buf + 2 * n
+    cdef double x, y, tx, ty, ta
+    try:
+        kp = _lowest(P)
+        kq = _lowest(Q)
+        for i in range(np_):
+            j = (kp + i) % np_
+            k = (kp + i + 1) % np_
+            vx[i] = P[k][0] - P[j][0]
+            vy[i] = P[k][1] - P[j][1]
+        for i in range(nq):
+            j = (kq + i) % nq
+            k = (kq + i + 1) % nq
+            vx[np_ + i] = Q[k][0] - Q[j][0]
+            vy[np_ + i] = Q[k][1] - Q[j][1]
+        for i in range(n):
+            ang[i] = _pymod(atan2(vy[i], vx[i]), TAU)
+        for i in range(1, n):  # stable insertion sort by angle, as list.sort
+            ta, tx, ty = ang[i], vx[i], vy[i]
+            j = i - 1
+            while j >= 0 and ang[j] > ta:
+                ang[j + 1], vx[j + 1], vy[j + 1] = ang[j], vx[j], vy[j]
+                j -= 1
+            ang[j + 1], vx[j + 1], vy[j + 1] = ta, tx, ty
+        x = P[kp][0] + Q[kq][0]
+        y = P[kp][1] + Q[kq][1]
+        out = []
+        for i in range(n):
+            out.append((x, y))
+            x = x + vx[i]
+            y = y + vy[i]
+        return out
+    finally:
+        free(buf)
+
+
+cdef Py_ssize_t _lowest(list p) except -1:
+    """Index of the vertex with the least (y, x)."""
+    cdef Py_ssize_t k = 0, i
+    for i in range(1, len(p)):
+        if (p[i][1], p[i][0]) < (p[k][1], p[k][0]):
+            k = i
+    return k

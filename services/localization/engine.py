@@ -225,7 +225,8 @@ def _localize_comparisons(problem: Problem, window: Problem, box_n, box_h, setti
         if region is not None:
             return _estimate(region, eps=None, rows=rows, used=rows.pairs_kept, dropped=0,
                              method="exact", **common)
-        rows = layout.rows(None, reduce=False)
+        if not rows.cyclic:  # (cyclic rows come unreduced already)
+            rows = layout.rows(None, reduce=False)
 
     # Comparisons that disagree: keep those of the cell consistent with the most of them.
     found = max_consensus(rows, pP, box_n, box_h, resolution=settings.consensus_resolution)

@@ -8,10 +8,12 @@ the region's time — is compiled (``_polygon.pyx``: :func:`clip_many`). Polygon
 
 from __future__ import annotations
 
-import itertools
 import math
 
-from ._polygon import clip_many
+from ._polygon import arcs_inside, clip_many, minkowski_sum
+
+__all__ = ["EPS", "TAU", "arcs_inside", "area", "box", "clip", "clip_many", "edges", "intersect_arcs",
+           "intersect_halfplanes", "minkowski_sum", "moments", "normalize_arcs", "translate"]
 
 TAU = 2.0 * math.pi
 # Vertices within this distance (m, times the normal's length) of a line count as on it: clipping
@@ -72,57 +74,6 @@ def moments(poly: list) -> tuple[float, float, float, float, float, float]:
 
 def area(poly: list) -> float:
     return moments(poly)[0] if poly else 0.0
-
-
-def minkowski_sum(P: list, Q: list) -> list:
-    """Minkowski sum of two convex counter-clockwise polygons (merge of their edges by angle)."""
-    def from_lowest(p):
-        k = min(range(len(p)), key=lambda i: (p[i][1], p[i][0]))
-        return p[k:] + p[:k]
-
-    def edge_vectors(p):
-        return [(p[(i + 1) % len(p)][0] - p[i][0], p[(i + 1) % len(p)][1] - p[i][1]) for i in range(len(p))]
-
-    P, Q = from_lowest(P), from_lowest(Q)
-    vecs = edge_vectors(P) + edge_vectors(Q)
-    vecs.sort(key=lambda e: math.atan2(e[1], e[0]) % TAU)
-    x, y = P[0][0] + Q[0][0], P[0][1] + Q[0][1]
-    out = []
-    for ex, ey in vecs:
-        out.append((x, y))
-        x, y = x + ex, y + ey
-    return out
-
-
-def arcs_inside(poly: list, wx: float, wy: float):
-    """Angles θ for which R(θ)·(wx, wy) lies inside a convex polygon.
-
-    Returns a list of intervals (lo, hi), hi > lo, or None when every θ qualifies.
-    """
-    rho = math.hypot(wx, wy)
-    es = edges(poly)
-    phi_w = math.atan2(wy, wx)
-    cuts = []
-    for nx, ny, h in es:
-        nn = math.hypot(nx, ny)
-        dist = h / nn
-        if dist < -rho:
-            return []
-        if dist < rho:
-            base, half = math.atan2(ny, nx), math.acos(dist / rho)
-            cuts.append((base - half - phi_w + math.pi) % TAU - math.pi)
-            cuts.append((base + half - phi_w + math.pi) % TAU - math.pi)
-    if not cuts:
-        return None
-    cuts.sort()
-    cuts.append(cuts[0] + TAU)
-    out = []
-    for lo, hi in itertools.pairwise(cuts):
-        mid = 0.5 * (lo + hi) + phi_w
-        qx, qy = rho * math.cos(mid), rho * math.sin(mid)
-        if all(nx * qx + ny * qy <= h + 1e-12 * (1.0 + abs(h)) for nx, ny, h in es):
-            out.append((lo, hi))
-    return out
 
 
 def intersect_arcs(a, b):

@@ -7,9 +7,13 @@ service assembles from the wire. It checks itself on construction and raises
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
+import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,9 +47,12 @@ def _tag_table(items, what: str) -> dict[str, tuple[float, float]]:
     return table
 
 
-@dataclass(frozen=True)
-class Comparison:
-    """Part tag ``object_tag`` is closer to robot tag ``closer`` than to robot tag ``farther``."""
+class Comparison(NamedTuple):
+    """Part tag ``object_tag`` is closer to robot tag ``closer`` than to robot tag ``farther``.
+
+    A named tuple: a problem carries hundreds of them, and a tuple is built several times faster
+    than a frozen dataclass.
+    """
 
     object_tag: str
     closer: str
@@ -135,10 +142,15 @@ class Problem:
                     raise ProblemError(
                         f"moves[{n}]: proximity of {obj!r} to {rob!r} must be finite and >= 0, got {value}"
                     )
-            for c in move.comparisons:
-                self._check_ids(n, c.object_tag, (c.closer, c.farther), tags)
-                if c.closer == c.farther:
-                    raise ProblemError(f"moves[{n}]: comparison of {c.closer!r} with itself")
+            if move.comparisons:
+                objs, closer, farther = zip(*move.comparisons, strict=True)
+                # Checked as sets (hundreds of comparisons per move); the first culprit is named.
+                if not (self.object_tags.keys() >= set(objs) and tags.keys() >= set(closer) | set(farther)):
+                    for c in move.comparisons:
+                        self._check_ids(n, c.object_tag, (c.closer, c.farther), tags)
+                same = [c for c, f in zip(closer, farther, strict=True) if c == f]
+                if same:
+                    raise ProblemError(f"moves[{n}]: comparison of {same[0]!r} with itself")
 
     def _check_ids(self, n, obj, robs, tags):
         if obj not in self.object_tags:
@@ -175,7 +187,15 @@ class Problem:
         bounds = self.bounds
         if bounds is not None and bounds.frame == "first" and sorted(keep)[0] != 0:
             raise ProblemError("bounds in frame 'first' cannot be used once the first move left the window")
-        return Problem(self.robot_tags, self.object_tags, moves, bounds, self.id)
+        return self._checked(self.robot_tags, self.object_tags, moves, bounds, self.id)
+
+    @classmethod
+    def _checked(cls, *fields) -> Problem:
+        """A problem from parts of one already checked on construction: not checked again."""
+        problem = object.__new__(cls)
+        for f, value in zip(("robot_tags", "object_tags", "moves", "bounds", "id"), fields, strict=True):
+            object.__setattr__(problem, f, value)
+        return problem
 
     def move2last(self) -> list[Rigid2]:
         """For each move, the transform from its robot frame to the robot frame of the last move."""
@@ -216,16 +236,7 @@ class Problem:
                 if key in proximity:
                     raise ProblemError(f"moves[{n}].proximity: {key[0]!r}/{key[1]!r} given twice")
                 proximity[key] = value
-            comparisons = []
-            for item in raw.get("comparisons", ()) or ():
-                try:
-                    comparisons.append(
-                        Comparison(str(item["object_tag"]), str(item["closer"]), str(item["farther"]))
-                    )
-                except (KeyError, TypeError) as exc:
-                    raise ProblemError(
-                        f"moves[{n}].comparisons: expected {{'object_tag', 'closer', 'farther'}}, got {item!r}"
-                    ) from exc
+            comparisons = _comparisons(raw.get("comparisons", ()) or (), n)
             own = raw.get("robot_tags")
             moves.append(
                 Move(
@@ -274,6 +285,31 @@ class Problem:
                 d["robot_tags"] = [{"id": k, "xy": list(v)} for k, v in m.robot_tags.items()]
             out["moves"].append(d)
         return out
+
+
+_COMPARISON_FIELDS = operator.itemgetter("object_tag", "closer", "farther")
+_as_comparison = functools.partial(tuple.__new__, Comparison)
+
+
+def _comparisons(items, n: int) -> list[Comparison]:
+    """``moves[n].comparisons`` of a JSON problem (hundreds per move: built by C-level maps)."""
+    if not isinstance(items, Sequence) or isinstance(items, str | bytes):
+        raise ProblemError(f"moves[{n}].comparisons: expected a list, got {items!r}")
+    try:
+        out = list(map(_as_comparison, map(_COMPARISON_FIELDS, items)))
+        if set(map(type, itertools.chain.from_iterable(out))) <= {str}:
+            return out
+    except (KeyError, TypeError):
+        pass
+    out = []  # an id that is not a string, or an item that is not a comparison: one by one
+    for item in items:
+        try:
+            out.append(Comparison(str(item["object_tag"]), str(item["closer"]), str(item["farther"])))
+        except (KeyError, TypeError) as exc:
+            raise ProblemError(
+                f"moves[{n}].comparisons: expected {{'object_tag', 'closer', 'farther'}}, got {item!r}"
+            ) from exc
+    return out
 
 
 def positions(table: Mapping[str, tuple[float, float]], ids: Sequence[str]) -> np.ndarray:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..core.frames import concat
 from .problem import Problem
@@ -67,6 +66,8 @@ def fit_ranges(window: Problem, start: tuple[float, float, float | None], sigma:
     (pose (3,), cov (3, 3), rms residual m, distances used) or None
         None when there are fewer than 3 distances or the fit failed.
     """
+    from scipy.optimize import least_squares  # here: `rfcompass localize` on comparisons never needs scipy
+
     t_idx, q, p, d, last2move = _data(window)
     if len(d) < 3:
         return None

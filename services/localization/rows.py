@@ -163,12 +163,19 @@ class Layout:
         for t, move in enumerate(problem.moves):
             tags = problem.robot_tags_at(t)
             pR[t] = [tags[r] for r in robot_ids]
-            for (o, r), value in move.proximity.items():
-                measure[t, o_index[o], r_index[r]] = value
-            bare.extend((t, o_index[c.object_tag], r_index[c.closer], r_index[c.farther]) for c in move.comparisons)
+            if move.proximity:
+                objs, robs = zip(*move.proximity, strict=True)
+                measure[t, list(map(o_index.__getitem__, objs)), list(map(r_index.__getitem__, robs))] = list(
+                    move.proximity.values())
+            if move.comparisons:
+                objs, closer, farther = zip(*move.comparisons, strict=True)
+                bare.append(np.array([[t] * len(objs), list(map(o_index.__getitem__, objs)),
+                                      list(map(r_index.__getitem__, closer)),
+                                      list(map(r_index.__getitem__, farther))], dtype=int).T)
         pP = np.array([problem.object_tags[o] for o in object_ids], dtype=float)
         move2ref = np.array([m.as_list() for m in problem.move2last()], dtype=float)
-        return cls(robot_ids, object_ids, pR, pP, measure, np.array(bare, dtype=int).reshape(-1, 4), move2ref)
+        bare_rows = np.concatenate(bare) if bare else np.empty((0, 4), dtype=int)
+        return cls(robot_ids, object_ids, pR, pP, measure, bare_rows, move2ref)
 
     @property
     def has_measure(self) -> bool:
