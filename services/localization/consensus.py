@@ -4,7 +4,10 @@ Branch and bound over boxes of (x, y, θ): a box's upper bound is the number of 
 that hold *somewhere* in it (each row n·(c + R(θ)u) ≤ h minimised over the box in closed
 form), its lower bound the number that hold at its centre. Boxes whose upper bound falls below
 the best count found are discarded; the rest are split until their edges reach the resolution.
-The comparisons violated by the best boxes are the ones dropped — they are found, not relaxed.
+A box carries the rows still undecided in it (a row that holds everywhere or nowhere in a box
+does so in its children), so small boxes evaluate a handful of rows; the loop runs in the
+compiled kernel ``_consensus.pyx``. The comparisons violated by the best boxes are the ones
+dropped — they are found, not relaxed.
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ from .rows import RowSet
 MAX_BOXES = 60_000
 # The first cut of the domain along x, y and θ; later levels halve every axis still above the resolution.
 GRID = (4, 4, 8)
-# Work of a whole search (boxes evaluated × comparisons) before it stops refining and returns
-# the best cells found so far. It bounds the worst case — many comparisons disagreeing over a
-# large bound, which took up to 14 s — to 1–2 s on one core; Fig. 8 problems (10 % flipped) need
-# a median of 0.2M (6/2 tags) and 0.9M (9/4), p99 5.7M and 18M, so about 1 % of the 9/4 ones stop early.
+# (box, undecided row) evaluations of a whole search before it stops refining and returns the
+# best cells found so far: a bound on the worst case (many comparisons disagreeing over a large
+# bound). Fig. 8 problems (10 % flipped) need a median of 22k (6/2 tags) and 81k (9/4), p99
+# 128k and 134k, at most 0.33M in 2000 problems (and 9/4 ones without their ±25 cm bound, over
+# ±10 m, complete too); the budget is of the order of 0.1 s of the kernel.
 MAX_WORK = 15_000_000
 
 

@@ -151,6 +151,12 @@ def test_bad_settings_say_what_is_wrong():
     (lambda d: d["moves"][0].update(pose=[0, 0]), "a pose is \\[x, y, yaw\\]"),
     (lambda d: d.update(bounds={"x": [1, 0], "y": [0, 1]}), "lo < hi"),
     (lambda d: d["object_tags"].append(dict(d["object_tags"][0])), "appears twice"),
+    (lambda d: d["moves"][0].update(comparisons=5), "comparisons: expected a list"),
+    (lambda d: d["moves"][0].update(comparisons=[{"object_tag": "P1", "closer": "H1"}]), "expected {'object_tag'"),
+    (lambda d: d["moves"][0].update(comparisons=[{"object_tag": "P1", "closer": "H1", "farther": "Z7"}]),
+     "unknown robot tag 'Z7'"),
+    (lambda d: d["moves"][0].update(comparisons=[{"object_tag": "P1", "closer": "H1", "farther": "H1"}]),
+     "comparison of 'H1' with itself"),
 ])
 def test_malformed_problems_name_their_fault(trial_factory, mutate, message):
     d = trial_factory(0, moves=1, measured_noise=0.0).problem.to_json()

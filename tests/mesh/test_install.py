@@ -33,3 +33,12 @@ def test_every_service_module_has_settings_and_main():
         m = importlib.import_module(module)
         assert callable(m.main), name
         assert m.Settings.__dataclass_fields__["prefix"].default == "rfc", name
+
+
+def test_every_compiled_kernel_is_built_by_pyproject():
+    modules = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["ext-modules"]
+    listed = {source for m in modules for source in m["sources"]}
+    found = {str(p.relative_to(ROOT)) for p in (ROOT / "services").rglob("*.pyx")}
+    assert found == listed, "Cython sources a clean 'pip install .' would not compile (or that are gone)"
+    for m in modules:
+        importlib.import_module(m["name"])
