@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _consensus as _kernel
 from . import polygon as pg
+from ._kernels import consensus as _kernel
 from .rows import RowSet
 
 MAX_BOXES = 60_000

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from ._polygon import arcs_inside, clip_many, minkowski_sum
+from ._kernels import arcs_inside, clip_many, minkowski_sum
 
 __all__ = ["EPS", "TAU", "arcs_inside", "area", "box", "clip", "clip_many", "edges", "intersect_arcs",
            "intersect_halfplanes", "minkowski_sum", "moments", "normalize_arcs", "translate"]

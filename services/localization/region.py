@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import polygon as pg
-from ._polygon import slice_moments
+from ._kernels import slice_moments
 from .rows import RowSet
 
 # Regions thinner than this are coincidences of rounding, not room for a part: a tag's region
