@@ -153,8 +153,9 @@ def main(argv=None) -> int:
                   f"{np.median(centres) * 100:.1f} | {corr} |", flush=True)
     print(f"({time.time() - t0:.0f} s)")
     if args.json:
-        args.json.write_text(json.dumps([{"room": room, "seed": seed, "runs": {f"{s}|{v}": x for (s, v), x in r.items()}}
-                                         for room, seed, r in runs], indent=1) + "\n")
+        rows = [{"room": room, "seed": seed, "runs": {f"{s}|{v}": x for (s, v), x in r.items()}}
+                for room, seed, r in runs]
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
     return 0
 
 
