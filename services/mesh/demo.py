@@ -30,6 +30,7 @@ import math
 import pathlib
 import shlex
 import sys
+import tempfile
 import threading
 import time
 from collections import defaultdict
@@ -50,6 +51,11 @@ def view_child(endpoint: str, log_path, port: int):
     return child(endpoint, log_path, port)
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+SECURE_LISTEN = "tls/127.0.0.1:7447"
+# identity of the secure demo's own session (beside one per host of the launch profiles)
+DEMO_IDENTITY = "evaluation"
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     from .run import add_profile_argument
 
@@ -60,7 +66,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--distance", type=float, default=0.0,
                         help="start distance robot-part, metres (default: drawn in 2-6 m as the room allows)")
     parser.add_argument("--gripper", default="", help="gripper (default: the robot's, from the catalog)")
-    parser.add_argument("--listen", default=DEFAULT_LISTEN, help=f"router endpoint (default {DEFAULT_LISTEN})")
+    parser.add_argument("--listen", default=None,
+                        help=f"router endpoint (default {DEFAULT_LISTEN}, with --secure {SECURE_LISTEN})")
+    parser.add_argument("--secure", action="store_true",
+                        help="certificates in a temporary folder, mutual TLS, the access control generated from "
+                             "the key table, every service with its host's identity (default: open on loopback)")
     parser.add_argument("--out", default="rfcompass-demo", help="folder for the summary, PNG and logs")
     parser.add_argument("--settings", metavar="FILE", help="settings file passed to every service")
     parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
@@ -268,22 +278,63 @@ def run(args: argparse.Namespace) -> int:
     overrides["world"] = [f"room={args.room}", f"seed={args.seed}", f"part={args.part}",
                           f"distance={args.distance}", *overrides.get("world", [])]
     out.mkdir(parents=True, exist_ok=True)
+    if args.secure and (args.ros2 or args.view is not None):
+        # neither has an identity in the launch profiles, so the access control has no place for it
+        print("rfcompass demo: --secure runs the launch profiles' services only; drop --ros2 and --view",
+              file=sys.stderr)
+        return 2
+    listen = args.listen or (SECURE_LISTEN if args.secure else DEFAULT_LISTEN)
+    with contextlib.ExitStack() as stack:
+        secured = None
+        if args.secure:
+            from ..secure import local
+
+            folder = stack.enter_context(tempfile.TemporaryDirectory(prefix="rfcompass-secure-"))
+            secured = local.make(folder, router_addresses=[_host_of(listen)], evaluation=[DEMO_IDENTITY])
+            overrides["router"] = [f"acl={secured.acl}", *overrides.get("router", [])]
+        mesh = Mesh(listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile,
+                    commands=commands, certs=str(secured.certs) if secured else None,
+                    identities=secured.identities if secured else {})
+        code = _run_task(args, mesh, listen, secured, overrides, out, t_start, zenoh)
+    return code
+
+
+def _host_of(endpoint: str) -> str:
+    """``tls/127.0.0.1:7447`` → ``127.0.0.1``."""
+    address = endpoint.split("/", 1)[-1].split("#", 1)[0]
+    return address.rsplit(":", 1)[0].strip("[]")
+
+
+def _subscribe_all(session, prefix: str, secured) -> list:
+    """Subscribers to everything the demo may see: ``prefix/**`` when open; with the access control,
+    each key the evaluation side may read (a ``**`` subscription would be refused)."""
+    import zenoh
+
+    if secured is None:
+        patterns = [f"{prefix}/**"]
+    else:
+        from ..secure import acl
+
+        patterns = acl.readable(acl.ACTORS["evaluation"], next(iter(secured.hosts.values())))
+    return [session.declare_subscriber(p, zenoh.handlers.FifoChannel(100_000)) for p in patterns]
+
+
+def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Path, t_start: float, zenoh) -> int:
     prefix, robot = keys.DEFAULT_PREFIX, "youbot"
     say = (lambda *a: None) if args.quiet else print
-    mesh = Mesh(args.listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile,
-                commands=commands)
     services = [*ALL_SERVICES, *(["ros2"] if args.ros2 else [])]
-    view = (view_child(args.listen, out / "logs" / "view.log", args.view) if args.view is not None
+    view = (view_child(listen, out / "logs" / "view.log", args.view) if args.view is not None
             else contextlib.nullcontext())
     with mesh, view:
         mesh.start(["router", *services])
-        conf = client_config(args.listen)
+        conf = client_config(listen, certs=secured.certs if secured else None, identity=DEMO_IDENTITY)
         with zenoh.open(conf) as session, LivenessWatch(session, prefix) as live:
             rec = Recorder(prefix, robot)
-            # samples go through a channel to a thread of our own: the Zenoh callback does no work
-            sub = session.declare_subscriber(f"{prefix}/**", zenoh.handlers.FifoChannel(100_000))
-            worker = threading.Thread(target=lambda: [rec.on_sample(s) for s in sub], daemon=True)
-            worker.start()
+            # samples go through channels to threads of our own: the Zenoh callback does no work
+            subs = _subscribe_all(session, prefix, secured)
+            workers = [threading.Thread(target=lambda s=s: [rec.on_sample(x) for x in s], daemon=True) for s in subs]
+            for w in workers:
+                w.start()
             problem = mesh.wait_ready(live, ["router", *services], args.start_timeout)
             if problem:
                 missing = sorted(set(["router", *services]) - set(live.services()))
@@ -293,11 +344,13 @@ def run(args: argparse.Namespace) -> int:
                     print(f"--- {name} ---\n{mesh.tail(name)}", file=sys.stderr)
                 return 2
             t_ready = time.monotonic()
-            say(f"mesh up in {t_ready - t_start:.1f} s: router on {args.listen}, "
+            how = (f"mutual TLS, access control from the key table, certificates in {secured.certs}" if secured
+                   else "open on loopback: any Zenoh tool on this machine can watch")
+            say(f"mesh up in {t_ready - t_start:.1f} s: router on {listen} ({how}), "
                 f"{len(services)} services as separate processes (logs in {out / 'logs'})"
                 + (f", view on ws://127.0.0.1:{args.view}" if args.view is not None else ""))
             world0 = statuses(session, prefix, service="world", timeout=5.0).get("world/main", {}).get("extra", {})
-            for name, argv in commands.items():
+            for name, argv in mesh.commands.items():
                 say(f"  {name}: replaced by {shlex.join(argv)}")
             task_id = f"fetch-{args.part}-{int(time.time())}"
             body = {"task_id": task_id, "action": "fetch", "part": args.part}
@@ -343,8 +396,10 @@ def run(args: argparse.Namespace) -> int:
                     break
             t_end = time.monotonic()
             stats = statuses(session, prefix, timeout=3.0)
-            sub.undeclare()
-            worker.join(5.0)
+            for s in subs:
+                s.undeclare()
+            for w in workers:
+                w.join(5.0)
         codes = mesh.close()
     grasped = final is not None and final["state"] == "done"
     base_path = [p for _, p in rec.truth.get(robot, [])]
@@ -361,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
         "reason": final["message"] if final else f"no result within {args.timeout:.0f} s",
         "part": args.part, "room": args.room, "seed": args.seed, "profile": args.profile,
         "settings": {name: list(items) for name, items in overrides.items()},
-        "replaced": {name: shlex.join(argv) for name, argv in commands.items()},
+        "replaced": {name: shlex.join(argv) for name, argv in mesh.commands.items()},
         "start_distance_m": start_distance,
         "steps": len(steps),
         "grasp_attempts": (final or last or {}).get("attempts"),

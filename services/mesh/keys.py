@@ -225,7 +225,7 @@ CATALOG_CHANGED = KeySpec("catalog_changed", "{prefix}/catalog/changed", "public
                           None, "catalog", "caches everywhere", put=("catalog",), sub=(*CATALOG_USERS, MONITOR),
                           frame="")
 SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request", "rfc.scan.reply",
-               "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR, MONITOR),
+               "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR),
                frame="", reply_frame="{reader}/odom")
 READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
                 "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR),
@@ -273,6 +273,10 @@ TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication",
                      "planner", "user, monitor, localization (reach bound)", put=("planner",),
                      sub=("localization", OPERATOR, MONITOR, EVALUATION), qos=QoS(priority="interactive_low"),
                      frame="{robot}/base")
+ESTOP = KeySpec("estop", "{prefix}/{robot}/estop", "publication", "rfc.estop", None,
+                "operator", "robot base and arm (world), planner", put=(OPERATOR,),
+                sub=("world", "planner", MONITOR, EVALUATION), qos=QoS(priority="real_time", express=True),
+                frame="")
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
                 "world", "evaluation tools only", put=("world",), sub=(EVALUATION, "mocap"),
                 qos=QoS(priority="data_low"),
@@ -298,7 +302,7 @@ ROS2_TOKEN = KeySpec("ros2_token", "@ros2_lv/{domain}/**", "liveliness token", N
 KEYS: tuple[KeySpec, ...] = (
     CATALOG_ROBOT, CATALOG_PART, CATALOG_GRIPPER, CATALOG_CHANGED,
     SCAN, READS, WHEEL, ODOM, ARM, SWEEP, PROXIMITY, ESTIMATE, GRASP,
-    CMD, CMD_STATE, TASK, TASK_STATE, TRUTH, SVC_TOKEN, SVC_STATUS,
+    CMD, CMD_STATE, ESTOP, TASK, TASK_STATE, TRUTH, SVC_TOKEN, SVC_STATUS,
     ROS2_TOPICS, ROS2_TF, ROS2_TOKEN,
 )
 

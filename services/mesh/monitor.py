@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import signal
 import sys
@@ -22,6 +23,7 @@ import threading
 import time
 
 from . import codec, keys
+from .procs import TOOL_WAIT_MS
 from .runtime import LivenessWatch, statuses
 from .settings import ZenohOptions, add_zenoh_arguments
 
@@ -44,8 +46,14 @@ def tool_config(args: argparse.Namespace, default_connect: str = DEFAULT_CONNECT
     """Zenoh configuration of a tool: a peer connected to the local router unless told otherwise."""
     opts = ZenohOptions.from_args(args)
     if not opts.connect and not opts.config:
-        opts = ZenohOptions(opts.mode or "peer", (default_connect,), opts.listen or ("tcp/127.0.0.1:0",),
-                            None, opts.multicast_scouting, opts.cfg)
+        if opts.certs:
+            # mutual TLS: a client of the router (its access control decides what it may do)
+            opts = dataclasses.replace(opts, mode=opts.mode or "client",
+                                       connect=(default_connect.replace("tcp/", "tls/", 1),),
+                                       client_timeout_ms=TOOL_WAIT_MS)
+        else:
+            opts = dataclasses.replace(opts, mode=opts.mode or "peer", connect=(default_connect,),
+                                       listen=opts.listen or ("tcp/127.0.0.1:0",))
     return opts.config_object()
 
 

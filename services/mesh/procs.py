@@ -18,6 +18,9 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+# how long a tool's client session waits for the router, ms
+TOOL_WAIT_MS = 30_000
+
 ALL_SERVICES = ("catalog", "world", "tag_sensing", "odometry", "proximity", "localization", "grasp", "planner")
 
 
@@ -62,6 +65,11 @@ class Mesh:
     commands : mapping name -> list of str
         A command to run in place of ``rfcompass run NAME`` (another implementation of the
         stage); it is given ``--connect ENDPOINT`` (the router) as its last arguments.
+    certs : path, optional
+        Certificates folder: every process uses mutual TLS with the identity ``identities`` gives
+        it (the services as clients of the router, where the access control is).
+    identities : mapping name -> str
+        Identity (certificate name) of each process, ``router`` included.
     """
 
     endpoint: str
@@ -75,6 +83,8 @@ class Mesh:
     profile: str | None = None
     commands: Mapping[str, Sequence[str]] = field(default_factory=dict)
     python: str = sys.executable
+    certs: str | None = None
+    identities: Mapping[str, str] = field(default_factory=dict)
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
 
     def argv(self, name: str) -> list[str]:
@@ -85,10 +95,14 @@ class Mesh:
         if name == "router":
             for ep in (self.router_listen or [self.endpoint]):
                 cmd += ["--listen", ep]
+        elif self.certs:
+            cmd += ["--mode", "client", "--connect", self.connect.get(name, self.endpoint)]
         else:
             cmd += ["--mode", "peer", "--connect", self.connect.get(name, self.endpoint), "--listen", self.listen]
         if self.profile and name != "router":
             cmd += ["--profile", self.profile]
+        if self.certs:
+            cmd += ["--certs", str(self.certs), "--identity", self.identities[name]]
         if self.settings_file:
             cmd += ["--settings", str(self.settings_file)]
         for kv in self.overrides.get(name, ()):
@@ -181,10 +195,15 @@ class Mesh:
             return ""
 
 
-def client_config(endpoint: str, listen: str = "tcp/127.0.0.1:0"):
-    """A ``zenoh.Config`` for a tool or test joining the mesh as a peer of the router at ``endpoint``."""
+def client_config(endpoint: str, listen: str = "tcp/127.0.0.1:0", certs: str | None = None,
+                  identity: str | None = None):
+    """A ``zenoh.Config`` for a tool or test joining the mesh as a peer of the router at ``endpoint``
+    (with ``certs``: a client presenting ``identity``'s certificate)."""
     from .settings import ZenohOptions
 
+    if certs:
+        return ZenohOptions(mode="client", connect=(endpoint,), certs=str(certs), identity=identity,
+                            client_timeout_ms=TOOL_WAIT_MS).config_object()
     return ZenohOptions(mode="peer", connect=(endpoint,), listen=(listen,)).config_object()
 
 

@@ -9,8 +9,12 @@ can take its place.
 from __future__ import annotations
 
 import json
+import pathlib
 from dataclasses import dataclass
 
+import zenoh
+
+from ..core.errors import ConfigError
 from .runtime import Service
 from .settings import ServiceSettings
 
@@ -19,18 +23,52 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 @dataclass
 class Settings(ServiceSettings):
-    """Router settings (the endpoints are Zenoh options: ``--listen``)."""
+    """Router settings (the endpoints are Zenoh options: ``--listen``).
+
+    Attributes
+    ----------
+    acl : str
+        File holding the ``access_control`` block (JSON or JSON5, as ``rfcompass acl --certs DIR``
+        prints it); empty: no access control (every session may do anything).
+    """
+
+    acl: str = ""
+
+
+def load_acl(path: str) -> str:
+    """The access-control block of a file, checked to be a default-deny block (its text)."""
+    try:
+        text = pathlib.Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read the access control {path}: {exc.strerror}") from exc
+    try:
+        block = json.loads(text)
+    except json.JSONDecodeError:
+        block = None  # JSON5 with comments: Zenoh reads it, we cannot check it here
+    if isinstance(block, dict) and not (block.get("enabled") and block.get("default_permission") == "deny"):
+        raise ConfigError(f"{path} is not an enabled default-deny access control; regenerate it with rfcompass acl")
+    return text
 
 
 def main(settings: Settings, zconf) -> int:
     zconf.insert_json5("mode", json.dumps("router"))
+    if settings.acl:
+        try:
+            zconf.insert_json5("access_control", load_acl(settings.acl))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"Zenoh refused the access control in {settings.acl}: {exc}") from exc
     # Zenoh's default is a table per mode (all interfaces); a list means endpoints were given.
     listen = json.loads(zconf.get_json("listen/endpoints"))
     if not isinstance(listen, list) or not listen:
-        zconf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN]))
+        tls_only = json.loads(zconf.get_json("transport/link/protocols")) == ["tls"]
+        zconf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN.replace("tcp/", "tls/") if tls_only
+                                                           else DEFAULT_LISTEN]))
     endpoints = json.loads(zconf.get_json("listen/endpoints"))
     with Service("router", settings, zconf) as svc:
-        svc.extra = lambda: {"listen": endpoints}
+        svc.extra = lambda: {"listen": endpoints, "access_control": settings.acl or None}
+        if not settings.acl:
+            svc.log.warning("no access control (settings acl): every session that connects may put, "
+                            "subscribe, query and answer anything")
         svc.ready()
         svc.run()
     return 0

@@ -76,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"rfcompass run {args.service}: {exc}", file=sys.stderr)
         return 2
     _settings.setup_logging(settings.log_level, args.service)
+    import zenoh
+
+    # Zenoh's own log (RUST_LOG=zenoh=debug, e.g. the access control's decisions); errors by default
+    zenoh.init_log_from_env_or("error")
     try:
         return int(module.main(settings, zconf) or 0)
     except ConfigError as exc:

@@ -158,7 +158,11 @@ class Request:
     def reply(self, schema: str, body: dict, *, frame: str = "", stamp_ns: int | None = None,
               key: str | None = None) -> None:
         payload = codec.encode(schema, body, frame=frame, stamp_ns=stamp_ns)
-        self._query.reply(key or self.key, payload, encoding=_encoding(schema))
+        if key is None:
+            # answer on the concrete key this queryable serves, not on a caller's wildcard: the
+            # router's access control checks a reply's key against what the answerer may serve
+            key = self.key if any(c in self.route for c in "*$") else self.route
+        self._query.reply(key, payload, encoding=_encoding(schema))
         self._service._count(self.route, "out")
 
     def error(self, code: str, message: str) -> None:

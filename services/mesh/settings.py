@@ -285,6 +285,10 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                    help="disable multicast scouting (the default)")
     g.add_argument("--cfg", dest="cfg", metavar="KEY:VALUE", action="append", default=[],
                    help="any Zenoh configuration change, VALUE in JSON5, e.g. --cfg='transport/unicast/max_links:2'")
+    g.add_argument("--certs", dest="certs", metavar="DIR",
+                   help="certificates folder (rfcompass certs init): mutual TLS with --identity's key and certificate")
+    g.add_argument("--identity", dest="identity", metavar="NAME",
+                   help="whose certificate this session presents (a host, operator or monitor of --certs)")
 
 
 @dataclass(frozen=True)
@@ -297,6 +301,11 @@ class ZenohOptions:
     config: str | None = None
     multicast_scouting: bool = False
     cfg: tuple[str, ...] = ()
+    certs: str | None = None
+    identity: str | None = None
+    # how long a client waits for its router at start-up, ms (-1: as long as it takes; services
+    # may start before the router); peers start at once and connect when the router is up
+    client_timeout_ms: int = -1
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ZenohOptions:
@@ -307,6 +316,8 @@ class ZenohOptions:
             config=getattr(args, "config", None),
             multicast_scouting=bool(getattr(args, "multicast_scouting", False)),
             cfg=tuple(getattr(args, "cfg", None) or ()),
+            certs=getattr(args, "certs", None),
+            identity=getattr(args, "identity", None),
         )
 
     def argv(self) -> list[str]:
@@ -324,6 +335,10 @@ class ZenohOptions:
             out.append("--multicast-scouting")
         for c in self.cfg:
             out += ["--cfg", c]
+        if self.certs:
+            out += ["--certs", self.certs]
+        if self.identity:
+            out += ["--identity", self.identity]
         return out
 
     def config_object(self):
@@ -335,8 +350,13 @@ class ZenohOptions:
         except (zenoh.ZError, OSError, ValueError) as exc:
             raise ConfigError(f"cannot read Zenoh configuration {self.config}: {exc}") from exc
         try:
+            if self.certs or self.identity:
+                apply_tls(conf, self.certs, self.identity)
             if self.mode is not None:
                 conf.insert_json5("mode", json.dumps(self.mode))
+            elif self.certs and not self.config:
+                # through the router only, where the access control is: a client opens no listener
+                conf.insert_json5("mode", json.dumps("client"))
             if self.connect:
                 conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
             if self.listen:
@@ -349,6 +369,8 @@ class ZenohOptions:
                 conf.insert_json5("connect/exit_on_failure", json.dumps({"router": False, "peer": False,
                                                                          "client": True}))
                 conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
+                conf.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1,
+                                                                    "client": self.client_timeout_ms}))
             for item in self.cfg:
                 key, sep, value = item.partition(":")  # values such as tcp/1.2.3.4:7447 have colons
                 if not sep:
@@ -357,6 +379,24 @@ class ZenohOptions:
         except zenoh.ZError as exc:
             raise ConfigError(f"Zenoh configuration rejected: {exc}") from exc
         return conf
+
+
+def apply_tls(conf, certs: str | None, identity: str | None) -> None:
+    """Mutual TLS with ``identity``'s key and certificate of the folder ``certs`` (Zenoh's
+    ``transport/link/tls``): the CA of the folder is the only one trusted, a client certificate is
+    required and sent, a server's name is checked against the address connected to, and only
+    ``tls`` links are opened or accepted. Raises :class:`ConfigError` when a file is missing."""
+    from ..secure.certs import paths
+
+    if not certs or not identity:
+        raise ConfigError("mutual TLS needs both --certs DIR and --identity NAME")
+    files = {k: str(pathlib.Path(v).resolve()) for k, v in paths(certs, identity).items()}
+    tls = {"root_ca_certificate": files["ca"], "enable_mtls": True, "verify_name_on_connect": True,
+           "listen_certificate": files["cert"], "listen_private_key": files["key"],
+           "connect_certificate": files["cert"], "connect_private_key": files["key"]}
+    for key, value in tls.items():
+        conf.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
+    conf.insert_json5("transport/link/protocols", json.dumps(["tls"]))
 
 
 def zenoh_config(args: argparse.Namespace):

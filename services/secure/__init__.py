@@ -1,0 +1,1 @@
+"""Security of a deployment: certificates, mutual TLS configuration of Zenoh sessions, access control."""
