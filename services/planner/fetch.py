@@ -390,6 +390,10 @@ class FetchTask:
         # grasping: a new estimate after remeasure or a failed attempt
         return self._do(PlanGrasp(e))
 
+    def measure_again(self) -> Action:
+        """The scan to make when a motion was cut short (the e-stop, say): measure before moving again."""
+        return self._do(Scan())
+
     def on_motion_done(self, ok: bool, message: str = "") -> Action:
         last = self.pending
         if not ok and isinstance(last, MoveBase):

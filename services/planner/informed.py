@@ -185,6 +185,9 @@ class InformedFetch(FetchTask):
         self.phase = "grasping"
         return self._do(PlanGrasp(e))
 
+    def measure_again(self) -> Action:
+        return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
+
     def on_motion_done(self, ok: bool, message: str = "") -> Action:
         last = self.pending
         if isinstance(last, MoveBase):

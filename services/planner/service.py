@@ -14,6 +14,11 @@ this runner carries its actions out:
 Services it needs (``requires``) are watched through their liveliness tokens: when one goes,
 the task waits (state ``waiting``) and no timeout runs; when all are back, it resumes, measuring
 again if it was waiting for a measurement.
+
+The robot's e-stop (``{prefix}/{robot}/estop``) pauses the task (state ``paused``, event
+``estop``): nothing is sent while it holds; only an explicit release (event ``released``) resumes
+it, and then by measuring again, whatever it was doing, before it moves. Every command carries
+the task's id and its place in the task's sequence (``task_id``, ``seq``) for the robot's guard.
 """
 
 from __future__ import annotations
@@ -133,6 +138,8 @@ class PlannerNode:
         self.last_obs_estimate: Message | None = None
         self.hand = catalog.robot(r).default_hand
         self.finished = 0
+        self.estopped = False
+        self.cmd_seq = 0
 
     # -- liveliness ------------------------------------------------------------------------
     def on_token(self, key: str, alive: bool) -> None:
@@ -183,6 +190,7 @@ class PlannerNode:
             raise Refused(code, str(exc)) from exc
         self.task = make_task(robot, part, gripper, self.s.fetch_settings(), self.s.informed_settings())
         self.task_id = b["task_id"]
+        self.cmd_seq = 0
         self.t0 = time.monotonic()
         self.retries = 0
         self.last_obs_estimate = None
@@ -194,6 +202,8 @@ class PlannerNode:
         if missing:
             self.paused = True
             self.publish_state("waiting", f"waiting for {', '.join(sorted(missing))}")
+        if self.estopped:
+            self.publish_state("estop", "the robot's e-stop is engaged; the task waits for its release")
         self.execute(self.task.start())
 
     def state_body(self, event: str, message: str) -> dict:
@@ -204,6 +214,8 @@ class PlannerNode:
             est = {k: e[k] for k in ("x", "y", "yaw", "phi", "distance", "uncertainty")}
         if t is None:
             state = "idle"
+        elif self.estopped and t.phase not in ("done", "failed"):
+            state = "paused"
         elif self.paused and t.phase not in ("done", "failed"):
             state = "waiting"
         else:
@@ -243,7 +255,7 @@ class PlannerNode:
         if isinstance(action, Finish):
             self.finish(action)
             return
-        if self.paused:
+        if self.halted:
             self.wait = ("deferred",)
             return
         if isinstance(action, Scan):
@@ -306,7 +318,7 @@ class PlannerNode:
 
     def on_scan_timeout(self) -> None:
         self.timer = None
-        if self.task is None or self.paused:
+        if self.task is None or self.halted:
             return
         self.retries += 1
         if self.retries > self.s.max_retries:
@@ -324,13 +336,14 @@ class PlannerNode:
         else:
             body = {"action": "grasp", "target": _pose_body(action.hand), "part": self.task.part.name}
         self.wait = ("cmd", cmd_id, action)
-        self.svc.publish(self.k_cmd, "rfc.cmd", {"cmd_id": cmd_id, "robot": self.s.robot, **body},
-                         frame=f"{self.s.robot}/base")
+        self.cmd_seq += 1
+        self.svc.publish(self.k_cmd, "rfc.cmd", {"cmd_id": cmd_id, "robot": self.s.robot, "task_id": self.task_id,
+                                                 "seq": self.cmd_seq, **body}, frame=f"{self.s.robot}/base")
         self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
 
     def on_cmd_timeout(self) -> None:
         self.timer = None
-        if self.task is not None and not self.paused:
+        if self.task is not None and not self.halted:
             self.finish(Finish(False, f"the robot did not finish a command within {self.s.cmd_timeout:.0f} s"))
 
     def ask_grasp(self, action: PlanGrasp) -> None:
@@ -361,7 +374,7 @@ class PlannerNode:
 
     def on_grasp_timeout(self) -> None:
         self.timer = None
-        if self.task is not None and not self.paused and self.wait and self.wait[0] == "grasp":
+        if self.task is not None and not self.halted and self.wait and self.wait[0] == "grasp":
             self.execute(self.action)
 
     # -- inputs ----------------------------------------------------------------------------
@@ -399,7 +412,7 @@ class PlannerNode:
         self.hand = _pose(msg["hand"])
 
     def try_observe(self) -> None:
-        if self.task is None or self.wait is None or self.paused:
+        if self.task is None or self.wait is None or self.halted:
             return
         if self.wait[0] == "sweep":
             sid = self.wait[1]
@@ -443,6 +456,11 @@ class PlannerNode:
             return
         if b["state"] == "accepted":
             return
+        if self.estopped:
+            # cut short (or refused) by the e-stop: the release measures again before anything moves
+            self._cancel_timer()
+            self.wait = None
+            return
         action = self.wait[2]
         self._cancel_timer()
         self.wait = None
@@ -457,6 +475,37 @@ class PlannerNode:
             if ok and isinstance(action, MoveBase):
                 self.task.after_base_move(action.target)
             self.execute(self.task.on_motion_done(ok, b["message"]))
+
+
+    # -- e-stop ----------------------------------------------------------------------------
+    @property
+    def halted(self) -> bool:
+        """Nothing is sent: a service it needs is missing, or the robot's e-stop holds."""
+        return self.paused or self.estopped
+
+    def on_estop(self, msg: Message, key: str) -> None:
+        b = msg.body
+        if b["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"e-stop for robot {b['robot']!r}; this planner drives {self.s.robot!r}")
+        why = b["reason"] or "no reason given"
+        if b["action"] == "stop":
+            if self.estopped:
+                return
+            self.estopped = True
+            self._cancel_timer()
+            if self.task is not None:
+                self.publish_state("estop", f"e-stop {b['estop_id']} ({why}): task paused until an explicit release")
+                self.svc.set_state(f"task {self.task_id} paused by the e-stop")
+            return
+        if not self.estopped:
+            return
+        self.estopped = False
+        if self.task is None:
+            return
+        self.publish_state("released", f"e-stop released ({why}): measuring again before moving")
+        self.svc.set_state(f"running task {self.task_id}")
+        self.wait = None
+        self.execute(self.task.measure_again())
 
 
 def _describe(action: Action) -> str:
@@ -490,8 +539,9 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.SWEEP.key(p, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
             svc.subscribe(keys.CMD_STATE.key(p, robot=r), n.on_cmd_state, expect="rfc.cmd.state")
             svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
+            svc.subscribe(keys.ESTOP.key(p, robot=r), n.on_estop, expect="rfc.estop")
             svc.serve(keys.TASK.key(p, robot=r), n.on_task, expect="rfc.task")
-            svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused,
+            svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused, "estop": n.estopped,
                                  "missing": sorted(n.missing()), "finished": n.finished}
             svc.ready("idle")
             return n

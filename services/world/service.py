@@ -13,7 +13,13 @@ Wraps :class:`rfcompass.world.World` (simulation only):
 
 Simulated time: every message is stamped with the world's clock, which advances by the time a
 motion or a pass would take (``base_speed``, the track's speed) and never falls behind the wall
-clock; the world runs as fast as it can compute.
+clock; the world runs as fast as it can compute. A motion advances in steps of at most 20 ms of
+simulated time through the service loop (:mod:`rfcompass.world.motion`), so that the e-stop
+(``{prefix}/{robot}/estop``) or the dead man (the planner's liveliness token gone) cuts it short:
+the base and the hand stay where they got to, ``cmd/state`` says ``stopped``. Every command goes
+through the robot's motion guard first (:mod:`rfcompass.guard`, settings ``guard``): commands of
+the active task only, in order, stamped within 2 s, inside the safety envelope; a refusal is a
+``cmd/state`` ``rejected`` with the guard's code.
 
 What the runner adds to the library (and says so): the scene of a fetch task (the part placed
 ``distance`` from the robot, :func:`fetch_scene`) or of the localization experiment (the part
@@ -34,7 +40,8 @@ import dataclasses
 import json
 import math
 import threading
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -42,6 +49,7 @@ from ..catalog.model import Catalog
 from ..core.errors import ConfigError, InputError
 from ..core.frames import Rigid2, concat, wrap_angle
 from ..grasp.model import GraspModel
+from ..guard import GuardSettings, MotionGuard
 from ..mesh import keys
 from ..mesh.codec import Message
 from ..mesh.convert import Group, pass_batches
@@ -50,6 +58,7 @@ from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
 from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
 from .clock import SimClock
+from .motion import MAX_STEP, Motion
 from .tracks import scan_plan
 
 LAYOUTS = ("fetch", "reach")
@@ -156,6 +165,13 @@ class Settings(SceneSettings, ServiceSettings):
         Gripper of the robot (empty: the catalog's).
     publish_truth : bool
         Publish ``{prefix}/sim/truth/**``.
+    guard : dict
+        Fields of :class:`rfcompass.guard.GuardSettings` (the safety envelope, the 2 s window).
+    motion_step : float
+        Simulated seconds per step of a motion (at most 0.02): the e-stop stops within one step.
+    motion_pace : float
+        Wall seconds per simulated second of a motion (0: as fast as the steps compute; 1: real
+        time, so that a person or a test can stop it midway).
     """
 
     reader_placement: str = "follow"
@@ -176,9 +192,20 @@ class Settings(SceneSettings, ServiceSettings):
     bump_yaw_sigma: float = math.radians(3.0)
     gripper: str = ""
     publish_truth: bool = True
+    guard: dict = field(default_factory=dict)
+    motion_step: float = MAX_STEP
+    motion_pace: float = 0.0
 
     def check(self) -> None:
         self.check_scene()
+        if not (isinstance(self.motion_step, int | float) and 0 < self.motion_step <= MAX_STEP):
+            raise ConfigError(f"motion_step is in (0, {MAX_STEP}] s, got {self.motion_step!r}")
+        if not (isinstance(self.motion_pace, int | float) and 0 <= self.motion_pace <= 10):
+            raise ConfigError(f"motion_pace is 0 to 10 wall seconds per simulated second, got {self.motion_pace!r}")
+        try:
+            self.guard_settings()
+        except TypeError as exc:
+            raise ConfigError(f"world guard settings: {exc}") from exc
         if self.reader_placement not in ("follow", "between", "scene"):
             raise ConfigError("reader_placement is 'follow', 'between' or 'scene'")
         self.positive("reader_stand", "track_length", "transit_speed", "base_speed", "turn_speed", "hand_speed",
@@ -199,6 +226,12 @@ class Settings(SceneSettings, ServiceSettings):
         if self.track_plan == "scan" and self.reader_placement == "scene":
             raise ConfigError("track_plan 'scan' places the passes round the manipulator; reader_placement 'scene' "
                               "uses the scene's fixed tracks: choose 'follow' or 'between'")
+
+    def guard_settings(self) -> GuardSettings:
+        g = dict(self.guard)
+        if "workspace" in g:
+            g["workspace"] = tuple(g["workspace"])
+        return GuardSettings(**g)
 
 # The paper's §6.1 board: 1.5 m wide, 2.2 m tall, solid wood on two metal posts (as the library's preset).
 BOARD_WIDTH, BOARD_HEIGHT = 1.5, 2.2
@@ -386,6 +419,15 @@ class WorldNode:
         self.base_path = 0.0
         self.scanning: str | None = None  # scan id while a scan is simulated in the background
         self.held: list[tuple[Message, str]] = []  # commands that came during a scan, run after it
+        rob = self.world.robot
+        self.guard = MotionGuard(s.guard_settings(), tuple(rob.arm_mount), rob.reach)
+        self.guard.check_speeds(s.base_speed, s.turn_speed, s.hand_speed)
+        self.active: tuple[dict, Motion, object] | None = None  # the command in motion, its motion, what ends it
+        self.motion_clock = 0  # where the world's clock should stand after the steps so far, ns
+        self.wheel_buffer: list[tuple[int, Rigid2]] = []
+        self.planner_tokens: set[str] = set()
+        self.executed = 0
+        self.last_estop: dict | None = None
 
     # -- time ------------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -432,11 +474,12 @@ class WorldNode:
                          stamp_ns=int(t[-1]))
         self.wheel_seq += 1
 
-    def cmd_state(self, msg_body: dict, state: str, message: str = "", grasped: bool | None = None) -> None:
+    def cmd_state(self, msg_body: dict, state: str, message: str = "", grasped: bool | None = None,
+                  code: str | None = None) -> None:
         h = self.world.robot.hand2base
         self.svc.publish(self.k_state, "rfc.cmd.state", {
             "cmd_id": msg_body["cmd_id"], "robot": self.s.robot, "action": msg_body["action"], "state": state,
-            "message": message, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "grasped": grasped,
+            "message": message, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "grasped": grasped, "code": code,
         }, frame=f"{self.s.robot}/base", stamp_ns=self.now_ns())
 
     def start(self) -> None:
@@ -501,6 +544,8 @@ class WorldNode:
         body = request.msg.body
         if self.scanning is not None:
             raise Refused("busy", f"scan {self.scanning} is under way; ask again when it is done")
+        if self.active is not None:
+            raise Refused("busy", f"the robot is moving ({self.active[0]['cmd_id']}); ask again when it stands")
         tracks = self.plan_scan(body.get("plan") or {})
         duration, path, transits = self.scan_cost(tracks)
         self.tracks = tracks
@@ -591,21 +636,40 @@ class WorldNode:
 
     def run_held(self) -> None:
         held, self.held = self.held, []
-        for msg, key in held:
-            self.svc._guard(f"command on {key}", self.on_cmd, msg, key)
+        for msg, _key in held:
+            self.svc._guard(f"command {msg['cmd_id']}", self.execute, msg.body)
 
     # -- commands --------------------------------------------------------------------------
     def on_cmd(self, msg: Message, key: str) -> None:
-        if self.scanning is not None:
-            self.held.append((msg, key))  # the robot stands still while the reader robot scans it
-            return
         b = msg.body
         if b["robot"] != self.s.robot:
             raise Refused("unknown_robot", f"command for robot {b['robot']!r}; this world drives {self.s.robot!r}")
         action = b["action"]
         if action in ("move_base", "move_hand", "grasp") and "target" not in b:
-            self.cmd_state(b, "rejected", f"{action} needs a target")
+            self.cmd_state(b, "rejected", f"{action} needs a target", code="bad_request")
             raise Refused("bad_request", f"{action} needs a target")
+        self.check_cmd(msg)
+        if action == "stop" and self.active is not None:
+            self.end_motion("stopped", f"stopped by command {b['cmd_id']}")
+        if self.scanning is not None or self.active is not None:
+            self.held.append((msg, key))  # the robot stands still while the reader robot scans it
+            return
+        self.execute(b)
+
+    def check_cmd(self, msg: Message) -> None:
+        """The motion guard, on arrival: a refusal is a ``rejected`` state and an ``rfc.error``-coded refusal."""
+        v = self.guard.check(msg.body, msg.stamp_ns, time.time_ns(), self.world.robot.base2odom)
+        if not v.ok:
+            self.cmd_state(msg.body, "rejected", v.reason, code=v.code)
+            raise Refused(v.code, f"command {msg['cmd_id']}: {v.reason}")
+
+    def execute(self, b: dict) -> None:
+        """Carry out a command the guard let through (now, or after the scan or motion it waited for)."""
+        action = b["action"]
+        stop = self.guard.stop_code()
+        if action != "stop" and not stop.ok:  # the e-stop or the dead man came while it waited
+            self.cmd_state(b, "rejected", stop.reason, code=stop.code)
+            raise Refused(stop.code, f"command {b['cmd_id']}: {stop.reason}")
         try:
             if action == "move_base":
                 self.move_base(b)
@@ -615,14 +679,110 @@ class WorldNode:
                 self.grasp(b)
             elif action == "release":
                 self.holding = None
+                self.executed += 1
                 self.publish_arm()
                 self.cmd_state(b, "done")
             else:
                 self.cmd_state(b, "done", "nothing to stop")
         except InputError as exc:
-            self.cmd_state(b, "failed", str(exc))
+            self.cmd_state(b, "failed", str(exc), code=getattr(exc, "code", None) or "geometry")
             raise
         self.publish_truth()
+
+    # -- motions in steps ------------------------------------------------------------------
+    def begin_motion(self, b: dict, motion: Motion, on_done=None) -> None:
+        """Start a command's motion; :meth:`step` carries it out through the loop."""
+        self.active = (b, motion, on_done)
+        self.motion_clock = self.now_ns()
+        self.cmd_state(b, "accepted", f"{motion.total:.2f} s of motion")
+        self.step()
+
+    def step(self) -> None:
+        """One step of the motion in progress (the loop handles any e-stop between two steps)."""
+        if self.active is None:
+            return
+        stop = self.guard.stop_code()
+        if not stop.ok:
+            self.end_motion("stopped", stop.reason, code=stop.code)
+            return
+        m = self.active[1]
+        increment, dt = m.step(self.s.motion_step)
+        # the clock stands at least where the steps put it (and runs with the wall clock when paced)
+        self.motion_clock += round(dt * 1e9)
+        now = self.now_ns()
+        if now < self.motion_clock:
+            self.advance((self.motion_clock - now) / 1e9)
+        if m.base is not None:
+            self.wheel_buffer.append((self.now_ns(), increment))
+            if self.wheel_buffer[-1][0] - self.wheel_buffer[0][0] >= 1e9 / self.s.wheel_rate or m.done:
+                self.flush_wheel()
+        if self.holding:
+            self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
+        if m.done:
+            self.end_motion("done")
+        else:
+            self.svc.call_later(self.s.motion_pace * dt, self.step)
+
+    def flush_wheel(self) -> None:
+        if not self.wheel_buffer:
+            return
+        t = np.array([s for s, _ in self.wheel_buffer], dtype="<i8")
+        delta = np.array([inc.as_list() for _, inc in self.wheel_buffer], dtype="<f8")
+        self.wheel_buffer = []
+        self.svc.publish(self.k_wheel, "rfc.wheel", {"robot": self.s.robot, "seq": self.wheel_seq, "t_ns": t,
+                                                     "delta": delta}, frame=f"{self.s.robot}/base",
+                         stamp_ns=int(t[-1]))
+        self.wheel_seq += 1
+
+    def end_motion(self, state: str, message: str = "", code: str | None = None) -> None:
+        """The motion is over (``done``) or cut short (``stopped``: the base and hand stay where they got to)."""
+        b, m, on_done = self.active
+        self.active = None
+        self.flush_wheel()
+        if m.executed is not None:
+            self.base_path += m.fraction * math.hypot(m.executed.x, m.executed.y)
+        if state == "done" and on_done is not None:
+            on_done()
+        else:
+            if m.hand is not None:
+                self.publish_arm()
+            grasped = False if b["action"] == "grasp" else None
+            self.cmd_state(b, state, message or ("" if state == "done" else "stopped"), grasped=grasped, code=code)
+        if state == "done":
+            self.executed += 1
+        self.publish_truth()
+        self.run_held()
+
+    # -- e-stop and dead man ---------------------------------------------------------------
+    def on_estop(self, msg: Message, key: str) -> None:
+        b = msg.body
+        if b["robot"] != self.s.robot:
+            raise Refused("unknown_robot", f"e-stop for robot {b['robot']!r}; this world drives {self.s.robot!r}")
+        if b["action"] == "release":
+            if self.guard.release():
+                self.svc.log.warning("e-stop %s released: %s", b["estop_id"], b["reason"] or "no reason given")
+                self.svc.set_state("ok")
+            return
+        received = self.now_ns()
+        self.guard.estop(b["reason"])
+        cut = self.active is not None
+        if cut:
+            self.end_motion("stopped", f"e-stop {b['estop_id']}: {b['reason'] or 'no reason given'}", code="estop")
+        stopped = self.now_ns()
+        # how long from the e-stop's stamp (the sender's wall clock) to the stop, and in the world's clock
+        self.last_estop = {"estop_id": b["estop_id"], "cut_motion": cut, "received_ns": received,
+                           "stopped_ns": stopped, "sim_latency_s": (stopped - received) / 1e9,
+                           "wall_latency_s": (time.time_ns() - msg.stamp_ns) / 1e9}
+        self.svc.log.warning("e-stop %s: %s%s", b["estop_id"], b["reason"] or "no reason given",
+                             " (motion cut short)" if cut else "")
+        self.svc.set_state(f"e-stop engaged ({b['estop_id']})")
+
+    def on_planner_token(self, key: str, alive: bool) -> None:
+        (self.planner_tokens.add if alive else self.planner_tokens.discard)(key)
+        self.guard.planner(len(self.planner_tokens))
+        if self.active is not None and not self.guard.may_move:
+            stop = self.guard.stop_code()
+            self.end_motion("stopped", stop.reason, code=stop.code)
 
     def move_base(self, b: dict) -> None:
         t = b["target"]
@@ -635,30 +795,34 @@ class WorldNode:
         size = self.scene.room.size
         if not (half <= goal.x <= size[0] - half and half <= goal.y <= size[1] - half):
             raise Refused("geometry", f"the base would leave the room at ({goal.x:.2f}, {goal.y:.2f})")
-        executed = self.world.robot.move_relative(cmd.x, cmd.y, float(wrap_angle(cmd.yaw)))
-        self.base_path += math.hypot(executed.x, executed.y)
-        duration = max(d / self.s.base_speed, abs(cmd.yaw) / self.s.turn_speed)
-        self.publish_wheel(cmd, duration)
-        if self.holding:
-            self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
-        self.cmd_state(b, "done")
+        speed, turn_speed = b.get("speed", self.s.base_speed), b.get("turn_speed", self.s.turn_speed)
+        duration = max(d / speed, abs(cmd.yaw) / turn_speed)
+        cmd = Rigid2(cmd.x, cmd.y, float(wrap_angle(cmd.yaw)))
+        self.begin_motion(b, Motion(self.world.robot, duration, base=cmd))
 
-    def _hand_to(self, t: dict) -> float:
-        old = self.world.robot.hand2base
-        self.world.robot.set_hand(t["x"], t["y"], t["yaw"])
-        new = self.world.robot.hand2base
-        return math.hypot(new.x - old.x, new.y - old.y) / self.s.hand_speed
+    def _hand_goal(self, t: dict, speed: float) -> tuple[Rigid2, float]:
+        """The hand's goal (checked within reach) and how long the hand takes to get there."""
+        rob = self.world.robot
+        old = rob.hand2base
+        rob.set_hand(t["x"], t["y"], t["yaw"])  # raises when out of reach
+        goal = rob.hand2base
+        rob.hand2base = old
+        return goal, math.hypot(goal.x - old.x, goal.y - old.y) / speed
 
     def move_hand(self, b: dict) -> None:
-        self.advance(self._hand_to(b["target"]))
-        self.publish_arm()
-        self.cmd_state(b, "done")
+        goal, duration = self._hand_goal(b["target"], b.get("speed", self.s.hand_speed))
+        self.begin_motion(b, Motion(self.world.robot, duration, hand=goal))
 
     def grasp(self, b: dict) -> None:
         part_name = b.get("part") or next(iter(self.world.parts), None)
         if part_name not in self.world.parts:
             raise Refused("unknown_part", f"there is no part {part_name!r} in the room")
-        self.advance(self._hand_to(b["target"]) + 2.0)  # lower, close, lift
+        goal, duration = self._hand_goal(b["target"], b.get("speed", self.s.hand_speed))
+        # lower, close, lift: 2 s after the hand arrives; the outcome at the end
+        self.begin_motion(b, Motion(self.world.robot, duration, hand=goal, extra=2.0),
+                          on_done=lambda: self.grasp_outcome(b, part_name))
+
+    def grasp_outcome(self, b: dict, part_name: str) -> None:
         rob = self.world.robot
         part = self.catalog.part(part_name)
         model = GraspModel(part.width, part.length, self.gripper.aperture)
@@ -689,11 +853,15 @@ def main(settings: Settings, zconf) -> int:
             p = settings.prefix
             svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
             svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
+            svc.subscribe(keys.ESTOP.key(p, robot=settings.robot), n.on_estop, expect="rfc.estop")
+            svc.watch(keys.SVC_TOKEN.pattern(p, service="planner"), n.on_planner_token)
             svc.extra = lambda: {"scene": n.scene.name, "room_size": list(n.scene.room.size[:2]),
                                  "layout": settings.layout, "nlos": settings.nlos,
                                  "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
                                  "holding": n.holding, "clock_ns": n.now_ns(), "scanning": n.scanning,
-                                 "reader_path_m": round(n.reader_path, 4), "base_path_m": round(n.base_path, 4)}
+                                 "reader_path_m": round(n.reader_path, 4), "base_path_m": round(n.base_path, 4),
+                                 "executed": n.executed, "moving": n.active is not None,
+                                 "guard": n.guard.status(), "last_estop": n.last_estop}
             n.start()
             svc.ready()
 
