@@ -2,13 +2,16 @@
 """Start the services a launch profile lists for this host, and stop them together.
 
     python deploy/launch.py deploy/profiles/workstation.toml
-    python deploy/launch.py deploy/profiles/robot.toml --connect tcp/192.0.2.10:7447
+    python deploy/launch.py deploy/profiles/robot.toml --connect tls/192.0.2.10:7447
+    python deploy/launch.py deploy/profiles/robot.toml --certs DIR    # identities from DIR, not /etc
 
 Each service runs as ``rfcompass run NAME --settings PROFILE --config ZENOH`` (the profile's
 ``[deploy]`` table names the services and the Zenoh configuration files, relative to the
 profile). Zenoh options given here (``--connect``, ``--listen``, ``--cfg``) are passed to
-every service and override the file. SIGINT/SIGTERM stop every service (SIGTERM, then SIGKILL
-after 10 s); the launcher exits with 1 if a service died on its own.
+every service and override the file; ``--certs DIR`` gives every service the host's identity of
+that certificates folder (the profile's ``[deploy] host``, default the file's name).
+SIGINT/SIGTERM stop every service (SIGTERM, then SIGKILL after 10 s); the launcher exits with 1
+if a service died on its own.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ def main(argv=None) -> int:
     ap.add_argument("--cfg", action="append", default=[], help="Zenoh KEY:VALUE for every service")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     help="SERVICE.KEY=VALUE setting override")
+    ap.add_argument("--certs", metavar="DIR", help="certificates folder: every service presents this host's identity")
     ap.add_argument("--python", default=sys.executable, help="interpreter that has rfcompass installed")
     args = ap.parse_args(argv)
     profile = pathlib.Path(args.profile).resolve()
@@ -60,6 +64,8 @@ def main(argv=None) -> int:
                 cmd += ["--listen", ep]
         for c in args.cfg:
             cmd += ["--cfg", c]
+        if args.certs:
+            cmd += ["--certs", str(pathlib.Path(args.certs).resolve()), "--identity", deploy.get("host", profile.stem)]
         for o in args.overrides:
             svc, _, kv = o.partition(".")
             if svc == name:

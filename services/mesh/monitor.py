@@ -9,6 +9,10 @@ terminal (redraws in place on a TTY, prints blocks otherwise)::
     rfcompass monitor                      # live, until Ctrl-C
     rfcompass monitor 'rfc/youbot/**' --once --duration 3
     rfcompass monitor --once --json        # one snapshot as JSON (for scripts and tests)
+    rfcompass monitor --certs tls --identity wall --connect tls/rfc-workstation:7447
+
+With ``--certs DIR --identity NAME`` it joins a secured deployment as a client of its router
+(mutual TLS) and sees what that identity may read.
 """
 
 from __future__ import annotations
@@ -55,6 +59,16 @@ def tool_config(args: argparse.Namespace, default_connect: str = DEFAULT_CONNECT
             opts = dataclasses.replace(opts, mode=opts.mode or "peer", connect=(default_connect,),
                                        listen=opts.listen or ("tcp/127.0.0.1:0",))
     return opts.config_object()
+
+
+def subscription_keys(args: argparse.Namespace, prefix: str) -> list[str]:
+    """``args.keyexpr``; under mutual TLS with the default ``{prefix}/**``, each key the identity may
+    read (the router's access control refuses a subscription to everything)."""
+    if getattr(args, "certs", None) and getattr(args, "identity", None) and args.keyexpr == f"{prefix}/**":
+        from ..secure.acl import readable_for
+
+        return readable_for(args.certs, args.identity)
+    return [args.keyexpr]
 
 
 class KeyStats:
@@ -134,9 +148,11 @@ def run(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else (2.0 if args.once else None)
     stats = KeyStats()
     with zenoh.open(tool_config(args)) as session, LivenessWatch(session, args.prefix) as live:
-        sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(10_000))
-        worker = threading.Thread(target=lambda: [stats.add(s) for s in sub], daemon=True)
-        worker.start()
+        subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(10_000))
+                for k in subscription_keys(args, args.prefix)]
+        workers = [threading.Thread(target=lambda s=s: [stats.add(x) for x in s], daemon=True) for s in subs]
+        for w in workers:
+            w.start()
         t0 = time.monotonic()
         tty = sys.stdout.isatty() and not args.json and not args.once
         while not stop.is_set():
@@ -155,8 +171,10 @@ def run(args: argparse.Namespace) -> int:
         snap = stats.snapshot()
         services = live.services()
         status = statuses(session, args.prefix, timeout=1.5)
-        sub.undeclare()
-        worker.join(2.0)
+        for s in subs:
+            s.undeclare()
+        for w in workers:
+            w.join(2.0)
     if args.json:
         print(json.dumps({"keys": snap, "services": {k: sorted(v) for k, v in services.items()},
                           "status": status}, indent=1, default=str))

@@ -13,6 +13,9 @@ on Ctrl-C/SIGTERM, after ``--duration`` seconds or ``--count`` samples::
 
     rfcompass record -o fetch.mcap --duration 60            # rfc/** to MCAP
     rfcompass record 'rfc/youbot/**' -o odom.rfcrec         # our own format
+    rfcompass record -o fetch.mcap --certs tls --identity wall --connect tls/rfc-workstation:7447
+
+Under mutual TLS (``--certs DIR --identity NAME``) ``rfc/**`` records what that identity may read.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from ..core.errors import BackendUnavailable, InputError
 from . import keys
 from .mcapfile import ENCODINGS, McapRecording, Record, is_mcap
 from .mcapfile import read as read_mcap
-from .monitor import tool_config
+from .monitor import subscription_keys, tool_config
 from .settings import add_zenoh_arguments
 
 FORMAT = "rfcompass.recording"
@@ -46,6 +49,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="MCAP: leave out the Foxglove scene channels")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--count", type=int, help="stop after this many samples")
+    parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX, help="key prefix of the deployment")
     add_zenoh_arguments(parser)
 
 
@@ -115,32 +119,39 @@ def run(args: argparse.Namespace) -> int:
         print(f"rfcompass record: {exc}", file=sys.stderr)
         return 2
     with f, zenoh.open(tool_config(args)) as session:
-        sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(100_000))
+        # under mutual TLS, one subscription per key the identity may read (the default rfc/** would be refused)
+        subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(100_000))
+                for k in subscription_keys(args, args.prefix)]
+        lock = threading.Lock()
         if scene is not None:
             from ..view.cli import fetch_context
 
             scene.write(fetch_context(scene.scene, session, scene.scene.prefix), time.time_ns())
 
-        def write_all() -> None:
-            # our own thread drains the channel (the Zenoh callback does no work)
+        def write_all(sub) -> None:
+            # our own threads drain the channels (the Zenoh callbacks do no work)
             for sample in sub:
                 if stop.is_set():
                     break
                 rec = sample_record(sample, zenoh)
-                sink.add(rec)
-                if scene is not None:
-                    scene.add(rec)
-                count["n"] += 1
-                if args.count is not None and count["n"] >= args.count:
-                    stop.set()
+                with lock:
+                    sink.add(rec)
+                    if scene is not None:
+                        scene.add(rec)
+                    count["n"] += 1
+                    if args.count is not None and count["n"] >= args.count:
+                        stop.set()
 
-        writer = threading.Thread(target=write_all, daemon=True)
-        writer.start()
+        writers = [threading.Thread(target=write_all, args=(s,), daemon=True) for s in subs]
+        for w in writers:
+            w.start()
         print(f"recording {args.keyexpr} to {args.output}", file=sys.stderr)
         stop.wait(args.duration)
         stop.set()
-        sub.undeclare()
-        writer.join(5.0)
+        for s in subs:
+            s.undeclare()
+        for w in writers:
+            w.join(5.0)
         sink.finish()
     print(f"recorded {count['n']} samples", file=sys.stderr)
     return 0

@@ -155,3 +155,16 @@ def readable(actors: Iterable[str], host: Host) -> list[str]:
     """Key expressions ``actors`` may subscribe to (a monitor subscribes to these, not to ``rfc/**``,
     which the access control would refuse)."""
     return sorted({ke for m, f, ke in grants(actors, host) if (m, f) == ("declare_subscriber", "ingress")})
+
+
+def readable_for(certs_dir, identity: str, profiles=None) -> list[str]:
+    """What ``identity`` of a certificates folder may subscribe to, as key expressions.
+
+    A tool under the access control subscribes to these rather than to ``{prefix}/**``, which
+    the router would refuse as a whole.
+    """
+    from . import certs, deployment
+
+    role = certs.read_identity(certs.paths(certs_dir, identity)["cert"]).role
+    hosts = deployment.hosts(profiles)
+    return readable(actors_of(identity, role, hosts), next(iter(hosts.values())))
