@@ -70,6 +70,9 @@ class Mesh:
         it (the services as clients of the router, where the access control is).
     identities : mapping name -> str
         Identity (certificate name) of each process, ``router`` included.
+    mode : str
+        ``peer`` (the services also talk to each other directly) or ``client`` (only through the
+        router); with ``certs`` always ``client``.
     """
 
     endpoint: str
@@ -85,6 +88,7 @@ class Mesh:
     python: str = sys.executable
     certs: str | None = None
     identities: Mapping[str, str] = field(default_factory=dict)
+    mode: str = "peer"
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
 
     def argv(self, name: str) -> list[str]:
@@ -95,7 +99,7 @@ class Mesh:
         if name == "router":
             for ep in (self.router_listen or [self.endpoint]):
                 cmd += ["--listen", ep]
-        elif self.certs:
+        elif self.certs or self.mode == "client":
             cmd += ["--mode", "client", "--connect", self.connect.get(name, self.endpoint)]
         else:
             cmd += ["--mode", "peer", "--connect", self.connect.get(name, self.endpoint), "--listen", self.listen]

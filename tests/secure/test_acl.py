@@ -1,0 +1,141 @@
+"""The router's access control from the key table: every key covered, each identity exactly its roles, nothing else.
+
+The check is independent of the generator's code path: for every identity, every key of the
+table (a concrete instance of it) and every Zenoh message and direction, whether a rule of the
+generated block allows it (Zenoh's rule: a rule's key expression includes the message's), against
+what the key table's roles say that identity may do.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("cryptography")
+
+from rfcompass.mesh import keys
+from rfcompass.secure import acl, certs, deployment
+
+HOSTS = deployment.hosts()
+IDS = {"workstation": "host", "robot": "host", "reader": "host", "alice": "operator", "wall": "monitor",
+       "demo": "evaluation"}
+# the table's role → the messages (and direction at the router) it needs; the spec of the generator
+ROLE_MESSAGES = {
+    "put": {("put", "ingress"), ("declare_subscriber", "egress")},
+    "sub": {("declare_subscriber", "ingress"), ("put", "egress")},
+    "serve": {("declare_queryable", "ingress"), ("reply", "ingress"), ("query", "egress")},
+    "get": {("query", "ingress"), ("reply", "egress"), ("declare_queryable", "egress")},
+    "serve_token": {("liveliness_token", "ingress")},
+    "get_token": {("declare_liveliness_subscriber", "ingress"), ("liveliness_query", "ingress"),
+                  ("liveliness_token", "egress")},
+}
+ALL = {m for ms in ROLE_MESSAGES.values() for m in ms}
+
+
+def includes(rule: str, key: str) -> bool:
+    """Zenoh inclusion for the expressions used here (``*`` is one chunk; no ``**`` anywhere)."""
+    r, k = rule.split("/"), key.split("/")
+    return len(r) == len(k) and all(a == "*" or a == b for a, b in zip(r, k, strict=True))
+
+
+def examples(spec: keys.KeySpec) -> dict[str, str]:
+    """A concrete key of the row per service that could serve it ("*" stands for any)."""
+    names = {"robot": "youbot", "reader": "reader", "part": "table_leg_3", "gripper": "youbot_gripper",
+             "body": "youbot", "instance": "main"}
+    if "service" not in spec.fields:
+        return {"*": spec.key(**{f: names[f] for f in spec.fields})}
+    return {s: spec.key(service=s, instance="main") for s in keys.SERVICES}
+
+
+def expected(actors: set[str], spec: keys.KeySpec, owner: str) -> set[tuple[str, str]]:
+    token = spec.kind == "liveliness token"
+    out = set()
+    for role in ("put", "sub", "serve", "get"):
+        who = set(getattr(spec, role))
+        if role == "serve" and owner != "*":
+            if actors & who and not token:
+                out.add(("query", "egress"))  # callers ask rfc/svc/*/*/status: the wildcard query reaches it
+            who &= {owner}  # but it declares and answers its own service's key only
+        if actors & who:
+            out |= ROLE_MESSAGES[role + ("_token" if token and role in ("serve", "get") else "")]
+    return out
+
+
+@pytest.fixture(scope="module")
+def block(tmp_path_factory):
+    d = tmp_path_factory.mktemp("certs")
+    certs.init(d / "tls", ["workstation", "robot", "reader"], ["alice"], ["wall"], evaluation=["demo"])
+    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "acl", "--certs", str(d / "tls")], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+def allowed(block: dict, identity: str, message: str, flow: str, key: str) -> bool:
+    policy = next((p for p in block["policies"] if identity in p["subjects"]), None)
+    rules = {r["id"]: r for r in block["rules"]}
+    return policy is not None and any(
+        message in rules[rid]["messages"] and flow in rules[rid]["flows"] and rules[rid]["permission"] == "allow"
+        and any(includes(ke, key) for ke in rules[rid]["key_exprs"]) for rid in policy["rules"])
+
+
+def test_default_deny_one_subject_per_certificate(block):
+    assert block["enabled"] is True and block["default_permission"] == "deny"
+    assert {s["id"]: s["cert_common_names"] for s in block["subjects"]} == {n: [n] for n in IDS}
+    assert all(r["permission"] == "allow" for r in block["rules"])
+
+
+@pytest.mark.parametrize("identity", sorted(IDS))
+def test_each_identity_may_do_exactly_what_the_key_table_says(block, identity):
+    actors = set(acl.actors_of(identity, IDS[identity], HOSTS))
+    wrong = []
+    for spec in keys.KEYS:
+        for owner, key in examples(spec).items():
+            want = expected(actors, spec, owner)
+            for message, flow in ALL:
+                if allowed(block, identity, message, flow, key) != ((message, flow) in want):
+                    wrong.append(f"{message} {flow} {key}: {'allowed' if (message, flow) not in want else 'refused'}")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_every_key_is_covered_and_nothing_outside_the_table(block):
+    patterns = {}
+    for spec in keys.KEYS:
+        for key in examples(spec).values():
+            patterns.setdefault(spec.name, []).append(key)
+    used = set()
+    for rule in block["rules"]:
+        for ke in rule["key_exprs"]:
+            assert "**" not in ke and ke.startswith("rfc/"), ke
+            hits = [name for name, ks in patterns.items() if any(includes(ke, k) for k in ks)]
+            assert len(hits) == 1, f"{ke} matches {hits or 'no key of the table'}"
+            used |= set(hits)
+    assert used == {k.name for k in keys.KEYS}
+
+
+def test_the_safety_relevant_cases(block):
+    cmd, estop, task = keys.CMD.key(robot="youbot"), keys.ESTOP.key(robot="youbot"), keys.TASK.key(robot="youbot")
+    assert allowed(block, "workstation", "put", "ingress", cmd)
+    for who in ("robot", "reader", "alice", "wall", "demo"):
+        assert not allowed(block, who, "put", "ingress", cmd), who
+    assert allowed(block, "alice", "put", "ingress", estop)
+    for who in ("workstation", "robot", "reader", "wall", "demo"):
+        assert not allowed(block, who, "put", "ingress", estop), who
+    assert allowed(block, "alice", "query", "ingress", task) and not allowed(block, "wall", "query", "ingress", task)
+    truth = keys.TRUTH.key(body="youbot")
+    assert allowed(block, "demo", "put", "egress", truth) and not allowed(block, "wall", "put", "egress", truth)
+    assert allowed(block, "wall", "put", "egress", keys.ESTIMATE.key(robot="youbot", part="table_leg_3"))
+    assert not allowed(block, "robot", "liveliness_token", "ingress", keys.SVC_TOKEN.key(service="planner",
+                                                                                         instance="main"))
+
+
+def test_hosts_without_a_certificate_or_profile_are_refused():
+    from rfcompass.core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="no host certificate"):
+        acl.access_control({"workstation": "host", "robot": "host"}, HOSTS)
+    with pytest.raises(ConfigError, match="no launch profile"):
+        acl.access_control({**{h: "host" for h in HOSTS}, "toaster": "host"}, HOSTS)
