@@ -114,22 +114,28 @@ def bench_latency(n_sweeps: int, logs: pathlib.Path, method: str) -> dict:
             arrivals = Arrivals(s, keys.ESTIMATE.pattern(robot="youbot"))
             pub = s.declare_publisher(keys.SWEEP.key(reader="reader"))
             publish_odom(s, time.time_ns())
-            lat = []
-            for i in range(n_sweeps + 5):
-                sw = sweeps[i % len(sweeps)]
-                gid = f"lat{i}"
-                body = sweep_body(sw, "reader", Group(gid))
-                body["sweep_id"] = gid
-                payload = codec.encode("rfc.sweep", body, frame=sw.frame, stamp_ns=time.time_ns())
-                t0 = time.perf_counter()
-                pub.put(payload)
-                got = arrivals.wait(gid, 1, 10.0)
-                if got is None:
-                    raise SystemExit(f"latency: no estimate for sweep {i}")
-                if i >= 5:  # the first few warm the caches and the connections
-                    lat.append((got[0] - t0) * 1e3)
+            r = time_sweeps(pub, arrivals, sweeps, n_sweeps, "latency")
             pub.undeclare()
             arrivals.close()
+    return r
+
+
+def time_sweeps(pub, arrivals: Arrivals, sweeps: list, n_sweeps: int, label: str, timeout: float = 10.0) -> dict:
+    """Publish ``n_sweeps`` sweeps one at a time (after 5 that warm up), each timed to its first estimate."""
+    lat = []
+    for i in range(n_sweeps + 5):
+        sw = sweeps[i % len(sweeps)]
+        gid = f"lat{i}"
+        body = sweep_body(sw, "reader", Group(gid))
+        body["sweep_id"] = gid
+        payload = codec.encode("rfc.sweep", body, frame=sw.frame, stamp_ns=time.time_ns())
+        t0 = time.perf_counter()
+        pub.put(payload)
+        got = arrivals.wait(gid, 1, timeout)
+        if got is None:
+            raise SystemExit(f"{label}: no estimate for sweep {i}")
+        if i >= 5:  # the first few warm the caches and the connections
+            lat.append((got[0] - t0) * 1e3)
     return {"n": len(lat), "median_ms": statistics.median(lat), "p90_ms": pct(lat, 90), "p99_ms": pct(lat, 99),
             "max_ms": max(lat), "bytes": len(payload)}
 

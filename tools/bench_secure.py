@@ -31,10 +31,9 @@ import numpy as np
 import zenoh
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-from bench_mesh import Arrivals, machine, make_sweeps, pct
+from bench_mesh import Arrivals, machine, make_sweeps, time_sweeps
 
 from rfcompass.mesh import codec, keys
-from rfcompass.mesh.convert import Group, sweep_body
 from rfcompass.mesh.procs import Mesh, client_config, free_port
 from rfcompass.mesh.runtime import LivenessWatch, statuses
 from rfcompass.secure import local
@@ -64,6 +63,15 @@ class Setup:
         return zenoh.open(client_config(self.ep, certs=self.sec.certs, identity=identity))
 
 
+def wait_matching(*pubs, timeout: float = 10.0) -> None:
+    """Until every publisher knows a subscriber (a fresh client learns of them shortly after it opens)."""
+    end = time.monotonic() + timeout
+    while not all(p.matching_status for p in pubs):
+        if time.monotonic() > end:
+            raise SystemExit("no subscriber for the benchmark's publications")
+        time.sleep(0.01)
+
+
 def bench_latency(setup: Setup, n_sweeps: int, sweeps: list) -> dict:
     names = ["router", "catalog", "proximity", "localization"]
     with setup.mesh as m:
@@ -76,30 +84,15 @@ def bench_latency(setup: Setup, n_sweeps: int, sweeps: list) -> dict:
                 raise SystemExit(f"latency ({setup.name}): services did not start: {problem}")
             arrivals = Arrivals(s, keys.ESTIMATE.pattern(robot="youbot"))
             pub = rd.declare_publisher(keys.SWEEP.key(reader="reader"), **keys.SWEEP.qos.zenoh_options())
-            rb.put(keys.ODOM.key(robot="youbot"), codec.encode("rfc.odom", {
+            odom = rb.declare_publisher(keys.ODOM.key(robot="youbot"), **keys.ODOM.qos.zenoh_options())
+            wait_matching(pub, odom)
+            odom.put(codec.encode("rfc.odom", {
                 "robot": "youbot", "seq": 1, "pose": {"x": 0.0, "y": 0.0, "yaw": 0.0},
                 "covariance": np.zeros((3, 3)), "travel": 0.0, "moving": False}, frame="youbot/odom"))
-            end = time.monotonic() + 10
-            while not pub.matching_status and time.monotonic() < end:
-                time.sleep(0.01)
-            lat = []
-            for i in range(n_sweeps + 5):
-                sw = sweeps[i % len(sweeps)]
-                gid = f"lat{i}"
-                body = sweep_body(sw, "reader", Group(gid))
-                body["sweep_id"] = gid
-                payload = codec.encode("rfc.sweep", body, frame=sw.frame, stamp_ns=time.time_ns())
-                t0 = time.perf_counter()
-                pub.put(payload)
-                got = arrivals.wait(gid, 1, 20.0)
-                if got is None:
-                    raise SystemExit(f"latency ({setup.name}): no estimate for sweep {i}")
-                if i >= 5:  # the first few warm the caches and the connections
-                    lat.append((got[0] - t0) * 1e3)
+            r = time_sweeps(pub, arrivals, sweeps, n_sweeps, f"latency ({setup.name})", timeout=20.0)
             pub.undeclare()
             arrivals.close()
-    return {"n": len(lat), "median_ms": statistics.median(lat), "p90_ms": pct(lat, 90), "p99_ms": pct(lat, 99),
-            "max_ms": max(lat), "bytes": len(payload)}
+    return r
 
 
 class CmdStates:
@@ -138,9 +131,7 @@ def bench_estop(setup: Setup, n_stops: int, delay: float) -> dict:
             states = CmdStates(ws)
             cmd_pub = ws.declare_publisher(keys.CMD.key(robot="youbot"), **keys.CMD.qos.zenoh_options())
             stop_pub = op.declare_publisher(keys.ESTOP.key(robot="youbot"), **keys.ESTOP.qos.zenoh_options())
-            end = time.monotonic() + 10
-            while not (cmd_pub.matching_status and stop_pub.matching_status) and time.monotonic() < end:
-                time.sleep(0.01)
+            wait_matching(cmd_pub, stop_pub)
             for i in range(n_stops):
                 cmd_id = f"bench-{i}"
                 sign = 1 if i % 2 == 0 else -1  # to and fro: the base stays in the room

@@ -15,6 +15,7 @@ import json
 import sys
 
 from ..core.errors import ConfigError, InputError
+from ..core.text import write_text
 from .model import Catalog
 from .store import open_store
 
@@ -71,11 +72,7 @@ def run(args: argparse.Namespace) -> int:
             cat = store.load()
         if args.catalog_command == "export":
             text = json.dumps(cat.to_file_dict(), indent=1) + "\n"
-            if args.output == "-":
-                sys.stdout.write(text)
-            else:
-                with open(args.output, "w", encoding="utf-8") as f:
-                    f.write(text)
+            write_text(args.output, text)
             return 0
         print("\n".join(list_lines(cat)))
         return 0

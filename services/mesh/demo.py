@@ -13,6 +13,13 @@ The services run with their defaults â€” the chain that works best as measured â
 Everything that flows under the prefix is decoded and checked against its schema and the key
 table while the demo runs; the summary counts what did not validate.
 
+The router is open on loopback so that any Zenoh tool on the machine can watch. ``--secure``
+runs the same task closed: certificates for the launch profiles' hosts, an operator, a monitor
+and the demo's own evaluation side in a temporary folder (:func:`rfcompass.secure.local.make`),
+mutual TLS on the router's endpoint (``tls/127.0.0.1:7447``), the router's access control
+generated from the key table, every service a client of the router with its host's identity;
+the demo then reads only what an evaluation identity may.
+
 ``--replace SERVICE=CMD`` runs another implementation in place of one of ours: ``CMD`` (split
 as a shell would) is started as that service's process with ``--connect ENDPOINT`` (the router)
 appended, and is waited for through the service's liveliness token like ours::

@@ -20,6 +20,7 @@ import json
 import sys
 
 from ..core.errors import ConfigError, InputError
+from ..core.text import write_text
 from . import acl as _acl
 from . import certs, deployment
 
@@ -111,12 +112,7 @@ def generate(certs_dir, profiles=None) -> dict:
 
 
 def _run_acl(args) -> int:
-    text = json.dumps(generate(args.certs, args.profiles), indent=1) + "\n"
-    if args.output == "-":
-        sys.stdout.write(text)
-    else:
-        with open(args.output, "w", encoding="utf-8") as f:
-            f.write(text)
+    write_text(args.output, json.dumps(generate(args.certs, args.profiles), indent=1) + "\n")
     return 0
 
 
