@@ -170,7 +170,8 @@ class MotionGuard:
 
         The sequence and the time are checked first: a command that passes them is the task's
         latest (a copy of it is a replay), even if the e-stop, the dead man or the envelope then
-        refuse it. ``stop`` always passes.
+        refuse it — except that a new task's first command takes over from the active task only
+        when it is inside the envelope. ``stop`` always passes.
 
         Parameters
         ----------
@@ -191,9 +192,12 @@ class MotionGuard:
         v = self._sequence(cmd, stamp_ns, now_ns)
         if not v.ok:
             return v
-        self.task_id, self.last_seq, self.last_stamp_ns = cmd["task_id"], cmd["seq"], stamp_ns
-        v = self.stop_code()
-        return v if not v.ok else self._envelope(cmd, base2odom)
+        envelope = self._envelope(cmd, base2odom)
+        if envelope.ok or cmd["task_id"] == self.task_id:
+            # a new task takes over only with a command the robot could carry out
+            self.task_id, self.last_seq, self.last_stamp_ns = cmd["task_id"], cmd["seq"], stamp_ns
+        stop = self.stop_code()
+        return stop if not stop.ok else envelope
 
     def _sequence(self, cmd: dict, stamp_ns: int, now_ns: int) -> Verdict:
         task, seq = cmd.get("task_id"), cmd.get("seq")

@@ -48,13 +48,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def tool_config(args: argparse.Namespace, default_connect: str = DEFAULT_CONNECT):
     """Zenoh configuration of a tool: a peer connected to the local router unless told otherwise."""
-    opts = ZenohOptions.from_args(args)
+    opts = dataclasses.replace(ZenohOptions.from_args(args), client_timeout_ms=TOOL_WAIT_MS)
     if not opts.connect and not opts.config:
         if opts.certs:
             # mutual TLS: a client of the router (its access control decides what it may do)
             opts = dataclasses.replace(opts, mode=opts.mode or "client",
-                                       connect=(default_connect.replace("tcp/", "tls/", 1),),
-                                       client_timeout_ms=TOOL_WAIT_MS)
+                                       connect=(default_connect.replace("tcp/", "tls/", 1),))
         else:
             opts = dataclasses.replace(opts, mode=opts.mode or "peer", connect=(default_connect,),
                                        listen=opts.listen or ("tcp/127.0.0.1:0",))

@@ -52,6 +52,12 @@ def test_a_new_task_starts_with_seq_1_stamped_after_the_last_command(guard):
     assert guard.check(cmd(3), NOW + 2, NOW, HOME).code == "not_active_task"  # t1 is over
 
 
+def test_a_new_task_outside_the_envelope_does_not_take_over(guard):
+    assert guard.check(cmd(1), NOW, NOW, HOME).ok
+    assert guard.check(cmd(1, task="t2", x=40.0), NOW + 1, NOW, HOME).code == "outside_envelope"
+    assert guard.check(cmd(2), NOW + 2, NOW, HOME).ok  # t1 goes on
+
+
 def test_a_v1_command_without_task_is_refused(guard):
     old = {"cmd_id": "x", "robot": "youbot", "action": "move_base", "target": {"x": 0.1, "y": 0.0, "yaw": 0.0}}
     assert guard.check(old, NOW, NOW, HOME).code == "not_active_task"
@@ -73,12 +79,12 @@ def test_outside_the_envelope(guard, command):
 
 def test_workspace_in_the_odometry_frame(guard):
     far = Rigid2(9.5, 0.0, 0.0)
-    assert guard.check(cmd(1, x=1.0), NOW, NOW, far).code == "outside_envelope"  # 10.5 m from the start
-    assert guard.check(cmd(2, x=-1.0), NOW, NOW, far).ok
+    assert guard.check(cmd(1, x=-1.0), NOW, NOW, far).ok
+    assert guard.check(cmd(2, x=1.0), NOW, NOW, far).code == "outside_envelope"  # 10.5 m from the start
     boxed = MotionGuard(GuardSettings(workspace=(-1.0, -1.0, 1.0, 1.0)))
     boxed.planner(1)
-    assert boxed.check(cmd(1, x=1.5), NOW, NOW, HOME).code == "outside_envelope"
-    assert boxed.check(cmd(2, x=0.5, y=0.5), NOW, NOW, HOME).ok
+    assert boxed.check(cmd(1, x=0.5, y=0.5), NOW, NOW, HOME).ok
+    assert boxed.check(cmd(2, x=1.5), NOW, NOW, HOME).code == "outside_envelope"
 
 
 def test_estop_and_dead_man_refuse_motion_but_not_stop(guard):

@@ -145,9 +145,13 @@ def garbage_inputs() -> dict[str, list[bytes]]:
     junk = [b"\x00\x01garbage", msgpack.packb([1, 2, 3]), msgpack.packb(nan_odom), msgpack.packb(v2)]
     far_wheel = codec.encode("rfc.wheel", {"robot": "youbot", "seq": 99, "t_ns": np.array([time.time_ns()]),
                                            "delta": np.array([[25.0, 0.0, 0.0]])}, frame="youbot/base")
-    other_robot = codec.encode("rfc.cmd", {"cmd_id": "x", "robot": "r2d2", "action": "stop"}, frame="r2d2/base")
-    far_cmd = codec.encode("rfc.cmd", {"cmd_id": "bad", "robot": "youbot", "action": "move_base",
-                                       "target": {"x": 40.0, "y": 0.0, "yaw": 0.0}}, frame="youbot/base")
+    other_robot = codec.encode("rfc.cmd", {"cmd_id": "x", "robot": "r2d2", "task_id": "garbage", "seq": 1,
+                                           "action": "stop"}, frame="r2d2/base")
+    far_cmd = codec.encode("rfc.cmd", {"cmd_id": "bad", "robot": "youbot", "task_id": "garbage", "seq": 1,
+                                       "action": "move_base", "target": {"x": 40.0, "y": 0.0, "yaw": 0.0}},
+                           frame="youbot/base")
+    untasked = codec.encode("rfc.cmd", {"cmd_id": "old", "robot": "youbot", "action": "move_base",
+                                        "target": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, frame="youbot/base", version=1)
     ghost_part = codec.encode("rfc.proximity", {
         "sweep_id": "g", "robot": "youbot", "part": "ghost", "object_tags": ["P1"], "robot_tags": ["H1", "H2"],
         "distance": np.array([[0.1, 0.2]])}, frame="reader/odom")
@@ -156,7 +160,7 @@ def garbage_inputs() -> dict[str, list[bytes]]:
         "robot_tags": ["H1", "H2"], "distance": np.array([[0.1, 0.2]])}, frame="reader/odom")
     return {
         "rfc/reader/reads": junk, "rfc/reader/sweep": junk, "rfc/youbot/wheel": [*junk, far_wheel],
-        "rfc/youbot/odom": junk, "rfc/youbot/arm": junk, "rfc/youbot/cmd": [*junk, other_robot, far_cmd],
+        "rfc/youbot/odom": junk, "rfc/youbot/arm": junk, "rfc/youbot/cmd": [*junk, other_robot, far_cmd, untasked],
         "rfc/youbot/cmd/state": junk, "rfc/youbot/proximity/ghost": [*junk, ghost_part],
         "rfc/youbot/proximity/table_leg_1": [ghost_tag], "rfc/youbot/estimate/table_leg_3": junk,
         "rfc/catalog/changed": junk,
