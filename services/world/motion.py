@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from ..core.errors import InputError
 from ..core.frames import Rigid2, concat
 from ..odometry.model import se2_exp, se2_log
 from .robot import Manipulator
@@ -93,6 +94,18 @@ class Motion:
             increment = concat(odom_now, odom_before.inverse())
         if self.hand is not None and f > before:
             h0, h1 = self.hand0, self.hand
-            dyaw = math.atan2(math.sin(h1.yaw - h0.yaw), math.cos(h1.yaw - h0.yaw))
-            rob.set_hand(h0.x + f * (h1.x - h0.x), h0.y + f * (h1.y - h0.y), h0.yaw + f * dyaw)
+            if f >= 1.0:
+                rob.set_hand(h1.x, h1.y, h1.yaw)  # the arm's own placing, once, at the goal
+            else:
+                # on the way: a straight line between two poses in reach stays in reach (a disc)
+                dyaw = math.atan2(math.sin(h1.yaw - h0.yaw), math.cos(h1.yaw - h0.yaw))
+                rob.hand2base = Rigid2(h0.x + f * (h1.x - h0.x), h0.y + f * (h1.y - h0.y), h0.yaw + f * dyaw)
         return increment, max(dt, 0.0)
+
+
+def check_reach(robot: Manipulator, x: float, y: float) -> None:
+    """Raise :class:`InputError` when a hand target is beyond the arm's reach (nothing moves)."""
+    d = math.hypot(x - robot.arm_mount[0], y - robot.arm_mount[1])
+    if not d <= robot.reach + 1e-9:
+        raise InputError(f"hand pose ({x:.3f}, {y:.3f}) is {d:.3f} m from the arm mount, beyond the reach of "
+                         f"{robot.reach:.3f} m")

@@ -58,7 +58,7 @@ from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
 from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
 from .clock import SimClock
-from .motion import MAX_STEP, Motion
+from .motion import MAX_STEP, Motion, check_reach
 from .tracks import scan_plan
 
 LAYOUTS = ("fetch", "reach")
@@ -803,10 +803,8 @@ class WorldNode:
     def _hand_goal(self, t: dict, speed: float) -> tuple[Rigid2, float]:
         """The hand's goal (checked within reach) and how long the hand takes to get there."""
         rob = self.world.robot
-        old = rob.hand2base
-        rob.set_hand(t["x"], t["y"], t["yaw"])  # raises when out of reach
-        goal = rob.hand2base
-        rob.hand2base = old
+        check_reach(rob, t["x"], t["y"])
+        goal, old = Rigid2(t["x"], t["y"], t["yaw"]), rob.hand2base
         return goal, math.hypot(goal.x - old.x, goal.y - old.y) / speed
 
     def move_hand(self, b: dict) -> None:
