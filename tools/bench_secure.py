@@ -39,6 +39,7 @@ from rfcompass.mesh.runtime import LivenessWatch, statuses
 from rfcompass.secure import local
 
 SETUPS = ("tcp peers", "tcp clients", "tls + ACL")
+LOCALIZATION = ["fusion=window", 'engine={"estimator": "comparisons"}']
 
 
 class Setup:
@@ -182,13 +183,16 @@ def main() -> int:
         if args.only in (None, "latency"):
             sweeps = make_sweeps(10)
             print(f"\nsweep → estimate, loopback, {args.sweeps} sweeps one at a time (proximity {args.method}, "
-                  "2 part tags x 9 robot tags)")
+                  "localization: comparisons over a 3-move window, 2 part tags x 9 robot tags)")
             print("| set-up | median | p90 | p99 | max | median / tcp peers | median / tcp clients |")
             print("|---|---|---|---|---|---|---|")
             base = {}
             for name in SETUPS:
-                r = bench_latency(Setup(name, logs, certs, {"proximity": [f"method={args.method}"]}), args.sweeps,
-                                  sweeps)
+                # the paper's localization (comparisons, a 3-move window) keeps each estimate's work
+                # small and the same (the ranges fit of sar_dtw's unitless proximities, or task fusion
+                # carrying every sweep before, would hide the transport's share)
+                r = bench_latency(Setup(name, logs, certs, {"proximity": [f"method={args.method}"],
+                                                            "localization": LOCALIZATION}), args.sweeps, sweeps)
                 base[name] = r["median_ms"]
                 ratios = [f"{r['median_ms'] / base[b]:.2f}" if b in base else "" for b in SETUPS[:2]]
                 print(f"| {name} | {r['median_ms']:.1f} ms | {r['p90_ms']:.1f} ms | {r['p99_ms']:.1f} ms | "

@@ -476,7 +476,6 @@ class PlannerNode:
                 self.task.after_base_move(action.target)
             self.execute(self.task.on_motion_done(ok, b["message"]))
 
-
     # -- e-stop ----------------------------------------------------------------------------
     @property
     def halted(self) -> bool:

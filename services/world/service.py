@@ -766,13 +766,15 @@ class WorldNode:
         received = self.now_ns()
         self.guard.estop(b["reason"])
         cut = self.active is not None
-        if cut:
-            self.end_motion("stopped", f"e-stop {b['estop_id']}: {b['reason'] or 'no reason given'}", code="estop")
-        stopped = self.now_ns()
-        # how long from the e-stop's stamp (the sender's wall clock) to the stop, and in the world's clock
+        # from here no step runs: the base and the hand stay where the last step (≤ 20 ms of motion)
+        # left them. How long that took from the e-stop's stamp (the sender's wall clock; one way),
+        # and from its receipt in the world's clock, before the states are published
+        stopped, wall = self.now_ns(), time.time_ns()
         self.last_estop = {"estop_id": b["estop_id"], "cut_motion": cut, "received_ns": received,
                            "stopped_ns": stopped, "sim_latency_s": (stopped - received) / 1e9,
-                           "wall_latency_s": (time.time_ns() - msg.stamp_ns) / 1e9}
+                           "wall_latency_s": (wall - msg.stamp_ns) / 1e9}
+        if cut:
+            self.end_motion("stopped", f"e-stop {b['estop_id']}: {b['reason'] or 'no reason given'}", code="estop")
         self.svc.log.warning("e-stop %s: %s%s", b["estop_id"], b["reason"] or "no reason given",
                              " (motion cut short)" if cut else "")
         self.svc.set_state(f"e-stop engaged ({b['estop_id']})")
