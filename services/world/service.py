@@ -156,7 +156,10 @@ class Settings(SceneSettings, ServiceSettings):
     base_speed, turn_speed, hand_speed : float
         m/s, rad/s, m/s: how long motions take in simulated time.
     wheel_rate : float
-        Encoder samples per second of motion.
+        Encoder samples per second of motion (rounded to whole motion steps).
+    wheel_period : float
+        Simulated seconds of motion between two ``rfc.wheel`` messages (each holds the samples since
+        the last; a motion's end or stop sends the rest).
     reads_batch : int
         Reads per ``rfc.reads`` message.
     bump_sigma, bump_yaw_sigma : float
@@ -187,6 +190,7 @@ class Settings(SceneSettings, ServiceSettings):
     turn_speed: float = 0.6
     hand_speed: float = 0.2
     wheel_rate: float = 20.0
+    wheel_period: float = 0.25
     reads_batch: int = 2000
     bump_sigma: float = 0.01
     bump_yaw_sigma: float = math.radians(3.0)
@@ -209,7 +213,7 @@ class Settings(SceneSettings, ServiceSettings):
         if self.reader_placement not in ("follow", "between", "scene"):
             raise ConfigError("reader_placement is 'follow', 'between' or 'scene'")
         self.positive("reader_stand", "track_length", "transit_speed", "base_speed", "turn_speed", "hand_speed",
-                      "wheel_rate", "pass_speed", "reader_max_speed")
+                      "wheel_rate", "wheel_period", "pass_speed", "reader_max_speed")
         if not (isinstance(self.pass_overhead, int | float) and self.pass_overhead >= 0):
             raise ConfigError(f"pass_overhead must be >= 0 s, got {self.pass_overhead!r}")
         if self.pass_speed > self.reader_max_speed:
@@ -424,7 +428,8 @@ class WorldNode:
         self.guard.check_speeds(s.base_speed, s.turn_speed, s.hand_speed)
         self.active: tuple[dict, Motion, object] | None = None  # the command in motion, its motion, what ends it
         self.motion_clock = 0  # where the world's clock should stand after the steps so far, ns
-        self.wheel_buffer: list[tuple[int, Rigid2]] = []
+        self.wheel_buffer: list[tuple[int, Rigid2]] = []  # encoder samples not published yet
+        self.wheel_pending: tuple[int, Rigid2] | None = None  # steps since the last sample: (start, motion)
         self.planner_tokens: set[str] = set()
         self.executed = 0
         self.last_estop: dict | None = None
@@ -713,9 +718,7 @@ class WorldNode:
         if now < self.motion_clock:
             self.advance((self.motion_clock - now) / 1e9)
         if m.base is not None:
-            self.wheel_buffer.append((self.now_ns(), increment))
-            if self.wheel_buffer[-1][0] - self.wheel_buffer[0][0] >= 1e9 / self.s.wheel_rate or m.done:
-                self.flush_wheel()
+            self.sample_wheel(increment, dt, m.done)
         if self.holding:
             self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
         if m.done:
@@ -723,7 +726,22 @@ class WorldNode:
         else:
             self.svc.call_later(self.s.motion_pace * dt, self.step)
 
+    def sample_wheel(self, increment: Rigid2, dt: float, last: bool) -> None:
+        """The encoders: one sample every ``1 / wheel_rate`` s of motion (the steps' increments
+        composed), one ``rfc.wheel`` message every ``wheel_period`` s and at the motion's end."""
+        now = self.now_ns()
+        start, moved = self.wheel_pending or (now - round(dt * 1e9), Rigid2.identity())
+        self.wheel_pending = (start, concat(increment, moved))
+        if last or now - start >= 1e9 / self.s.wheel_rate:
+            self.wheel_buffer.append((now, self.wheel_pending[1]))
+            self.wheel_pending = None
+        if self.wheel_buffer and (last or now - self.wheel_buffer[0][0] >= self.s.wheel_period * 1e9):
+            self.flush_wheel()
+
     def flush_wheel(self) -> None:
+        if self.wheel_pending is not None:  # a motion cut short: the last partial sample
+            self.wheel_buffer.append((self.now_ns(), self.wheel_pending[1]))
+            self.wheel_pending = None
         if not self.wheel_buffer:
             return
         t = np.array([s for s, _ in self.wheel_buffer], dtype="<i8")

@@ -143,8 +143,9 @@ def test_a_motion_advances_in_steps_of_at_most_20_ms():
     wheel = [b for _k, s, b, _t in svc.published if s == "rfc.wheel"]
     stamps = [int(t) for b in wheel for t in b["t_ns"]]
     gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    # 20 ms apart in the world's clock (plus the moment the clock runs on while it is read)
-    assert max(gaps) <= 25_000_000 and sorted(gaps)[len(gaps) // 2] == pytest.approx(20_000_000, abs=100_000)
+    # the encoders sample every 1/wheel_rate = 50 ms of motion, in whole 20 ms steps: 60 ms
+    assert max(gaps) <= 65_000_000 and sorted(gaps)[len(gaps) // 2] == pytest.approx(60_000_000, abs=1_000_000)
+    assert len(wheel) <= 2.0 / node.s.wheel_period + 1  # one message per wheel_period, not one per step
     assert (node.now_ns() - t0) / 1e9 >= 2.0 - 1e-6
     dx = sum(float(d[0]) for b in wheel for d in b["delta"])
     assert dx == pytest.approx(0.6, abs=1e-9)      # the encoders report the commanded motion

@@ -26,12 +26,14 @@ class Watch:
     def __init__(self, session, key_schemas: dict[str, str]):
         self.cond = threading.Condition()
         self.seen: list[tuple[str, dict]] = []
+        self.stamps: list[int] = []
         self.subs = [session.declare_subscriber(k, lambda s, n=n: self._add(n, s)) for k, n in key_schemas.items()]
 
     def _add(self, schema, sample):
-        body = codec.decode(sample.payload.to_bytes(), schema).body
+        msg = codec.decode(sample.payload.to_bytes(), schema)
         with self.cond:
-            self.seen.append((schema, body))
+            self.seen.append((schema, msg.body))
+            self.stamps.append(msg.stamp_ns)
             self.cond.notify_all()
 
     def wait(self, pred, timeout, since: int = 0) -> dict | None:
@@ -40,9 +42,12 @@ class Watch:
             ok = self.cond.wait_for(lambda: any(pred(s, b) for s, b in self.seen[since:]), timeout)
             return next((b for s, b in self.seen[since:] if pred(s, b)), None) if ok else None
 
-    def after(self, index) -> list[tuple[str, dict]]:
+    def after(self, index) -> list[tuple[int, str, dict]]:
+        """Messages from ``index`` on, in the order their senders stamped them (the planner stamps
+        both its task states and its commands; priorities may deliver them out of that order)."""
         with self.cond:
-            return list(self.seen[index:])
+            return sorted(zip(self.stamps[index:], *zip(*self.seen[index:], strict=True), strict=True),
+                          key=lambda x: x[0])
 
     def __len__(self):
         with self.cond:
@@ -113,12 +118,11 @@ def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_me
     assert released, "no release in the task state"
     done = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "finished", 400)
     assert done, "the task did not end after the release"
-    after = watch.after(mark)
-    events = [(s, b.get("event") or b.get("state")) for s, b in after]
-    first_cmd = next(i for i, (s, _e) in enumerate(events) if s == "rfc.cmd") if any(
-        s == "rfc.cmd" for s, _e in events) else len(events)
-    assert ("rfc.task.state", "observation") in events[:first_cmd] or done["state"] != "done", \
-        "the task moved again before it measured"
+    planner = [(s, b) for _t, s, b in watch.after(mark) if s in ("rfc.cmd", "rfc.task.state")]
+    since = next(i for i, (s, b) in enumerate(planner) if s == "rfc.task.state" and b["event"] == "released")
+    events = [b["event"] if s == "rfc.task.state" else "cmd" for s, b in planner[since:]]
+    assert "cmd" in events, events
+    assert "observation" in events[:events.index("cmd")], f"the task moved again before it measured: {events}"
     assert done["state"] == "done", f"the resumed fetch did not grasp: {done['message']}"
 
 
