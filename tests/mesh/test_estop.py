@@ -46,7 +46,7 @@ class Watch:
         """Messages from ``index`` on, in the order their senders stamped them (the planner stamps
         both its task states and its commands; priorities may deliver them out of that order)."""
         with self.cond:
-            return sorted(zip(self.stamps[index:], *zip(*self.seen[index:], strict=True), strict=True),
+            return sorted(((t, s, b) for t, (s, b) in zip(self.stamps[index:], self.seen[index:], strict=True)),
                           key=lambda x: x[0])
 
     def __len__(self):
