@@ -109,8 +109,13 @@ def run_world(h: Harness, reference: list[Output] | None) -> list[Row]:
                 results[phase] += _check_scan(h, mark, got, scan_id)
                 counts["scans"] += 1
             else:
-                m = msgpack.unpackb(a["payload"], raw=False)
-                h.put(a["key"], a["payload"])
+                # the robot's guard executes only the active task's commands, in sequence, stamped
+                # within 2 s: the recorded command goes out as the next of the check's own task, now
+                counts["seq"] += 1
+                payload = repack(a["payload"], version=2, stamp_ns=time.time_ns(), task_id="conformance",
+                                 seq=counts["seq"])
+                m = msgpack.unpackb(payload, raw=False)
+                h.put(a["key"], payload)
                 counts["cmds"] += 1
                 if not h.wait(cmd_done(mark, m["cmd_id"]), h.opts.timeout):
                     results[phase].append(f"command {m['cmd_id']} ({m['action']}) got no final cmd/state within "
@@ -118,6 +123,9 @@ def run_world(h: Harness, reference: list[Output] | None) -> list[Row]:
                     continue
                 results[phase] += _check_cmd_effects(h, mark, m, robot)
 
+    # the world's dead man moves the robot only while a planner holds its token: the check plays one
+    planner = h.session.liveliness().declare_token(keys.SVC_TOKEN.key(h.prefix, service="planner",
+                                                                      instance="conformance"))
     play("head")
     time.sleep(h.opts.pause)
     play("mid")
@@ -129,6 +137,7 @@ def run_world(h: Harness, reference: list[Output] | None) -> list[Row]:
     scan = script[0]
     sent, problems = bad_inputs(h, {cmd["key"]: cmd["payload"]}, {scan["key"]: (keys.SCAN, scan["payload"])})
     play("tail")
+    planner.undeclare()
     rows.append(after_bad(h, instance, t_bad, had_token, sent, problems,
                            (not results["tail"], "; ".join(results["tail"]) or "a scan afterwards was made")))
     head = results["head"] + results["mid"]
@@ -179,6 +188,8 @@ def _check_cmd_effects(h: Harness, mark: int, cmd: dict, robot: str) -> list[str
     state = next(m for o in outs if o.kind == "put" and o.key.endswith("/cmd/state")
                  and (m := checks.lenient(o.payload)) and m.get("cmd_id") == cmd["cmd_id"]
                  and m.get("state") in ("done", "failed", "rejected"))
+    if state["state"] == "rejected":
+        return [f"command {cmd['cmd_id']} ({cmd['action']}) refused: {state.get('code')}: {state.get('message')}"]
     if state["state"] != "done":
         return []
     need = {"move_base": "wheel", "move_hand": "arm", "grasp": "arm"}.get(cmd["action"])
