@@ -73,6 +73,15 @@ def _pattern(spec: keys.KeySpec, host: Host, service: str = "*") -> str:
     return spec.template.format(prefix=host.prefix, **names)
 
 
+def governed() -> tuple[keys.KeySpec, ...]:
+    """The rows of the key table under the deployment's prefix: the access control covers these.
+
+    The ROS 2 rows (rmw_zenoh's keys, outside the prefix, of the optional ``ros2`` service that no
+    launch profile runs) get no rule, so a secured router carries no ROS 2 traffic.
+    """
+    return tuple(k for k in keys.KEYS if k.template.startswith("{prefix}/"))
+
+
 def grants(actors: Iterable[str], host: Host) -> set[tuple[str, str, str]]:
     """Every ``(message, flow, key expression)`` the table gives ``actors``.
 
@@ -85,7 +94,7 @@ def grants(actors: Iterable[str], host: Host) -> set[tuple[str, str, str]]:
     """
     actors = set(actors)
     out: set[tuple[str, str, str]] = set()
-    for spec in keys.KEYS:
+    for spec in governed():
         generic = _pattern(spec, host)
         token = spec.kind == "liveliness token"
         for who in sorted(actors):

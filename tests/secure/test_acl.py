@@ -92,7 +92,7 @@ def test_default_deny_one_subject_per_certificate(block):
 def test_each_identity_may_do_exactly_what_the_key_table_says(block, identity):
     actors = set(acl.actors_of(identity, IDS[identity], HOSTS))
     wrong = []
-    for spec in keys.KEYS:
+    for spec in acl.governed():
         for owner, key in examples(spec).items():
             want = expected(actors, spec, owner)
             for message, flow in ALL:
@@ -102,8 +102,10 @@ def test_each_identity_may_do_exactly_what_the_key_table_says(block, identity):
 
 
 def test_every_key_is_covered_and_nothing_outside_the_table(block):
+    outside = {k.name for k in keys.KEYS} - {k.name for k in acl.governed()}
+    assert outside == {k.name for k in keys.KEYS if not k.template.startswith("{prefix}/")}  # ROS 2's rows
     patterns = {}
-    for spec in keys.KEYS:
+    for spec in acl.governed():
         for key in examples(spec).values():
             patterns.setdefault(spec.name, []).append(key)
     used = set()
@@ -113,7 +115,7 @@ def test_every_key_is_covered_and_nothing_outside_the_table(block):
             hits = [name for name, ks in patterns.items() if any(includes(ke, k) for k in ks)]
             assert len(hits) == 1, f"{ke} matches {hits or 'no key of the table'}"
             used |= set(hits)
-    assert used == {k.name for k in keys.KEYS}
+    assert used == {k.name for k in acl.governed()}
 
 
 def test_the_safety_relevant_cases(block):
