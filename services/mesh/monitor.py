@@ -9,12 +9,17 @@ terminal (redraws in place on a TTY, prints blocks otherwise)::
     rfcompass monitor                      # live, until Ctrl-C
     rfcompass monitor 'rfc/youbot/**' --once --duration 3
     rfcompass monitor --once --json        # one snapshot as JSON (for scripts and tests)
+    rfcompass monitor --certs tls --identity wall --connect tls/rfc-workstation:7447
+
+With ``--certs DIR --identity NAME`` it joins a secured deployment as a client of its router
+(mutual TLS) and sees what that identity may read.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import json
 import signal
 import sys
@@ -22,6 +27,7 @@ import threading
 import time
 
 from . import codec, keys
+from .procs import TOOL_WAIT_MS
 from .runtime import LivenessWatch, statuses
 from .settings import ZenohOptions, add_zenoh_arguments
 
@@ -42,11 +48,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def tool_config(args: argparse.Namespace, default_connect: str = DEFAULT_CONNECT):
     """Zenoh configuration of a tool: a peer connected to the local router unless told otherwise."""
-    opts = ZenohOptions.from_args(args)
+    opts = dataclasses.replace(ZenohOptions.from_args(args), client_timeout_ms=TOOL_WAIT_MS)
     if not opts.connect and not opts.config:
-        opts = ZenohOptions(opts.mode or "peer", (default_connect,), opts.listen or ("tcp/127.0.0.1:0",),
-                            None, opts.multicast_scouting, opts.cfg)
+        if opts.certs:
+            # mutual TLS: a client of the router (its access control decides what it may do)
+            opts = dataclasses.replace(opts, mode=opts.mode or "client",
+                                       connect=(default_connect.replace("tcp/", "tls/", 1),))
+        else:
+            opts = dataclasses.replace(opts, mode=opts.mode or "peer", connect=(default_connect,),
+                                       listen=opts.listen or ("tcp/127.0.0.1:0",))
     return opts.config_object()
+
+
+def subscription_keys(args: argparse.Namespace, prefix: str) -> list[str]:
+    """``args.keyexpr``; under mutual TLS with the default ``{prefix}/**``, each key the identity may
+    read (the router's access control refuses a subscription to everything)."""
+    if getattr(args, "certs", None) and getattr(args, "identity", None) and args.keyexpr == f"{prefix}/**":
+        from ..secure.acl import readable_for
+
+        return readable_for(args.certs, args.identity)
+    return [args.keyexpr]
 
 
 class KeyStats:
@@ -126,9 +147,11 @@ def run(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else (2.0 if args.once else None)
     stats = KeyStats()
     with zenoh.open(tool_config(args)) as session, LivenessWatch(session, args.prefix) as live:
-        sub = session.declare_subscriber(args.keyexpr, zenoh.handlers.FifoChannel(10_000))
-        worker = threading.Thread(target=lambda: [stats.add(s) for s in sub], daemon=True)
-        worker.start()
+        subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(10_000))
+                for k in subscription_keys(args, args.prefix)]
+        workers = [threading.Thread(target=lambda s=s: [stats.add(x) for x in s], daemon=True) for s in subs]
+        for w in workers:
+            w.start()
         t0 = time.monotonic()
         tty = sys.stdout.isatty() and not args.json and not args.once
         while not stop.is_set():
@@ -147,8 +170,10 @@ def run(args: argparse.Namespace) -> int:
         snap = stats.snapshot()
         services = live.services()
         status = statuses(session, args.prefix, timeout=1.5)
-        sub.undeclare()
-        worker.join(2.0)
+        for s in subs:
+            s.undeclare()
+        for w in workers:
+            w.join(2.0)
     if args.json:
         print(json.dumps({"keys": snap, "services": {k: sorted(v) for k, v in services.items()},
                           "status": status}, indent=1, default=str))
