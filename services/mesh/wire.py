@@ -51,6 +51,14 @@ ERROR_CODES: dict[str, str] = {
     "busy": "a task is still running",
     "timeout": "what the answer waited for did not come in time",
     "internal": "the service failed on a valid input (a bug); it keeps running",
+    # the motion guard's refusals of an rfc.cmd (rfc.error v2; see rfcompass.guard.motion)
+    "not_active_task": "a command of another task than the active one (and not the first of a new task)",
+    "out_of_sequence": "a command whose seq or stamp is older than the last accepted one",
+    "replay": "the command already accepted for this task, sent again",
+    "stale": "a command stamped too long before (or after) the robot's clock: a recording played back",
+    "outside_envelope": "a motion beyond the robot's limits: step, turn, speed, workspace or reach",
+    "estop": "the e-stop is engaged (only stop passes)",
+    "no_planner": "no planner holds its liveliness token, so nothing may move",
 }
 
 EXAMPLE_STAMP_NS = 1_700_000_000_123_456_789

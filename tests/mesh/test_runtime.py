@@ -55,7 +55,7 @@ def test_token_status_and_counters(threaded, session, live):
     assert live.wait_gone("odometry", 10), "the token must go with the service"
 
 
-def test_queries_get_replies_or_rfc_errors(threaded, session):
+def test_queries_get_replies_or_rfc_errors(threaded, session, live):
     def setup(svc):
         def answer(req):
             if req.msg["scan_id"] == "refuse":
@@ -68,6 +68,7 @@ def test_queries_get_replies_or_rfc_errors(threaded, session):
         svc.ready()
 
     with threaded("world", setup):
+        assert live.wait_for(["world"], 10), "the queryable is declared before the token"
         sel = "rfc/reader/scan"
         ok = query(session, sel, schema="rfc.scan.request", body={"scan_id": "a"}, expect="rfc.scan.reply")
         assert len(ok) == 1 and ok[0].ok and ok[0].msg["pass_id"] == "p1"

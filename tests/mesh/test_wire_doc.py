@@ -29,7 +29,7 @@ def test_wire_doc_names_every_key_schema_version_and_code():
         assert f"`{k.template.replace('{prefix}', 'rfc')}`" in text
         for s in k.schemas:
             assert f"`{s}.v{registry.latest_version(s)}`" in text
-    code_enum = registry.document("rfc.error", 1)["properties"]["code"]["enum"]
+    code_enum = registry.document("rfc.error", registry.latest_version("rfc.error"))["properties"]["code"]["enum"]
     assert set(wire.ERROR_CODES) == set(code_enum), "every rfc.error code is explained, and only those"
 
 
