@@ -71,15 +71,19 @@ def subscription_keys(args: argparse.Namespace, prefix: str) -> list[str]:
 
 
 class KeyStats:
-    """Per key: schema, count, arrival times (for the rate), last summary."""
+    """Per key: schema, count, arrival times (for the rate), last summary.
 
-    def __init__(self):
+    ``clock``: seconds, monotonic (default :func:`time.monotonic`; tests pass their own).
+    """
+
+    def __init__(self, clock=time.monotonic):
+        self.clock = clock
         self.lock = threading.Lock()
         self.rows: dict[str, dict] = {}
 
     def add(self, sample) -> None:
         key = str(sample.key_expr)
-        now = time.monotonic()
+        now = self.clock()
         payload = sample.payload.to_bytes()
         try:
             msg = codec.decode(payload)
@@ -103,7 +107,7 @@ class KeyStats:
             row["at"] = now
 
     def snapshot(self) -> dict[str, dict]:
-        now = time.monotonic()
+        now = self.clock()
         with self.lock:
             out = {}
             for key, r in sorted(self.rows.items()):

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 import threading
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -66,12 +67,38 @@ def test_monitor_once_json_shows_keys_schemas_and_services(threaded, endpoint, s
     assert p.returncode == 0, p.stderr
     snap = json.loads(p.stdout)
     changed = snap["keys"]["rfc/catalog/changed"]
-    assert changed["schema"] == "rfc.catalog.changed.v1" and changed["n"] > 5 and changed["rate_hz"] > 3
+    # how many arrive in the 2 s depends on the machine's speed: the rate itself is checked with a
+    # clock of our own in test_monitor_rates_follow_the_arrival_times
+    assert changed["schema"] == "rfc.catalog.changed.v1" and changed["n"] >= 2 and changed["rate_hz"] > 0
     od = snap["keys"]["rfc/youbot/odom"]
     assert od["schema"] == "rfc.odom.v1" and od["invalid"] > 0 and od["n"] > od["invalid"]
     assert "catalog" in snap["services"]
     st = snap["status"]["catalog/main"]
     assert st["ready"] and st["counters"]["out"] > 5
+
+
+class FakeSample:
+    """What :class:`KeyStats` reads of a Zenoh sample."""
+
+    def __init__(self, key, payload):
+        self.key_expr = key
+        self.payload = SimpleNamespace(to_bytes=lambda: payload)
+
+
+def test_monitor_rates_follow_the_arrival_times():
+    from rfcompass.mesh.monitor import KeyStats
+
+    now = [100.0]
+    stats = KeyStats(clock=lambda: now[0])
+    for i in range(40):  # 10 Hz for 4 s, one payload in five invalid
+        stats.add(FakeSample("rfc/youbot/odom", odom(i) if i % 5 else b"\x00bad"))
+        now[0] += 0.1
+    row = stats.snapshot()["rfc/youbot/odom"]
+    assert (row["n"], row["invalid"], row["schema"]) == (40, 8, "rfc.odom.v1")
+    assert row["rate_hz"] == pytest.approx(10.0)
+    assert row["age_s"] == pytest.approx(0.1)
+    now[0] += 10.0  # silence: the 5 s window empties, the rate falls to 0
+    assert stats.snapshot()["rfc/youbot/odom"]["rate_hz"] == 0.0
 
 
 def check_mcap(path, encoding, payloads):
