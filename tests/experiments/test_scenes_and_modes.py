@@ -85,7 +85,7 @@ def test_board_attenuates_the_channel_to_the_robot():
     tag = np.array([[w.robot.base2world.x, w.robot.base2world.y, 0.3]])
     free = one_way(Geometry(sc.room), ant, tag, 920e6)
     through = one_way(Geometry(sc.room, (board,)), ant, tag, 920e6)
-    assert abs(through[0]) != pytest.approx(abs(free[0]))
+    assert abs(through[0]) < 0.95 * abs(free[0])  # weaker, not just different: measured 0.88 (-1.1 dB)
 
 
 def test_world_settings_check_layout_and_build_the_scene():

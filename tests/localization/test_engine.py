@@ -112,7 +112,13 @@ def test_estimate_reports_uncertainty_and_bounds_in_the_first_frame(trial_factor
     big = Bounds(x=(corners[:, 0].min() - 1, corners[:, 0].max() + 1),
                  y=(corners[:, 1].min() - 1, corners[:, 1].max() + 1), frame="first")
     wide = localize(Problem(p.robot_tags, p.object_tags, p.moves, big))
-    assert _error(wide, trial.part2last) < 0.2
+    # measured 1.6 cm (1.55 cm in the last frame's box); the box's own centre is 14 cm off, so an
+    # engine that fell back to the bounds' centre (in either frame) fails here
+    assert _error(wide, trial.part2last) < 0.03
+    assert _error(est, trial.part2last) < 0.03
+    for box, box2last in ((p.bounds, Rigid2.identity()), (big, first2last)):
+        centre = box2last.apply(np.array([[np.mean(box.x), np.mean(box.y)]]))[0]
+        assert math.hypot(centre[0] - trial.part2last.x, centre[1] - trial.part2last.y) > 0.1
 
 
 def test_measures_that_contradict_at_every_epsilon_fall_back_to_consensus():

@@ -40,11 +40,16 @@ def state_msg(part: str, state: str) -> Message:
     return Message("rfc.task.state", 1, 0, "youbot/base", {"part": part, "state": state})
 
 
-def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning():
+def _bearing(xy) -> float:
+    return math.atan2(xy[1], xy[0])
+
+
+@pytest.mark.parametrize("estimator", ["comparisons", "ranges"])
+def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning(estimator):
     cat = default_catalog()
     robot, part = cat.robot("youbot"), cat.part("table_leg_1")
     svc = FakeService()
-    node = LocalizationNode(svc, Settings(fusion="window"), cat)
+    node = LocalizationNode(svc, Settings(fusion="window", engine={"estimator": estimator}), cat)
     prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
     state_key = keys.TASK_STATE.key("rfc", robot="youbot")
     far = Rigid2(3.0, 0.8, 0.4)  # well beyond the arm: navigation would drive towards it
@@ -55,17 +60,30 @@ def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning():
         assert body["status"] == "ok", body
         return np.array([body["x"], body["y"]])
 
+    def towards_the_part(xy):
+        # comparisons alone bound the direction, not the range, at 3 m (a cone out to max_range:
+        # its centre lies 4.2 m beyond the part, 4.3° off its bearing); the fit to the distances
+        # lands on it (measured 0 mm)
+        assert abs(math.remainder(_bearing(xy) - _bearing((far.x, far.y)), 2 * math.pi)) < math.radians(10), xy
+        if estimator == "ranges":
+            assert math.dist(xy, (far.x, far.y)) < 0.02, xy
+
     (mx, my), reach = robot.arm_mount, robot.arm_reach
     free = estimate("s1", 1)
     assert abs(free[0] - mx) > reach  # unbounded: the estimate follows the measurements out
+    towards_the_part(free)
 
     node.on_task_state(state_msg(part.name, "positioning"), state_key)
     bounded = estimate("s2", 2)
     assert abs(bounded[0] - mx) <= reach + 1e-9 and abs(bounded[1] - my) <= reach + 1e-9
+    # the box cuts the region; the estimate stays on the part's side (measured at 11°, the part at 15°)
+    assert bounded[0] > mx
+    assert abs(math.remainder(_bearing(bounded) - _bearing((far.x, far.y)), 2 * math.pi)) < math.radians(10)
 
     node.on_task_state(state_msg(part.name, "navigating"), state_key)
     again = estimate("s3", 3)
     assert abs(again[0] - mx) > reach
+    towards_the_part(again)
 
 
 def test_reach_bound_can_be_turned_off():
@@ -97,8 +115,8 @@ def test_late_proximity_is_placed_in_time_order_and_a_stale_one_is_not_used():
         node.on_proximity(proximity_msg(robot, part, pose, sweep_id, stamp), prox_key)
         return svc.published[n:]
 
-    for sid, stamp in (("s1", 10), ("s3", 30), ("s4", 40)):
-        assert send(sid, stamp)[-1][2]["window_travel"] >= 0
+    for sid, stamp, travel in (("s1", 10, 0.0), ("s3", 30, 0.4), ("s4", 40, 0.6)):
+        assert send(sid, stamp)[-1][2]["window_travel"] == pytest.approx(travel)
     late = send("s2", 20)  # arrives after s3 and s4: it goes between them, s1 leaves the window
     assert late and late[-1][2]["window_travel"] == pytest.approx(0.4) and late[-1][2]["moves"] == 3
     assert [m.sweep_id for m in node.moves[("youbot", part.name)]] == ["s2", "s3", "s4"]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import pathlib
 import re
 
@@ -176,8 +175,31 @@ def test_random_maps_only_ever_raise_wire_errors(d):
         codec.decode(msgpack.packb(d, use_bin_type=True))
 
 
+def _refs(node):
+    """Every ``$ref`` value in a JSON document."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k == "$ref":
+                yield v
+            else:
+                yield from _refs(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _refs(v)
+
+
 def test_schemas_are_language_neutral_json():
-    for path in (ROOT / "schemas").glob("*.json"):
-        doc = json.loads(path.read_text())
-        assert doc["$id"].startswith("urn:rfcompass:"), path.name
-        assert math.isfinite(len(json.dumps(doc)))
+    """Each file names itself by URN, and every reference resolves within the schema folder (no
+    paths, no network), so any JSON Schema 2020-12 validator in any language can load the set."""
+    docs = {p.name.removesuffix(".json"): json.loads(p.read_text()) for p in (ROOT / "schemas").glob("*.json")}
+    assert len(docs) >= len(keys.all_schemas())
+    by_id = {doc["$id"]: doc for doc in docs.values()}
+    for name, doc in docs.items():
+        assert doc["$id"] == f"urn:rfcompass:{name}", name
+        for ref in _refs(doc):
+            base, _, pointer = ref.partition("#")
+            assert base == "" or base in by_id, f"{name}: $ref {ref!r} names no schema of the folder"
+            target = by_id[base] if base else doc
+            for part in filter(None, pointer.split("/")):
+                assert isinstance(target, dict) and part in target, f"{name}: $ref {ref!r} does not resolve"
+                target = target[part]

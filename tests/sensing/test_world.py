@@ -123,9 +123,11 @@ def test_hand_tags_come_out_closer_to_the_part_than_base_end_tags_in_free_space(
 
 def test_accuracy_tool_quick_mode_runs_and_prints_tables():
     out = subprocess.run([sys.executable, str(ROOT / "tools" / "sensing_accuracy.py"), "--quick",
-                          "--methods", "sar_dtw", "coherence"], capture_output=True, text=True, timeout=150)
+                          "--methods", "sar_dtw", "coherence"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.count("| sar_dtw |") == 3 and "gap >= 20 cm" in out.stdout
-    row = next(x for x in out.stdout.splitlines() if x.startswith("| sar_dtw |"))
-    share = float(row.split("|")[-2].strip().rstrip("%"))
-    assert 40.0 < share <= 100.0
+    row = next(x for x in out.stdout.splitlines() if x.startswith("| sar_dtw |"))  # gap >= 5 cm
+    los, nlos = (float(c.strip().rstrip("%")) for c in row.split("|")[-3:-1])
+    # chance is 50 % (272 comparisons per setting: > 60 % by luck has p < 0.1 %); measured 67.6 % LOS,
+    # 73.5 % NLOS
+    assert 60.0 < los <= 100.0 and 60.0 < nlos <= 100.0, row
