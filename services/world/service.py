@@ -390,9 +390,12 @@ class WorldNode:
 
     ``background`` (default) simulates a scan's passes in a worker thread, so that the loop
     keeps answering while it computes; False computes them in the handler (in-process use).
+    ``clock``: the world's clock (default a :class:`SimClock` on the wall clock; tests give one on
+    a fixed wall, so that only the robots' actions move it).
     """
 
-    def __init__(self, svc: Service, s: Settings, catalog: Catalog, background: bool = True):
+    def __init__(self, svc: Service, s: Settings, catalog: Catalog, background: bool = True,
+                 clock: SimClock | None = None):
         self.svc = svc
         self.background = background
         self.s = s
@@ -402,7 +405,7 @@ class WorldNode:
             raise ConfigError(f"the scene's robot is {scene.robot!r} but settings.robot is {r!r}")
         self.scene = scene
         self.world = World(scene, catalog=catalog.to_file_dict())
-        self.clock = SimClock()
+        self.clock = clock or SimClock()
         self.catalog = catalog
         self.robot_entry = catalog.robot(r)
         self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)

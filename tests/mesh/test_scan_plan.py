@@ -14,6 +14,7 @@ from rfcompass.core.errors import ConfigError
 from rfcompass.core.frames import Rigid2
 from rfcompass.mesh import run as run_cmd
 from rfcompass.mesh.codec import Message
+from rfcompass.world.clock import SimClock
 from rfcompass.world.service import Settings as WorldSettings
 from rfcompass.world.service import WorldNode
 from rfcompass.world.tracks import plan_time, scan_plan
@@ -82,7 +83,8 @@ def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follow
     s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False)
     s.check()
     svc = FakeService()
-    node = WorldNode(svc, s, CAT, background=False)
+    # a clock on a fixed wall: only the robots' actions move it, however slow the machine
+    node = WorldNode(svc, s, CAT, background=False, clock=SimClock(wall=lambda: 0))
     base = node.world.robot.base2world
     expected = scan_plan(base, node.scene.room.size, 4, s.reader_stand, s.track_length)
     clock0 = node.now_ns()
@@ -150,18 +152,6 @@ def _message(schema, body, frame="", stamp_ns=0):
 
 
 # -- the proximity service with multitrack ---------------------------------------------------
-def _scan_sweeps(seed=2, distance=2.0, n=4):
-    """The sweeps of one ``scan`` plan of ``n`` passes round the robot, and the world."""
-    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
-    from rfcompass.world import World
-    from rfcompass.world.service import fetch_scene
-
-    scene = fetch_scene("small_lab", seed, "table_leg_3", distance)
-    world = World(scene, catalog=CAT.to_file_dict())
-    tracks = scan_plan(world.robot.base2world, scene.room.size, n)
-    return [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)], world
-
-
 def _keep(sweep, epcs):
     """``sweep`` with only the tags ``epcs`` (a pass that read fewer tags)."""
     from rfcompass.tag_sensing.sweep import Sweep
@@ -181,8 +171,31 @@ def _feed(node, sweeps, gid):
 
 
 @pytest.fixture(scope="module")
-def four_passes():
-    return _scan_sweeps()
+def four_passes(demo_scan):
+    """The demo's scan (tests/conftest.py): four passes round the robot, the part 0.65 m off."""
+    sweeps, world, _ = demo_scan
+    return sweeps, world
+
+
+def _proximity_of_scan(sweeps, world):
+    """The proximity service's message for one scan (arm state first), and the true distances."""
+    node, svc = _prox_node()
+    h = world.robot.hand2base
+    node.on_arm(_message("rfc.arm", {"robot": "youbot", "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
+                                     "gripper": "open", "holding": None}), "rfc/youbot/arm")
+    _feed(node, sweeps, "g1")
+    out = svc.on("rfc.proximity")
+    assert len(out) == 1 and node.uncalibrated == 0 and node.sweeps == len(sweeps)
+    body = out[0][2]
+    return node, body, _true_distances(world, body)
+
+
+def _true_distances(world, body):
+    """(object tag, robot tag) true distances in the plane, metres, in the message's order."""
+    truth = world.truth()["tags"]
+    epc = {t.id: t.epc for t in (*CAT.robot("youbot").tags, *CAT.part("table_leg_3").tags)}
+    return np.array([[math.dist(truth[epc[o]][:2], truth[epc[r]][:2]) for r in body["robot_tags"]]
+                     for o in body["object_tags"]])
 
 
 def _prox_node(**options):
@@ -218,14 +231,24 @@ def test_proximity_multitrack_publishes_a_four_pass_scan_with_catalog_references
     assert set(body["object_tags"]) == {"P1", "P2"} and set(body["robot_tags"]) == {t.id for t in rob.tags}
     d = body["distance"]
     assert d.shape == (2, len(body["robot_tags"])) and np.all(np.isfinite(d))
-    # metres, and ordered as the true distances are (what the localization uses)
-    truth = world.truth()["tags"]
-    epc = {t.id: t.epc for t in (*rob.tags, *CAT.part("table_leg_3").tags)}
-    true = np.array([[math.dist(truth[epc[o]][:2], truth[epc[r]][:2]) for r in body["robot_tags"]]
-                     for o in body["object_tags"]])
-    assert np.median(np.abs(d - true)) < 1.5
-    assert spearmanr(d.ravel(), true.ravel()).statistic > 0.8
     assert node.uncalibrated == 0 and node.sweeps == 4
+    # metres, next to the part where the planner positions the hand (what the ranges fit uses):
+    # measured 1.4 cm median (seeds 1, 3, 4: 0.3-0.7 cm), the robot's tags 0.2-1.1 m away
+    true = _true_distances(world, body)
+    assert np.median(np.abs(d - true)) <= 0.05
+    assert spearmanr(d.ravel(), true.ravel()).statistic > 0.9  # measured 1.0
+
+
+@pytest.mark.slow
+def test_proximity_multitrack_orders_the_distances_of_a_part_two_metres_off(scan_factory):
+    """During navigation (the part 2 m away, the demo's passes) the order is what counts."""
+    from scipy.stats import spearmanr
+
+    sweeps, world, _ = scan_factory(distance=2.0)
+    _, body, true = _proximity_of_scan(sweeps, world)
+    d = body["distance"]
+    # measured: Spearman 0.92; the metres are 0.58 m off (median), which the order does not need
+    assert spearmanr(d.ravel(), true.ravel()).statistic > 0.8
 
 
 def test_proximity_multitrack_refuses_a_scan_it_cannot_calibrate_and_goes_on(four_passes):

@@ -1,8 +1,12 @@
 """``multitrack``: pass calibration on the robot's base tags, 2-D location over passes, proximity.
 
-Free space, spherical round-trip phases; the robot's base tags are the catalog's. Every sweep's
-antenna positions are given in an odometry frame unrelated to the robot frame (as the reader
-robot's are), so only the calibration can place the pass.
+The signals come from the simulated world (``rfcompass.world``), not from the method's own
+model: one scan of the demo's chain in ``small_lab`` (walls, furniture, the robot's metal base,
+noise, quantisation, the reader robot's odometry errors; tests/conftest.py), four passes 2 m long
+1.2 m round the robot, the part 0.65 m off. Antenna positions are in the reader robot's
+odometry frame, unrelated to the robot frame, so only the calibration can place a pass; truth is
+the world's. Bounds are set from what the method achieves in this scene, with margin; the
+measured values are beside them.
 """
 
 import argparse
@@ -15,109 +19,141 @@ import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InputError
-from rfcompass.core.frames import Rigid2
 from rfcompass.proximity import batch, proximity_matrix
-from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, default_references, robot_references
-from rfcompass.tag_sensing import Sweep, assemble_sweep
-from rfcompass.world import World, scan_plan, track_at
-from rfcompass.world.room import Room
-from rfcompass.world.scene import Scene
+from rfcompass.proximity.methods.multitrack import MultiTrack, default_references, robot_references
+from rfcompass.tag_sensing import Sweep
 
-C = 299_792_458.0
-F = 920e6
 ROBOT = default_catalog().robot("youbot")
-REFS = robot_references(ROBOT)  # the 7 base tags, robot frame
+REFS = robot_references(ROBOT)  # the 7 base tags, robot frame, as the catalog has them
 HAND = [t.epc for t in ROBOT.tags if t.body == "hand"]
-PART = ["E28011600011000000000001", "E28011600011000000000002"]
-TAG_Z = 0.1
-ODOM = Rigid2(3.0, -1.0, 0.7)  # robot frame → the reader robot's odometry frame of a pass
 
 
-def pass_sweep(tags: dict, look: float, stand: float = 2.0, odom: Rigid2 = ODOM, n: int = 200,
-               sweep_id: str = "p") -> tuple[Sweep, TrackPose]:
-    """A free-space pass by :func:`track_at` round the robot origin at look angle ``look`` (robot frame).
+class Scan:
+    """The shared scan seen from the robot frame: sweeps, true tag positions, true track poses."""
 
-    ``tags``: EPC → (x, y) in the robot frame. Antenna positions are returned in an odometry frame
-    (``odom``: robot frame → odom), with the true track pose in the robot frame."""
-    tr = track_at((0.0, 0.0), look, stand=stand)
-    u = np.array([math.cos(tr.heading), math.sin(tr.heading)])
-    s = np.linspace(0.0, tr.length, n)
-    ant_r = np.asarray(tr.start)[None, :] + s[:, None] * u[None, :]
-    offset = np.random.default_rng(len(tags)).uniform(0, 2 * np.pi, len(tags))  # unknown per-tag phase
-    iq = []
-    for xy, c in zip(tags.values(), offset, strict=True):
-        d = np.sqrt(((ant_r - np.asarray(xy)[None, :]) ** 2).sum(axis=1) + (tr.height - TAG_Z) ** 2)
-        iq.append(np.exp(-2j * (2 * np.pi * F / C) * d + 1j * c))
-    ant_o = odom.apply(ant_r)
-    ant = np.column_stack([ant_o, np.full(n, tr.height)])
-    mid = np.asarray(tr.start) + 0.5 * tr.length * u
-    return Sweep(tuple(tags), ant, np.vstack(iq), F, sweep_id=sweep_id), TrackPose(tr.heading, tuple(mid), 1.0, 0)
+    def __init__(self, sweeps, world, tracks):
+        self.sweeps = sweeps
+        b2w = world.robot.base2world
+        w2b = b2w.inverse()
+        self.truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
+        self.part = [t.epc for t in world.tags() if t.body == "table_leg_3"]
+        self.heading = [math.remainder(t.heading - b2w.yaw, 2 * math.pi) for t in tracks]  # of travel, robot frame
+        self.mid = [w2b.apply(np.asarray(t.start) + 0.5 * t.length * np.array([math.cos(t.heading),
+                                                                                math.sin(t.heading)]))
+                    for t in tracks]
+
+    def distances(self, epc, others):
+        """True distances (metres) from tag ``epc`` to the tags ``others``."""
+        return np.linalg.norm(self.truth[epc][None] - np.array([self.truth[e] for e in others]), axis=1)
+
+    def along(self, i, epc, others):
+        """True separation of ``epc`` from each of ``others`` along pass ``i``'s direction of travel."""
+        u = np.array([math.cos(self.heading[i]), math.sin(self.heading[i])])
+        return np.array([(self.truth[epc] - self.truth[e]) @ u for e in others])
+
+
+@pytest.fixture(scope="module")
+def scan(demo_scan):
+    return Scan(*demo_scan)
 
 
 def angle_diff(a, b):
     return abs(math.remainder(a - b, 2 * math.pi))
 
 
-@pytest.mark.parametrize("look", [0.4, 2.0, -2.5])
-def test_calibration_recovers_the_track_pose(look):
-    sw, truth = pass_sweep(REFS, look)
-    pose = MultiTrack(tag_height=TAG_Z).calibrate(sw, REFS)
-    assert angle_diff(pose.heading, truth.heading) < math.radians(1.0)
-    assert np.linalg.norm(np.subtract(pose.origin, truth.origin)) < 0.03
-    assert pose.score > 0.95 and pose.n_references == 7
+def _keep(sweep: Sweep, epcs) -> Sweep:
+    rows = [i for i, e in enumerate(sweep.epcs) if e in epcs]
+    return Sweep(tuple(sweep.epcs[i] for i in rows), sweep.antenna_xyz, sweep.iq[rows], sweep.frequency_hz,
+                 sweep_id=sweep.sweep_id)
 
 
-def test_two_passes_locate_an_unknown_tag_and_give_euclidean_distances():
-    part = {PART[0]: (1.1, 0.6), PART[1]: (-0.4, 1.3)}
-    tags = {**REFS, **part}
-    sweeps = [pass_sweep(tags, look, sweep_id=f"p{i}")[0] for i, look in enumerate((math.pi / 2, 0.0))]
-    mt = MultiTrack(tag_height=TAG_Z)
-    pos, poses = mt.locate(sweeps, PART, REFS)
-    assert len(poses) == 2
-    for e, xy in part.items():
-        assert np.linalg.norm(pos[e] - xy) < 0.03, (e, pos[e], xy)
+def test_calibration_recovers_the_track_pose_of_every_pass(scan):
+    mt = MultiTrack()
+    heading, origin = [], []
+    for i, sw in enumerate(scan.sweeps):
+        pose = mt.calibrate(sw, REFS)
+        assert pose.n_references == 7 and pose.score > 0.6, pose  # measured 0.77-0.85
+        heading.append(math.degrees(angle_diff(pose.heading, scan.heading[i])))
+        origin.append(float(np.linalg.norm(np.subtract(pose.origin, scan.mid[i]))))
+    # measured: 1.2°, 3.4°, 7.5°, 0.2° and 10, 10, 17, 7 cm (the reader's odometry errs by 1 % of
+    # distance)
+    assert np.median(heading) < 4.0 and max(heading) < 12.0, heading
+    assert np.median(origin) < 0.15 and max(origin) < 0.3, origin
+    # the mirror hypothesis (robot on the antenna's right) does not fit the plan's passes
+    good = mt.calibrate(scan.sweeps[0], REFS)
+    wrong = MultiTrack(side="right").calibrate(scan.sweeps[0], REFS)
+    assert wrong.score < good.score  # measured 0.69 against 0.82
+    assert angle_diff(wrong.heading, good.heading) > math.radians(5) or \
+        np.linalg.norm(np.subtract(wrong.origin, good.origin)) > 0.5  # measured 14° and 2.9 m
+
+
+def test_the_four_passes_of_a_scan_locate_the_part_and_give_euclidean_distances(scan):
+    pos, poses = MultiTrack().locate(scan.sweeps, scan.part, REFS)
+    assert len(poses) == 4
+    for e in scan.part:  # measured 1.4 and 2.6 cm
+        assert np.linalg.norm(pos[e] - scan.truth[e]) < 0.05, (e, pos[e], scan.truth[e])
     robot = list(REFS)
-    pm = proximity_matrix(sweeps, PART, robot, "multitrack", references=REFS, tag_height=TAG_Z)
-    assert pm.method == "multitrack" and pm.n_sweeps == 2
-    true = np.linalg.norm(np.array(list(part.values()))[:, None] - np.array([REFS[e] for e in robot])[None], axis=2)
-    np.testing.assert_allclose(pm.distance, true, atol=0.04)
+    pm = proximity_matrix(scan.sweeps, scan.part, robot, "multitrack", references=REFS)
+    assert pm.method == "multitrack" and pm.n_sweeps == 4
+    true = np.array([scan.distances(e, robot) for e in scan.part])
+    err = np.abs(pm.distance - true)
+    assert np.median(err) < 0.03 and err.max() < 0.06, err  # measured 1.0 cm median, 2.1 cm max
 
 
-def test_hand_tags_without_the_arm_state_are_located_like_part_tags():
-    hand2base = Rigid2(0.5, 0.1, 0.3)
-    with_hand = robot_references(ROBOT, hand2base)
-    assert set(with_hand) == set(REFS) | set(HAND)
-    tags = {**with_hand, PART[0]: (0.6, 0.2)}
-    sweeps = [pass_sweep(tags, look, sweep_id=f"p{i}")[0] for i, look in enumerate((-math.pi / 2, math.pi))]
-    d = MultiTrack(references=REFS, tag_height=TAG_Z).joint(sweeps, [PART[0]], HAND + list(REFS))
-    true = np.linalg.norm(np.array([0.6, 0.2])[None] - np.array([with_hand[e] for e in HAND + list(REFS)]), axis=1)
-    np.testing.assert_allclose(d[0], true, atol=0.04)
+@pytest.mark.slow
+def test_two_perpendicular_passes_locate_the_part(scan):
+    # each pair of neighbouring passes; a pass calibrated 7.5° off spoils the pairs it is in
+    worst = []
+    for pair in ((0, 1), (1, 2), (2, 3), (3, 0)):
+        pos, _ = MultiTrack().locate([scan.sweeps[i] for i in pair], scan.part, REFS)
+        worst.append(max(float(np.linalg.norm(pos[e] - scan.truth[e])) for e in scan.part))
+    # measured 5.5, 22, 29, 2.2 cm
+    assert min(worst) < 0.04 and np.median(worst) < 0.25, worst
 
 
-def test_one_pass_gives_the_along_track_separation_with_the_range_floor():
-    part = {PART[0]: (0.5, 0.4)}
-    tags = {**REFS, **part}
-    look = math.pi / 2  # track beside the robot's left side, travelling along -x
-    sw, truth = pass_sweep(tags, look)
+def test_hand_tags_without_the_arm_state_are_located_like_part_tags(scan):
+    # the hand tags are not references here: they are located like the part's, over the four passes
+    p = scan.part[0]
+    d = MultiTrack(references=REFS).joint(scan.sweeps, [p], HAND + list(REFS))[0]
+    err = np.abs(d - scan.distances(p, HAND + list(REFS)))
+    # measured: H1 9.5 cm, H2 0.6 cm, the base tags 0.1-1.4 cm
+    assert np.median(err) < 0.03 and err.max() < 0.2, err
+
+
+def test_one_pass_gives_the_along_track_separation_with_the_range_floor(scan):
     robot = list(REFS)
-    mt = MultiTrack(tag_height=TAG_Z, range_floor=0.1)
-    d = proximity_matrix(sw, [PART[0]], robot, mt).distance[0]
-    u = np.array([math.cos(truth.heading), math.sin(truth.heading)])
-    along = np.array([(np.asarray(part[PART[0]]) - REFS[e]) @ u for e in robot])
-    np.testing.assert_allclose(d, np.hypot(along, 0.1), atol=0.03)
-    # the range component (here 0.4 - y of the reference) is not in it
-    assert not np.allclose(d, np.linalg.norm(np.asarray(part[PART[0]]) - np.array([REFS[e] for e in robot]), axis=1),
-                           atol=0.05)
+    p = scan.part[0]
+    mt = MultiTrack(range_floor=0.1)
+    medians = []
+    for i, sw in enumerate(scan.sweeps):
+        d = proximity_matrix(sw, [p], robot, mt).distance[0]
+        rule = np.hypot(scan.along(i, p, robot), 0.1)
+        euclid = scan.distances(p, robot)
+        # the range component is not in it: the one-pass rule fits better than the true distances
+        # (measured rms 2.2 / 6.9 / 24 / 7.9 cm against 29 / 19 / 38 / 9.6 cm)
+        assert np.sqrt(np.mean((d - rule) ** 2)) < np.sqrt(np.mean((d - euclid) ** 2)), i
+        medians.append(float(np.median(np.abs(d - rule))))
+    assert np.median(medians) < 0.12, medians  # measured 2.0, 6.9, 25, 8.0 cm
 
 
-def test_fewer_than_three_references_is_an_input_error_that_says_what_to_do():
+def test_parallel_passes_keep_the_along_track_rule(scan):
+    robot = list(REFS)
+    p = scan.part[0]
+    # the robot's opposite sides: antiparallel track lines, no range information between them
+    for pair in ((0, 2), (1, 3)):
+        d = MultiTrack().joint([scan.sweeps[i] for i in pair], [p], robot)[0]
+        rule = np.hypot(scan.along(pair[0], p, robot), 0.1)
+        assert np.abs(d - rule).max() < 0.06, (pair, d - rule)  # measured 2.5 and 2.7 cm
+
+
+def test_fewer_than_three_references_is_an_input_error_that_says_what_to_do(scan):
     few = dict(list(REFS.items())[:2])
-    sw, _ = pass_sweep({**few, PART[0]: (0.3, 0.1)}, 0.0)
+    sw = _keep(scan.sweeps[0], {*few, scan.part[0]})
     with pytest.raises(InputError, match=r"2 reference tag\(s\).*at least 3") as exc:
-        MultiTrack(tag_height=TAG_Z).calibrate(sw, few)
+        MultiTrack().calibrate(sw, few)
     assert "references" in str(exc.value)
     with pytest.raises(InputError, match="at least 3"):
-        proximity_matrix(sw, [PART[0]], list(few), "multitrack")
+        proximity_matrix(sw, [scan.part[0]], list(few), "multitrack")
 
 
 def test_default_references_are_the_catalog_base_tags():
@@ -134,11 +170,12 @@ def test_bad_options_are_rejected():
         MultiTrack(step=0.0)
 
 
-def test_batch_command_runs_the_method_with_the_catalog_references():
+def test_batch_command_runs_the_method_with_the_catalog_references(scan):
     # the batch command has no method options: multitrack uses the catalog's base tags, one sweep per line
-    sw, _ = pass_sweep({**REFS, PART[0]: (0.1, 0.3)}, math.pi / 2, n=100)
+    sw = scan.sweeps[0]
+    p = scan.part[0]
     d = sw.to_dict()
-    d.update(id="mt", object_tags=[PART[0]], robot_tags=list(REFS))
+    d.update(id="mt", object_tags=[p], robot_tags=list(REFS))
     parser = argparse.ArgumentParser()
     batch.configure(parser)
     out = io.StringIO()
@@ -146,45 +183,10 @@ def test_batch_command_runs_the_method_with_the_catalog_references():
                      stdout=out) == 0
     res = json.loads(out.getvalue())
     assert res["method"] == "multitrack", res
-    dist = {p["robot_tag"]: p["distance"] for p in res["proximity"]}
-    # the track runs along -x: one pass measures the separation in x, with the 10 cm range floor
-    for e, xy in REFS.items():
-        assert dist[e] == pytest.approx(math.hypot(0.1 - xy[0], 0.1), abs=0.03), e
-
-
-def test_parallel_passes_keep_the_along_track_rule():
-    part = {PART[0]: (0.5, 0.4)}
-    tags = {**REFS, **part}
-    # the robot's left and right sides: antiparallel track lines, no range information between them
-    sweeps = [pass_sweep(tags, look, sweep_id=f"p{i}")[0] for i, look in enumerate((math.pi / 2, -math.pi / 2))]
-    robot = list(REFS)
-    d = MultiTrack(tag_height=TAG_Z).joint(sweeps, [PART[0]], robot)[0]
-    along = np.array([0.5 - REFS[e][0] for e in robot])  # both tracks run along x
-    np.testing.assert_allclose(d, np.hypot(along, 0.1), atol=0.03)
-
-
-def test_scan_plan_passes_in_an_empty_room_calibrate_and_locate_the_part():
-    # the whole chain without multipath: simulated reads and odometry, sweeps, scan_plan's side convention
-    base2world = Rigid2(4.0, 4.0, 0.6)
-    part_w = (5.2, 4.9, 0.3)
-    scene = Scene(room=Room(size=(8.0, 8.0, 3.0), max_order=0), body_scatterers=False,
-                  base_pose=base2world.as_list(), parts={"table_leg_1": part_w},
-                  tracks=tuple(scan_plan(base2world, (8.0, 8.0), 2)), seed=3)
-    world = World(scene)
-    w2b = base2world.inverse()
-    sweeps = [assemble_sweep(world.sar_pass(i)[0]) for i in range(2)]
-    part = [t.epc for t in world.tags() if t.body == "table_leg_1"]
-    pos, poses = MultiTrack(tag_height=TAG_Z).locate(sweeps, part, REFS)
-    for tr, pose in zip(scene.tracks, poses, strict=True):
-        u = np.array([math.cos(tr.heading), math.sin(tr.heading)])
-        mid = w2b.apply(np.asarray(tr.start) + 0.5 * tr.length * u)
-        assert angle_diff(pose.heading, tr.heading - base2world.yaw) < math.radians(1.0)
-        # the odometry's scale error (1 % std) is not in the pose: it biases the range by ~2 % of it
-        assert np.linalg.norm(np.subtract(pose.origin, mid)) < 0.08
-    truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
-    for e in part:
-        assert np.linalg.norm(pos[e] - truth[e]) < 0.05, (e, pos[e], truth[e])
-    # the mirror hypothesis does not fit the plan's passes
-    wrong = MultiTrack(tag_height=TAG_Z, side="right").calibrate(sweeps[0], REFS)
-    assert angle_diff(wrong.heading, scene.tracks[0].heading - base2world.yaw) > math.radians(5) or \
-        np.linalg.norm(np.subtract(wrong.origin, poses[0].origin)) > 0.5
+    dist = {q["robot_tag"]: q["distance"] for q in res["proximity"]}
+    # what the method gives in process on the same sweep with the catalog's references
+    want = proximity_matrix(Sweep.from_dict(sw.to_dict()), [p], list(REFS), "multitrack",
+                            references=default_references()).distance[0]
+    assert [dist[e] for e in REFS] == pytest.approx(want.tolist(), abs=1e-9)
+    # one pass: the separation along its track, with the 10 cm range floor (measured 2.0 cm median)
+    assert np.median(np.abs(want - np.hypot(scan.along(0, p, list(REFS)), 0.1))) < 0.06
