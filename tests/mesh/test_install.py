@@ -42,3 +42,16 @@ def test_every_compiled_kernel_is_built_by_pyproject():
     assert found == listed, "Cython sources a clean 'pip install .' would not compile (or that are gone)"
     for m in modules:
         importlib.import_module(m["name"])
+
+
+def test_ci_runs_the_readme_test_command():
+    """.ci/run is the README's "install and run the tests" line (lint included), pip kept quiet."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    i = next(n for n, line in enumerate(lines) if line.startswith("# 2. install and run the tests"))
+    readme = lines[i + 1].strip()
+    assert "ruff check ." in readme and readme.endswith("pytest -q"), readme
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()
+          if line.strip() and not line.lstrip().startswith("#")]
+    assert ci[-1].replace("pip install -q ", "pip install ") == readme
+    assert "sllurp" in " ".join(tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+                                ["optional-dependencies"]["test"])
