@@ -115,6 +115,55 @@ def test_plan_grasp_decisions():
         plan_grasp(m, float("nan"), 0, 0, sure)
 
 
+class FakeRequest:
+    """What :class:`rfcompass.grasp.service.GraspNode` needs of a query: key, message, reply."""
+
+    def __init__(self, key, body):
+        from types import SimpleNamespace
+
+        self.key = key
+        self.msg = SimpleNamespace(body=body, stamp_ns=7)
+        self.replies = []
+
+    def reply(self, schema, body, *, frame="", stamp_ns=None):
+        self.replies.append((schema, body))
+
+
+def test_grasp_service_decides_from_the_estimate_and_its_spread():
+    from rfcompass.grasp.service import GraspNode
+    from rfcompass.grasp.service import Settings as GraspSettings
+    from rfcompass.mesh.runtime import Refused
+
+    node = GraspNode(None, GraspSettings(), CAT)
+
+    def ask(x, y, yaw, sd_xy, sd_yaw_deg, gripper=None, key="rfc/youbot/grasp/table_leg_3"):
+        cov = np.diag([sd_xy ** 2, sd_xy ** 2, math.radians(sd_yaw_deg) ** 2])
+        body = {"robot": "youbot", "part": "table_leg_3", "sweep_id": "s1",
+                "estimate": {"x": x, "y": y, "yaw": yaw, "uncertainty": {"covariance": cov}}}
+        if gripper:
+            body["gripper"] = gripper
+        req = FakeRequest(key, body)
+        node.on_request(req)
+        (schema, reply), = req.replies
+        assert schema == "rfc.grasp"
+        return reply
+
+    go = ask(0.5, 0.05, 0.4, 0.002, 2.0)
+    assert go["decision"] == "go" and go["margin"] > 0
+    assert (go["hand"]["x"], go["hand"]["y"], go["hand"]["yaw"]) == pytest.approx((0.5, 0.05, 0.4))
+    assert go["aperture"] == pytest.approx(0.075) and go["part_width"] == pytest.approx(0.05)
+    # 3 cm and 15° of spread do not fit the 1.25 cm of slack of the robot's 7.5 cm gripper ...
+    unsure = ask(0.5, 0.05, 0.4, 0.03, 15.0)
+    assert unsure["decision"] == "remeasure" and unsure["margin"] < 0
+    # ... half of that fits a 10 cm one
+    assert ask(0.5, 0.05, 0.4, 0.015, 7.5, gripper="gripper_100")["decision"] == "go"
+    assert ask(0.5, 0.0, None, 0.002, 2.0)["decision"] == "remeasure"  # one tag: orientation unknown
+    assert ask(1.2, 0.0, 0.0, 0.002, 2.0)["decision"] == "out_of_reach"
+    assert node.decisions == {"go": 2, "remeasure": 2, "out_of_reach": 1}
+    with pytest.raises(Refused, match="ask rfc/youbot/grasp/table_leg_3"):
+        ask(0.5, 0.05, 0.4, 0.002, 2.0, key="rfc/youbot/grasp/table_leg_1")
+
+
 # -- planner ----------------------------------------------------------------------------------
 class FakeWorld:
     """A base that moves exactly, a part on the floor, proximity = true tag distances (pure test double)."""

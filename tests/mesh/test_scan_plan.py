@@ -11,7 +11,7 @@ import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError
-from rfcompass.core.frames import Rigid2
+from rfcompass.core.frames import Rigid2, concat
 from rfcompass.mesh import run as run_cmd
 from rfcompass.mesh.codec import Message
 from rfcompass.world.clock import SimClock
@@ -145,6 +145,36 @@ def test_world_follow_plan_is_as_before():
     want = follow_tracks(node.world.robot.base2world, node.scene.room.size, 2, s.reader_stand, s.track_length)
     _scan(node)
     assert [t.start for t in node.tracks] == [t.start for t in want]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_world_grasp_succeeds_over_the_part_and_misses_beside_it(seed):
+    """The world decides a grasp from where the part truly is, not from what the command says."""
+    s = WorldSettings(seed=seed, layout="reach", part="table_leg_3", publish_truth=False)
+    part = CAT.part("table_leg_3")
+
+    def grasp(offset_across):
+        svc = FakeService()
+        node = WorldNode(svc, s, CAT, wall_ns=lambda: 0)
+        rob = node.world.robot
+        p2b = concat(node.world.parts["table_leg_3"], rob.base2world.inverse())
+        # the hand over the true centre, fingers across the bar, shifted along the closing axis
+        target = concat(Rigid2(0.0, offset_across, 0.0), p2b)
+        cmd = {"cmd_id": "g", "robot": "youbot", "action": "grasp", "part": part.name,
+               "target": {"x": target.x, "y": target.y, "yaw": target.yaw}}
+        node.on_cmd(_message("rfc.cmd", cmd), "rfc/youbot/cmd")
+        (_, _, state, _, _), = svc.on("rfc.cmd.state")
+        arm = svc.on("rfc.arm")[-1][2]
+        return state, arm
+
+    state, arm = grasp(0.0)
+    assert state["state"] == "done" and state["grasped"] is True, state
+    assert arm["holding"] == "table_leg_3" and arm["gripper"] == "closed"
+    # 4 cm across: the fingers of the 7.5 cm gripper land on a 5 cm bar (1.25 cm of slack)
+    for off in (0.04, -0.04):
+        state, arm = grasp(off)
+        assert state["state"] == "done" and state["grasped"] is False, state
+        assert arm["holding"] is None
 
 
 def _message(schema, body, frame="", stamp_ns=0):
