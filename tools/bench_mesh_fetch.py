@@ -34,6 +34,7 @@ import numpy as np
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InfeasibleError, InputError
 from rfcompass.core.frames import Rigid2, concat
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.grasp.model import GraspModel, plan_grasp
 from rfcompass.localization import LocalizeSettings, Problem, localize
 from rfcompass.localization.service import MoveRecord, problem_dict, window
@@ -162,8 +163,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=6)
-    ap.add_argument("--first-seed", type=int, default=0)
+    scene_seeds.add_arguments(ap, "evaluation", 6)
     ap.add_argument("--distance", type=float, nargs="+", default=[2.0])
     ap.add_argument("--methods", nargs="+", default=["sar_dtw", "phase_along"])
     ap.add_argument("--tracks", type=int, nargs="+", default=[2], help="passes per scan (follow 1-2, scan 1-4)")
@@ -177,8 +177,9 @@ def main() -> int:
                     help="localization estimator (engine setting)")
     ap.add_argument("--length", type=float, default=1.2, help="length of a pass, metres (world track_length)")
     args = ap.parse_args()
+    seeds = scene_seeds.seeds("evaluation", args.seeds, args.first_seed)
     print(f"command: python tools/bench_mesh_fetch.py {' '.join(sys.argv[1:])}".rstrip())
-    print(f"room {args.room}, part table_leg_3 (2 tags), seeds {args.first_seed}..{args.first_seed + args.seeds - 1}, "
+    print(f"room {args.room}, part table_leg_3 (2 tags), {scene_seeds.describe(seeds)}, "
           f"passes {args.length:g} m long, {args.stand:g} m from the robot, estimator {args.estimator}")
     for plan, tracks in itertools.product(args.plan, args.tracks):
         if not 1 <= tracks <= MAX_TRACKS[plan]:
@@ -190,7 +191,7 @@ def main() -> int:
                                                                  args.distance):
         rows = []
         t0 = time.perf_counter()
-        for seed in range(args.first_seed, args.first_seed + args.seeds):
+        for seed in seeds:
             t1 = time.perf_counter()
             rows.append(run_one(seed, dist, method, tracks, gripper, args.room, args.max_scans, plan, args.stand,
                                 args.length, args.estimator))

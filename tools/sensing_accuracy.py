@@ -4,10 +4,15 @@
 For every scene (room × LOS/NLOS × seed) the simulated reader makes its pass(es), the sweep is
 assembled, each method gives its distance matrix, and every comparison (k, i, j) whose true
 distance gap |d(k,i) - d(k,j)| is at least G counts as right when the method orders it the same
-way. Prints one table per gap threshold (5, 10, 20 cm), rows = methods, columns = settings.
+way. Prints one table per gap threshold (5, 10, 20 cm), rows = methods, columns = settings; the
+last row, ``shuffled``, is chance on the same comparisons (the first method's distances shuffled
+over the robot tags).
 
     python tools/sensing_accuracy.py                  # full run (3 rooms × LOS/NLOS × 6 seeds)
     python tools/sensing_accuracy.py --quick          # one room, 2 seeds (a minute)
+
+Seeds: the evaluation seeds by default (1000 and up, ``rfcompass.experiments.seeds``); ``--first-seed 0``
+for the tuning seeds.
 """
 
 from __future__ import annotations
@@ -21,11 +26,13 @@ from dataclasses import replace
 
 import numpy as np
 
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.proximity import proximity_matrix
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
 from rfcompass.world import World, preset
 
 GAPS = (0.05, 0.10, 0.20)
+SHUFFLED = "shuffled"  # the chance row of every table
 METHODS = ("sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff", "phase_along")
 
 
@@ -64,6 +71,13 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
         pm = proximity_matrix(sweeps, [t.epc for t in obj], [t.epc for t in rob], m)
         for g in GAPS:
             out[(m, g)] = comparisons(dt, pm.distance, g)
+        if m == methods[0]:
+            # chance, measured on the same comparisons: the first method's distances of each part tag
+            # shuffled over the robot tags (what a method that carries no information would score)
+            rng = np.random.default_rng([seed, 17])
+            shuffled = np.array([rng.permutation(row) for row in pm.distance])
+            for g in GAPS:
+                out[(SHUFFLED, g)] = comparisons(dt, shuffled, g)
     return out
 
 
@@ -71,7 +85,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one room, two seeds (for tests)")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
-    ap.add_argument("--seeds", type=int, default=6, help="seeds per setting (0..N-1)")
+    scene_seeds.add_arguments(ap, "evaluation", 6)
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
     ap.add_argument("--part", default="table_leg_6", help="catalog part (table_leg_6 has 4 tags)")
     ap.add_argument("--passes", type=int, default=1, help="passes per track, averaged")
@@ -82,7 +96,7 @@ def main(argv=None) -> int:
                     help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
-    seeds = range(2 if args.quick else args.seeds)
+    seeds = scene_seeds.seeds("evaluation", 2 if args.quick else args.seeds, args.first_seed)
     t0 = time.time()
     totals: dict = {}
     settings = [(r, nl) for r in rooms for nl in (False, True)]
@@ -95,7 +109,7 @@ def main(argv=None) -> int:
                 acc[0] += r
                 acc[1] += n
     cols = [f"{r}/{'NLOS' if nl else 'LOS'}" for r, nl in settings] + ["all LOS", "all NLOS"]
-    print(f"# right comparisons, part {args.part}, seeds 0..{len(seeds) - 1}, passes {args.passes}, "
+    print(f"# right comparisons, part {args.part}, {scene_seeds.describe(seeds)}, passes {args.passes}, "
           f"tracks {args.tracks}, {f'hopping ({args.stitch} stitching)' if args.hopping else '920 MHz'}"
           f"{', FREE SPACE (ablation)' if args.free_space else ''}")
     print(f"# {platform.node() and 'machine'}: {platform.processor() or platform.machine()}, "
@@ -104,7 +118,7 @@ def main(argv=None) -> int:
         print(f"\ngap >= {g * 100:.0f} cm")
         print("| method | " + " | ".join(cols) + " |")
         print("|---" * (len(cols) + 1) + "|")
-        for m in args.methods:
+        for m in [*args.methods, SHUFFLED]:
             cells = []
             for room, nlos in settings:
                 r, n = totals[(room, nlos, m, g)]

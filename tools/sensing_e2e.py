@@ -30,6 +30,7 @@ import numpy as np
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InfeasibleError, ProblemError
 from rfcompass.core.frames import wrap_angle
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.localization import Problem, localize
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.methods.multitrack import robot_references
@@ -113,7 +114,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
-    ap.add_argument("--seeds", type=int, default=4)
+    scene_seeds.add_arguments(ap, "evaluation", 4)
     ap.add_argument("--methods", nargs="+", default=["oracle", "sar_dtw", "coherence", "phase_along"],
                     help="proximity methods; 'oracle' uses the true distances (checks the rest of the chain)")
     ap.add_argument("--moves", type=int, default=3, choices=(1, 2, 3), help="hand positions fused (≤ 3)")
@@ -127,7 +128,7 @@ def main(argv=None) -> int:
     ap.add_argument("--nlos-every-track", action="store_true", help="NLOS: a board before every track")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
-    seeds = range(2 if args.quick else args.seeds)
+    seeds = scene_seeds.seeds("evaluation", 2 if args.quick else args.seeds, args.first_seed)
     catalog = load_catalog()
     t0 = time.time()
     res: dict = {}
@@ -139,7 +140,7 @@ def main(argv=None) -> int:
                                       args.scene_tracks, args.hopping, args.references,
                                       args.nlos_every_track).items():
                         res.setdefault((nlos, part, m), []).append(r)
-    print(f"# end to end, rooms {', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.moves} hand positions fused, "
+    print(f"# end to end, rooms {', '.join(rooms)}, {scene_seeds.describe(seeds)}, {args.moves} hand positions fused, "
           f"{args.tracks} track(s) per move (scenes built with {args.scene_tracks or args.tracks}), "
           f"{'FCC hopping' if args.hopping else '920 MHz'}, references {args.references}"
           f"{', a board before every track' if args.nlos_every_track else ''}; "

@@ -34,6 +34,7 @@ import numpy as np
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError, InputError
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.experiments.tables import cpu_model
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="small_lab, distances 2 and 3 m, 2 seeds")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
     ap.add_argument("--distances", type=float, nargs="+", default=[2.0, 3.0, 4.0, 5.0, 6.0])
-    ap.add_argument("--seeds", type=int, default=6)
+    scene_seeds.add_arguments(ap, "evaluation", 6)
     ap.add_argument("--methods", nargs="+", default=list(METHODS))
     ap.add_argument("--tracks", type=int, default=2, choices=(1, 2, 3, 4))
     ap.add_argument("--plan", default="follow", choices=("follow", "scan"),
@@ -102,7 +103,7 @@ def main(argv=None) -> int:
         ap.error("--plan follow makes 1 or 2 passes; use --plan scan for 3 or 4")
     rooms = ["small_lab"] if args.quick else args.rooms
     dists = [2.0, 3.0] if args.quick else args.distances
-    seeds = range(2 if args.quick else args.seeds)
+    seeds = scene_seeds.seeds("evaluation", 2 if args.quick else args.seeds, args.first_seed)
     cat = default_catalog()
     t0 = time.time()
     tot: dict = {}
@@ -151,7 +152,7 @@ def main(argv=None) -> int:
                                                  2 * math.pi))
                         bearing.setdefault(dist, []).append((err, float(np.linalg.norm(c_est - c_true))))
     print(f"# navigation: part {args.part} {', '.join(f'{d:g}' for d in dists)} m from the robot, rooms "
-          f"{', '.join(rooms)}, seeds 0..{len(seeds) - 1}, {args.tracks} pass(es) ({args.plan}), "
+          f"{', '.join(rooms)}, {scene_seeds.describe(seeds)}, {args.tracks} pass(es) ({args.plan}), "
           f"{'FCC hopping' if args.hopping else '920 MHz'}"
           f"{', no body scatterers (ablation)' if args.no_body_scatterers else ''}; {cpu_model()}, "
           f"nproc {os.cpu_count()}, python {platform.python_version()}, {time.time() - t0:.0f} s")

@@ -29,6 +29,7 @@ import numpy as np
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InputError
 from rfcompass.core.frames import Rigid2, wrap_angle
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.tag_sensing import assemble_sweep
 from rfcompass.world import World, load_catalog, preset
@@ -75,9 +76,10 @@ def main(argv=None) -> int:
     ap.add_argument("--distances", type=float, nargs="+", default=[0.4, 0.5, 0.6, 0.7],
                     help="part centre in front of the base centre, metres")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
-    ap.add_argument("--seeds", type=int, default=4)
+    scene_seeds.add_arguments(ap, "tuning", 4)
     ap.add_argument("--no-body-scatterers", action="store_true", help="the robot base's own metal left out")
     args = ap.parse_args(argv)
+    seeds = scene_seeds.seeds("tuning", args.seeds, args.first_seed)
     catalog = load_catalog()
     robot = default_catalog().robot("youbot")
     geoms = []
@@ -89,7 +91,7 @@ def main(argv=None) -> int:
         geoms.append((stand, length))
     t0 = time.time()
     print(f"command: python tools/sensing_standoff.py {' '.join(sys.argv[1:] if argv is None else argv)}".rstrip())
-    print(f"part {PART} (2 tags), rooms {', '.join(args.rooms)}, seeds 0..{args.seeds - 1}, four passes per scan"
+    print(f"part {PART} (2 tags), rooms {', '.join(args.rooms)}, {scene_seeds.describe(seeds)}, four passes per scan"
           f"{', no body scatterers' if args.no_body_scatterers else ''}; "
           f"{platform.processor() or platform.machine()}, nproc {os.cpu_count()}, python {platform.python_version()}")
     print("| stand-off × length | part at | trials | tag error median / p75 (cm) | centre median (cm) "
@@ -99,7 +101,7 @@ def main(argv=None) -> int:
         for dist in args.distances:
             tags, centres, yaws, out = [], [], [], 0
             for room in args.rooms:
-                for seed in range(args.seeds):
+                for seed in seeds:
                     r = trial(room, seed, dist, stand, length, catalog, robot, not args.no_body_scatterers)
                     if isinstance(r, str):
                         out += 1

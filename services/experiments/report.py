@@ -50,6 +50,7 @@ from ..catalog.model import default_catalog
 from ..core.errors import ConfigError
 from ..grasp.model import GraspModel
 from . import accuracy, fetching, grasping, navigation
+from . import seeds as scene_seeds
 from .calibration import table as calibration_table
 from .tables import can_plot, fmt, markdown_table, plot_cdfs
 
@@ -85,6 +86,8 @@ class Plan:
             return value if value is not None else (quick if q else full)
 
         only = tuple(a.only or EXPERIMENTS)
+        if a.seed < 0:
+            raise ConfigError(f"--seed is a scene seed, 0 or more, not {a.seed}")
         for name in only:
             if name not in EXPERIMENTS:
                 raise ConfigError(f"--only takes {', '.join(EXPERIMENTS)}, got {name!r}")
@@ -105,7 +108,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", action="append", choices=EXPERIMENTS,
                         help="run only this experiment (repeatable); grasping uses this report's accuracy runs")
     parser.add_argument("--room", default="large_hall", help="room preset (default large_hall: 2-6 m fits)")
-    parser.add_argument("--seed", type=int, default=0, help="first seed; run i uses seed + i (default 0)")
+    parser.add_argument("--seed", type=int, default=scene_seeds.EVALUATION_FIRST,
+                        help=f"first scene seed; run i uses seed + i (default {scene_seeds.EVALUATION_FIRST}: the "
+                             "evaluation seeds, no setting was chosen on them; rfcompass.experiments.seeds)")
     parser.add_argument("--nav-runs", type=int, help="navigation runs per setting and system (default 10, quick 1)")
     parser.add_argument("--nav-settings", nargs="+", choices=("los", "nlos"), help="default: los nlos")
     parser.add_argument("--acc-trials", type=int, help="accuracy trials per part and setting (default 10, quick 1)")
@@ -382,7 +387,8 @@ def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig
           "loopback (router, catalog, world, tag_sensing, odometry, proximity, localization or mocap, grasp, "
           "planner).",
           f"- Seeds: run *i* of every experiment uses seed {plan.seed} + *i* (the same scenes for RF-Compass and "
-          "the motion-capture baseline). Scenes: `world` settings `layout`, `nlos`, `seed`, `part`.",
+          f"the motion-capture baseline; {scene_seeds.role_of(plan.seed)} seeds: settings are chosen on seeds "
+          "0–999 and reported on 1000 and up). Scenes: `world` settings `layout`, `nlos`, `seed`, `part`.",
           "- NLOS (`nlos=true`): a 1.5 m × 2.2 m wooden board on two metal posts halfway between each pass's "
           "track and the robot, the part under a chair-like obstacle (the library's office chair with four "
           "chipboard sides down to the floor).",

@@ -125,9 +125,17 @@ def test_accuracy_tool_quick_mode_runs_and_prints_tables():
     out = subprocess.run([sys.executable, str(ROOT / "tools" / "sensing_accuracy.py"), "--quick",
                           "--methods", "sar_dtw", "coherence"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.count("| sar_dtw |") == 3 and "gap >= 20 cm" in out.stdout
-    row = next(x for x in out.stdout.splitlines() if x.startswith("| sar_dtw |"))  # gap >= 5 cm
-    los, nlos = (float(c.strip().rstrip("%")) for c in row.split("|")[-3:-1])
-    # chance is 50 % (272 comparisons per setting: > 60 % by luck has p < 0.1 %); measured 67.6 % LOS,
-    # 73.5 % NLOS
-    assert 60.0 < los <= 100.0 and 60.0 < nlos <= 100.0, row
+    assert out.stdout.count("| sar_dtw |") == out.stdout.count("| shuffled |") == 3 and "gap >= 20 cm" in out.stdout
+
+    def pooled(method):  # gap >= 5 cm, LOS and NLOS together: (share, comparisons)
+        row = next(x for x in out.stdout.splitlines() if x.startswith(f"| {method} |")).split("|")[2:-3]
+        counts = [int(c.split("(")[1].rstrip(") ")) for c in row]
+        shares = [float(c.split("%")[0]) for c in row]
+        return sum(s * n for s, n in zip(shares, counts, strict=True)) / sum(counts), sum(counts)
+
+    (ours, n), (chance, _) = pooled("sar_dtw"), pooled("shuffled")
+    # a margin over chance measured on the same comparisons: seeds 1000-1001 (the quick run's) 64 % against
+    # 50 %, seeds 0-1 70 %; with ~500 comparisons a method that carries no information stays within 8 points
+    # of chance with p > 99 %
+    assert n > 300 and abs(chance - 50.0) < 10.0, (n, chance)
+    assert ours - chance >= 8.0, (ours, chance)

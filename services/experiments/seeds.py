@@ -1,0 +1,60 @@
+"""Which scene seeds choose settings and which report figures.
+
+A scene seed draws a simulated world: furniture, part pose, robot heading, every random constant
+(``rfcompass.world``). Settings — stand-offs, pass lengths, thresholds, the chain the demo runs —
+are chosen on **tuning** seeds (0–999); the figures the README and the docs report come from
+**evaluation** seeds (1000 and up), which no setting was chosen on. Tools that choose settings
+default to the tuning range, tools that report figures to the evaluation range; a figure measured
+on tuning seeds says so (:func:`describe`).
+
+The synthetic comparisons of Fig. 7 / 8 (``rfcompass.experiments.partition_sim``) draw no scene
+and are outside this convention.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+TUNING = range(0, 1000)
+EVALUATION_FIRST = 1000
+ROLES = ("tuning", "evaluation")
+
+
+def first_seed(role: str) -> int:
+    """The first seed of ``role`` (``"tuning"``: 0, ``"evaluation"``: 1000)."""
+    if role not in ROLES:
+        raise ValueError(f"a seed role is one of {ROLES}, not {role!r}")
+    return TUNING.start if role == "tuning" else EVALUATION_FIRST
+
+
+def role_of(seed: int) -> str:
+    """``"tuning"`` for seeds 0–999, ``"evaluation"`` for 1000 and up."""
+    if seed < 0:
+        raise ValueError(f"scene seeds are >= 0, not {seed}")
+    return "tuning" if seed in TUNING else "evaluation"
+
+
+def seeds(role: str, n: int, first: int | None = None) -> range:
+    """``n`` consecutive seeds from ``first`` (default: the first of ``role``)."""
+    start = first_seed(role) if first is None else first
+    return range(start, start + n)
+
+
+def describe(chosen: range) -> str:
+    """The seeds for a table's header, with their role, e.g. ``seeds 1000..1003 (evaluation)``.
+
+    A range that crosses 1000 is ``tuning and evaluation``: its figure is not held out."""
+    if len(chosen) == 0:
+        return "no seeds"
+    roles = {role_of(chosen[0]), role_of(chosen[-1])}
+    role = roles.pop() if len(roles) == 1 else "tuning and evaluation"
+    return f"seeds {chosen[0]}..{chosen[-1]} ({role})"
+
+
+def add_arguments(parser: argparse.ArgumentParser, role: str, n: int) -> None:
+    """``--seeds N`` (how many, default ``n``) and ``--first-seed S`` (default: the first of ``role``)."""
+    first = first_seed(role)
+    parser.add_argument("--seeds", type=int, default=n, help=f"scene seeds per setting (default {n})")
+    parser.add_argument("--first-seed", type=int, default=first,
+                        help=f"first scene seed (default {first}: the {role} seeds; "
+                             f"tuning 0-999, evaluation 1000+, rfcompass.experiments.seeds)")
