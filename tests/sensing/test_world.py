@@ -137,6 +137,6 @@ def test_accuracy_tool_quick_mode_runs_and_prints_tables():
     # measured on seeds 1000-1001 (the quick run's): 64.3 % right (LOS 68.7, NLOS 59.8) against 49.0 %
     # for the shuffled distances; seeds 0-1: 70.5 %. A method that carries no information scores
     # 50 ± 3.8 % on these 498 comparisons (they come in 8 correlated blocks, one per part tag and scene):
-    # 60 % or more in 0.4 % of random draws, 8 points over the shuffled row in about 7 %
+    # 60 % or more in under 1 % of random draws (simulated), 8 points over the shuffled row in about 7 %
     assert n > 300 and abs(chance - 50.0) < 12.0, (n, chance)
     assert ours >= 60.0 and ours - chance >= 8.0, (ours, chance)
