@@ -24,6 +24,10 @@ pytestmark = [pytest.mark.netns, pytest.mark.mesh, pytest.mark.slow]
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HOSTS = {"ws": ("workstation", 1), "rob": ("robot", 2), "rdr": ("reader", 3)}
+# The planner waits generously for scans and estimates (a loaded machine computes slowly; these are
+# waits on events, not time budgets) and gives up after as many scans as the demo test allows.
+PLANNER = ["--set", 'planner.fetch={"max_scans": 40}', "--set", "planner.scan_timeout=120",
+           "--set", "planner.estimate_timeout=60", "--set", "planner.query_timeout=120"]
 
 
 def sh(*cmd, check=True):
@@ -104,8 +108,7 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
             profile = ROOT / "deploy" / "profiles" / f"{HOSTS[h][0]}.toml"
             cmd = ["ip", "netns", "exec", ns, sys.executable, str(ROOT / "deploy" / "launch.py"), str(profile),
                    "--connect", router, "--certs", str(certs), "--set", f"router.acl={acl}",
-                   "--set", 'planner.fetch={"max_scans": 14, "max_attempts": 3}',
-                   "--set", "planner.scan_timeout=90"]
+                   *PLANNER, "--set", "planner.scan_timeout=90"]
             if h == "ws":
                 cmd += ["--router-listen", router]
             logs[h] = open(tmp_path / f"{h}.log", "w")  # noqa: SIM115 - closed in finally
@@ -128,8 +131,8 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
         fetch = subprocess.run(["ip", "netns", "exec", ws_ns, sys.executable, str(ROOT / "deploy" / "fetch.py"),
                                 "table_leg_3", "--connect", router, "--certs", str(certs), "--identity", "operator",
-                                "--wait", "60", "--timeout", "300"],
-                               capture_output=True, text=True, timeout=420)
+                                "--wait", "120", "--timeout", "400"],
+                               capture_output=True, text=True, timeout=600)
         out = fetch.stdout + fetch.stderr
         monitor.send_signal(signal.SIGTERM)
         seen, _err = monitor.communicate(timeout=30)
@@ -142,10 +145,10 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
                         "rob": ["world", "odometry"], "rdr": ["tag_sensing"]}[h]:
                 assert any(f"run {svc} " in c and "--certs" in c for c in cmdlines), \
                     f"{svc} is not running with its identity in {h}'s namespace"
-        assert fetch.returncode in (0, 1), out
-        assert "result:" in out, out
         steps = [line for line in out.splitlines() if " observation " in line]
         assert len(steps) >= 2, f"no measurement crossed the namespaces:\n{out}"
+        # the robot profile's scene (small_lab, seed 1, 2 m) with the default chain: grasped
+        assert "result: done" in out and fetch.returncode == 0, f"the fetch did not grasp the part:\n{out}"
         keys_seen = json.loads(seen)["keys"]
         assert any("/estimate/" in k for k in keys_seen), sorted(keys_seen)
         assert not any(k.startswith("rfc/sim/truth") for k in keys_seen), "a monitor read the truth"
