@@ -4,10 +4,12 @@ end to end over the services (router and services as processes on a free loopbac
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import math
 import os
 import pathlib
+import runpy
 import subprocess
 import sys
 
@@ -15,6 +17,7 @@ import numpy as np
 import pytest
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.core.errors import ConfigError
 from rfcompass.core.frames import Rigid2
 from rfcompass.experiments import accuracy, grasping, navigation, report
 from rfcompass.grasp.model import GraspModel
@@ -87,6 +90,32 @@ def test_paper_samples_have_the_paper_medians():
     assert means[0] > means[1] > means[2] >= 1.0
 
 
+# -- seeds: tuning apart from evaluation ------------------------------------------------------------
+def test_seed_roles_and_the_tools_defaults(monkeypatch, capsys):
+    from rfcompass.experiments import seeds
+
+    assert [seeds.role_of(s) for s in (0, 999, 1000, 5000)] == ["tuning", "tuning", "evaluation", "evaluation"]
+    assert seeds.describe(seeds.seeds("evaluation", 4)) == "seeds 1000..1003 (evaluation)"
+    assert seeds.describe(seeds.seeds("tuning", 2)) == "seeds 0..1 (tuning)"
+    assert seeds.describe(range(998, 1002)).endswith("(tuning and evaluation)")
+    parser = argparse.ArgumentParser()
+    report.configure(parser)
+    assert parser.parse_args([]).seed == seeds.EVALUATION_FIRST
+    with pytest.raises(ConfigError, match="scene seed"):
+        report.Plan.from_args(parser.parse_args(["--seed", "-1"]))
+    # tools that report figures start at the evaluation seeds, the one that chooses the stand-off at the tuning seeds
+    root = pathlib.Path(__file__).resolve().parents[2] / "tools"
+    roles = {"sensing_accuracy.py": "evaluation", "sensing_e2e.py": "evaluation", "sensing_navigation.py": "evaluation",
+             "bench_mesh_fetch.py": "evaluation", "sensing_standoff.py": "tuning"}
+    for tool, role in roles.items():
+        main = runpy.run_path(str(root / tool), run_name="tool")["main"]
+        monkeypatch.setattr(sys, "argv", [tool, "--help"])
+        with pytest.raises(SystemExit):
+            main(["--help"]) if "argv" in inspect.signature(main).parameters else main()
+        text = " ".join(capsys.readouterr().out.split())
+        assert f"(default {seeds.first_seed(role)}: the {role} seeds" in text, tool
+
+
 # -- the report text --------------------------------------------------------------------------------
 def _plan(quick=True):
     ns = argparse.Namespace(quick=quick, only=None, room="large_hall", seed=0, nav_runs=None, nav_settings=None,
@@ -138,14 +167,26 @@ def _open_by_anyone(folder: pathlib.Path) -> list[int]:
     return pids
 
 
+def _demo_chain() -> list[str]:
+    """``--set`` arguments of the demo's chain (the chain the README's accuracy figures are of)."""
+    from rfcompass.mesh.demo import DEMO_CHAIN
+
+    return [a for svc, items in DEMO_CHAIN.items() for item in items for a in ("--set", f"{svc}.{item}")]
+
+
+# waits for scans and answers generous enough for a loaded machine (waits on events, not budgets)
+WAITS = ["--set", "planner.scan_timeout=300", "--set", "planner.query_timeout=300",
+         "--set", "planner.estimate_timeout=30"]
+
+
 @pytest.mark.mesh
 @pytest.mark.slow
 def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     if not pathlib.Path("/proc/self/fd").exists():
         pytest.skip("needs /proc to check that every service process ended")
     out = tmp_path / "report"
-    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out)],
-                       capture_output=True, text=True, timeout=420)
+    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out),
+                        *_demo_chain(), *WAITS], capture_output=True, text=True, timeout=1800)
     assert p.returncode == 0, p.stderr[-3000:]
     text = (out / "report.md").read_text(encoding="utf-8")
     for heading in ("## 1. Navigation", "## 2. Accuracy", "## 3. Grasp attempts", "## 4. Fig. 7 and Fig. 8"):
@@ -165,6 +206,12 @@ def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     acc = res["accuracy"]
     assert sorted(r["tags"] for r in acc) == [1, 2, 4]
     assert all(r["centre_error"] is not None for r in acc if r["ok"])
+    # line of sight, the demo's chain: the centre within 5 cm (median over 1, 2 and 4 part tags; seed
+    # 1000, measured 3.0 / 1.8 / 1.1 cm); a run without an estimate counts as infinitely far, so the
+    # test fails when most or all runs fail
+    los = [r for r in acc if r["setting"] == "los"]
+    errors = [r["centre_error"] if r["ok"] and r["centre_error"] is not None else math.inf for r in los]
+    assert len(los) == 3 and np.median(errors) <= 0.05, errors
     assert len(res["grasping"]) == 12  # (ours + paper's figures) x 2 tag counts x 3 grippers
     assert "[navigation] 4/4" in p.stderr and "[accuracy] 3/3" in p.stderr  # progress was shown
     assert _open_by_anyone(out / "logs") == [], "a service process outlived the report"
