@@ -9,7 +9,7 @@ a fresh world, odometry, localization and planner per scene), with their default
 ``--profile`` / ``--set`` say otherwise. One line per scene on stderr, then a table per room and
 setting and one over all, on stdout; ``--json FILE`` keeps every run.
 
-    python tools/bench_fetch.py                         # the fixed set: seeds 0-9 x 3 rooms x LOS/NLOS
+    python tools/bench_fetch.py                         # the fixed set: seeds 1000-1009 x 3 rooms x LOS/NLOS
     python tools/bench_fetch.py --seeds 3 --rooms small_lab --settings los
     python tools/bench_fetch.py --profile paper         # the paper's chain, the baseline
 
@@ -36,6 +36,7 @@ import sys
 import tempfile
 import threading
 
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.experiments.fetching import HEADER, ROOMS, SETTINGS, describe, row, run_scene
 from rfcompass.experiments.meshrun import ExperimentMesh
 from rfcompass.experiments.tables import cpu_model
@@ -43,8 +44,7 @@ from rfcompass.experiments.tables import cpu_model
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=10, help="seeds per room and setting (default 10)")
-    ap.add_argument("--first-seed", type=int, default=0, help="first seed (default 0: the fixed evaluation set)")
+    scene_seeds.add_arguments(ap, "evaluation", 10)
     ap.add_argument("--rooms", nargs="+", default=list(ROOMS), choices=ROOMS)
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=SETTINGS)
     ap.add_argument("--part", default="table_leg_3")
@@ -62,7 +62,8 @@ def main() -> int:
               for seed in range(args.first_seed, args.first_seed + args.seeds)]
     print(f"command: python tools/bench_fetch.py {' '.join(sys.argv[1:])}".rstrip())
     print(f"machine: {cpu_model()}; {args.jobs} mesh(es) side by side; profile {args.profile or 'default'}; "
-          f"{len(scenes)} scenes, part {args.part}, gripper {args.gripper}")
+          f"{len(scenes)} scenes ({scene_seeds.describe(range(args.first_seed, args.first_seed + args.seeds))}), "
+          f"part {args.part}, gripper {args.gripper}")
     results: dict[tuple, dict] = {}
     lock = threading.Lock()
     work = list(scenes)

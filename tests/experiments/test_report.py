@@ -106,7 +106,7 @@ def test_seed_roles_and_the_tools_defaults(monkeypatch, capsys):
     # tools that report figures start at the evaluation seeds, the one that chooses the stand-off at the tuning seeds
     root = pathlib.Path(__file__).resolve().parents[2] / "tools"
     roles = {"sensing_accuracy.py": "evaluation", "sensing_e2e.py": "evaluation", "sensing_navigation.py": "evaluation",
-             "bench_mesh_fetch.py": "evaluation", "sensing_standoff.py": "tuning"}
+             "bench_mesh_fetch.py": "evaluation", "bench_fetch.py": "evaluation", "sensing_standoff.py": "tuning"}
     for tool, role in roles.items():
         main = runpy.run_path(str(root / tool), run_name="tool")["main"]
         monkeypatch.setattr(sys, "argv", [tool, "--help"])
@@ -167,26 +167,15 @@ def _open_by_anyone(folder: pathlib.Path) -> list[int]:
     return pids
 
 
-def _demo_chain() -> list[str]:
-    """``--set`` arguments of the demo's chain (the chain the README's accuracy figures are of)."""
-    from rfcompass.mesh.demo import DEMO_CHAIN
-
-    return [a for svc, items in DEMO_CHAIN.items() for item in items for a in ("--set", f"{svc}.{item}")]
-
-
-# waits for scans and answers generous enough for a loaded machine (waits on events, not budgets)
-WAITS = ["--set", "planner.scan_timeout=300", "--set", "planner.query_timeout=300",
-         "--set", "planner.estimate_timeout=30"]
-
-
 @pytest.mark.mesh
 @pytest.mark.slow
 def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     if not pathlib.Path("/proc/self/fd").exists():
         pytest.skip("needs /proc to check that every service process ended")
     out = tmp_path / "report"
-    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out),
-                        *_demo_chain(), *WAITS], capture_output=True, text=True, timeout=1800)
+    # the services' defaults: the chain the README's figures are of
+    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out)],
+                       capture_output=True, text=True, timeout=1800)
     assert p.returncode == 0, p.stderr[-3000:]
     text = (out / "report.md").read_text(encoding="utf-8")
     for heading in ("## 1. Navigation", "## 2. Accuracy", "## 3. Grasp attempts", "## 4. Fig. 7 and Fig. 8"):
@@ -206,7 +195,7 @@ def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     acc = res["accuracy"]
     assert sorted(r["tags"] for r in acc) == [1, 2, 4]
     assert all(r["centre_error"] is not None for r in acc if r["ok"])
-    # line of sight, the demo's chain: the centre within 5 cm (median over 1, 2 and 4 part tags; seed
+    # line of sight: the centre within 5 cm (median over 1, 2 and 4 part tags; seed
     # 1000, measured 3.0 / 1.8 / 1.1 cm); a run without an estimate counts as infinitely far, so the
     # test fails when most or all runs fail
     los = [r for r in acc if r["setting"] == "los"]

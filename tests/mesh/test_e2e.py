@@ -24,10 +24,6 @@ pytestmark = [pytest.mark.mesh, pytest.mark.slow]
 # A bounded task: the planner gives up after this many scans (the fault tests are about the mesh
 # surviving faults, not about how often the sensing chain gets the grasp).
 QUICK = ['fetch={"max_scans": 14, "max_attempts": 3}']
-# The demo's planner waits longer for scans and estimates than its defaults, so that a loaded
-# machine (slow to compute four passes) does not turn into rescans: waits on events, not budgets.
-GENEROUS = ["--set", "planner.scan_timeout=120", "--set", "planner.estimate_timeout=60",
-            "--set", "planner.query_timeout=120"]
 
 
 class TaskWatch:
@@ -99,7 +95,7 @@ def test_demo_grasps_the_part_and_everything_validates(tmp_path):
     out = tmp_path / "demo"
     p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}",
                         "--out", str(out), "--quiet", "--timeout", "400", "--start-timeout", "120",
-                        "--set", 'planner.fetch={"max_scans": 40}', *GENEROUS],
+                        "--set", 'planner.fetch={"max_scans": 40}'],
                        capture_output=True, text=True, timeout=600)
     summary = json.loads((out / "summary.json").read_text())
     # seed 1, the default: grasped in every run since the demo's chain, after 2-5 attempts

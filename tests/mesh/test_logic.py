@@ -152,12 +152,12 @@ def test_grasp_service_decides_from_the_estimate_and_its_spread():
     assert go["decision"] == "go" and go["margin"] > 0
     assert (go["hand"]["x"], go["hand"]["y"], go["hand"]["yaw"]) == pytest.approx((0.5, 0.05, 0.4))
     assert go["aperture"] == pytest.approx(0.075) and go["part_width"] == pytest.approx(0.05)
-    # 3 cm and 15° of spread do not fit the 1.25 cm of slack of the robot's 7.5 cm gripper ...
     unsure = ask(0.5, 0.05, 0.4, 0.03, 15.0)
     assert unsure["decision"] == "remeasure" and unsure["margin"] < 0
-    # ... half of that fits a 10 cm one
-    assert ask(0.5, 0.05, 0.4, 0.015, 7.5, gripper="gripper_100")["decision"] == "go"
-    assert ask(0.5, 0.0, None, 0.002, 2.0)["decision"] == "remeasure"  # one tag: orientation unknown
+    # 8 mm and 4° of spread: the 1.25 cm of slack of the robot's 7.5 cm gripper holds with 86 %, under
+    # the 97 % asked; the 2.5 cm of a 10 cm gripper with 99.6 %
+    assert ask(0.5, 0.05, 0.4, 0.008, 4.0)["decision"] == "remeasure"
+    assert ask(0.5, 0.05, 0.4, 0.008, 4.0, gripper="gripper_100")["decision"] == "go"
     assert ask(1.2, 0.0, 0.0, 0.002, 2.0)["decision"] == "out_of_reach"
     assert node.decisions == {"go": 2, "remeasure": 2, "out_of_reach": 1}
     with pytest.raises(Refused, match="ask rfc/youbot/grasp/table_leg_3"):

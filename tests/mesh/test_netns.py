@@ -24,10 +24,8 @@ pytestmark = [pytest.mark.netns, pytest.mark.mesh, pytest.mark.slow]
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 HOSTS = {"ws": ("workstation", 1), "rob": ("robot", 2), "rdr": ("reader", 3)}
-# The planner waits generously for scans and estimates (a loaded machine computes slowly; these are
-# waits on events, not time budgets) and gives up after as many scans as the demo test allows.
-PLANNER = ["--set", 'planner.fetch={"max_scans": 40}', "--set", "planner.scan_timeout=120",
-           "--set", "planner.estimate_timeout=60", "--set", "planner.query_timeout=120"]
+# The planner gives up after as many scans as the demo's test allows.
+PLANNER = ["--set", 'planner.fetch={"max_scans": 40}']
 
 
 def sh(*cmd, check=True):

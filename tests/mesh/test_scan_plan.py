@@ -155,7 +155,7 @@ def test_world_grasp_succeeds_over_the_part_and_misses_beside_it(seed):
 
     def grasp(offset_across):
         svc = FakeService()
-        node = WorldNode(svc, s, CAT, wall_ns=lambda: 0)
+        node = WorldNode(svc, s, CAT, background=False, clock=SimClock(wall=lambda: 0))
         rob = node.world.robot
         p2b = concat(node.world.parts["table_leg_3"], rob.base2world.inverse())
         # the hand over the true centre, fingers across the bar, shifted along the closing axis
