@@ -190,8 +190,14 @@ class FakeWorld:
         return Observation(Estimate(p2b.x + e[0], p2b.y + e[1], p2b.yaw + e[2] / 5, cov), prox, self.hand)
 
 
-def run_task(world: FakeWorld, settings=None, fail_first=0, max_actions=200):
-    task = FetchTask(world.robot, world.part, CAT.gripper("youbot"), settings)
+def run_task(world: FakeWorld, settings=None, fail_first=0, max_actions=200, policy="steps"):
+    """Run a fetch task against ``world``: the paper's D/2 steps (``FetchTask``) or the default policy."""
+    if policy == "steps":
+        task = FetchTask(world.robot, world.part, CAT.gripper("youbot"), settings)
+    else:
+        from rfcompass.planner.informed import make_task
+
+        task = make_task(world.robot, world.part, CAT.gripper("youbot"), settings or PlannerSettings())
     model = GraspModel(world.part.width, world.part.length, 0.075)
     action = task.start()
     failures = 0
@@ -234,6 +240,20 @@ def test_failed_grasp_measures_again_then_succeeds():
     world = FakeWorld(Rigid2(2.0, 1.0, 0.2), np.random.default_rng(2))
     task, end = run_task(world, fail_first=2)
     assert end.success and task.attempts == 3
+
+
+@pytest.mark.parametrize("distance,angle,fail_first", [(2.0, 0.3, 0), (4.0, 2.5, 0), (6.0, -1.2, 0), (2.0, 1.0, 2)])
+def test_the_default_policy_fetches_and_closes_the_gripper_over_the_part(distance, angle, fail_first):
+    """The planner's default (informed) policy: it reaches the part, closes the gripper over it and,
+    after missed grasps, measures again and closes again."""
+    assert PlannerSettings().policy == "informed"
+    world = FakeWorld(Rigid2(distance * math.cos(angle), distance * math.sin(angle), 0.7), np.random.default_rng(1))
+    task, end = run_task(world, fail_first=fail_first, policy="default")
+    assert type(task).__name__ == "InformedFetch"
+    assert end.success, end.reason
+    assert task.phase == "done" and task.attempts == fail_first + 1
+    p2b = concat(world.part2world, world.base.inverse())
+    assert math.hypot(p2b.x - world.robot.arm_mount[0], p2b.y - world.robot.arm_mount[1]) <= world.robot.arm_reach
 
 
 def test_no_estimate_ends_the_task():
