@@ -195,9 +195,9 @@ def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     acc = res["accuracy"]
     assert sorted(r["tags"] for r in acc) == [1, 2, 4]
     assert all(r["centre_error"] is not None for r in acc if r["ok"])
-    # line of sight: the centre within 5 cm (median over 1, 2 and 4 part tags; seed
-    # 1000, measured 3.0 / 1.8 / 1.1 cm); a run without an estimate counts as infinitely far, so the
-    # test fails when most or all runs fail
+    # line of sight: the centre within 5 cm (median over 1, 2 and 4 part tags; seed 1000, measured
+    # 1.1 / 1.7 / 0.8 cm); a run without an estimate counts as infinitely far, so the test fails
+    # when most or all runs fail
     los = [r for r in acc if r["setting"] == "los"]
     errors = [r["centre_error"] if r["ok"] and r["centre_error"] is not None else math.inf for r in los]
     assert len(los) == 3 and np.median(errors) <= 0.05, errors

@@ -98,7 +98,7 @@ def test_demo_grasps_the_part_and_everything_validates(tmp_path):
                         "--set", 'planner.fetch={"max_scans": 40}'],
                        capture_output=True, text=True, timeout=600)
     summary = json.loads((out / "summary.json").read_text())
-    # seed 1, the default: grasped in every run since the demo's chain, after 2-5 attempts
+    # seed 1, the default (small_lab): grasped in every run measured with this chain
     assert summary["grasped"], f"the demo did not grasp the part: {summary['reason']}\n{p.stdout[-3000:]}"
     assert p.returncode == 0, p.stdout + p.stderr
     assert summary["messages"] > 100
