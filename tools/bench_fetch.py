@@ -9,7 +9,7 @@ a fresh world, odometry, localization and planner per scene), with their default
 ``--profile`` / ``--set`` say otherwise. One line per scene on stderr, then a table per room and
 setting and one over all, on stdout; ``--json FILE`` keeps every run.
 
-    python tools/bench_fetch.py                         # the fixed set: seeds 1000-1009 x 3 rooms x LOS/NLOS
+    python tools/bench_fetch.py                         # the fixed set: seeds 2000-2009 x 3 rooms x LOS/NLOS
     python tools/bench_fetch.py --seeds 3 --rooms small_lab --settings los
     python tools/bench_fetch.py --profile paper         # the paper's chain, the baseline
 

@@ -6,12 +6,12 @@ assembled, each method gives its distance matrix, and every comparison (k, i, j)
 distance gap |d(k,i) - d(k,j)| is at least G counts as right when the method orders it the same
 way. Prints one table per gap threshold (5, 10, 20 cm), rows = methods, columns = settings; the
 last row, ``shuffled``, is chance on the same comparisons (the first method's distances shuffled
-over the robot tags).
+over the robot tags, the mean of 200 shuffles).
 
     python tools/sensing_accuracy.py                  # full run (3 rooms × LOS/NLOS × 6 seeds)
     python tools/sensing_accuracy.py --quick          # one room, 2 seeds (a minute)
 
-Seeds: the evaluation seeds by default (1000 and up, ``rfcompass.experiments.seeds``); ``--first-seed 0``
+Seeds: the evaluation seeds by default (2000 and up, ``rfcompass.experiments.seeds``); ``--first-seed 0``
 for the tuning seeds.
 """
 
@@ -33,6 +33,7 @@ from rfcompass.world import World, preset
 
 GAPS = (0.05, 0.10, 0.20)
 SHUFFLED = "shuffled"  # the chance row of every table
+SHUFFLES = 200
 METHODS = ("sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff", "phase_along")
 
 
@@ -72,12 +73,14 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
         for g in GAPS:
             out[(m, g)] = comparisons(dt, pm.distance, g)
         if m == methods[0]:
-            # chance, measured on the same comparisons: the first method's distances of each part tag
-            # shuffled over the robot tags (what a method that carries no information would score)
+            # chance on the same comparisons: the first method's distances of each part tag shuffled
+            # over the robot tags (what a method that carries no information would score), averaged
+            # over SHUFFLES shuffles so that the row is chance itself, not one lucky or unlucky draw
             rng = np.random.default_rng([seed, 17])
-            shuffled = np.array([rng.permutation(row) for row in pm.distance])
             for g in GAPS:
-                out[(SHUFFLED, g)] = comparisons(dt, shuffled, g)
+                counts = [comparisons(dt, np.array([rng.permutation(row) for row in pm.distance]), g)
+                          for _ in range(SHUFFLES)]
+                out[(SHUFFLED, g)] = (round(sum(r for r, _ in counts) / SHUFFLES), counts[0][1])
     return out
 
 

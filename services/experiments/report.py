@@ -388,7 +388,8 @@ def write_report(out: pathlib.Path, plan: Plan, meta: dict, nav, acc, grasp, fig
           "planner).",
           f"- Seeds: run *i* of every experiment uses seed {plan.seed} + *i* (the same scenes for RF-Compass and "
           f"the motion-capture baseline; {scene_seeds.role_of(plan.seed)} seeds: settings are chosen on seeds "
-          "0–999 and reported on 1000 and up). Scenes: `world` settings `layout`, `nlos`, `seed`, `part`.",
+          f"0–{scene_seeds.TUNING.stop - 1} and reported on {scene_seeds.EVALUATION_FIRST} and up). Scenes: "
+          "`world` settings `layout`, `nlos`, `seed`, `part`.",
           "- NLOS (`nlos=true`): a 1.5 m × 2.2 m wooden board on two metal posts halfway between each pass's "
           "track and the robot, the part under a chair-like obstacle (the library's office chair with four "
           "chipboard sides down to the floor).",

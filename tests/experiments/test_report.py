@@ -94,10 +94,10 @@ def test_paper_samples_have_the_paper_medians():
 def test_seed_roles_and_the_tools_defaults(monkeypatch, capsys):
     from rfcompass.experiments import seeds
 
-    assert [seeds.role_of(s) for s in (0, 999, 1000, 5000)] == ["tuning", "tuning", "evaluation", "evaluation"]
-    assert seeds.describe(seeds.seeds("evaluation", 4)) == "seeds 1000..1003 (evaluation)"
+    assert [seeds.role_of(s) for s in (0, 1000, 1999, 2000, 5000)] == ["tuning"] * 3 + ["evaluation"] * 2
+    assert seeds.describe(seeds.seeds("evaluation", 4)) == "seeds 2000..2003 (evaluation)"
     assert seeds.describe(seeds.seeds("tuning", 2)) == "seeds 0..1 (tuning)"
-    assert seeds.describe(range(998, 1002)).endswith("(tuning and evaluation)")
+    assert seeds.describe(range(1998, 2002)).endswith("(tuning and evaluation)")
     parser = argparse.ArgumentParser()
     report.configure(parser)
     assert parser.parse_args([]).seed == seeds.EVALUATION_FIRST

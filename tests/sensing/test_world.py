@@ -134,9 +134,9 @@ def test_accuracy_tool_quick_mode_runs_and_prints_tables():
         return sum(s * n for s, n in zip(shares, counts, strict=True)) / sum(counts), sum(counts)
 
     (ours, n), (chance, _) = pooled("sar_dtw"), pooled("shuffled")
-    # measured on seeds 1000-1001 (the quick run's): 64.3 % right (LOS 68.7, NLOS 59.8) against 49.0 %
-    # for the shuffled distances; seeds 0-1: 70.5 %. A method that carries no information scores
-    # 50 ± 3.8 % on these 498 comparisons (they come in 8 correlated blocks, one per part tag and scene):
-    # 60 % or more in under 1 % of random draws (simulated), 8 points over the shuffled row in about 7 %
-    assert n > 300 and abs(chance - 50.0) < 12.0, (n, chance)
+    # measured on seeds 2000-2001 (the quick run's): 64.0 % right (LOS 64.4, NLOS 63.7) against 50.0 %
+    # for the shuffled distances (mean of 200 shuffles); seeds 1000-1001: 64.3 %, seeds 0-1: 70.5 %. A
+    # method that carries no information scores 50 ± 3.8 % on such ~500 comparisons (they come in 8
+    # correlated blocks, one per part tag and scene): 60 % or more in under 1 % of random draws (simulated)
+    assert n > 300 and abs(chance - 50.0) < 3.0, (n, chance)
     assert ours >= 60.0 and ours - chance >= 8.0, (ours, chance)
