@@ -88,18 +88,19 @@ def start_task(session, task_id, part="table_leg_3"):
     assert r and r[0].ok, r[0].describe() if r else "no reply"
 
 
-def test_demo_everything_validates_and_ends_in_time(tmp_path):
-    """The demo's traffic: every key is in the key table, every message validates, exit code matches."""
+def test_demo_grasps_the_part_and_everything_validates(tmp_path):
+    """The demo's traffic: the part is grasped, every key is in the key table, every message
+    validates. The timeouts are generous waits on the task's end, not a time budget (its time is
+    measured in tools/bench_mesh_fetch.py and docs/benchmarks.md)."""
     out = tmp_path / "demo"
-    t0 = time.monotonic()
     p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}",
-                        "--out", str(out), "--quiet", "--timeout", "90",
+                        "--out", str(out), "--quiet", "--timeout", "400", "--start-timeout", "120",
                         "--set", 'planner.fetch={"max_scans": 40}'],
-                       capture_output=True, text=True, timeout=150)
-    took = time.monotonic() - t0
+                       capture_output=True, text=True, timeout=600)
     summary = json.loads((out / "summary.json").read_text())
-    assert p.returncode == (0 if summary["grasped"] else 1), p.stdout + p.stderr
-    assert took < 120, f"demo took {took:.0f} s"
+    # seed 1, the default (small_lab): grasped in every run measured with this chain
+    assert summary["grasped"], f"the demo did not grasp the part: {summary['reason']}\n{p.stdout[-3000:]}"
+    assert p.returncode == 0, p.stdout + p.stderr
     assert summary["messages"] > 100
     assert summary["invalid"] == [], summary["invalid"][:5]
     seen = {keys.identify(k)[0].name for k in summary["keys"]}

@@ -115,6 +115,55 @@ def test_plan_grasp_decisions():
         plan_grasp(m, float("nan"), 0, 0, sure)
 
 
+class FakeRequest:
+    """What :class:`rfcompass.grasp.service.GraspNode` needs of a query: key, message, reply."""
+
+    def __init__(self, key, body):
+        from types import SimpleNamespace
+
+        self.key = key
+        self.msg = SimpleNamespace(body=body, stamp_ns=7)
+        self.replies = []
+
+    def reply(self, schema, body, *, frame="", stamp_ns=None):
+        self.replies.append((schema, body))
+
+
+def test_grasp_service_decides_from_the_estimate_and_its_spread():
+    from rfcompass.grasp.service import GraspNode
+    from rfcompass.grasp.service import Settings as GraspSettings
+    from rfcompass.mesh.runtime import Refused
+
+    node = GraspNode(None, GraspSettings(), CAT)
+
+    def ask(x, y, yaw, sd_xy, sd_yaw_deg, gripper=None, key="rfc/youbot/grasp/table_leg_3"):
+        cov = np.diag([sd_xy ** 2, sd_xy ** 2, math.radians(sd_yaw_deg) ** 2])
+        body = {"robot": "youbot", "part": "table_leg_3", "sweep_id": "s1",
+                "estimate": {"x": x, "y": y, "yaw": yaw, "uncertainty": {"covariance": cov}}}
+        if gripper:
+            body["gripper"] = gripper
+        req = FakeRequest(key, body)
+        node.on_request(req)
+        (schema, reply), = req.replies
+        assert schema == "rfc.grasp"
+        return reply
+
+    go = ask(0.5, 0.05, 0.4, 0.002, 2.0)
+    assert go["decision"] == "go" and go["margin"] > 0
+    assert (go["hand"]["x"], go["hand"]["y"], go["hand"]["yaw"]) == pytest.approx((0.5, 0.05, 0.4))
+    assert go["aperture"] == pytest.approx(0.075) and go["part_width"] == pytest.approx(0.05)
+    unsure = ask(0.5, 0.05, 0.4, 0.03, 15.0)
+    assert unsure["decision"] == "remeasure" and unsure["margin"] < 0
+    # 8 mm and 4° of spread: the 1.25 cm of slack of the robot's 7.5 cm gripper holds with 86 %, under
+    # the 97 % asked; the 2.5 cm of a 10 cm gripper with 99.6 %
+    assert ask(0.5, 0.05, 0.4, 0.008, 4.0)["decision"] == "remeasure"
+    assert ask(0.5, 0.05, 0.4, 0.008, 4.0, gripper="gripper_100")["decision"] == "go"
+    assert ask(1.2, 0.0, 0.0, 0.002, 2.0)["decision"] == "out_of_reach"
+    assert node.decisions == {"go": 2, "remeasure": 2, "out_of_reach": 1}
+    with pytest.raises(Refused, match="ask rfc/youbot/grasp/table_leg_3"):
+        ask(0.5, 0.05, 0.4, 0.002, 2.0, key="rfc/youbot/grasp/table_leg_1")
+
+
 # -- planner ----------------------------------------------------------------------------------
 class FakeWorld:
     """A base that moves exactly, a part on the floor, proximity = true tag distances (pure test double)."""
@@ -141,8 +190,14 @@ class FakeWorld:
         return Observation(Estimate(p2b.x + e[0], p2b.y + e[1], p2b.yaw + e[2] / 5, cov), prox, self.hand)
 
 
-def run_task(world: FakeWorld, settings=None, fail_first=0, max_actions=200):
-    task = FetchTask(world.robot, world.part, CAT.gripper("youbot"), settings)
+def run_task(world: FakeWorld, settings=None, fail_first=0, max_actions=200, policy="steps"):
+    """Run a fetch task against ``world``: the paper's D/2 steps (``FetchTask``) or the default policy."""
+    if policy == "steps":
+        task = FetchTask(world.robot, world.part, CAT.gripper("youbot"), settings)
+    else:
+        from rfcompass.planner.informed import make_task
+
+        task = make_task(world.robot, world.part, CAT.gripper("youbot"), settings or PlannerSettings())
     model = GraspModel(world.part.width, world.part.length, 0.075)
     action = task.start()
     failures = 0
@@ -185,6 +240,20 @@ def test_failed_grasp_measures_again_then_succeeds():
     world = FakeWorld(Rigid2(2.0, 1.0, 0.2), np.random.default_rng(2))
     task, end = run_task(world, fail_first=2)
     assert end.success and task.attempts == 3
+
+
+@pytest.mark.parametrize("distance,angle,fail_first", [(2.0, 0.3, 0), (4.0, 2.5, 0), (6.0, -1.2, 0), (2.0, 1.0, 2)])
+def test_the_default_policy_fetches_and_closes_the_gripper_over_the_part(distance, angle, fail_first):
+    """The planner's default (informed) policy: it reaches the part, closes the gripper over it and,
+    after missed grasps, measures again and closes again."""
+    assert PlannerSettings().policy == "informed"
+    world = FakeWorld(Rigid2(distance * math.cos(angle), distance * math.sin(angle), 0.7), np.random.default_rng(1))
+    task, end = run_task(world, fail_first=fail_first, policy="default")
+    assert type(task).__name__ == "InformedFetch"
+    assert end.success, end.reason
+    assert task.phase == "done" and task.attempts == fail_first + 1
+    p2b = concat(world.part2world, world.base.inverse())
+    assert math.hypot(p2b.x - world.robot.arm_mount[0], p2b.y - world.robot.arm_mount[1]) <= world.robot.arm_reach
 
 
 def test_no_estimate_ends_the_task():

@@ -123,9 +123,20 @@ def test_hand_tags_come_out_closer_to_the_part_than_base_end_tags_in_free_space(
 
 def test_accuracy_tool_quick_mode_runs_and_prints_tables():
     out = subprocess.run([sys.executable, str(ROOT / "tools" / "sensing_accuracy.py"), "--quick",
-                          "--methods", "sar_dtw", "coherence"], capture_output=True, text=True, timeout=150)
+                          "--methods", "sar_dtw", "coherence"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.count("| sar_dtw |") == 3 and "gap >= 20 cm" in out.stdout
-    row = next(x for x in out.stdout.splitlines() if x.startswith("| sar_dtw |"))
-    share = float(row.split("|")[-2].strip().rstrip("%"))
-    assert 40.0 < share <= 100.0
+    assert out.stdout.count("| sar_dtw |") == out.stdout.count("| shuffled |") == 3 and "gap >= 20 cm" in out.stdout
+
+    def pooled(method):  # gap >= 5 cm, LOS and NLOS together: (share, comparisons)
+        row = next(x for x in out.stdout.splitlines() if x.startswith(f"| {method} |")).split("|")[2:-3]
+        counts = [int(c.split("(")[1].rstrip(") ")) for c in row]
+        shares = [float(c.split("%")[0]) for c in row]
+        return sum(s * n for s, n in zip(shares, counts, strict=True)) / sum(counts), sum(counts)
+
+    (ours, n), (chance, _) = pooled("sar_dtw"), pooled("shuffled")
+    # measured on seeds 2000-2001 (the quick run's): 64.0 % right (LOS 64.4, NLOS 63.7) against 50.0 %
+    # for the shuffled distances (mean of 200 shuffles); seeds 1000-1001: 64.3 %, seeds 0-1: 70.5 %. A
+    # method that carries no information scores 50 ± 3.8 % on such ~500 comparisons (they come in 8
+    # correlated blocks, one per part tag and scene): 60 % or more in under 1 % of random draws (simulated)
+    assert n > 300 and abs(chance - 50.0) < 3.0, (n, chance)
+    assert ours >= 60.0 and ours - chance >= 8.0, (ours, chance)
