@@ -10,8 +10,13 @@ Each service runs as ``rfcompass run NAME --settings PROFILE --config ZENOH`` (t
 profile). Zenoh options given here (``--connect``, ``--listen``, ``--cfg``) are passed to
 every service and override the file; ``--certs DIR`` gives every service the host's identity of
 that certificates folder (the profile's ``[deploy] host``, default the file's name).
-SIGINT/SIGTERM stop every service (SIGTERM, then SIGKILL after 10 s); the launcher exits with 1
-if a service died on its own.
+
+A service that exits or is killed is started again (:mod:`rfcompass.mesh.supervise`, the demo's
+supervisor: after 0.5 s, then longer up to 5 s, at most ``--restart-budget`` times a minute, every
+restart logged; ``--no-restart`` turns it off). A service that refused its settings (exit code 2)
+or spent its budget is given up: the launcher then stops the others and exits with 1, so that what
+runs it (systemd, an operator) sees the host failed. SIGINT/SIGTERM stop every service (SIGTERM,
+then SIGKILL after 10 s).
 """
 
 from __future__ import annotations
@@ -19,10 +24,12 @@ from __future__ import annotations
 import argparse
 import pathlib
 import signal
-import subprocess
 import sys
 import threading
 import tomllib
+
+from rfcompass.mesh.procs import Mesh
+from rfcompass.mesh.supervise import RestartPolicy
 
 
 def main(argv=None) -> int:
@@ -36,6 +43,9 @@ def main(argv=None) -> int:
                     help="SERVICE.KEY=VALUE setting override")
     ap.add_argument("--certs", metavar="DIR", help="certificates folder: every service presents this host's identity")
     ap.add_argument("--python", default=sys.executable, help="interpreter that has rfcompass installed")
+    ap.add_argument("--no-restart", action="store_true", help="do not restart a service that exits or is killed")
+    ap.add_argument("--restart-budget", type=int, default=RestartPolicy.budget, metavar="N",
+                    help="restarts of one service allowed per minute before it is given up (default 10)")
     args = ap.parse_args(argv)
     profile = pathlib.Path(args.profile).resolve()
     with open(profile, "rb") as f:
@@ -44,58 +54,57 @@ def main(argv=None) -> int:
     if not services:
         print(f"{profile}: no [deploy] services = [...]", file=sys.stderr)
         return 2
-    here = profile.parent
-    procs: dict[str, subprocess.Popen] = {}
+    argvs = {name: command(name, profile, deploy, args) for name in services}
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    for name in services:
-        cmd = [args.python, "-m", "rfcompass.cli", "run", name, "--settings", str(profile)]
-        conf = deploy.get("router" if name == "router" else "zenoh")
-        if conf:
-            cmd += ["--config", str((here / conf).resolve())]
-        if name == "router":
-            for ep in args.router_listen:
-                cmd += ["--listen", ep]
-        else:
-            for ep in args.connect:
-                cmd += ["--connect", ep]
-            for ep in args.listen:
-                cmd += ["--listen", ep]
-        for c in args.cfg:
-            cmd += ["--cfg", c]
-        if args.certs:
-            cmd += ["--certs", str(pathlib.Path(args.certs).resolve()), "--identity", deploy.get("host", profile.stem)]
-        for o in args.overrides:
-            svc, _, kv = o.partition(".")
-            if svc == name:
-                cmd += ["--set", kv]
-        procs[name] = subprocess.Popen(cmd)
-    died = None
+    failed: list[str] = []
+    policy = None if args.no_restart else RestartPolicy(budget=args.restart_budget)
 
-    def watch(name, p):
-        nonlocal died
-        p.wait()
-        if not stop.is_set():
-            died = f"{name} exited with {p.returncode}"
-            stop.set()
+    def log(line: str) -> None:
+        print(f"launch: {line}", file=sys.stderr, flush=True)
 
-    for name, p in procs.items():
-        threading.Thread(target=watch, args=(name, p), daemon=True).start()
-    stop.wait()
-    for p in procs.values():
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs.values():
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    if died:
-        print(f"launch: {died}", file=sys.stderr)
+    # the services write to the launcher's output (a journal, a terminal)
+    with Mesh("", None, argvs=argvs, supervise=policy, log=log) as mesh:
+        if mesh.supervisor is not None:
+            mesh.supervisor.on_give_up = lambda name, why: (failed.append(f"{name}: {why}"), stop.set())
+        mesh.start(services)
+        while not stop.wait(0.2):
+            if policy is None:
+                dead = {n: c for n, c in mesh.exit_codes().items() if c is not None}
+                if dead:
+                    failed.append(f"exited: {dead}")
+                    break
+        mesh.close()
+    if failed:
+        log("; ".join(failed))
         return 1
     return 0
+
+
+def command(name: str, profile: pathlib.Path, deploy: dict, args: argparse.Namespace) -> list[str]:
+    """``rfcompass run NAME`` with the profile, its Zenoh file and the options given to the launcher."""
+    cmd = [args.python, "-m", "rfcompass.cli", "run", name, "--settings", str(profile)]
+    conf = deploy.get("router" if name == "router" else "zenoh")
+    if conf:
+        cmd += ["--config", str((profile.parent / conf).resolve())]
+    if name == "router":
+        for ep in args.router_listen:
+            cmd += ["--listen", ep]
+    else:
+        for ep in args.connect:
+            cmd += ["--connect", ep]
+        for ep in args.listen:
+            cmd += ["--listen", ep]
+    for c in args.cfg:
+        cmd += ["--cfg", c]
+    if args.certs:
+        cmd += ["--certs", str(pathlib.Path(args.certs).resolve()), "--identity", deploy.get("host", profile.stem)]
+    for o in args.overrides:
+        svc, _, kv = o.partition(".")
+        if svc == name:
+            cmd += ["--set", kv]
+    return cmd
 
 
 if __name__ == "__main__":

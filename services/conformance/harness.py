@@ -289,7 +289,7 @@ class Harness:
         def answer(query) -> None:
             body = {"service": name, "instance": INSTANCE, "software": __version__, "pid": os.getpid(),
                     "host": socket.gethostname(), "started_ns": 0, "uptime_s": time.monotonic() - self._t0,
-                    "ready": True, "state": "conformance stand-in", "counters": dict.fromkeys(
+                    "restarts": 0, "ready": True, "state": "conformance stand-in", "counters": dict.fromkeys(
                         ("in", "out", "rejected", "errors", "dropped", "queries"), 0),
                     "keys": {}, "last_error": None, "last_error_ns": None, "extra": {}}
             self._reply(query, key, codec.encode("rfc.status", body, frame=""))

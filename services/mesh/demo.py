@@ -49,6 +49,7 @@ from ..core.frames import Rigid2, concat, wrap_angle
 from . import codec, keys
 from .procs import ALL_SERVICES, Mesh, client_config
 from .runtime import LivenessWatch, query, statuses
+from .supervise import RestartPolicy
 
 
 def view_child(endpoint: str, log_path, port: int):
@@ -94,6 +95,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "(extra 'view')")
     parser.add_argument("--ros2", action="store_true",
                         help="run the ros2 service too: estimates, odometry and /tf in ROS 2 (extra 'ros2')")
+    parser.add_argument("--no-restart", action="store_true",
+                        help="do not restart a service that exits or is killed (default: restart it after 0.5-5 s, "
+                             "at most 10 times a minute, as deploy/systemd does)")
 
 
 class Recorder:
@@ -301,7 +305,8 @@ def run(args: argparse.Namespace) -> int:
             overrides["router"] = [f"acl={secured.acl}", *overrides.get("router", [])]
         mesh = Mesh(listen, out / "logs", settings_file=args.settings, overrides=overrides, profile=args.profile,
                     commands=commands, certs=str(secured.certs) if secured else None,
-                    identities=secured.identities if secured else {})
+                    identities=secured.identities if secured else {},
+                    supervise=None if args.no_restart else RestartPolicy(), log=print)
         code = _run_task(args, mesh, listen, secured, overrides, out, t_start, zenoh)
     return code
 
@@ -408,6 +413,8 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
             for w in workers:
                 w.join(5.0)
         codes = mesh.close()
+    supervision = mesh.supervisor.summary() if mesh.supervisor is not None else {
+        "restarts": mesh.restarts(), "given_up": {}, "events": []}
     grasped = final is not None and final["state"] == "done"
     base_path = [p for _, p in rec.truth.get(robot, [])]
     travelled = path_length(base_path)
@@ -438,6 +445,8 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
         "rejected": {k: v["counters"]["rejected"] for k, v in stats.items()},
         "errors": {k: v["counters"]["errors"] for k, v in stats.items()},
         "exit_codes": codes,
+        "restarts": supervision["restarts"],
+        "faults": fault_summary(supervision, rec.states, task_id, stats),
         "steps_detail": [{k: v for k, v in s.items() if k in ("step", "state", "estimate", "distance_to_go",
                                                               "error", "yaw_error", "message", "sweep_id")}
                          for s in steps],
@@ -466,10 +475,34 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
     bad = {k: v for k, v in summary["rejected"].items() if v}
     if bad:
         print(f"  rejected inputs: {bad}")
+    again = {k: v for k, v in summary["restarts"].items() if v}
+    if again or supervision["given_up"]:
+        print(f"  restarts: {again or 'none'}" + (f"; given up: {sorted(supervision['given_up'])}"
+                                                  if supervision["given_up"] else ""))
     print(f"  {out / 'summary.json'}" + ("" if note else f", {out / 'path.png'}"))
     if note:
         print(f"  {note}")
     return 0 if grasped else 1
+
+
+def fault_summary(supervision: dict, states: list, task_id: str, stats: dict) -> dict:
+    """What went wrong on the way and what it cost: restarts, the task's waits and retries, lost passes.
+
+    ``waits`` are the planner's ``waiting`` events (a service it needs was gone), ``retries`` its
+    scans made again; ``sensing`` is what tag_sensing recovered or lost of the passes' reads.
+    """
+    mine = [m.body for m in states if m.body["task_id"] == task_id]
+    sensing = {k: v for k, v in stats.get("tag_sensing/main", {}).get("extra", {}).items()
+               if k in ("gaps", "stalls", "resend_requests", "batches_recovered", "passes_recovered",
+                        "passes_incomplete", "passes_lost")}
+    return {
+        "given_up": supervision["given_up"],
+        "supervisor_events": supervision["events"],
+        "waits": [b["message"] for b in mine if b["event"] == "waiting"],
+        "resumes": [b["message"] for b in mine if b["event"] == "resumed"],
+        "retries": [b["message"] for b in mine if b["event"] == "retry"],
+        "sensing": sensing,
+    }
 
 
 def _jsonable(v):

@@ -3,7 +3,10 @@
 Joins the deployment as a peer (``--connect tcp/127.0.0.1:7447`` unless told otherwise),
 subscribes ``KEYEXPR`` (default ``rfc/**``) and shows per key the schema, message count, rate
 over the last 5 s, age and a one-line summary of the last value, plus every service that holds
-a liveliness token with its status (state, uptime, counters, last error). Works in a plain
+a liveliness token with its status (state, uptime, restarts, counters, last error). Restarts are
+what the service's supervisor told it (``rfcompass demo``, ``deploy/launch.py``) and, after a
+``+``, the times the monitor saw its token go and come back while it watched (the only count it
+has of services that systemd restarts). Works in a plain
 terminal (redraws in place on a TTY, prints blocks otherwise)::
 
     rfcompass monitor                      # live, until Ctrl-C
@@ -115,15 +118,30 @@ class KeyStats:
             return out
 
 
-def render(snapshot: dict, services: dict, status: dict) -> str:
+def returns_seen(history: list[tuple[float, str, bool]]) -> dict[str, int]:
+    """Per token key: how often it came back after it had gone (a restart, or a partition healed)."""
+    gone: set[str] = set()
+    out: dict[str, int] = collections.Counter()
+    for _t, key, up in history:
+        if not up:
+            gone.add(key)
+        elif key in gone:
+            gone.discard(key)
+            out[key] += 1
+    return dict(out)
+
+
+def render(snapshot: dict, services: dict, status: dict, seen: dict[str, int] | None = None,
+           prefix: str = keys.DEFAULT_PREFIX) -> str:
     lines = [f"{'key':<44} {'schema':<22} {'n':>6} {'Hz':>6} {'age':>6}  last value"]
     for key, r in snapshot.items():
         lines.append(f"{key:<44} {r['schema']:<22} {r['n']:>6} {r['rate_hz']:>6.1f} {r['age_s']:>5.1f}s  {r['last']}")
     if not snapshot:
         lines.append("(nothing received yet)")
     lines.append("")
-    lines.append(f"{'service/instance':<26} {'state':<34} {'up s':>7} {'in':>7} {'out':>7} {'rej':>5} {'err':>4}  "
-                 "last error")
+    lines.append(f"{'service/instance':<26} {'state':<34} {'up s':>7} {'rst':>5} {'in':>7} {'out':>7} {'rej':>5} "
+                 f"{'err':>4}  last error")
+    seen = seen or {}
     for name in sorted(services):
         for inst in sorted(services[name]):
             st = status.get(f"{name}/{inst}")
@@ -131,8 +149,11 @@ def render(snapshot: dict, services: dict, status: dict) -> str:
                 lines.append(f"{name + '/' + inst:<26} (no status reply)")
                 continue
             c = st["counters"]
-            lines.append(f"{name + '/' + inst:<26} {st['state'][:34]:<34} {st['uptime_s']:>7.1f} {c['in']:>7} "
-                         f"{c['out']:>7} {c['rejected']:>5} {c['errors']:>4}  {(st['last_error'] or '')[:60]}")
+            back = seen.get(keys.SVC_TOKEN.key(prefix, service=name, instance=inst), 0)
+            rst = f"{st.get('restarts', 0)}" + (f"+{back}" if back else "")
+            lines.append(f"{name + '/' + inst:<26} {st['state'][:34]:<34} {st['uptime_s']:>7.1f} {rst:>5} "
+                         f"{c['in']:>7} {c['out']:>7} {c['rejected']:>5} {c['errors']:>4}  "
+                         f"{(st['last_error'] or '')[:60]}")
     if not services:
         lines.append("(no service token seen)")
     return "\n".join(lines)
@@ -159,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
                 stop.wait(max(0.0, duration - (time.monotonic() - t0)))
                 break
             stop.wait(args.interval)
-            text = render(stats.snapshot(), live.services(), statuses(session, args.prefix, timeout=1.0))
+            text = render(stats.snapshot(), live.services(), statuses(session, args.prefix, timeout=1.0),
+                          returns_seen(list(live.history)), args.prefix)
             if tty:
                 sys.stdout.write("\x1b[H\x1b[2J" + text + "\n")
             else:
@@ -170,13 +192,14 @@ def run(args: argparse.Namespace) -> int:
         snap = stats.snapshot()
         services = live.services()
         status = statuses(session, args.prefix, timeout=1.5)
+        seen = returns_seen(list(live.history))
         for s in subs:
             s.undeclare()
         for w in workers:
             w.join(2.0)
     if args.json:
         print(json.dumps({"keys": snap, "services": {k: sorted(v) for k, v in services.items()},
-                          "status": status}, indent=1, default=str))
+                          "status": status, "returns_seen": seen}, indent=1, default=str))
     elif args.once or not sys.stdout.isatty():
-        print(render(snap, services, status))
+        print(render(snap, services, status, seen, args.prefix))
     return 0

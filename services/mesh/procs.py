@@ -15,8 +15,10 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+
+from .supervise import RestartPolicy, Supervisor
 
 # how long a tool's client session waits for the router, ms
 TOOL_WAIT_MS = 30_000
@@ -26,11 +28,19 @@ ALL_SERVICES = ("catalog", "world", "tag_sensing", "odometry", "proximity", "loc
 
 @dataclass
 class ServiceProcess:
+    """One service's process: its command, log, the running ``Popen``.
+
+    ``restarts`` counts how often it was started again; ``stopping`` is set while (and after) the
+    mesh stops it on purpose, so that a supervisor leaves it alone.
+    """
+
     name: str
     argv: list[str]
-    log_path: pathlib.Path
+    log_path: pathlib.Path | None
     popen: subprocess.Popen | None = None
     restarts: int = 0
+    stopping: bool = False
+    started_at: float = 0.0
 
     @property
     def pid(self) -> int | None:
@@ -73,10 +83,20 @@ class Mesh:
     mode : str
         ``peer`` (the services also talk to each other directly) or ``client`` (only through the
         router); with ``certs`` always ``client``.
+    argvs : mapping name -> list of str
+        The whole command of a service (``deploy/launch.py`` builds its own), instead of the one
+        made from the fields above; ``--restarts N`` is appended when it is started again.
+    supervise : RestartPolicy, optional
+        Supervise the processes: restart one that exits or is killed
+        (:class:`~rfcompass.mesh.supervise.Supervisor`, from ``with`` to the end of the block).
+    log : callable(str), optional
+        Where the supervisor's lines go.
+
+    ``log_dir`` None: the processes write to this process's standard output.
     """
 
     endpoint: str
-    log_dir: pathlib.Path
+    log_dir: pathlib.Path | None
     settings_file: str | None = None
     overrides: Mapping[str, Sequence[str]] = field(default_factory=dict)
     listen: str = "tcp/127.0.0.1:0"
@@ -89,9 +109,17 @@ class Mesh:
     certs: str | None = None
     identities: Mapping[str, str] = field(default_factory=dict)
     mode: str = "peer"
+    argvs: Mapping[str, Sequence[str]] = field(default_factory=dict)
+    supervise: RestartPolicy | None = None
+    log: Callable[[str], None] | None = None
     procs: dict[str, ServiceProcess] = field(default_factory=dict)
+    supervisor: Supervisor | None = None
 
-    def argv(self, name: str) -> list[str]:
+    def argv(self, name: str, restarts: int = 0) -> list[str]:
+        """The command of service ``name``; a service started again is told how often (``--restarts``)."""
+        again = ["--restarts", str(restarts)] if restarts else []
+        if name in self.argvs:
+            return [*self.argvs[name], *again]
         if name in self.commands:
             return [*self.prefix_cmd.get(name, ()), *self.commands[name], "--connect",
                     self.connect.get(name, self.endpoint)]
@@ -111,18 +139,24 @@ class Mesh:
             cmd += ["--settings", str(self.settings_file)]
         for kv in self.overrides.get(name, ()):
             cmd += ["--set", kv]
-        return cmd
+        return cmd + again
 
     def start(self, names: Iterable[str]) -> None:
-        self.log_dir = pathlib.Path(self.log_dir)
-        self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self.log_dir is not None:
+            self.log_dir = pathlib.Path(self.log_dir)
+            self.log_dir.mkdir(parents=True, exist_ok=True)
         for name in names:
-            proc = self.procs.get(name) or ServiceProcess(name, self.argv(name), self.log_dir / f"{name}.log")
+            proc = self.procs.get(name) or ServiceProcess(
+                name, [], None if self.log_dir is None else self.log_dir / f"{name}.log")
             if proc.running():
                 continue
-            log = open(proc.log_path, "ab")  # noqa: SIM115 - handed to the child, closed below
-            with log:
-                proc.popen = subprocess.Popen(proc.argv, stdout=log, stderr=subprocess.STDOUT,
+            proc.argv = self.argv(name, proc.restarts)
+            proc.stopping = False
+            proc.started_at = time.monotonic()
+            with contextlib.ExitStack() as stack:
+                out = (None if proc.log_path is None  # the launcher's own output
+                       else stack.enter_context(open(proc.log_path, "ab")))  # handed to the child, closed here
+                proc.popen = subprocess.Popen(proc.argv, stdout=out, stderr=subprocess.STDOUT if out else None,
                                               stdin=subprocess.DEVNULL, start_new_session=True,
                                               env={**os.environ, "PYTHONUNBUFFERED": "1"})
             self.procs[name] = proc
@@ -135,6 +169,8 @@ class Mesh:
         proc = self.procs.get(name)
         if proc is None or proc.popen is None:
             return None
+        with self._supervisor_lock():
+            proc.stopping = True  # on purpose: no supervisor brings it back
         p = proc.popen
         if p.poll() is None:
             if not signalled:
@@ -147,6 +183,18 @@ class Mesh:
                     p.kill()
                 p.wait(grace)
         return p.returncode
+
+    def _supervisor_lock(self):
+        return self.supervisor._lock if self.supervisor is not None else contextlib.nullcontext()
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> int | None:
+        """Send ``sig`` to a service as a fault would (a supervisor restarts it); returns its pid."""
+        proc = self.procs.get(name)
+        if proc is None or not proc.running():
+            return None
+        with contextlib.suppress(ProcessLookupError):
+            proc.popen.send_signal(sig)
+        return proc.pid
 
     def restart(self, name: str) -> None:
         self.stop(name)
@@ -176,8 +224,12 @@ class Mesh:
         return {n: (p.popen.poll() if p.popen else None) for n, p in self.procs.items()}
 
     def close(self) -> dict[str, int | None]:
-        """Stop everything: services first, the router last."""
+        """Stop everything: the supervisor, then the services, the router last."""
+        if self.supervisor is not None:
+            self.supervisor.stop()
         order = [n for n in self.procs if n != "router"] + (["router"] if "router" in self.procs else [])
+        for name in order:
+            self.procs[name].stopping = True
         for name in order:
             p = self.procs[name].popen
             if p is not None and p.poll() is None:
@@ -186,12 +238,20 @@ class Mesh:
         return {name: self.stop(name, signalled=True) for name in order}
 
     def __enter__(self) -> Mesh:
+        if self.supervise is not None and self.supervisor is None:
+            self.supervisor = Supervisor(self, self.supervise, self.log).start()
         return self
+
+    def restarts(self) -> dict[str, int]:
+        """Restarts per service so far (by the supervisor or :meth:`restart`)."""
+        return {n: p.restarts for n, p in self.procs.items()}
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def tail(self, name: str, lines: int = 20) -> str:
+        if self.log_dir is None:
+            return ""
         path = self.procs[name].log_path if name in self.procs else pathlib.Path(self.log_dir) / f"{name}.log"
         try:
             return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])

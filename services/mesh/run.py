@@ -45,6 +45,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                         help="override one setting (VALUE as JSON, else text); repeatable")
     parser.add_argument("--print-settings", action="store_true", help="print the resulting settings and exit")
+    parser.add_argument("--restarts", type=int, default=0, metavar="N",
+                        help="how often a supervisor started this service again before (shown in its status)")
     _settings.add_zenoh_arguments(parser)
 
 
@@ -67,7 +69,8 @@ def load(name: str, settings_file: str | None = None, overrides=(), profile: str
 
 def run(args: argparse.Namespace) -> int:
     try:
-        module, settings = load(args.service, args.settings, args.overrides, args.profile)
+        overrides = [*args.overrides, *([f"restarts={args.restarts}"] if args.restarts else [])]
+        module, settings = load(args.service, args.settings, overrides, args.profile)
         if args.print_settings:
             print(json.dumps(settings.as_dict(), indent=1))
             return 0

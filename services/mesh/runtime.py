@@ -439,6 +439,7 @@ class Service:
             "host": socket.gethostname(),
             "started_ns": self.started_ns,
             "uptime_s": round(self.uptime(), 3),
+            "restarts": self.settings.restarts,
             "ready": self.is_ready,
             "state": self.state,
             "counters": dict(self.counters),

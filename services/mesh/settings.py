@@ -66,6 +66,9 @@ class ServiceSettings:
     catalog_timeout : float
         How long to wait for the catalog at start-up before reporting "not ready", seconds
         (the service keeps waiting for it afterwards).
+    restarts : int
+        How often a supervisor started this service again before this run (``rfcompass run
+        --restarts N``, given by :mod:`rfcompass.mesh.supervise`); shown in its status.
     """
 
     prefix: str = DEFAULT_PREFIX
@@ -75,6 +78,7 @@ class ServiceSettings:
     log_level: str = "info"
     inbox: int = 10000
     catalog_timeout: float = 10.0
+    restarts: int = 0
 
     def __post_init__(self):
         check_prefix(self.prefix)
@@ -92,6 +96,8 @@ class ServiceSettings:
             raise ConfigError(f"log_level must be one of {LOG_LEVELS}, got {self.log_level!r}")
         if self.inbox < 1:
             raise ConfigError(f"inbox must be >= 1, got {self.inbox}")
+        if self.restarts < 0:
+            raise ConfigError(f"restarts must be >= 0, got {self.restarts}")
         self.check()
 
     def check(self) -> None:
