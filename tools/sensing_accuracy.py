@@ -47,7 +47,8 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
     """Counts per (method, gap) for one scene."""
     scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks)
     if free_space:  # ablation: no reflections, no scatterers (panels stay)
-        scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(), body_scatterers=False)
+        scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(),
+                        realism=replace(scene.realism, body_scatterers=False))
     world = World(scene)
     tags = world.tags()
     obj = [t for t in tags if t.body == part]

@@ -16,8 +16,9 @@ the bearing).
     python tools/sensing_navigation.py --tracks 4 --plan scan --methods multitrack phase_along
     python tools/sensing_navigation.py --tracks 4 --plan scan --no-body-scatterers   # ablation
 
-``--no-body-scatterers`` removes the four point scatterers of the manipulator's metal base from
-the simulation (an ablation: how much of the error the robot's own body causes).
+``--no-body-scatterers`` removes the point scatterers of the manipulator's metal (chassis, arm,
+gripper: ``Realism.body_scatterers``) from the simulation (an ablation: how much of the error the
+robot's own body causes; its shadowing and the detuning of tags near metal stay).
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str
     cat = default_catalog()
     scene = fetch_scene(room, seed, part, distance, hopping=hopping)
     if not body_scatterers:
-        scene = dataclasses.replace(scene, body_scatterers=False)
+        scene = dataclasses.replace(scene, realism=dataclasses.replace(scene.realism, body_scatterers=False))
     world = World(scene, catalog=cat.to_file_dict())
     b2w = world.robot.base2world
     tracks = (follow_tracks(b2w, scene.room.size, n_tracks) if plan == "follow"

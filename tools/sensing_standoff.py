@@ -44,7 +44,7 @@ def trial(room: str, seed: int, distance: float, stand: float, length: float, ca
     except InputError as exc:
         return str(exc)
     if not body_scatterers:
-        scene = dataclasses.replace(scene, body_scatterers=False)
+        scene = dataclasses.replace(scene, realism=dataclasses.replace(scene.realism, body_scatterers=False))
     world = World(scene, catalog)
     rng = np.random.default_rng([seed, int(distance * 1000), 5])
     b2w = world.robot.base2world

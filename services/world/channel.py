@@ -9,7 +9,8 @@ free-space path is the Friis field ratio ``lambda/(4 pi L) * exp(-1j k L)``:
   coefficient of every surface it bounces on, at its true incidence angle;
 - single-bounce point scatterers, ``lambda/(4 pi) sqrt(rcs/(4 pi)) exp(1j phase) / (d1 d2)`` (each
   leg's distance in the amplitude floored at the object's size ``sqrt(rcs)``);
-- every straight leg that crosses a panel picks up the panel's transmission coefficient;
+- every straight leg that crosses a panel picks up the panel's transmission coefficient, every
+  one that crosses a box (the robot's chassis) its diffraction loss;
 - the reader antenna is a vertical half-wave dipole: field pattern ``cos(pi/2 cos psi)/sin psi``;
 - the tag's own pattern (``tag_pattern``, optional) weighs each path by the direction in which it
   leaves the tag: towards the antenna, its image's mirror, or the scatterer.
@@ -27,7 +28,7 @@ from itertools import product
 
 import numpy as np
 
-from .room import Panel, Room, Scatterer
+from .room import Box, Panel, Room, Scatterer
 
 C = 299_792_458.0
 
@@ -62,11 +63,26 @@ def _fold(x: np.ndarray, length: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Geometry:
-    """What the channel needs of a scene: room, panels, scatterers."""
+    """What the channel needs of a scene: room, panels, scatterers, opaque boxes."""
 
     room: Room
     panels: Sequence[Panel] = ()
     scatterers: Sequence[Scatterer] = ()
+    boxes: Sequence[Box] = ()
+
+
+def _box_factor(p0: np.ndarray, p1: np.ndarray, boxes: Sequence[Box]) -> np.ndarray:
+    """Diffraction loss of the boxes crossed by segments p0 → p1 (R, 3), as field factors (R,)."""
+    out = np.ones(len(p0))
+    for box in boxes:
+        out[box.crossed(p0, p1)] *= 10.0 ** (-box.loss_db / 20.0)
+    return out
+
+
+def _leg_factor(p0: np.ndarray, p1: np.ndarray, geometry: Geometry, freq: np.ndarray) -> np.ndarray:
+    """Panels' transmission and boxes' diffraction loss along straight segments p0 → p1 (R, 3)."""
+    out = _panel_factor(p0, p1, geometry.panels, freq) if geometry.panels else np.ones(len(p0), complex)
+    return out * _box_factor(p0, p1, geometry.boxes) if geometry.boxes else out
 
 
 def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq: np.ndarray) -> np.ndarray:
@@ -113,6 +129,7 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     """
     antenna = np.atleast_2d(np.asarray(antenna, float))
     tag = np.atleast_2d(np.asarray(tag, float))
+    one_tag = len(tag) == 1
     n = max(len(antenna), len(tag))
     antenna = np.broadcast_to(antenna, (n, 3))
     tag = np.broadcast_to(tag, (n, 3))
@@ -143,30 +160,61 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
                 if count:
                     refl, _ = walls[name].coefficients(cos_i, freq, te=te)
                     amp = amp * refl**count
-        if geometry.panels:
-            amp = amp * _folded_panel_factor(img, antenna, u, size, geometry.panels, freq)
+        if geometry.panels or (geometry.boxes and _may_reach_boxes(u, tag, antenna, size, geometry.boxes)):
+            amp = amp * _folded_factor(img, antenna, u, size, geometry, freq)
         h += amp
-    for sc in geometry.scatterers:
-        p = np.asarray(sc.position, float)[None, :]
-        d1 = np.linalg.norm(antenna - p, axis=1)
-        d2 = np.linalg.norm(tag - p, axis=1)
-        # the point model holds beyond about the object's size (sqrt(rcs)); nearer, cap the gain
-        size = np.sqrt(sc.rcs)
-        amp = (lam / (4.0 * np.pi) * np.sqrt(sc.rcs / (4.0 * np.pi)) / (np.maximum(d1, size) * np.maximum(d2, size))
-               * np.exp(-1j * (k * (d1 + d2) - sc.phase)) * dipole_pattern(p - antenna))
-        if tag_pattern is not None:
-            amp = amp * tag_pattern((p - tag) / np.maximum(d2, 1e-12)[:, None])
-        if geometry.panels:
-            pp = np.broadcast_to(p, (n, 3))
-            amp = (amp * _panel_factor(antenna.copy(), pp.copy(), geometry.panels, freq)
-                   * _panel_factor(pp.copy(), tag.copy(), geometry.panels, freq))
-        h += amp
+    if geometry.scatterers:
+        h += _scattered(geometry, antenna, tag, one_tag, freq, k, lam, tag_pattern)
     return h
 
 
-def _folded_panel_factor(img: np.ndarray, antenna: np.ndarray, u: tuple[int, int, int], size: np.ndarray,
-                         panels: Sequence[Panel], freq: np.ndarray) -> np.ndarray:
-    """Panel transmission along the real (folded) path of an image ray from ``img`` to ``antenna``."""
+def _may_reach_boxes(u: tuple[int, int, int], tag: np.ndarray, antenna: np.ndarray, size: np.ndarray,
+                     boxes: Sequence[Box]) -> bool:
+    """Whether the real path of image ``u`` can come to a box's heights (it spans the ends' heights,
+    down to the floor with a floor bounce, up to the ceiling with a ceiling bounce)."""
+    floor, ceiling = _bounces(u[2])
+    lo = 0.0 if floor else min(tag[:, 2].min(), antenna[:, 2].min())
+    hi = size[2] if ceiling else max(tag[:, 2].max(), antenna[:, 2].max())
+    return any(lo < b.centre[2] + 0.5 * b.size[2] and hi > b.centre[2] - 0.5 * b.size[2] for b in boxes)
+
+
+def _scattered(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, one_tag: bool, freq: np.ndarray,
+               k: np.ndarray, lam: np.ndarray, tag_pattern) -> np.ndarray:
+    """Sum of the single-bounce scatterer paths, all scatterers at once (R rows x S scatterers)."""
+    sc = geometry.scatterers
+    pos = np.array([c.position for c in sc], float)  # (S, 3)
+    rcs = np.array([c.rcs for c in sc], float)
+    ph = np.array([c.phase for c in sc], float)
+    to_sc = pos[None, :, :] - antenna[:, None, :]  # (R, S, 3)
+    d1 = np.linalg.norm(to_sc, axis=2)
+    leave = pos[None, :, :] - (tag[:1, None, :] if one_tag else tag[:, None, :])  # tag -> scatterer
+    d2 = np.linalg.norm(leave, axis=2)
+    # the point model holds beyond about the object's size (sqrt(rcs)); nearer, cap the gain
+    size = np.sqrt(rcs)[None, :]
+    amp = (lam[:, None] / (4.0 * np.pi) * np.sqrt(rcs / (4.0 * np.pi))[None, :]
+           / (np.maximum(d1, size) * np.maximum(d2, size)) * np.exp(-1j * (k[:, None] * (d1 + d2) - ph[None, :]))
+           * dipole_pattern(to_sc))
+    if tag_pattern is not None:
+        unit = leave / np.maximum(d2, 1e-12)[..., None]
+        amp = amp * tag_pattern(unit.reshape(-1, 3)).reshape(unit.shape[:2])
+    if geometry.panels or geometry.boxes:
+        n, m = amp.shape
+        a0, p1 = np.repeat(antenna, m, axis=0), np.tile(pos, (n, 1))
+        amp = amp * _leg_factor(a0, p1, geometry, np.repeat(freq, m)).reshape(n, m)
+        if geometry.panels:
+            t0 = np.repeat(np.broadcast_to(tag, (n, 3)), m, axis=0)
+            amp = amp * _panel_factor(p1, t0, geometry.panels, np.repeat(freq, m)).reshape(n, m)
+        if geometry.boxes:
+            if one_tag:  # the scatterer -> tag legs are the same segments for every row
+                amp = amp * _box_factor(pos, np.broadcast_to(tag[:1], pos.shape), geometry.boxes)[None, :]
+            else:
+                amp = amp * _box_factor(p1, np.repeat(tag, m, axis=0), geometry.boxes).reshape(n, m)
+    return amp.sum(axis=1)
+
+
+def _folded_factor(img: np.ndarray, antenna: np.ndarray, u: tuple[int, int, int], size: np.ndarray,
+                   geometry: Geometry, freq: np.ndarray) -> np.ndarray:
+    """Panels and boxes along the real (folded) path of an image ray from ``img`` to ``antenna``."""
     d = antenna - img
     ts = [np.zeros(len(img)), np.ones(len(img))]
     for a in range(3):
@@ -182,7 +230,7 @@ def _folded_panel_factor(img: np.ndarray, antenna: np.ndarray, u: tuple[int, int
         pts[:, :, a] = _fold(pts[:, :, a], size[a])
     out = np.ones(len(img), complex)
     for s in range(t.shape[1] - 1):
-        out *= _panel_factor(pts[:, s].copy(), pts[:, s + 1].copy(), panels, freq)
+        out *= _leg_factor(pts[:, s].copy(), pts[:, s + 1].copy(), geometry, freq)
     return out
 
 

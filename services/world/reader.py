@@ -38,7 +38,7 @@ from .channel import C, Geometry, one_way, round_trip
 from .gen2 import SlotTimes, inventory
 from .tags import TagRadio
 
-POWER_GRID_M = 0.002  # antenna travel between two evaluations of which tags are powered
+POWER_GRID_M = 0.005  # antenna travel between two evaluations of which tags are powered (λ/65)
 
 
 @dataclass(frozen=True)
@@ -290,7 +290,7 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
 
     # which tags are powered, on a grid along the pass: (N, G)
     n = len(tags)
-    dt = min(0.02, POWER_GRID_M / track.speed)
+    dt = min(0.05, POWER_GRID_M / track.speed)
     grid_t = np.arange(0.0, duration, dt)
     g_ant, g_freq = antenna_at(grid_t), freqs[channel_at(grid_t)]
     g_who = np.repeat(np.arange(n), len(grid_t))

@@ -28,6 +28,7 @@ STREAM_CHANNEL = 102
 STREAM_TAG_PHASE = 103
 STREAM_SLOTS = 105
 STREAM_PLACEMENT = 107
+STREAM_BODY = 109
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,20 @@ class Realism:
         Half-width of the uniform height offset, metres.
     placement_yaw_sigma : float
         Std of the tag's turn about z (its axis), radians.
+    body_scatterers : bool
+        The manipulator's metal scatters: chassis edges and top plate, arm links, gripper
+        (:mod:`rfcompass.world.body`), moving with the base and the hand.
+    shadowing : bool
+        A ray that crosses the chassis is ``shadow_loss_db`` weaker (diffraction round it).
+    shadow_loss_db : float
+        dB.
+    near_metal : bool
+        Tags near metal (base tags on the chassis, hand tags on the gripper, part tags when the
+        gripper comes near) lose gain with their stand-off and their phase centre moves.
+    detune_contact_db, detune_length : float
+        Gain loss ``detune_contact_db * exp(-standoff / detune_length)`` (dB, metres).
+    centre_shift_min, centre_shift_max : float
+        Range of the per-tag phase-centre shift at its mounting (uniform), metres.
     """
 
     pi_ambiguity: bool = True
@@ -86,6 +101,14 @@ class Realism:
     placement_sigma: float = 0.003
     placement_height: float = 0.001
     placement_yaw_sigma: float = math.radians(2.0)
+    body_scatterers: bool = True
+    shadowing: bool = True
+    shadow_loss_db: float = 18.0
+    near_metal: bool = True
+    detune_contact_db: float = 15.0
+    detune_length: float = 0.025
+    centre_shift_min: float = 0.005
+    centre_shift_max: float = 0.02
 
     @classmethod
     def ideal(cls) -> Realism:

@@ -142,3 +142,54 @@ class Scatterer:
                        float(d.get("phase", np.pi)), str(d.get("name", "scatterer")))
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"a scatterer needs 'position' [x, y, z]: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class Box:
+    """An opaque metal box (the robot's chassis): a straight ray that crosses it does not pass
+    freely but reaches round it by diffraction, ``loss_db`` weaker (the phase of the straight ray
+    is kept).
+
+    Parameters
+    ----------
+    centre : tuple of 3 float
+        Room frame, metres.
+    size : tuple of 3 float
+        Edge lengths along the box's x, y (turned by ``yaw``) and z, metres.
+    yaw : float
+        Radians.
+    loss_db : float
+        Attenuation of a crossing ray, dB.
+    name : str
+    """
+
+    centre: tuple[float, float, float]
+    size: tuple[float, float, float]
+    yaw: float = 0.0
+    loss_db: float = 18.0
+    name: str = "box"
+
+    def crossed(self, p0: np.ndarray, p1: np.ndarray, margin: float = 0.005) -> np.ndarray:
+        """Whether each segment ``p0[r] -> p1[r]`` (R, 3) passes through the box shrunk by ``margin``
+        (so that a segment that starts or ends on its surface, as a tag or a scatterer on it, does not count)."""
+        p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+        half = np.maximum(0.5 * np.asarray(self.size, float) - margin, 0.0)
+        cz = self.centre[2]
+        # most rays pass above or below: test the height first, the rest only where it overlaps
+        z0, z1 = p0[:, 2] - cz, p1[:, 2] - cz
+        out = np.zeros(len(p0), bool)
+        cand = np.flatnonzero((np.minimum(z0, z1) < half[2]) & (np.maximum(z0, z1) > -half[2]))
+        if not len(cand):
+            return out
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        rot = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # room -> box axes
+        q0 = (p0[cand] - np.asarray(self.centre, float)) @ rot.T
+        d = (p1[cand] - p0[cand]) @ rot.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (-half - q0) / d, (half - q0) / d
+        flat = d == 0.0  # parallel to a pair of faces: inside that slab for every t, or never
+        inside = np.abs(q0) <= half
+        lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(ta, tb))
+        hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(ta, tb))
+        out[cand] = np.maximum(lo.max(axis=1), 0.0) < np.minimum(hi.min(axis=1), 1.0)
+        return out

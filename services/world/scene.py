@@ -18,10 +18,19 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.frames import Rigid2, concat
 from ..tag_sensing.reads import Pass
+from .body import BASE_STANDOFF, HAND_STANDOFF, BodyModel, detuning_db, shift_weight
 from .channel import Geometry
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
-from .realism import STREAM_CHANNEL, STREAM_PI, STREAM_PLACEMENT, STREAM_SLOTS, STREAM_TAG_PHASE, Realism
+from .realism import (
+    STREAM_BODY,
+    STREAM_CHANNEL,
+    STREAM_PI,
+    STREAM_PLACEMENT,
+    STREAM_SLOTS,
+    STREAM_TAG_PHASE,
+    Realism,
+)
 from .robot import Manipulator, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
 from .tags import N_CHANNELS_DRAWN, TagRadio, draw_aspect
@@ -56,8 +65,6 @@ class Scene:
     reader : ReaderConfig
     seed : int
     name : str
-    body_scatterers : bool
-        The metal base of the manipulator scatters (four corner points moving with it).
     realism : Realism
         Which non-ideal effects are on (default: all); :meth:`Realism.ideal` for closed forms.
     """
@@ -73,7 +80,6 @@ class Scene:
     reader: ReaderConfig = field(default_factory=ReaderConfig)
     seed: int = 0
     name: str = "scene"
-    body_scatterers: bool = True
     realism: Realism = field(default_factory=Realism)
 
     def to_dict(self) -> dict:
@@ -82,8 +88,7 @@ class Scene:
             "panels": [p.to_dict() for p in self.panels], "scatterers": [s.to_dict() for s in self.scatterers],
             "robot": self.robot, "base_pose": list(self.base_pose), "hand_pose": list(self.hand_pose),
             "parts": {k: list(v) for k, v in self.parts.items()}, "tracks": [t.to_dict() for t in self.tracks],
-            "reader": self.reader.to_dict(), "body_scatterers": self.body_scatterers,
-            "realism": self.realism.to_dict(),
+            "reader": self.reader.to_dict(), "realism": self.realism.to_dict(),
         }
 
     @classmethod
@@ -103,8 +108,10 @@ class Scene:
                 tracks=tuple(Track.from_dict(t) for t in d.get("tracks", [{}])),
                 reader=ReaderConfig.from_dict(d.get("reader", {})),
                 seed=int(d.get("seed", 0)), name=str(d.get("name", "scene")),
-                body_scatterers=bool(d.get("body_scatterers", True)),
-                realism=Realism.from_dict(d.get("realism")),
+                realism=Realism.from_dict(
+                    # an older scene's "body_scatterers" is now a realism switch
+                    {**({"body_scatterers": d["body_scatterers"]} if "body_scatterers" in d else {}),
+                     **dict(d.get("realism") or {})}),
             )
         except (TypeError, ValueError) as exc:
             raise InputError(f"scene: {exc}") from exc
@@ -262,6 +269,7 @@ class World:
             robot = self.catalog["robots"][scene.robot]
         except KeyError:
             raise InputError(f"robot {scene.robot!r} is not in the catalog") from None
+        r = self.realism
         self.robot = Manipulator.from_catalog(robot, scene.robot, Rigid2.from_sequence(scene.base_pose),
                                               Rigid2.from_sequence(scene.hand_pose), slip=SlipModel(), rng=self.rng)
         self.parts: dict[str, Rigid2] = {}
@@ -288,7 +296,6 @@ class World:
                                                                                          len(self.reader.plan()))
         # the tags' phase over frequency and aspect (drawn whether used or not: the stream stays put)
         trng = np.random.default_rng([scene.seed, STREAM_TAG_PHASE])
-        r = self.realism
         self.tag_delay = dict(zip(epcs, trng.normal(0.0, r.tag_delay_sigma, len(epcs)), strict=True))
         self.tag_aspect = dict(zip(epcs, draw_aspect(trng, len(epcs), r.tag_aspect_peak), strict=True))
         self.tag_jitter = dict(zip(epcs, trng.normal(0.0, r.tag_channel_sigma, (len(epcs), N_CHANNELS_DRAWN)),
@@ -300,6 +307,19 @@ class World:
                                prng.uniform(-r.placement_height, r.placement_height, n),
                                prng.normal(0.0, r.placement_yaw_sigma, n)])
         self.placement = {e: (off[i] if r.placement else np.zeros(4)) for i, e in enumerate(epcs)}
+        # the robot's metal; near it, each tag's stand-off (robot tags: their mounting) and phase-centre shift
+        fp = robot.get("footprint", {"length": 0.58, "width": 0.38})
+        gripper = self.catalog.get("grippers", {}).get(robot.get("gripper", ""), {})
+        base_z = [t.xyz[2] for t in self.robot.tags if t.body == "base"]
+        self.body = BodyModel((float(fp["length"]), float(fp["width"])), base_z[0] if base_z else 0.12,
+                              self.robot.arm_mount, float(gripper.get("aperture", 0.075)), r.shadow_loss_db)
+        brng = np.random.default_rng([scene.seed, STREAM_BODY])
+        mounted = {"base": BASE_STANDOFF, "hand": HAND_STANDOFF}
+        self.standoff = {e: float(np.clip(brng.normal(*mounted.get(self.mounts[e][1], (0.0, 0.0))), 0.005, 0.06))
+                         for e in epcs}
+        mag = brng.uniform(r.centre_shift_min, r.centre_shift_max, n)
+        ang = brng.uniform(-np.pi, np.pi, n)
+        self.centre_shift = {e: mag[i] * np.array([np.cos(ang[i]), np.sin(ang[i])]) for i, e in enumerate(epcs)}
         self.flip_rng = np.random.default_rng([scene.seed, STREAM_PI])
         self.slot_rng = np.random.default_rng([scene.seed, STREAM_SLOTS])
         self.clock_us = 0
@@ -322,6 +342,22 @@ class World:
             out.append(TagTruth(e, tid, body, np.array([xy[0], xy[1], xyz[2] + d[2]])))
         return out
 
+    def near_metal(self, truth: list[TagTruth] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each tag's stand-off from metal (m) and the share of its phase-centre shift it shows.
+
+        Base and hand tags: their mounting's stand-off, the whole shift; part tags: their distance
+        to the gripper now, the shift weighed by it (:func:`rfcompass.world.body.shift_weight`).
+        """
+        truth = self.tags() if truth is None else truth
+        hand2world = self.body_pose("hand")
+        s = np.array([self.standoff[t.epc] for t in truth])
+        w = np.ones(len(truth))
+        part = np.array([t.body not in ("base", "hand") for t in truth])
+        if part.any():
+            s[part] = self.body.gripper_distance(hand2world, np.array([t.xyz for t in truth])[part])
+            w[part] = shift_weight(s[part], self.realism.detune_length)
+        return s, w
+
     def radio(self) -> TagRadio:
         """The tags as the radio sees them now (:class:`rfcompass.world.tags.TagRadio`)."""
         truth = self.tags()
@@ -330,8 +366,15 @@ class World:
         n_ch = len(self.reader.plan())
         yaw = np.array([self.body_pose(self.mounts[e][1]).yaw + self.mounts[e][3] + self.placement[e][3]
                         for e in epcs])
+        xyz = np.array([t.xyz for t in truth])
+        gain = np.array([self.tag_gain_db[e] for e in epcs])
+        if r.near_metal:
+            s, w = self.near_metal(truth)
+            gain = gain - detuning_db(s, r.detune_contact_db, r.detune_length)
+            for i, t in enumerate(truth):
+                xyz[i, :2] += w[i] * self.body_pose(t.body).rotation @ self.centre_shift[t.epc]
         return TagRadio(
-            epcs, np.array([t.xyz for t in truth]), np.array([self.tag_gain_db[e] for e in epcs]),
+            epcs, xyz, gain,
             np.array([self.tag_phase[e] for e in epcs]),
             delay_s=np.array([self.tag_delay[e] for e in epcs]) if r.tag_phase else None,
             channel_phase=np.array([self.tag_jitter[e][:n_ch] for e in epcs]) if r.tag_phase else None,
@@ -341,13 +384,13 @@ class World:
             f0=float(np.mean(self.reader.plan().frequencies_hz)))
 
     def geometry(self) -> Geometry:
+        """The room, its panels and scatterers, and the manipulator's metal where it is now."""
         sc = list(self.scene.scatterers)
-        if self.scene.body_scatterers:
-            fp = self.catalog["robots"][self.scene.robot].get("footprint", {"length": 0.58, "width": 0.38})
-            for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-                xy = self.robot.base2world.apply(np.array([sx * fp["length"] / 2, sy * fp["width"] / 2]))
-                sc.append(Scatterer((xy[0], xy[1], 0.08), 0.1, 0.5 * np.pi * i + 0.3, f"base_corner_{i}"))
-        return Geometry(self.scene.room, self.scene.panels, tuple(sc))
+        r = self.realism
+        if r.body_scatterers:
+            sc += self.body.scatterers(self.robot.base2world, self.robot.hand2base)
+        boxes = (self.body.chassis(self.robot.base2world),) if r.shadowing else ()
+        return Geometry(self.scene.room, self.scene.panels, tuple(sc), boxes)
 
     # --- sensing --------------------------------------------------------------------------
     def sar_pass(self, track: int | Track = 0, pass_id: str | None = None) -> tuple[Pass, PassTruth]:

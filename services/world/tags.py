@@ -35,8 +35,17 @@ def dipole_field(cos_axis: np.ndarray, floor: float = 0.0) -> np.ndarray:
 
 def aspect_phase(coeffs: np.ndarray, psi: np.ndarray) -> np.ndarray:
     """``a(psi) = sum_k A_k cos(k psi) + B_k sin(k psi)``, ``k = 1..K``; ``coeffs`` (K, 2)."""
-    k = np.arange(1, len(coeffs) + 1)
-    return np.cos(np.multiply.outer(psi, k)) @ coeffs[:, 0] + np.sin(np.multiply.outer(psi, k)) @ coeffs[:, 1]
+    return _aspect(coeffs, np.exp(1j * np.asarray(psi, float)))
+
+
+def _aspect(coeffs: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The aspect term for unit complex numbers ``z = exp(1j psi)``."""
+    out = np.zeros(z.shape)
+    zk = np.ones(z.shape, complex)
+    for a, b in coeffs:
+        zk = zk * z
+        out += a * zk.real + b * zk.imag
+    return out
 
 
 def draw_aspect(rng: np.random.Generator, n: int, peak: float) -> np.ndarray:
@@ -123,11 +132,14 @@ class TagRadio:
         axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         coeffs = None if self.aspect is None else self.aspect[i]
 
+        turn = np.exp(-1j * yaw)
+
         def factor(d: np.ndarray) -> np.ndarray:
             out = dipole_field(d @ axis, self.null_floor) if self.pattern else np.ones(len(d))
             if coeffs is None:
                 return out.astype(complex)
-            psi = np.arctan2(d[:, 1], d[:, 0]) - yaw
-            return out * np.exp(-0.5j * aspect_phase(coeffs, psi))
+            z = (d[:, 0] + 1j * d[:, 1]) * turn  # azimuth in the tag's frame, as exp(1j psi)
+            z = z / np.maximum(np.abs(z), 1e-12)
+            return out * np.exp(-0.5j * _aspect(coeffs, z))
 
         return factor

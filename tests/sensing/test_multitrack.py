@@ -168,7 +168,7 @@ def test_scan_plan_passes_in_an_empty_room_calibrate_and_locate_the_part():
     # (the ideal world: one channel, no π ambiguity, tags where the catalog puts them)
     base2world = Rigid2(4.0, 4.0, 0.6)
     part_w = (5.2, 4.9, 0.3)
-    scene = Scene(room=Room(size=(8.0, 8.0, 3.0), max_order=0), body_scatterers=False,
+    scene = Scene(room=Room(size=(8.0, 8.0, 3.0), max_order=0),
                   base_pose=base2world.as_list(), parts={"table_leg_1": part_w},
                   tracks=tuple(scan_plan(base2world, (8.0, 8.0), 2)), seed=3, realism=Realism.ideal())
     world = World(scene)

@@ -73,10 +73,11 @@ def test_hopping_is_on_by_default_with_a_new_order_every_pass_and_off_when_ideal
 
 
 def _free_space(realism: Realism, seed: int = 4) -> Scene:
-    """The robot and a part in a room without reflections or scatterers, one track beside them."""
+    """The robot and a part in a room without reflections, scatterers or metal, one track beside them."""
     sc = preset("large_hall", seed=seed, part="table_leg_6", realism=realism)
     return dataclasses.replace(sc, room=dataclasses.replace(sc.room, max_order=0), scatterers=(),
-                               body_scatterers=False)
+                               realism=dataclasses.replace(sc.realism, body_scatterers=False, shadowing=False,
+                                                           near_metal=False))
 
 
 def _phase_rad(p):
@@ -243,3 +244,105 @@ def test_tags_sit_off_their_catalog_positions_by_the_stated_spread_fixed_per_sce
     off = World(preset("small_lab", seed=3, realism=Realism(placement=False)))
     for t in off.tags():
         np.testing.assert_allclose(t.xyz, _catalog_xyz(off, t.epc), atol=1e-12)
+
+
+def test_box_crossing_by_hand():
+    from rfcompass.world.room import Box
+
+    box = Box((0.0, 0.0, 0.06), (0.58, 0.38, 0.06), yaw=0.0)
+    p0 = np.array([[-1.0, 0.0, 0.06], [-1.0, 0.0, 0.2], [0.0, 0.0, 0.09], [-1.0, 0.1, 0.05], [-1.0, 0.3, 0.06]])
+    p1 = np.array([[1.0, 0.0, 0.06], [1.0, 0.0, 0.2], [0.0, 0.0, 0.5], [1.0, 0.1, 0.05], [1.0, 0.3, 0.06]])
+    # through; above; from the top face upwards; parallel inside the slab; beside
+    assert box.crossed(p0, p1).tolist() == [True, False, False, True, False]
+    turned = Box((0.0, 0.0, 0.06), (0.58, 0.38, 0.06), yaw=np.pi / 2)  # now 0.38 along x, 0.58 along y
+    assert turned.crossed(np.array([[-1.0, 0.25, 0.06]]), np.array([[1.0, 0.25, 0.06]])).tolist() == [True]
+    assert not turned.crossed(np.array([[-1.0, 0.32, 0.06]]), np.array([[1.0, 0.32, 0.06]]))[0]
+
+
+def test_a_tag_behind_the_chassis_is_shadowed_by_its_diffraction_loss():
+    from rfcompass.world.channel import Geometry, one_way
+    from rfcompass.world.room import Room
+
+    sc = preset("small_lab", seed=2, realism=Realism(body_scatterers=False))
+    w = World(dataclasses.replace(sc, room=dataclasses.replace(sc.room, max_order=0), scatterers=()))
+    b2w = w.robot.base2world
+    ant = np.r_[b2w.apply(np.array([0.0, 2.0])), 0.3][None, :]  # 2 m to the robot's left
+    behind = np.r_[b2w.apply(np.array([0.0, -0.22])), 0.06][None, :]  # low, just past its right side
+    beside = np.r_[b2w.apply(np.array([0.45, -0.22])), 0.06][None, :]  # in front of the chassis
+    g = w.geometry()
+    assert [b.name for b in g.boxes] == ["chassis"]
+    free = Geometry(Room(g.room.size, g.room.walls, 0))
+    for tag, loss in ((behind, 18.0), (beside, 0.0)):
+        ratio = abs(one_way(g, ant, tag, 915e6)[0] / one_way(free, ant, tag, 915e6)[0])
+        assert 20 * np.log10(ratio) == pytest.approx(-loss, abs=1e-9)
+    # the box moves with the base; switched off there is none
+    w.robot.move_relative(0.3, 0.0, 0.5)
+    box = w.geometry().boxes[0]
+    assert (box.centre[0], box.centre[1], box.yaw) == pytest.approx((w.robot.base2world.x, w.robot.base2world.y,
+                                                                     w.robot.base2world.yaw))
+    assert World(preset("small_lab", seed=2, realism=Realism(shadowing=False))).geometry().boxes == ()
+
+
+def test_body_scatterers_cover_chassis_arm_and_gripper_and_follow_the_hand():
+    from rfcompass.world.body import LAMBDA
+
+    w = World(preset("small_lab", seed=2))
+    body = [s for s in w.geometry().scatterers if s.name.startswith(("chassis", "arm", "palm", "finger"))]
+    kinds = {k: [s for s in body if s.name.startswith(k)] for k in ("chassis_edge", "chassis_plate", "arm", "palm",
+                                                                   "finger")}
+    assert {k: len(v) for k, v in kinds.items()} == {"chassis_edge": 26, "chassis_plate": 12, "arm": 12, "palm": 3,
+                                                     "finger": 4}
+    # edges at most λ/4 apart, the plate's points at most λ/2; the plate's points in phase give the plate's RCS
+    b2w = w.robot.base2world
+    edge = np.array([b2w.inverse().apply(np.array(s.position[:2])) for s in kinds["chassis_edge"]])
+    front = np.sort(edge[np.isclose(edge[:, 1], 0.19), 0])
+    assert np.max(np.diff(front)) <= LAMBDA / 4 + 1e-9
+    plate = sum(np.sqrt(s.rcs) for s in kinds["chassis_plate"]) ** 2
+    assert plate == pytest.approx(4 * np.pi * (0.58 * 0.38) ** 2 / LAMBDA**2)
+    assert all(s.phase == pytest.approx(np.pi) for s in body)
+    # the arm and the gripper follow the hand, the chassis does not
+    before = {s.name + str(i): s.position for i, s in enumerate(body)}
+    w.robot.set_hand(0.45, 0.2, 0.5)
+    after = [s for s in w.geometry().scatterers if s.name.startswith(("chassis", "arm", "palm", "finger"))]
+    moved = {s.name.split("_")[0] for i, s in enumerate(after) if s.position != before[s.name + str(i)]}
+    assert moved == {"arm", "palm", "finger"}
+    hand = w.body_pose("hand")
+    fingers = np.array([hand.inverse().apply(np.array(s.position[:2])) for s in after if s.name == "finger"])
+    np.testing.assert_allclose(np.abs(fingers[:, 1]), 0.075 / 2 + 0.005, atol=1e-9)  # youbot: 7.5 cm aperture
+    assert not [s for s in World(preset("small_lab", seed=2, ideal=True)).geometry().scatterers
+                if s.name.startswith(("chassis", "arm", "palm", "finger", "base_corner"))]
+
+
+def test_tags_near_metal_are_detuned_and_their_phase_centre_moves():
+    from rfcompass.world.body import detuning_db
+
+    w = World(preset("small_lab", seed=6, part="table_leg_6"))
+    off = World(preset("small_lab", seed=6, part="table_leg_6", realism=Realism(near_metal=False)))
+    on_r, off_r = w.radio(), off.radio()
+    loss = off_r.gain_db - on_r.gain_db
+    shift = np.linalg.norm(on_r.xyz - off_r.xyz, axis=1)
+    body = [w.mounts[e][1] for e in on_r.epc]
+    for i, b in enumerate(body):
+        if b == "base":
+            assert 2.0 < loss[i] < 9.0 and 0.005 <= shift[i] <= 0.02  # 3 cm over the top plate: a few dB
+        elif b == "hand":
+            assert 4.0 < loss[i] < 12.0 and 0.005 <= shift[i] <= 0.02  # on the fingers: more
+    assert np.mean([loss[i] for i, b in enumerate(body) if b == "hand"]) > \
+        np.mean([loss[i] for i, b in enumerate(body) if b == "base"])
+    # a part tag far from the gripper keeps its gain and its phase centre
+    part = [i for i, b in enumerate(body) if b == "table_leg_6"]
+    s, _ = w.near_metal()
+    far = [i for i in part if s[i] > 0.15]
+    assert far and all(loss[i] < 0.2 and shift[i] < 0.001 for i in far)
+    # ... and loses both when the hand comes down next to it
+    tag = next(t for t in w.tags() if t.epc == on_r.epc[part[0]])
+    p2b = w.robot.base2world.inverse()
+    xy = p2b.apply(tag.xyz[:2])
+    w.robot.set_hand(xy[0], xy[1] - (0.075 / 2 + 0.01 + 0.01), 0.0)  # a finger's outer face 1 cm from it
+    s2, wgt = w.near_metal()
+    r2 = w.radio()
+    i = part[0]
+    assert s2[i] == pytest.approx(0.01, abs=1e-6) and wgt[i] == pytest.approx(np.exp(-0.4))
+    assert off_r.gain_db[i] - r2.gain_db[i] == pytest.approx(detuning_db(0.01, 15.0, 0.025))  # ~10 dB
+    assert np.linalg.norm(r2.xyz[i] - tag.xyz) == pytest.approx(np.exp(-0.4) * np.linalg.norm(w.centre_shift[tag.epc]))
+

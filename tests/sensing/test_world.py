@@ -1,5 +1,6 @@
 """World: scenes from dicts, the manipulator's kinematics and slip, reads as a reader reports them."""
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -15,7 +16,7 @@ from rfcompass.proximity import proximity_matrix
 from rfcompass.tag_sensing import assemble_sweep
 from rfcompass.tag_sensing.backends import get_source
 from rfcompass.tag_sensing.backends.replay import read_recording, write_recording
-from rfcompass.world import Manipulator, Scene, SlipModel, World, load_catalog, preset
+from rfcompass.world import Manipulator, Scene, SlipModel, World, load_catalog, one_way, preset
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -66,12 +67,19 @@ def test_hopping_uses_the_fcc_channels():
 
 
 def test_board_attenuates_the_tags_behind_it():
-    los = World(preset("small_lab", seed=3, ideal=True))
-    nlos = World(preset("small_lab", seed=3, nlos=True, ideal=True))
-    a, _ = los.sar_pass()
-    b, _ = nlos.sar_pass()
-    # a fraction of a dB through 4 cm of wood: the mean, not the median of 0.5 dB steps
-    assert np.mean(b.reads.rssi_dbm) < np.mean(a.reads.rssi_dbm)
+    # the NLOS scene's channel to every tag along the track, with and without its board (multipath
+    # and all): through 4 cm of wood the tags behind it are a fraction of a dB to a few dB weaker
+    w = World(preset("small_lab", seed=3, nlos=True, ideal=True))
+    g = w.geometry()
+    bare = dataclasses.replace(g, panels=tuple(p for p in g.panels if p.name != "board"))
+    tr = w.scene.tracks[0]
+    s = np.linspace(0.0, tr.length, 60)
+    ant = np.column_stack([tr.start[0] + s * np.cos(tr.heading), tr.start[1] + s * np.sin(tr.heading),
+                           np.full_like(s, tr.height)])
+    loss = [10 * np.log10(np.mean(np.abs(one_way(bare, ant, t.xyz[None, :], 920e6)) ** 2)
+                          / np.mean(np.abs(one_way(g, ant, t.xyz[None, :], 920e6)) ** 2))
+            for t in w.tags() if t.body in ("base", "hand")]
+    assert 0.0 < np.mean(loss) < 6.0
 
 
 def test_manipulator_reach_slip_and_hand_tags():
