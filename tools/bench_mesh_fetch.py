@@ -95,7 +95,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
                 re_ = [t.epc for t in rob.tags if t.epc in common]
                 pm = None
                 if pe and len(re_) >= 2:
-                    mm = m or get_method("multitrack", references=robot_references(rob, world.robot.hand2base))
+                    mm = m or get_method("multitrack", references=robot_references(rob, world.robot.hand_commanded))
                     try:
                         pm = proximity_matrix(sweeps, pe, re_, method=mm)
                     except InputError:  # multitrack: a pass read < 3 references; the service refuses it
@@ -106,7 +106,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
                              for i, o in enumerate(pe) for j, r in enumerate(re_)]
                     prox = {(d["object_tag"], d["robot_tag"]): d["distance"] for d in plist}
                     moves.append(MoveRecord(f"s{n_scan}", n_scan, world.robot.odometry, world.robot.travelled,
-                                            rob.tag_positions(world.robot.hand2base), plist))
+                                            rob.tag_positions(world.robot.hand_commanded), plist))
                     moves[:] = window(moves, 3, 2.0)
                     try:
                         pd = problem_dict(moves[-1].robot_tags, part.tag_positions(), moves, "x")
@@ -116,7 +116,7 @@ def run_one(seed, distance, method, tracks, gripper, room, max_scans, plan="foll
                         last_err = math.hypot(e.x - true.x, e.y - true.y)
                     except InfeasibleError:
                         est = None
-            action = task.on_observation(Observation(est, prox, world.robot.hand2base))
+            action = task.on_observation(Observation(est, prox, world.robot.hand_commanded))
         elif isinstance(action, MoveBase):
             t = action.target
             goal = concat(t, world.robot.base2world)

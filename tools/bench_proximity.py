@@ -90,7 +90,7 @@ def main(argv=None) -> int:
     youbot = default_catalog().robot(scan.scene.robot)
     rep = max(3, args.repeat // 40)
     for label, refs in (("base tags", robot_references(youbot)),
-                        ("base + hand tags", robot_references(youbot, scan.robot.hand2base))):
+                        ("base + hand tags", robot_references(youbot, scan.robot.hand_commanded))):
         mt = MultiTrack(references=refs)
         results.append((f"multitrack joint, 4 passes x {len(s_obj)} part + {len(s_rob)} robot tags, references "
                         f"{label}", timed(lambda m=mt: m.joint(sweeps, s_obj, s_rob), rep)))

@@ -46,7 +46,7 @@ def method_options(m: str, world: World, references: str) -> dict:
     if m != "multitrack":
         return {}
     robot = default_catalog().robot(world.scene.robot)
-    return {"references": robot_references(robot, world.robot.hand2base if references == "robot" else None)}
+    return {"references": robot_references(robot, world.robot.hand_commanded if references == "robot" else None)}
 
 
 def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict,
@@ -89,7 +89,7 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
     w2b = b2w.inverse()
     true_xy = w2b.apply(part_w.translation)
     true_yaw = float(wrap_angle(part_w.yaw - b2w.yaw))
-    hand = world.robot.hand2base
+    hand = world.robot.hand_commanded  # what the robot knows of its hand
     out = {}
     if not moves[methods[0]]:
         return {m: "no move had the part's tags read often enough" for m in methods}

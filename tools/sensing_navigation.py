@@ -127,7 +127,7 @@ def main(argv=None) -> int:
                 po, pr = np.array([truth[e] for e in obj]), np.array([truth[e] for e in rob])
                 dt = np.linalg.norm(po[:, None] - pr[None], axis=2)
                 robot = cat.robot(world.scene.robot)
-                refs = robot_references(robot, world.robot.hand2base)
+                refs = robot_references(robot, world.robot.hand_commanded)
                 for m in args.methods:
                     if m == "multitrack":
                         mt = MultiTrack(references=refs)

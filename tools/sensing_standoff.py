@@ -58,7 +58,7 @@ def trial(room: str, seed: int, distance: float, stand: float, length: float, ca
     epcs = [t["epc"] for t in catalog["parts"][PART]["tags"]]
     if not all(e in s.epcs for s in sweeps for e in epcs):
         return "a part tag was not read in every pass"
-    pos, _ = MultiTrack().locate(sweeps, epcs, robot_references(robot, world.robot.hand2base))
+    pos, _ = MultiTrack().locate(sweeps, epcs, robot_references(robot, world.robot.hand_commanded))
     w2b = b2w.inverse()
     truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
     errs = [float(np.linalg.norm(pos[e] - truth[e])) for e in epcs]

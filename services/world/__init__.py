@@ -4,7 +4,7 @@ from .channel import Geometry, one_way, round_trip
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
 from .realism import Realism
-from .robot import Manipulator, SlipModel, TagMount
+from .robot import Manipulator, Repeatability, SlipModel, TagMount
 from .room import Panel, Room, Scatterer
 from .scene import ROOMS, Scene, TagTruth, World, load_catalog, preset
 from .tracks import plan_time, ring_tracks, scan_plan, track_at
@@ -17,6 +17,7 @@ __all__ = [
     "PassTruth",
     "ReaderConfig",
     "Realism",
+    "Repeatability",
     "Room",
     "Scatterer",
     "Scene",

@@ -29,6 +29,7 @@ STREAM_TAG_PHASE = 103
 STREAM_SLOTS = 105
 STREAM_PLACEMENT = 107
 STREAM_BODY = 109
+STREAM_HAND = 111
 
 
 @dataclass(frozen=True)
@@ -85,6 +86,11 @@ class Realism:
         Gain loss ``detune_contact_db * exp(-standoff / detune_length)`` (dB, metres).
     centre_shift_min, centre_shift_max : float
         Range of the per-tag phase-centre shift at its mounting (uniform), metres.
+    hand_repeatability : bool
+        The hand lands off every commanded pose (``hand_sigma`` per axis, ``hand_yaw_sigma``); the
+        arm state the world reports is the command (what the joint encoders say).
+    hand_sigma, hand_yaw_sigma : float
+        Metres, radians.
     """
 
     pi_ambiguity: bool = True
@@ -109,6 +115,9 @@ class Realism:
     detune_length: float = 0.025
     centre_shift_min: float = 0.005
     centre_shift_max: float = 0.02
+    hand_repeatability: bool = True
+    hand_sigma: float = 0.002
+    hand_yaw_sigma: float = math.radians(0.2)
 
     @classmethod
     def ideal(cls) -> Realism:

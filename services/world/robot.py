@@ -41,6 +41,23 @@ class SlipModel:
 
 
 @dataclass(frozen=True)
+class Repeatability:
+    """How far the hand lands from a commanded pose: Gaussian, per axis of the base frame.
+
+    Parameters
+    ----------
+    sigma_xy : float
+        Metres (2 mm: a small arm's repeatability is about ±1 mm to a few mm; the youBot arm's
+        datasheet gives ±1 mm, a mobile base's arm mounted on a moving platform does worse).
+    sigma_yaw : float
+        Radians (0.2°).
+    """
+
+    sigma_xy: float = 0.002
+    sigma_yaw: float = math.radians(0.2)
+
+
+@dataclass(frozen=True)
 class TagMount:
     """A tag on a body: EPC, catalog id, body name (``hand``/``base``/part name), (x, y, z) in it."""
 
@@ -63,13 +80,18 @@ class Manipulator:
     base2world : Rigid2
         True pose of the base in the room.
     hand2base : Rigid2
-        Hand pose in the base frame.
+        Hand pose in the base frame as commanded; where it truly lands is ``hand2base`` after
+        construction (with ``repeatability``, off the command), the command ``hand_commanded``.
     arm_mount : tuple of 2 float
         Shoulder position in the base frame; the hand must stay within ``reach`` of it.
     reach : float
         Metres.
     slip : SlipModel
     rng : numpy Generator
+    repeatability : Repeatability, optional
+        The hand lands this far off every commanded pose (``None``: exactly on it).
+    hand_rng : numpy Generator, optional
+        Source of the landing errors (default ``rng``).
     """
 
     name: str
@@ -80,6 +102,9 @@ class Manipulator:
     reach: float = 0.655
     slip: SlipModel = field(default_factory=SlipModel)
     rng: np.random.Generator = field(default_factory=np.random.default_rng)
+    repeatability: Repeatability | None = None
+    hand_rng: np.random.Generator | None = None
+    hand_commanded: Rigid2 = field(init=False)
     odom2world: Rigid2 = field(init=False)
     base2odom: Rigid2 = field(init=False)
     travelled: float = field(init=False, default=0.0)
@@ -89,6 +114,17 @@ class Manipulator:
         self.odom2world = self.base2world
         self.base2odom = Rigid2.identity()
         self._check_reach(self.hand2base)
+        self.hand_commanded = self.hand2base
+        self.hand2base = self._land(self.hand2base)
+
+    def _land(self, cmd: Rigid2) -> Rigid2:
+        """Where the hand truly goes when commanded to ``cmd``."""
+        if self.repeatability is None:
+            return cmd
+        rng = self.rng if self.hand_rng is None else self.hand_rng
+        e = rng.normal(0.0, 1.0, 3) * [self.repeatability.sigma_xy, self.repeatability.sigma_xy,
+                                        self.repeatability.sigma_yaw]
+        return Rigid2(cmd.x + float(e[0]), cmd.y + float(e[1]), cmd.yaw + float(e[2]))
 
     @classmethod
     def from_catalog(cls, robot: Mapping, name: str, base2world: Rigid2, hand2base: Rigid2 | None = None,
@@ -134,10 +170,14 @@ class Manipulator:
         return self.move_relative(0.0, 0.0, dyaw)
 
     def set_hand(self, x: float, y: float, yaw: float = 0.0) -> None:
-        """Put the hand at ``(x, y, yaw)`` in the base frame; :class:`InputError` if out of reach."""
+        """Command the hand to ``(x, y, yaw)`` in the base frame; :class:`InputError` if out of reach.
+
+        It lands within the arm's repeatability of it (``hand2base``, truth); the joint encoders
+        report the command (``hand_commanded``)."""
         pose = Rigid2(float(x), float(y), float(yaw))
         self._check_reach(pose)
-        self.hand2base = pose
+        self.hand_commanded = pose
+        self.hand2base = self._land(pose)
 
     # --- state ---------------------------------------------------------------------------
     @property

@@ -25,13 +25,14 @@ from .reader import PassTruth, ReaderConfig, Track, simulate_pass
 from .realism import (
     STREAM_BODY,
     STREAM_CHANNEL,
+    STREAM_HAND,
     STREAM_PI,
     STREAM_PLACEMENT,
     STREAM_SLOTS,
     STREAM_TAG_PHASE,
     Realism,
 )
-from .robot import Manipulator, SlipModel
+from .robot import Manipulator, Repeatability, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
 from .tags import N_CHANNELS_DRAWN, TagRadio, draw_aspect
 from .tracks import track_at
@@ -270,8 +271,11 @@ class World:
         except KeyError:
             raise InputError(f"robot {scene.robot!r} is not in the catalog") from None
         r = self.realism
-        self.robot = Manipulator.from_catalog(robot, scene.robot, Rigid2.from_sequence(scene.base_pose),
-                                              Rigid2.from_sequence(scene.hand_pose), slip=SlipModel(), rng=self.rng)
+        self.robot = Manipulator.from_catalog(
+            robot, scene.robot, Rigid2.from_sequence(scene.base_pose), Rigid2.from_sequence(scene.hand_pose),
+            slip=SlipModel(), rng=self.rng,
+            repeatability=Repeatability(r.hand_sigma, r.hand_yaw_sigma) if r.hand_repeatability else None,
+            hand_rng=np.random.default_rng([scene.seed, STREAM_HAND]))
         self.parts: dict[str, Rigid2] = {}
         for name, pose in scene.parts.items():
             if name not in self.catalog["parts"]:
@@ -404,7 +408,7 @@ class World:
         return p, truth
 
     def truth(self) -> dict:
-        """Ground truth (evaluation only): base pose, hand pose, part poses, tag positions."""
+        """Ground truth (evaluation only): base pose, hand pose (where it truly is), part poses, tag positions."""
         return {"base2world": self.robot.base2world.as_list(), "hand2base": self.robot.hand2base.as_list(),
                 "parts": {k: v.as_list() for k, v in self.parts.items()},
                 "tags": {t.epc: t.xyz.tolist() for t in self.tags()}}

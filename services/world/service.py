@@ -8,7 +8,8 @@ Wraps :class:`rfcompass.world.World` (simulation only):
 - executes ``{prefix}/{robot}/cmd`` (``rfc.cmd``): base moves (with the library's wheel slip),
   hand moves, grasps; reports ``{prefix}/{robot}/cmd/state``, the encoder stream on
   ``{prefix}/{robot}/wheel`` (``rfc.wheel``, the commanded motion: encoders do not see slip)
-  and the hand pose on ``{prefix}/{robot}/arm``;
+  and the hand pose on ``{prefix}/{robot}/arm`` (the commanded pose, as the joint encoders say;
+  the hand lands within the arm's repeatability of it, the truth keys have where);
 - publishes the truth on ``{prefix}/sim/truth/{body}`` for evaluation tools only.
 
 Simulated time: every message is stamped with the world's clock, which advances by the time a
@@ -434,7 +435,7 @@ class WorldNode:
                              frame="world", stamp_ns=stamp)
 
     def publish_arm(self) -> None:
-        h = self.world.robot.hand2base
+        h = self.world.robot.hand_commanded  # what the joint encoders say, not where the hand landed
         self.svc.publish(self.k_arm, "rfc.arm", {
             "robot": self.s.robot, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
             "gripper": "closed" if self.holding else "open", "holding": self.holding,
@@ -454,7 +455,7 @@ class WorldNode:
         self.wheel_seq += 1
 
     def cmd_state(self, msg_body: dict, state: str, message: str = "", grasped: bool | None = None) -> None:
-        h = self.world.robot.hand2base
+        h = self.world.robot.hand_commanded
         self.svc.publish(self.k_state, "rfc.cmd.state", {
             "cmd_id": msg_body["cmd_id"], "robot": self.s.robot, "action": msg_body["action"], "state": state,
             "message": message, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "grasped": grasped,
@@ -665,9 +666,9 @@ class WorldNode:
         self.cmd_state(b, "done")
 
     def _hand_to(self, t: dict) -> float:
-        old = self.world.robot.hand2base
+        old = self.world.robot.hand_commanded
         self.world.robot.set_hand(t["x"], t["y"], t["yaw"])
-        new = self.world.robot.hand2base
+        new = self.world.robot.hand_commanded
         return math.hypot(new.x - old.x, new.y - old.y) / self.s.hand_speed
 
     def move_hand(self, b: dict) -> None:

@@ -55,7 +55,7 @@ def test_reach_scene_keeps_the_part_within_reach_of_the_hand():
     for seed in range(4):
         sc = reach_scene("large_hall", seed, "table_leg_6", nlos=True)
         w = World(sc)
-        hand = concat(w.robot.hand2base, w.robot.base2world)
+        hand = concat(w.robot.hand_commanded, w.robot.base2world)  # the preset places the part by the command
         part = w.parts["table_leg_6"]
         assert math.hypot(part.x - hand.x, part.y - hand.y) <= 0.25 + 1e-9
         assert any(p.name == "chair_seat" for p in sc.panels)

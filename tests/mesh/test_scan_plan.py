@@ -202,7 +202,7 @@ def test_proximity_multitrack_publishes_a_four_pass_scan_with_catalog_references
     sweeps, world = four_passes
     node, svc = _prox_node()
     rob = CAT.robot("youbot")
-    h = world.robot.hand2base
+    h = world.robot.hand_commanded
     node.on_arm(_message("rfc.arm", {"robot": "youbot", "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
                                      "gripper": "open", "holding": None}), "rfc/youbot/arm")
     # the method gets the robot's base and hand tags at their catalog positions

@@ -342,7 +342,79 @@ def test_tags_near_metal_are_detuned_and_their_phase_centre_moves():
     s2, wgt = w.near_metal()
     r2 = w.radio()
     i = part[0]
-    assert s2[i] == pytest.approx(0.01, abs=1e-6) and wgt[i] == pytest.approx(np.exp(-0.4))
-    assert off_r.gain_db[i] - r2.gain_db[i] == pytest.approx(detuning_db(0.01, 15.0, 0.025))  # ~10 dB
-    assert np.linalg.norm(r2.xyz[i] - tag.xyz) == pytest.approx(np.exp(-0.4) * np.linalg.norm(w.centre_shift[tag.epc]))
+    assert s2[i] == pytest.approx(0.01, abs=0.006)  # the hand lands within its repeatability of the command
+    assert wgt[i] == pytest.approx(np.exp(-s2[i] / 0.025))
+    assert off_r.gain_db[i] - r2.gain_db[i] == pytest.approx(detuning_db(s2[i], 15.0, 0.025))  # ~10 dB
+    assert off_r.gain_db[i] - r2.gain_db[i] > 6.0
+    assert np.linalg.norm(r2.xyz[i] - tag.xyz) == pytest.approx(wgt[i] * np.linalg.norm(w.centre_shift[tag.epc]))
+
+
+class _Svc:
+    """What :class:`rfcompass.world.service.WorldNode` needs of a service: publishing, recorded."""
+
+    def __init__(self):
+        self.published = []
+
+    def publish(self, key, schema, body, *, frame="", stamp_ns=None):
+        self.published.append((schema, body))
+
+    def last(self, schema):
+        return [b for s, b in self.published if s == schema][-1]
+
+
+def test_the_hand_lands_within_the_arms_repeatability_and_the_encoders_report_the_command():
+    from rfcompass.catalog.model import default_catalog
+    from rfcompass.core.frames import Rigid2
+    from rfcompass.world import Manipulator, Repeatability, load_catalog
+    from rfcompass.world.service import WorldNode
+
+    robot = load_catalog()["robots"]["youbot"]
+    m = Manipulator.from_catalog(robot, "youbot", Rigid2(1.0, 1.0, 0.0), rng=np.random.default_rng(0),
+                                 repeatability=Repeatability(), hand_rng=np.random.default_rng(1))
+    err = []
+    for i in range(600):
+        cmd = (0.45 + 0.1 * np.sin(i), 0.1 * np.cos(i), 0.3 * np.sin(0.7 * i))
+        m.set_hand(*cmd)
+        assert m.hand_commanded.as_list() == pytest.approx(list(cmd))
+        err.append(np.subtract(m.hand2base.as_list(), cmd))
+    err = np.array(err)
+    assert np.std(err[:, :2], axis=0) == pytest.approx([0.002, 0.002], rel=0.1)
+    assert np.degrees(np.std(err[:, 2])) == pytest.approx(0.2, rel=0.1)
+    assert np.abs(np.mean(err, axis=0)[:2]).max() < 0.0003
+    # the world: from the scene's first hand pose on; ideal: exactly where commanded
+    w = World(preset("small_lab", seed=3))
+    assert w.robot.hand_commanded.as_list() == pytest.approx(list(w.scene.hand_pose))
+    assert 0 < np.hypot(*np.subtract(w.robot.hand2base.as_list()[:2], w.scene.hand_pose[:2])) < 0.01
+    exact = World(preset("small_lab", seed=3, ideal=True)).robot
+    assert exact.hand2base == exact.hand_commanded
+    # the runner publishes the command as the arm's state; the truth key has where the hand is
+    s = _settings(seed=3)
+    svc = _Svc()
+    node = WorldNode(svc, s, default_catalog())
+    node.on_cmd(_cmd_message("move_hand", {"x": 0.5, "y": 0.05, "yaw": 0.2}), "k")
+    arm = svc.last("rfc.arm")["hand"]
+    assert (arm["x"], arm["y"], arm["yaw"]) == (0.5, 0.05, 0.2)
+    truth = [b for sch, b in svc.published if sch == "rfc.truth" and b["kind"] == "hand"][-1]["pose"]
+    true_hand = node.world.body_pose("hand")
+    assert (truth["x"], truth["y"]) == pytest.approx((true_hand.x, true_hand.y))
+    assert node.world.robot.hand2base.as_list() != pytest.approx([0.5, 0.05, 0.2], abs=1e-6)
+
+
+def _settings(**kw):
+    from rfcompass.world.service import Settings as WorldSettings
+
+    s = WorldSettings(distance=2.0, **kw)
+    s.check()
+    return s
+
+
+def _cmd_message(action, target=None, part=None):
+    from types import SimpleNamespace
+
+    body = {"cmd_id": f"c-{action}", "robot": "youbot", "action": action}
+    if target is not None:
+        body["target"] = target
+    if part is not None:
+        body["part"] = part
+    return SimpleNamespace(body=body)
 
