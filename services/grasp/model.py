@@ -9,7 +9,8 @@ Hand pose
     Over the estimated part centre, hand yaw = part yaw (mod π), so that the fingers close
     across the part's width. Of the two yaws the one closer to the robot's heading is taken.
 
-Success (the same model in the simulator and in the decision)
+Success (the decision's model; the simulated world decides by contact geometry instead,
+:mod:`rfcompass.world.contact`, and uses this one only when ideal)
     With the true part centre at ``(e_along, e_lat)`` in the hand frame and the orientation
     error ``Δθ`` (folded into (-π/2, π/2] by the bar's symmetry), the bar's cross-section along
     the closing axis is ``w / cos Δθ`` and must fit between the fingers::

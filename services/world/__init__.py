@@ -1,5 +1,6 @@
 """The simulated world: room, tagged bodies, RF channel, reader robot and robot kinematics."""
 
+from . import contact
 from .channel import Geometry, one_way, round_trip
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
@@ -27,6 +28,7 @@ __all__ = [
     "TagTruth",
     "Track",
     "World",
+    "contact",
     "load_catalog",
     "one_way",
     "plan_time",

@@ -30,6 +30,7 @@ STREAM_SLOTS = 105
 STREAM_PLACEMENT = 107
 STREAM_BODY = 109
 STREAM_HAND = 111
+STREAM_CONTACT = 113
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,10 @@ class Realism:
         arm state the world reports is the command (what the joint encoders say).
     hand_sigma, hand_yaw_sigma : float
         Metres, radians.
+    contact_grasp : bool
+        The world runner decides a grasp by the contact geometry of the finger pads and the part's
+        true footprint (:mod:`rfcompass.world.contact`); off: by :class:`rfcompass.grasp.model.GraspModel`
+        (the grasp service's own model) with the true poses.
     """
 
     pi_ambiguity: bool = True
@@ -118,6 +123,7 @@ class Realism:
     hand_repeatability: bool = True
     hand_sigma: float = 0.002
     hand_yaw_sigma: float = math.radians(0.2)
+    contact_grasp: bool = True
 
     @classmethod
     def ideal(cls) -> Realism:

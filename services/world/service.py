@@ -24,8 +24,11 @@ following the manipulator (:func:`follow_tracks`: its tracks ``reader_stand`` m 
 front of or behind the manipulator's current position, on the sides with more room; or, with
 ``track_plan = "scan"``, :func:`rfcompass.world.tracks.scan_plan`'s up to four passes round it,
 the clock advancing by the reader robot's transit between them), and the
-grasp outcome from :class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed
-grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
+grasp outcome from the contact geometry of the fingers and the part's true footprint
+(:mod:`rfcompass.world.contact`: a pad landing on the part pushes it, a turned part slips out;
+with ``Realism.contact_grasp`` off, the ideal world's :class:`rfcompass.grasp.model.GraspModel`
+with the true part pose); a failed grasp that left the part untouched bumps it (``bump_sigma``,
+``bump_yaw_sigma``).
 """
 
 from __future__ import annotations
@@ -49,8 +52,9 @@ from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
-from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, preset
+from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, contact, preset
 from .clock import SimClock
+from .realism import STREAM_CONTACT
 from .tracks import scan_plan
 
 LAYOUTS = ("fetch", "reach")
@@ -168,7 +172,7 @@ class Settings(SceneSettings, ServiceSettings):
     reads_batch : int
         Reads per ``rfc.reads`` message.
     bump_sigma, bump_yaw_sigma : float
-        A failed grasp moves the part by this much (m, rad, 1σ).
+        A failed grasp that did not push the part (contact model) moves it by this much (m, rad, 1σ).
     gripper : str
         Gripper of the robot (empty: the catalog's).
     publish_truth : bool
@@ -392,6 +396,8 @@ class WorldNode:
         self.robot_entry = catalog.robot(r)
         self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)
         self.rng = np.random.default_rng([scene.seed, 31])
+        self.contact_rng = np.random.default_rng([scene.seed, STREAM_CONTACT])
+        self.held_in_hand = Rigid2.identity()
         self.board_rng = np.random.default_rng([scene.seed, 41])
         self.holding: str | None = None
         self.passes = 0
@@ -661,9 +667,13 @@ class WorldNode:
         self.base_path += math.hypot(executed.x, executed.y)
         duration = max(d / self.s.base_speed, abs(cmd.yaw) / self.s.turn_speed)
         self.publish_wheel(cmd, duration)
-        if self.holding:
-            self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
+        self._carry()
         self.cmd_state(b, "done")
+
+    def _carry(self) -> None:
+        """A held part moves with the hand (truth)."""
+        if self.holding:
+            self.world.parts[self.holding] = concat(self.held_in_hand, self.world.body_pose("hand"))
 
     def _hand_to(self, t: dict) -> float:
         old = self.world.robot.hand_commanded
@@ -673,6 +683,7 @@ class WorldNode:
 
     def move_hand(self, b: dict) -> None:
         self.advance(self._hand_to(b["target"]))
+        self._carry()
         self.publish_arm()
         self.cmd_state(b, "done")
 
@@ -683,21 +694,34 @@ class WorldNode:
         self.advance(self._hand_to(b["target"]) + 2.0)  # lower, close, lift
         rob = self.world.robot
         part = self.catalog.part(part_name)
-        model = GraspModel(part.width, part.length, self.gripper.aperture)
         part2world = self.world.parts[part_name]
-        ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
+        if self.world.realism.contact_grasp:
+            # the fingers against the part's true footprint, at the hand's true pose
+            c = contact.grasp(self.world.body_pose("hand"), part2world, (part.length, part.width),
+                              contact.Gripper(self.gripper.aperture), self.contact_rng)
+            ok, why, moved = c.held, c.reason, c.outcome in ("pad_on_part", "slipped")
+            if ok:
+                self.held_in_hand = c.part2hand
+            elif moved:
+                self.world.parts[part_name] = c.part2world
+        else:
+            model = GraspModel(part.width, part.length, self.gripper.aperture)
+            ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
+            why, moved = ("grasped" if ok else "the fingers missed the part"), False
+            self.held_in_hand = Rigid2.identity()
         if ok:
             self.holding = part_name
-            self.world.parts[part_name] = concat(rob.hand2base, rob.base2world)
+            self._carry()
             self.grasps["ok"] += 1
         else:
-            # §6.3: a failed grasp may bump the part
-            e = self.rng.normal(0.0, 1.0, 3) * [self.s.bump_sigma, self.s.bump_sigma, self.s.bump_yaw_sigma]
-            self.world.parts[part_name] = Rigid2(part2world.x + e[0], part2world.y + e[1],
-                                                 float(wrap_angle(part2world.yaw + e[2])))
+            if not moved:
+                # §6.3: a failed grasp may bump the part
+                e = self.rng.normal(0.0, 1.0, 3) * [self.s.bump_sigma, self.s.bump_sigma, self.s.bump_yaw_sigma]
+                self.world.parts[part_name] = Rigid2(part2world.x + e[0], part2world.y + e[1],
+                                                     float(wrap_angle(part2world.yaw + e[2])))
             self.grasps["failed"] += 1
         self.publish_arm()
-        self.cmd_state(b, "done", "grasped" if ok else "the fingers missed the part", grasped=ok)
+        self.cmd_state(b, "done", "grasped" if ok else why, grasped=ok)
 
 
 def main(settings: Settings, zconf) -> int:

@@ -418,3 +418,38 @@ def _cmd_message(action, target=None, part=None):
         body["part"] = part
     return SimpleNamespace(body=body)
 
+
+def test_the_world_decides_a_grasp_by_contact_geometry_not_by_the_grasp_model():
+    import math
+
+    from rfcompass.catalog.model import default_catalog
+    from rfcompass.core.frames import Rigid2, concat
+    from rfcompass.world.service import WorldNode
+
+    def attempt(realism, part_in_base):
+        svc = _Svc()
+        node = WorldNode(svc, _settings(seed=4, part="table_leg_3", realism=realism), default_catalog())
+        b2w = node.world.robot.base2world
+        node.world.parts["table_leg_3"] = concat(Rigid2(*part_in_base), b2w)
+        before = node.world.parts["table_leg_3"]
+        node.on_cmd(_cmd_message("grasp", {"x": 0.5, "y": 0.0, "yaw": 0.0}, "table_leg_3"), "k")
+        state = svc.last("rfc.cmd.state")
+        return state["grasped"], state["message"], before, node
+
+    exact = {"hand_repeatability": False}
+    turned = (0.5, 0.0, math.radians(25))  # fits between the fingers, but turned beyond the 20° they square up
+    ok, why, before, node = attempt(exact, turned)
+    assert not ok and "slipped" in why
+    moved = node.world.parts["table_leg_3"]
+    assert 0.003 - 1e-9 <= math.hypot(moved.x - before.x, moved.y - before.y) <= 0.02 + 1e-9
+    ok, _, _, node = attempt({**exact, "contact_grasp": False}, turned)
+    assert ok  # the grasp service's model (|lat| + w / (2 cos 25°) <= a / 2) would have held it
+    # held: centred between the fingers, squared up, and carried with the hand
+    ok, why, _, node = attempt(exact, (0.5, 0.008, math.radians(8)))  # needs 0.8 + 2.67 < 3.75 cm
+    assert ok and why == "grasped" and node.holding == "table_leg_3"
+    hand = node.world.body_pose("hand")
+    part = node.world.parts["table_leg_3"]
+    assert (part.x, part.y, part.yaw) == pytest.approx((hand.x, hand.y, hand.yaw), abs=1e-9)
+    node.on_cmd(_cmd_message("move_base", {"x": 0.3, "y": 0.0, "yaw": 0.2}), "k")
+    hand, part = node.world.body_pose("hand"), node.world.parts["table_leg_3"]
+    assert (part.x, part.y) == pytest.approx((hand.x, hand.y), abs=1e-9)
