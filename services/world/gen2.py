@@ -122,32 +122,28 @@ def inventory(powered: np.ndarray, strength_dbm: np.ndarray, dt: float, duration
             t = float(ends[-1])
             continue
         n_slots = 1 << q
-        slot = rng.integers(0, n_slots, len(tags))
+        slot = (rng.random(len(tags)) * n_slots).astype(np.int64)
+        same = slot[:, None] == slot[None, :]  # tags replying in the same slot (a handful: tiny matrices)
+        alone = same.sum(axis=1) == 1
+        if capture < math.inf and not alone.all():
+            p = p_lin[tags, g]
+            alone |= p >= capture * (same @ p - p)  # captured: this much above the others in its slot
         count = np.bincount(slot, minlength=n_slots)
-        read_tag = np.full(n_slots, -1)
-        alone = count[slot] == 1
-        read_tag[slot[alone]] = tags[alone]
-        n_coll = int((count > 1).sum())
-        if n_coll and capture < math.inf:
-            s, who = slot[~alone], tags[~alone]
-            pw = p_lin[who, g]
-            total = np.bincount(s, weights=pw, minlength=n_slots)
-            best = np.zeros(n_slots)
-            np.maximum.at(best, s, pw)
-            won = best >= capture * (total - best)
-            win = won[s] & (pw == best[s])
-            read_tag[s[win]] = who[win]
-            n_coll -= int(win.sum())
-        got = read_tag >= 0
+        got = np.zeros(n_slots, bool)
+        got[slot[alone]] = True
         dur = np.where(got, times.read, np.where(count == 0, times.empty, times.collision))
         dur[0] += times.query_extra
         ends = t + np.cumsum(dur)
-        out_t.append(ends[got])
-        out_who.append(read_tag[got])
-        qfp = min(15.0, max(0.0, qfp + c * (n_coll - (n_slots - int(got.sum()) - n_coll))))
+        out_t.append(ends[slot[alone]])
+        out_who.append(tags[alone])
+        n_read = int(got.sum())
+        n_empty = int((count == 0).sum())
+        qfp = min(15.0, max(0.0, qfp + c * ((n_slots - n_read - n_empty) - n_empty)))
         t = float(ends[-1])
     if not out_t:
         return np.zeros(0), np.zeros(0, int)
     t_all, who_all = np.concatenate(out_t), np.concatenate(out_who).astype(int)
+    order = np.argsort(t_all, kind="stable")  # reads in the order of their slots
+    t_all, who_all = t_all[order], who_all[order]
     keep = t_all <= duration
     return t_all[keep], who_all[keep]
