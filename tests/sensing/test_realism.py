@@ -453,3 +453,29 @@ def test_the_world_decides_a_grasp_by_contact_geometry_not_by_the_grasp_model():
     node.on_cmd(_cmd_message("move_base", {"x": 0.3, "y": 0.0, "yaw": 0.2}), "k")
     hand, part = node.world.body_pose("hand"), node.world.parts["table_leg_3"]
     assert (part.x, part.y) == pytest.approx((hand.x, hand.y), abs=1e-9)
+
+
+def test_ideal_gives_back_the_closed_form_reader():
+    """Ideal, in free space: every read's phase is 4πd/λ plus one constant per tag (the reader's
+    single channel offset included), d the true antenna-tag distance; with the defaults it is not."""
+    from rfcompass.world.channel import C
+
+    def residual(realism):
+        sc = preset("large_hall", seed=4, part="table_leg_6", realism=realism)
+        sc = dataclasses.replace(sc, room=dataclasses.replace(sc.room, max_order=0), scatterers=())
+        p, truth = World(sc).sar_pass()
+        d = np.array([np.linalg.norm(a - truth.tag_xyz[e]) for a, e in zip(truth.antenna_xyz, p.reads.epc,
+                                                                           strict=True)])
+        f = p.plan.frequency(p.reads.channel_index)
+        z = np.exp(1j * (_phase_rad(p) - 4 * np.pi * d * f / C))
+        spread = []
+        for e in np.unique(p.reads.epc):
+            sel = p.reads.epc == e
+            spread.append(np.abs(np.angle(z[sel] * np.conj(np.mean(z[sel]))))[:, None])
+        return np.median(np.concatenate(spread)), len(p.reads) / 12.0, len(np.unique(p.reads.channel_index))
+
+    ideal_spread, ideal_rate, ideal_channels = residual(Realism.ideal())
+    assert ideal_spread < 0.08 and ideal_channels == 1  # receiver noise (20 dB at 2 m) and 12-bit steps only
+    assert ideal_rate == pytest.approx(400, rel=0.05)
+    real_spread, _, real_channels = residual(Realism())
+    assert real_spread > 0.5 and real_channels > 40  # π flips, hops, tag phase, phase centres, metal
