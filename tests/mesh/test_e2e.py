@@ -68,7 +68,8 @@ class TaskWatch:
 @pytest.fixture
 def mesh(tmp_path):
     ep = f"tcp/127.0.0.1:{free_port()}"
-    m = Mesh(ep, tmp_path / "logs", overrides={"planner": QUICK, "world": ["distance=2.0", "seed=2"]})
+    # the ideal world: these tests are about faults, and the chain is built on its closed forms
+    m = Mesh(ep, tmp_path / "logs", overrides={"planner": QUICK, "world": ["distance=2.0", "seed=2", "ideal=true"]})
     with m:
         m.start(["router", *ALL_SERVICES])
         with zenoh.open(client_config(ep)) as session, LivenessWatch(session) as live:
@@ -94,7 +95,7 @@ def test_demo_everything_validates_and_ends_in_time(tmp_path):
     t0 = time.monotonic()
     p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}",
                         "--out", str(out), "--quiet", "--timeout", "90",
-                        "--set", 'planner.fetch={"max_scans": 40}'],
+                        "--set", 'planner.fetch={"max_scans": 40}', "--set", "world.ideal=true"],
                        capture_output=True, text=True, timeout=150)
     took = time.monotonic() - t0
     summary = json.loads((out / "summary.json").read_text())
