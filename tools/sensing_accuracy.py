@@ -43,9 +43,9 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
 
 
 def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, hopping: bool,
-             n_tracks: int, free_space: bool = False, stitch: str = "joint") -> dict:
+             n_tracks: int, free_space: bool = False, stitch: str = "joint", ideal: bool = False) -> dict:
     """Counts per (method, gap) for one scene."""
-    scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks)
+    scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks, ideal=ideal)
     if free_space:  # ablation: no reflections, no scatterers (panels stay)
         scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(),
                         realism=replace(scene.realism, body_scatterers=False))
@@ -82,6 +82,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with hopping)")
     ap.add_argument("--free-space", action="store_true",
                     help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
+    ap.add_argument("--ideal", action="store_true",
+                    help="the world without its non-ideal effects (Realism.ideal(): also no hopping)")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
     seeds = range(2 if args.quick else args.seeds)
@@ -91,7 +93,7 @@ def main(argv=None) -> int:
     for room, nlos in settings:
         for seed in seeds:
             res = evaluate(room, nlos, seed, args.methods, args.part, args.passes, args.hopping, args.tracks,
-                           args.free_space, args.stitch)
+                           args.free_space, args.stitch, args.ideal)
             for key, (r, n) in res.items():
                 acc = totals.setdefault((room, nlos, *key), [0, 0])
                 acc[0] += r
@@ -99,7 +101,7 @@ def main(argv=None) -> int:
     cols = [f"{r}/{'NLOS' if nl else 'LOS'}" for r, nl in settings] + ["all LOS", "all NLOS"]
     print(f"# right comparisons, part {args.part}, seeds 0..{len(seeds) - 1}, passes {args.passes}, "
           f"tracks {args.tracks}, {f'hopping ({args.stitch} stitching)' if args.hopping else '920 MHz'}"
-          f"{', FREE SPACE (ablation)' if args.free_space else ''}")
+          f"{', FREE SPACE (ablation)' if args.free_space else ''}{', IDEAL world' if args.ideal else ''}")
     print(f"# {platform.node() and 'machine'}: {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, {time.time() - t0:.0f} s")
     for g in GAPS:

@@ -148,7 +148,8 @@ def _settings_used(overrides: dict[str, list[str]], profile: str | None = None) 
     return {"proximity.method": prox.method, "localization.max_moves": loc.max_moves,
             "localization.max_travel": loc.max_travel, "localization.engine": loc.engine or "defaults",
             "world.tracks_per_scan": world.tracks_per_scan, "world.reader_stand": world.reader_stand,
-            "world.track_length": world.track_length, "world.hopping": world.hopping}
+            "world.track_length": world.track_length, "world.hopping": world.hopping,
+            "world.ideal": world.ideal, "world.realism": dict(world.realism)}
 
 
 def _machine() -> dict:

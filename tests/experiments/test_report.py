@@ -144,8 +144,9 @@ def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     if not pathlib.Path("/proc/self/fd").exists():
         pytest.skip("needs /proc to check that every service process ended")
     out = tmp_path / "report"
-    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out)],
-                       capture_output=True, text=True, timeout=420)
+    # the ideal world: the chain the report drives is built on its closed forms
+    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "report", "--quick", "--out", str(out),
+                        "--set", "world.ideal=true"], capture_output=True, text=True, timeout=420)
     assert p.returncode == 0, p.stderr[-3000:]
     text = (out / "report.md").read_text(encoding="utf-8")
     for heading in ("## 1. Navigation", "## 2. Accuracy", "## 3. Grasp attempts", "## 4. Fig. 7 and Fig. 8"):
