@@ -60,7 +60,7 @@ def scan(world: World, robot, n: int, stand: float, length: float, speed: float,
     if not all(e in s.epcs for s in sweeps for e in epcs):
         raise InputError("a part tag was not read in every pass")
     mt = MultiTrack()
-    pos, _poses = mt.locate(sweeps, epcs, robot_references(robot, world.robot.hand2base))
+    pos, _poses = mt.locate(sweeps, epcs, robot_references(robot, world.robot.hand_commanded))
     quality = getattr(mt, "last_quality", {})
     w2b = world.robot.base2world.inverse()
     truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
@@ -90,7 +90,7 @@ def scene_trials(room, seed, distance, args, catalog, robot):
             elif v == "turned":
                 r = scan(world, robot, args.passes, args.stand, args.length, speed, math.radians(45))
             elif v == "hand":
-                h = world.robot.hand2base
+                h = world.robot.hand_commanded
                 world.robot.set_hand(h.x + 0.05, h.y, h.yaw)
                 r = scan(world, robot, args.passes, args.stand, args.length, speed)
                 world.robot.set_hand(h.x, h.y, h.yaw)

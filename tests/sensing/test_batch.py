@@ -76,18 +76,19 @@ def test_unreadable_input_file_is_a_usage_error(tmp_path):
 
 # -- robot_layout: multitrack on sweeps from any source ------------------------------------------
 def _world_line(n_passes=1, rename=True):
-    """Sweeps of the world (part within 25 cm of the hand), EPCs renamed as another robot's would be."""
+    """Sweeps of the ideal world (part within 25 cm of the hand), EPCs renamed as another robot's would be
+    (the ideal world: multitrack is built on its closed forms)."""
     from rfcompass.catalog.model import default_catalog
     from rfcompass.tag_sensing import SweepConfig, assemble_sweep
     from rfcompass.world import World, preset
     from rfcompass.world.tracks import scan_plan
 
-    scene = preset("small_lab", seed=1003, part="table_leg_3")
+    scene = preset("small_lab", seed=1003, part="table_leg_3", ideal=True)
     world = World(scene)
     tracks = scan_plan(world.robot.base2world, scene.room.size, n_passes, stand=1.2, length=2.0)
     sweeps = [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)]
     robot = default_catalog().robot("youbot")
-    pos = robot.tag_positions(world.robot.hand2base)
+    pos = robot.tag_positions(world.robot.hand_commanded)
     new = {t.epc: (f"3000{t.epc[4:]}" if rename else t.epc) for t in robot.tags}
     part = [t["epc"] for t in world.catalog["parts"]["table_leg_3"]["tags"]]
     docs = []
