@@ -51,11 +51,12 @@ def comparisons(dist_true: np.ndarray, dist_meas: np.ndarray, gap: float) -> tup
 
 
 def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, hopping: bool,
-             n_tracks: int, free_space: bool = False, stitch: str = "joint") -> dict:
+             n_tracks: int, free_space: bool = False, stitch: str = "joint", ideal: bool = False) -> dict:
     """Counts per (method, gap) for one scene."""
-    scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks)
+    scene = preset(room, nlos=nlos, seed=seed, part=part, hopping=hopping, n_tracks=n_tracks, ideal=ideal)
     if free_space:  # ablation: no reflections, no scatterers (panels stay)
-        scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(), body_scatterers=False)
+        scene = replace(scene, room=replace(scene.room, max_order=0), scatterers=(),
+                        realism=replace(scene.realism, body_scatterers=False))
     world = World(scene)
     tags = world.tags()
     obj = [t for t in tags if t.body == part]
@@ -93,10 +94,13 @@ def main(argv=None) -> int:
     ap.add_argument("--part", default="table_leg_6", help="catalog part (table_leg_6 has 4 tags)")
     ap.add_argument("--passes", type=int, default=1, help="passes per track, averaged")
     ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="1 track or 2 at 90°")
-    ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
-    ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with --hopping)")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
+    ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with hopping)")
     ap.add_argument("--free-space", action="store_true",
                     help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
+    ap.add_argument("--ideal", action="store_true",
+                    help="the world without its non-ideal effects (Realism.ideal(): also no hopping)")
     args = ap.parse_args(argv)
     rooms = ["small_lab"] if args.quick else args.rooms
     seeds = scene_seeds.seeds("evaluation", 2 if args.quick else args.seeds, args.first_seed)
@@ -106,7 +110,7 @@ def main(argv=None) -> int:
     for room, nlos in settings:
         for seed in seeds:
             res = evaluate(room, nlos, seed, args.methods, args.part, args.passes, args.hopping, args.tracks,
-                           args.free_space, args.stitch)
+                           args.free_space, args.stitch, args.ideal)
             for key, (r, n) in res.items():
                 acc = totals.setdefault((room, nlos, *key), [0, 0])
                 acc[0] += r
@@ -114,7 +118,7 @@ def main(argv=None) -> int:
     cols = [f"{r}/{'NLOS' if nl else 'LOS'}" for r, nl in settings] + ["all LOS", "all NLOS"]
     print(f"# right comparisons, part {args.part}, {scene_seeds.describe(seeds)}, passes {args.passes}, "
           f"tracks {args.tracks}, {f'hopping ({args.stitch} stitching)' if args.hopping else '920 MHz'}"
-          f"{', FREE SPACE (ablation)' if args.free_space else ''}")
+          f"{', FREE SPACE (ablation)' if args.free_space else ''}{', IDEAL world' if args.ideal else ''}")
     print(f"# {platform.node() and 'machine'}: {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, {time.time() - t0:.0f} s")
     for g in GAPS:

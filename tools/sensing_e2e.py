@@ -47,11 +47,11 @@ def method_options(m: str, world: World, references: str) -> dict:
     if m != "multitrack":
         return {}
     robot = default_catalog().robot(world.scene.robot)
-    return {"references": robot_references(robot, world.robot.hand2base if references == "robot" else None)}
+    return {"references": robot_references(robot, world.robot.hand_commanded if references == "robot" else None)}
 
 
 def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict,
-          n_tracks: int = 1, scene_tracks: int | None = None, hopping: bool = False, references: str = "robot",
+          n_tracks: int = 1, scene_tracks: int | None = None, hopping: bool = True, references: str = "robot",
           nlos_every_track: bool = False) -> dict:
     """Centre error (m) and orientation error (rad or None) per method, or an error string.
 
@@ -90,7 +90,7 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
     w2b = b2w.inverse()
     true_xy = w2b.apply(part_w.translation)
     true_yaw = float(wrap_angle(part_w.yaw - b2w.yaw))
-    hand = world.robot.hand2base
+    hand = world.robot.hand_commanded  # what the robot knows of its hand
     out = {}
     if not moves[methods[0]]:
         return {m: "no move had the part's tags read often enough" for m in methods}
@@ -122,7 +122,8 @@ def main(argv=None) -> int:
                     help="SAR tracks per move (2: at 90°; 3, 4: round the robot)")
     ap.add_argument("--scene-tracks", type=int, choices=(1, 2, 3, 4),
                     help="build the scenes with this many tracks (furniture clear of all), drive the first --tracks")
-    ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
     ap.add_argument("--references", default="robot", choices=("robot", "base"),
                     help="multitrack's references: base and hand tags (robot) or base tags only")
     ap.add_argument("--nlos-every-track", action="store_true", help="NLOS: a board before every track")

@@ -16,8 +16,9 @@ the bearing).
     python tools/sensing_navigation.py --tracks 4 --plan scan --methods multitrack phase_along
     python tools/sensing_navigation.py --tracks 4 --plan scan --no-body-scatterers   # ablation
 
-``--no-body-scatterers`` removes the four point scatterers of the manipulator's metal base from
-the simulation (an ablation: how much of the error the robot's own body causes).
+``--no-body-scatterers`` removes the point scatterers of the manipulator's metal (chassis, arm,
+gripper: ``Realism.body_scatterers``) from the simulation (an ablation: how much of the error the
+robot's own body causes; its shadowing and the detuning of tags near metal stay).
 """
 
 from __future__ import annotations
@@ -62,7 +63,7 @@ def scene_sweeps(room: str, seed: int, distance: float, n_tracks: int, plan: str
     cat = default_catalog()
     scene = fetch_scene(room, seed, part, distance, hopping=hopping)
     if not body_scatterers:
-        scene = dataclasses.replace(scene, body_scatterers=False)
+        scene = dataclasses.replace(scene, realism=dataclasses.replace(scene.realism, body_scatterers=False))
     world = World(scene, catalog=cat.to_file_dict())
     b2w = world.robot.base2world
     tracks = (follow_tracks(b2w, scene.room.size, n_tracks) if plan == "follow"
@@ -95,7 +96,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", default="follow", choices=("follow", "scan"),
                     help="follow: the world runner's follow_tracks (1-2); scan: world.tracks.scan_plan (1-4)")
     ap.add_argument("--part", default="table_leg_3", help="the fetch task's part (2 tags)")
-    ap.add_argument("--hopping", action="store_true")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
     ap.add_argument("--no-body-scatterers", action="store_true",
                     help="ablation: the manipulator's metal base does not scatter")
     args = ap.parse_args(argv)
@@ -126,7 +128,7 @@ def main(argv=None) -> int:
                 po, pr = np.array([truth[e] for e in obj]), np.array([truth[e] for e in rob])
                 dt = np.linalg.norm(po[:, None] - pr[None], axis=2)
                 robot = cat.robot(world.scene.robot)
-                refs = robot_references(robot, world.robot.hand2base)
+                refs = robot_references(robot, world.robot.hand_commanded)
                 for m in args.methods:
                     if m == "multitrack":
                         mt = MultiTrack(references=refs)

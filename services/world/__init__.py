@@ -1,9 +1,11 @@
 """The simulated world: room, tagged bodies, RF channel, reader robot and robot kinematics."""
 
+from . import contact
 from .channel import Geometry, one_way, round_trip
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
-from .robot import Manipulator, SlipModel, TagMount
+from .realism import Realism
+from .robot import Manipulator, Repeatability, SlipModel, TagMount
 from .room import Panel, Room, Scatterer
 from .scene import ROOMS, Scene, TagTruth, World, load_catalog, preset
 from .tracks import plan_time, ring_tracks, scan_plan, track_at
@@ -15,6 +17,8 @@ __all__ = [
     "Panel",
     "PassTruth",
     "ReaderConfig",
+    "Realism",
+    "Repeatability",
     "Room",
     "Scatterer",
     "Scene",
@@ -24,6 +28,7 @@ __all__ = [
     "TagTruth",
     "Track",
     "World",
+    "contact",
     "load_catalog",
     "one_way",
     "plan_time",

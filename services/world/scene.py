@@ -16,13 +16,25 @@ from importlib import resources
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.frames import Rigid2
+from ..core.frames import Rigid2, concat
 from ..tag_sensing.reads import Pass
+from .body import BASE_STANDOFF, HAND_STANDOFF, BodyModel, detuning_db, shift_weight
 from .channel import Geometry
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
-from .robot import Manipulator, SlipModel
+from .realism import (
+    STREAM_BODY,
+    STREAM_CHANNEL,
+    STREAM_HAND,
+    STREAM_PI,
+    STREAM_PLACEMENT,
+    STREAM_SLOTS,
+    STREAM_TAG_PHASE,
+    Realism,
+)
+from .robot import Manipulator, Repeatability, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
+from .tags import N_CHANNELS_DRAWN, TagRadio, draw_aspect
 from .tracks import track_at
 
 PART_TAG_Z = 0.05  # tags on top of a 5 cm table leg lying on the floor
@@ -54,8 +66,8 @@ class Scene:
     reader : ReaderConfig
     seed : int
     name : str
-    body_scatterers : bool
-        The metal base of the manipulator scatters (four corner points moving with it).
+    realism : Realism
+        Which non-ideal effects are on (default: all); :meth:`Realism.ideal` for closed forms.
     """
 
     room: Room
@@ -69,7 +81,7 @@ class Scene:
     reader: ReaderConfig = field(default_factory=ReaderConfig)
     seed: int = 0
     name: str = "scene"
-    body_scatterers: bool = True
+    realism: Realism = field(default_factory=Realism)
 
     def to_dict(self) -> dict:
         return {
@@ -77,7 +89,7 @@ class Scene:
             "panels": [p.to_dict() for p in self.panels], "scatterers": [s.to_dict() for s in self.scatterers],
             "robot": self.robot, "base_pose": list(self.base_pose), "hand_pose": list(self.hand_pose),
             "parts": {k: list(v) for k, v in self.parts.items()}, "tracks": [t.to_dict() for t in self.tracks],
-            "reader": self.reader.to_dict(), "body_scatterers": self.body_scatterers,
+            "reader": self.reader.to_dict(), "realism": self.realism.to_dict(),
         }
 
     @classmethod
@@ -97,7 +109,10 @@ class Scene:
                 tracks=tuple(Track.from_dict(t) for t in d.get("tracks", [{}])),
                 reader=ReaderConfig.from_dict(d.get("reader", {})),
                 seed=int(d.get("seed", 0)), name=str(d.get("name", "scene")),
-                body_scatterers=bool(d.get("body_scatterers", True)),
+                realism=Realism.from_dict(
+                    # an older scene's "body_scatterers" is now a realism switch
+                    {**({"body_scatterers": d["body_scatterers"]} if "body_scatterers" in d else {}),
+                     **dict(d.get("realism") or {})}),
             )
         except (TypeError, ValueError) as exc:
             raise InputError(f"scene: {exc}") from exc
@@ -133,9 +148,9 @@ def _furniture(rng: np.random.Generator, room: Room, count: int, rcs: tuple[floa
 
 
 def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str = "table_leg_1",
-           part_offset: tuple[float, float, float] | None = None, hopping: bool = False,
+           part_offset: tuple[float, float, float] | None = None, hopping: bool = True,
            n_tracks: int = 1, reader: ReaderConfig | None = None, stand: float = 2.0, track_length: float = 1.2,
-           nlos_every_track: bool = False) -> Scene:
+           nlos_every_track: bool = False, realism: Realism | None = None, ideal: bool = False) -> Scene:
     """A ready scene: the youBot with its hand over ``part``, the reader robot's track(s) beside it.
 
     Parameters
@@ -151,7 +166,7 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     part_offset : (dx, dy, dyaw), optional
         Part centre relative to the hand, hand frame; default uniform within 25 cm, any yaw.
     hopping : bool
-        FCC hopping instead of fixed 920 MHz.
+        FCC hopping (the default, as a reader under FCC rules must) or one fixed 920 MHz channel.
     n_tracks : int
         1: one track along the robot's side; 2: adds a second track at 90° to the first; 3, 4:
         the opposite sides of those (the four sides of a square round the robot, in the order
@@ -164,6 +179,10 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     nlos_every_track : bool
         With ``nlos``, a board between the robot and *every* track (default: before the first
         track only, as the paper's single reader).
+    realism : Realism, optional
+        The world's non-ideal effects (default: all on).
+    ideal : bool
+        Shorthand for ``realism=Realism.ideal()`` (every effect off), for tests against closed forms.
     """
     try:
         size, walls, n_furn, rcs = ROOMS[room]
@@ -219,7 +238,8 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     return Scene(room=r, panels=tuple(panels), scatterers=tuple(scat), base_pose=(base[0], base[1], base_yaw),
                  hand_pose=hand, parts={part: part_pose}, tracks=tuple(tracks),
                  reader=reader or ReaderConfig(hopping=hopping), seed=seed,
-                 name=f"{room}/{'nlos' if nlos else 'los'}/seed{seed}")
+                 name=f"{room}/{'nlos' if nlos else 'los'}/seed{seed}",
+                 realism=Realism.ideal() if ideal else (realism or Realism()))
 
 
 @dataclass(frozen=True)
@@ -242,60 +262,153 @@ class World:
 
     def __init__(self, scene: Scene, catalog: Mapping | None = None):
         self.scene = scene
+        self.realism = scene.realism
+        self.reader = scene.realism.reader(scene.reader)
         self.catalog = dict(catalog or load_catalog())
         self.rng = np.random.default_rng([scene.seed, 11])
         try:
             robot = self.catalog["robots"][scene.robot]
         except KeyError:
             raise InputError(f"robot {scene.robot!r} is not in the catalog") from None
-        self.robot = Manipulator.from_catalog(robot, scene.robot, Rigid2.from_sequence(scene.base_pose),
-                                              Rigid2.from_sequence(scene.hand_pose), slip=SlipModel(), rng=self.rng)
+        r = self.realism
+        self.robot = Manipulator.from_catalog(
+            robot, scene.robot, Rigid2.from_sequence(scene.base_pose), Rigid2.from_sequence(scene.hand_pose),
+            slip=SlipModel(), rng=self.rng,
+            repeatability=Repeatability(r.hand_sigma, r.hand_yaw_sigma) if r.hand_repeatability else None,
+            hand_rng=np.random.default_rng([scene.seed, STREAM_HAND]))
         self.parts: dict[str, Rigid2] = {}
         for name, pose in scene.parts.items():
             if name not in self.catalog["parts"]:
                 raise InputError(f"part {name!r} is not in the catalog")
             self.parts[name] = Rigid2.from_sequence(pose)
-        epcs = [t.epc for t in self.robot.tags]
-        epcs += [t["epc"] for p in self.parts for t in self.catalog["parts"][p]["tags"]]
+        # every tag: EPC -> (catalog id, body, position in the body's frame, axis azimuth in it)
+        self.mounts: dict[str, tuple[str, str, np.ndarray, float]] = {
+            t.epc: (t.tag_id, t.body, np.array(t.xyz, float), 0.0) for t in self.robot.tags}
+        for name in self.parts:
+            for t in self.catalog["parts"][name]["tags"]:
+                self.mounts[t["epc"]] = (t["id"], name, np.array([*t["xy"], PART_TAG_Z], float),
+                                         float(t.get("axis_yaw", 0.0)))
+        axes = {t["epc"]: float(t.get("axis_yaw", 0.0)) for t in robot["tags"]}
+        for e, (tid, body, xyz, _) in list(self.mounts.items()):
+            if e in axes:
+                self.mounts[e] = (tid, body, xyz, axes[e])
+        epcs = list(self.mounts)
         # per-tag constants: gain spread of inlays and mounting (σ 2 dB), phase offset of the chip
         self.tag_gain_db = {e: float(self.rng.normal(0.0, 2.0)) for e in epcs}
         self.tag_phase = {e: float(self.rng.uniform(0, 2 * np.pi)) for e in epcs}
-        self.channel_phase = self.rng.uniform(0, 2 * np.pi, len(scene.reader.plan()))
+        self.channel_phase = np.random.default_rng([scene.seed, STREAM_CHANNEL]).uniform(0, 2 * np.pi,
+                                                                                         len(self.reader.plan()))
+        # the tags' phase over frequency and aspect (drawn whether used or not: the stream stays put)
+        trng = np.random.default_rng([scene.seed, STREAM_TAG_PHASE])
+        self.tag_delay = dict(zip(epcs, trng.normal(0.0, r.tag_delay_sigma, len(epcs)), strict=True))
+        self.tag_aspect = dict(zip(epcs, draw_aspect(trng, len(epcs), r.tag_aspect_peak), strict=True))
+        self.tag_jitter = dict(zip(epcs, trng.normal(0.0, r.tag_channel_sigma, (len(epcs), N_CHANNELS_DRAWN)),
+                                   strict=True))
+        # where each tag truly sits in its body's frame: (dx, dy, dz, dyaw), fixed per scene
+        prng = np.random.default_rng([scene.seed, STREAM_PLACEMENT])
+        n = len(epcs)
+        off = np.column_stack([prng.normal(0.0, r.placement_sigma, (n, 2)),
+                               prng.uniform(-r.placement_height, r.placement_height, n),
+                               prng.normal(0.0, r.placement_yaw_sigma, n)])
+        self.placement = {e: (off[i] if r.placement else np.zeros(4)) for i, e in enumerate(epcs)}
+        # the robot's metal; near it, each tag's stand-off (robot tags: their mounting) and phase-centre shift
+        fp = robot.get("footprint", {"length": 0.58, "width": 0.38})
+        gripper = self.catalog.get("grippers", {}).get(robot.get("gripper", ""), {})
+        base_z = [t.xyz[2] for t in self.robot.tags if t.body == "base"]
+        self.body = BodyModel((float(fp["length"]), float(fp["width"])), base_z[0] if base_z else 0.12,
+                              self.robot.arm_mount, float(gripper.get("aperture", 0.075)), r.shadow_loss_db)
+        brng = np.random.default_rng([scene.seed, STREAM_BODY])
+        mounted = {"base": BASE_STANDOFF, "hand": HAND_STANDOFF}
+        self.standoff = {e: float(np.clip(brng.normal(*mounted.get(self.mounts[e][1], (0.0, 0.0))), 0.005, 0.06))
+                         for e in epcs}
+        mag = brng.uniform(r.centre_shift_min, r.centre_shift_max, n)
+        ang = brng.uniform(-np.pi, np.pi, n)
+        self.centre_shift = {e: mag[i] * np.array([np.cos(ang[i]), np.sin(ang[i])]) for i, e in enumerate(epcs)}
+        self.flip_rng = np.random.default_rng([scene.seed, STREAM_PI])
+        self.slot_rng = np.random.default_rng([scene.seed, STREAM_SLOTS])
         self.clock_us = 0
 
     # --- bodies ---------------------------------------------------------------------------
+    def body_pose(self, body: str) -> Rigid2:
+        """Pose of a tagged body in the room: ``base``, ``hand`` or a part name (truth)."""
+        if body == "base":
+            return self.robot.base2world
+        if body == "hand":
+            return concat(self.robot.hand2base, self.robot.base2world)
+        return self.parts[body]
+
     def tags(self) -> list[TagTruth]:
-        """Every tag with its true room position."""
-        pos = self.robot.tag_positions()
-        out = [TagTruth(t.epc, t.tag_id, t.body, pos[t.epc]) for t in self.robot.tags]
-        for name, pose in self.parts.items():
-            for t in self.catalog["parts"][name]["tags"]:
-                xy = pose.apply(np.array(t["xy"], float))
-                out.append(TagTruth(t["epc"], t["id"], name, np.array([xy[0], xy[1], PART_TAG_Z])))
+        """Every tag with its true room position (its placement error included)."""
+        out = []
+        for e, (tid, body, xyz, _) in self.mounts.items():
+            d = self.placement[e]
+            xy = self.body_pose(body).apply(xyz[:2] + d[:2])
+            out.append(TagTruth(e, tid, body, np.array([xy[0], xy[1], xyz[2] + d[2]])))
         return out
 
+    def near_metal(self, truth: list[TagTruth] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each tag's stand-off from metal (m) and the share of its phase-centre shift it shows.
+
+        Base and hand tags: their mounting's stand-off, the whole shift; part tags: their distance
+        to the gripper now, the shift weighed by it (:func:`rfcompass.world.body.shift_weight`).
+        """
+        truth = self.tags() if truth is None else truth
+        hand2world = self.body_pose("hand")
+        s = np.array([self.standoff[t.epc] for t in truth])
+        w = np.ones(len(truth))
+        part = np.array([t.body not in ("base", "hand") for t in truth])
+        if part.any():
+            s[part] = self.body.gripper_distance(hand2world, np.array([t.xyz for t in truth])[part])
+            w[part] = shift_weight(s[part], self.realism.detune_length)
+        return s, w
+
+    def radio(self) -> TagRadio:
+        """The tags as the radio sees them now (:class:`rfcompass.world.tags.TagRadio`)."""
+        truth = self.tags()
+        epcs = tuple(t.epc for t in truth)
+        r = self.realism
+        n_ch = len(self.reader.plan())
+        yaw = np.array([self.body_pose(self.mounts[e][1]).yaw + self.mounts[e][3] + self.placement[e][3]
+                        for e in epcs])
+        xyz = np.array([t.xyz for t in truth])
+        gain = np.array([self.tag_gain_db[e] for e in epcs])
+        if r.near_metal:
+            s, w = self.near_metal(truth)
+            gain = gain - detuning_db(s, r.detune_contact_db, r.detune_length)
+            for i, t in enumerate(truth):
+                xyz[i, :2] += w[i] * self.body_pose(t.body).rotation @ self.centre_shift[t.epc]
+        return TagRadio(
+            epcs, xyz, gain,
+            np.array([self.tag_phase[e] for e in epcs]),
+            delay_s=np.array([self.tag_delay[e] for e in epcs]) if r.tag_phase else None,
+            channel_phase=np.array([self.tag_jitter[e][:n_ch] for e in epcs]) if r.tag_phase else None,
+            axis_yaw=yaw if (r.tag_phase or r.tag_pattern) else None,
+            aspect=np.array([self.tag_aspect[e] for e in epcs]) if r.tag_phase else None,
+            pattern=r.tag_pattern, null_floor=10.0 ** (-r.tag_null_depth_db / 20.0),
+            f0=float(np.mean(self.reader.plan().frequencies_hz)))
+
     def geometry(self) -> Geometry:
+        """The room, its panels and scatterers, and the manipulator's metal where it is now."""
         sc = list(self.scene.scatterers)
-        if self.scene.body_scatterers:
-            fp = self.catalog["robots"][self.scene.robot].get("footprint", {"length": 0.58, "width": 0.38})
-            for i, (sx, sy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
-                xy = self.robot.base2world.apply(np.array([sx * fp["length"] / 2, sy * fp["width"] / 2]))
-                sc.append(Scatterer((xy[0], xy[1], 0.08), 0.1, 0.5 * np.pi * i + 0.3, f"base_corner_{i}"))
-        return Geometry(self.scene.room, self.scene.panels, tuple(sc))
+        r = self.realism
+        if r.body_scatterers:
+            sc += self.body.scatterers(self.robot.base2world, self.robot.hand2base)
+        boxes = (self.body.chassis(self.robot.base2world),) if r.shadowing else ()
+        return Geometry(self.scene.room, self.scene.panels, tuple(sc), boxes)
 
     # --- sensing --------------------------------------------------------------------------
     def sar_pass(self, track: int | Track = 0, pass_id: str | None = None) -> tuple[Pass, PassTruth]:
         """Run one pass of the reader robot along ``track`` (index into the scene or a Track)."""
         tr = self.scene.tracks[track] if isinstance(track, int) else track
-        tags = {t.epc: t.xyz for t in self.tags()}
-        p, truth = simulate_pass(self.geometry(), tr, self.scene.reader, tags, self.tag_gain_db, self.tag_phase,
-                                 self.channel_phase, self.rng, t0_us=self.clock_us,
-                                 pass_id=pass_id or f"pass{self.clock_us}")
+        p, truth = simulate_pass(self.geometry(), tr, self.reader, self.radio(), self.channel_phase, self.rng,
+                                 t0_us=self.clock_us, pass_id=pass_id or f"pass{self.clock_us}",
+                                 flip_rng=self.flip_rng, slot_rng=self.slot_rng,
+                                 tag_truth={t.epc: t.xyz for t in self.tags()})
         self.clock_us = int(p.odometry.timestamp_us[-1]) + 1_000_000
         return p, truth
 
     def truth(self) -> dict:
-        """Ground truth (evaluation only): base pose, hand pose, part poses, tag positions."""
+        """Ground truth (evaluation only): base pose, hand pose (where it truly is), part poses, tag positions."""
         return {"base2world": self.robot.base2world.as_list(), "hand2base": self.robot.hand2base.as_list(),
                 "parts": {k: v.as_list() for k, v in self.parts.items()},
                 "tags": {t.epc: t.xyz.tolist() for t in self.tags()}}

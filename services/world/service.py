@@ -8,7 +8,8 @@ Wraps :class:`rfcompass.world.World` (simulation only):
 - executes ``{prefix}/{robot}/cmd`` (``rfc.cmd``): base moves (with the library's wheel slip),
   hand moves, grasps; reports ``{prefix}/{robot}/cmd/state``, the encoder stream on
   ``{prefix}/{robot}/wheel`` (``rfc.wheel``, the commanded motion: encoders do not see slip)
-  and the hand pose on ``{prefix}/{robot}/arm``;
+  and the hand pose on ``{prefix}/{robot}/arm`` (the commanded pose, as the joint encoders say;
+  the hand lands within the arm's repeatability of it, the truth keys have where);
 - publishes the truth on ``{prefix}/sim/truth/{body}`` for evaluation tools only.
 
 Simulated time: every message is stamped with the world's clock, which advances by the time a
@@ -29,8 +30,11 @@ following the manipulator (:func:`follow_tracks`: its tracks ``reader_stand`` m 
 front of or behind the manipulator's current position, on the sides with more room; or, with
 ``track_plan = "scan"``, :func:`rfcompass.world.tracks.scan_plan`'s up to four passes round it,
 the clock advancing by the reader robot's transit between them), and the
-grasp outcome from :class:`rfcompass.grasp.model.GraspModel` with the true part pose; a failed
-grasp bumps the part (``bump_sigma``, ``bump_yaw_sigma``).
+grasp outcome from the contact geometry of the fingers and the part's true footprint
+(:mod:`rfcompass.world.contact`: a pad landing on the part pushes it, a turned part slips out;
+with ``Realism.contact_grasp`` off, the ideal world's :class:`rfcompass.grasp.model.GraspModel`
+with the true part pose); a failed grasp that left the part untouched bumps it (``bump_sigma``,
+``bump_yaw_sigma``).
 """
 
 from __future__ import annotations
@@ -56,9 +60,10 @@ from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
-from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
+from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, contact, preset
 from .clock import SimClock
 from .motion import MAX_STEP, Motion, check_reach
+from .realism import STREAM_CONTACT
 from .tracks import scan_plan
 
 LAYOUTS = ("fetch", "reach")
@@ -91,7 +96,13 @@ class SceneSettings:
         Part centre's distance from the robot's base centre, metres; 0 draws it uniformly in
         [``distance_min``, ``distance_max``] (limited by the room).
     hopping : bool
-        FCC frequency hopping instead of a fixed 920 MHz carrier.
+        FCC frequency hopping (the default) or a fixed 920 MHz carrier.
+    ideal : bool
+        Turn every non-ideal effect of the world off (:meth:`rfcompass.world.Realism.ideal`: one
+        fixed 920 MHz channel, no π ambiguity, ...), for tests against closed forms.
+    realism : dict
+        Single effects set on top (of the defaults, or of ``ideal``), e.g.
+        ``{"pi_ambiguity": false}``; the entries are the fields of :class:`rfcompass.world.Realism`.
     """
 
     scene: str = ""
@@ -103,7 +114,16 @@ class SceneSettings:
     distance: float = 0.0
     distance_min: float = 2.0
     distance_max: float = 6.0
-    hopping: bool = False
+    hopping: bool = True
+    ideal: bool = False
+    realism: dict = field(default_factory=dict)
+
+    def realism_for(self, base: Realism | None = None) -> Realism:
+        """The scene's :class:`Realism`: ``base`` (all on) or ideal, then the ``realism`` table."""
+        try:
+            return Realism.from_dict(self.realism, Realism.ideal() if self.ideal else base)
+        except InputError as exc:
+            raise ConfigError(str(exc)) from exc
 
     def check_scene(self) -> None:
         """Raise :class:`ConfigError` for an unknown room or layout or impossible distances."""
@@ -117,6 +137,7 @@ class SceneSettings:
                 raise ConfigError(f"{name} must be a positive number, got {v!r}")
         if self.distance < 0 or self.distance_min > self.distance_max:
             raise ConfigError("need distance >= 0 and distance_min <= distance_max")
+        self.realism_for()
 
 
 @dataclass
@@ -163,7 +184,7 @@ class Settings(SceneSettings, ServiceSettings):
     reads_batch : int
         Reads per ``rfc.reads`` message.
     bump_sigma, bump_yaw_sigma : float
-        A failed grasp moves the part by this much (m, rad, 1σ).
+        A failed grasp that did not push the part (contact model) moves it by this much (m, rad, 1σ).
     gripper : str
         Gripper of the robot (empty: the catalog's).
     publish_truth : bool
@@ -298,28 +319,31 @@ def board_for(track: Track, base_xy, rng: np.random.Generator) -> tuple[Panel, l
     return board, posts
 
 
-def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bool = False) -> Scene:
+def reach_scene(room: str, seed: int, part: str, hopping: bool = True, nlos: bool = False,
+                realism: Realism | None = None) -> Scene:
     """The localization experiment's scene (§6.2): the library's preset, part within 25 cm of the hand.
 
     With ``nlos`` the part is under the chair-like obstacle of :func:`nlos_obstacles` (the board
-    comes per pass, :func:`board_for`).
+    comes per pass, :func:`board_for`). ``realism``: the world's effects (default: all on).
     """
-    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping, realism=realism)
     if nlos:
         sc = nlos_obstacles(sc, part, preset(room, nlos=True, seed=seed, part=part, hopping=hopping))
     return dataclasses.replace(sc, name=f"{room}/reach/{part}/{'nlos' if nlos else 'los'}/seed{seed}")
 
 
 def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
-                hopping: bool = False, margin: float = 0.5, nlos: bool = False) -> Scene:
+                hopping: bool = True, margin: float = 0.5, nlos: bool = False,
+                realism: Realism | None = None) -> Scene:
     """A preset room with the robot at its place and ``part`` ``distance`` m away, any heading.
 
     The preset's own part placement (within 25 cm of the hand, for the localization
     experiments) is replaced; the furniture stays. With ``nlos`` the part is under the
     chair-like obstacle of :func:`nlos_obstacles` (the board comes per pass,
-    :func:`board_for`). Raises :class:`ConfigError` when the room is too small for the distance.
+    :func:`board_for`). ``realism``: the world's effects (default: all on). Raises
+    :class:`ConfigError` when the room is too small for the distance.
     """
-    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping, realism=realism)
     rng = np.random.default_rng([seed, 23])
     base = np.array(sc.base_pose[:2])
     size = np.array(sc.room.size[:2])
@@ -343,18 +367,20 @@ def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=
 def scene_for(s: SceneSettings) -> Scene:
     """The scene the settings describe: the ``scene`` file, else a ``fetch`` or ``reach`` layout.
 
-    Shared by the world and by simulated sensors that must see the same room (``mocap``).
+    Shared by the world and by simulated sensors that must see the same room (``mocap``). A scene
+    file's own realism is kept, unless ``ideal`` replaces it; the ``realism`` table applies on top.
     """
     if s.scene:
         try:
             with open(s.scene, encoding="utf-8") as f:
-                return Scene.from_dict(json.load(f))
-        except (OSError, json.JSONDecodeError) as exc:
+                sc = Scene.from_dict(json.load(f))
+        except (OSError, json.JSONDecodeError, InputError) as exc:
             raise ConfigError(f"cannot read scene {s.scene}: {exc}") from exc
+        return dataclasses.replace(sc, realism=s.realism_for(sc.realism))
     if s.layout == "reach":
-        return reach_scene(s.room, s.seed, s.part, s.hopping, s.nlos)
+        return reach_scene(s.room, s.seed, s.part, s.hopping, s.nlos, realism=s.realism_for())
     return fetch_scene(s.room, s.seed, s.part, s.distance, (s.distance_min, s.distance_max), s.hopping,
-                       nlos=s.nlos)
+                       nlos=s.nlos, realism=s.realism_for())
 
 
 def follow_tracks(base2world: Rigid2, room_size, n: int = 1, stand: float = 2.0, length: float = 1.2,
@@ -410,6 +436,8 @@ class WorldNode:
         self.robot_entry = catalog.robot(r)
         self.gripper = catalog.gripper(s.gripper or self.robot_entry.gripper)
         self.rng = np.random.default_rng([scene.seed, 31])
+        self.contact_rng = np.random.default_rng([scene.seed, STREAM_CONTACT])
+        self.held_in_hand = Rigid2.identity()
         self.board_rng = np.random.default_rng([scene.seed, 41])
         self.holding: str | None = None
         self.passes = 0
@@ -463,7 +491,7 @@ class WorldNode:
                              frame="world", stamp_ns=stamp)
 
     def publish_arm(self) -> None:
-        h = self.world.robot.hand2base
+        h = self.world.robot.hand_commanded  # what the joint encoders say, not where the hand landed
         self.svc.publish(self.k_arm, "rfc.arm", {
             "robot": self.s.robot, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
             "gripper": "closed" if self.holding else "open", "holding": self.holding,
@@ -484,7 +512,7 @@ class WorldNode:
 
     def cmd_state(self, msg_body: dict, state: str, message: str = "", grasped: bool | None = None,
                   code: str | None = None) -> None:
-        h = self.world.robot.hand2base
+        h = self.world.robot.hand_commanded
         self.svc.publish(self.k_state, "rfc.cmd.state", {
             "cmd_id": msg_body["cmd_id"], "robot": self.s.robot, "action": msg_body["action"], "state": state,
             "message": message, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "grasped": grasped, "code": code,
@@ -722,8 +750,7 @@ class WorldNode:
             self.advance((self.motion_clock - now) / 1e9)
         if m.base is not None:
             self.sample_wheel(increment, dt, m.done)
-        if self.holding:
-            self.world.parts[self.holding] = concat(self.world.robot.hand2base, self.world.robot.base2world)
+        self._carry()
         if m.done:
             self.end_motion("done")
         else:
@@ -834,6 +861,11 @@ class WorldNode:
         goal, duration = self._hand_goal(b["target"], b.get("speed", self.s.hand_speed))
         self.begin_motion(b, Motion(self.world.robot, duration, hand=goal))
 
+    def _carry(self) -> None:
+        """A held part moves with the hand (truth)."""
+        if self.holding:
+            self.world.parts[self.holding] = concat(self.held_in_hand, self.world.body_pose("hand"))
+
     def grasp(self, b: dict) -> None:
         part_name = b.get("part") or next(iter(self.world.parts), None)
         if part_name not in self.world.parts:
@@ -846,21 +878,34 @@ class WorldNode:
     def grasp_outcome(self, b: dict, part_name: str) -> None:
         rob = self.world.robot
         part = self.catalog.part(part_name)
-        model = GraspModel(part.width, part.length, self.gripper.aperture)
         part2world = self.world.parts[part_name]
-        ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
+        if self.world.realism.contact_grasp:
+            # the fingers against the part's true footprint, at the hand's true pose
+            c = contact.grasp(self.world.body_pose("hand"), part2world, (part.length, part.width),
+                              contact.Gripper(self.gripper.aperture), self.contact_rng)
+            ok, why, moved = c.held, c.reason, c.outcome in ("pad_on_part", "slipped")
+            if ok:
+                self.held_in_hand = c.part2hand
+            elif moved:
+                self.world.parts[part_name] = c.part2world
+        else:
+            model = GraspModel(part.width, part.length, self.gripper.aperture)
+            ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
+            why, moved = ("grasped" if ok else "the fingers missed the part"), False
+            self.held_in_hand = Rigid2.identity()
         if ok:
             self.holding = part_name
-            self.world.parts[part_name] = concat(rob.hand2base, rob.base2world)
+            self._carry()
             self.grasps["ok"] += 1
         else:
-            # §6.3: a failed grasp may bump the part
-            e = self.rng.normal(0.0, 1.0, 3) * [self.s.bump_sigma, self.s.bump_sigma, self.s.bump_yaw_sigma]
-            self.world.parts[part_name] = Rigid2(part2world.x + e[0], part2world.y + e[1],
-                                                 float(wrap_angle(part2world.yaw + e[2])))
+            if not moved:
+                # §6.3: a failed grasp may bump the part
+                e = self.rng.normal(0.0, 1.0, 3) * [self.s.bump_sigma, self.s.bump_sigma, self.s.bump_yaw_sigma]
+                self.world.parts[part_name] = Rigid2(part2world.x + e[0], part2world.y + e[1],
+                                                     float(wrap_angle(part2world.yaw + e[2])))
             self.grasps["failed"] += 1
         self.publish_arm()
-        self.cmd_state(b, "done", "grasped" if ok else "the fingers missed the part", grasped=ok)
+        self.cmd_state(b, "done", "grasped" if ok else why, grasped=ok)
 
 
 def main(settings: Settings, zconf) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import signal
 import sys
 import time
@@ -20,7 +21,7 @@ def test_delays_grow_from_half_a_second_to_five_as_systemd_steps_them():
     delays = [p.delay(k) for k in range(7)]
     assert delays[0] == pytest.approx(0.5)
     assert delays[4] == delays[5] == delays[6] == pytest.approx(5.0)
-    assert all(a < b for a, b in zip(delays[:4], delays[1:5], strict=True))
+    assert all(a < b for a, b in itertools.pairwise(delays[:5]))
     # systemd's RestartSteps=4 from 0.5 s to 5 s: geometric steps
     assert delays[2] == pytest.approx((0.5 * 5.0) ** 0.5)
 
@@ -64,7 +65,7 @@ def test_killed_process_comes_back_and_is_told_its_count(tmp_path):
             assert wait(lambda p=pid: m.procs["sleeper"].running() and m.procs["sleeper"].pid != p, 10), lines
             assert m.procs["sleeper"].argv[-2:] == ["--restarts", str(n)]
             log = tmp_path / "sleeper.log"
-            assert wait(lambda n=n: f"argv ['--restarts', '{n}']" in log.read_text(), 20), "not told its count"
+            assert wait(lambda n=n, log=log: f"argv ['--restarts', '{n}']" in log.read_text(), 20), "not told its count"
         assert m.procs["sleeper"].pid != first
         # over the budget: given up, and left dead
         m.kill("sleeper", signal.SIGKILL)
