@@ -4,13 +4,49 @@ Steps (:func:`assemble_sweep`):
 
 1. keep reads inside the odometry's time span (and of the chosen antenna port);
 2. place each read on the track from its time stamp (interpolated reader odometry);
-3. with hopping, make each tag's phase continuous across channel dwells: each channel has its own
+3. resolve the reader's π ambiguity within each *piece* of a tag's reads (below);
+4. with hopping, make each tag's phase continuous across channel dwells: each channel has its own
    reader phase offset and the round-trip phase ``4*pi*f*d/c`` jumps with ``f``. By default the
    jumps are modelled jointly for all tags (:func:`stitch_joint`), else per tag
    (:func:`stitch_phase`);
-4. average the samples falling into each of ``n_positions`` equal bins along the track, fill empty
+5. tie the pieces of each tag together: each piece's π by continuity with the tag's reads before it;
+6. average the samples falling into each of ``n_positions`` equal bins along the track, fill empty
    bins by interpolating amplitude and unwrapped phase;
-5. drop tags read too rarely or covering too little of the track, saying why.
+7. drop tags read too rarely or covering too little of the track, saying why.
+
+**The π ambiguity** (``SweepConfig.pi_ambiguity``, on by default). An Impinj reader may report a
+read's phase as θ or θ + π, independently per read. Twice the phase is free of it, so the
+assembly works on what twice the phase determines and on continuity:
+
+- a *piece* is a run of one tag's consecutive reads on one channel (one dwell) whose antenna
+  positions are at most ``max_read_gap`` apart (default λ/8 of the highest carrier of the pass);
+  within it each read is taken as θ or θ + π, whichever lies nearer the line fitted to the
+  piece's last few resolved reads (:func:`resolve_pieces`): the same as unwrapping the doubled
+  phase, but a few noisy reads cannot send the rest of the piece onto the other branch. This
+  leaves one unknown π per piece;
+- with hopping, the channel correction is fitted on the doubled phases (:func:`stitch_joint` with
+  ``harmonic=2``): the doubled jumps carry the doubled reader offsets and ranges, which fixes
+  each dwell's correction modulo π, the same unknown the piece's own π already is;
+- each piece's π is then chosen by continuity with the tag's resolved reads before it: a line
+  with one slope and a step fitted to the last reads before and the first reads of the piece,
+  the step rounded to a multiple of π (:func:`bridge_pieces`). With one fixed channel and no gap
+  this leaves a single π per tag, a constant like the tag's unknown phase offset.
+
+*What is assumed.* Between two consecutive reads of a tag within a dwell the antenna moves at
+most λ/8 (4 cm at 927 MHz): the round-trip phase then moves by at most π/2, half the distance
+between the two branches, even towards endfire. That bounds the pass speed by the read rate per
+tag (:func:`max_pass_speed`; 0.26 m/s at 30 reads/s per tag, the world's default pass runs at
+0.1 m/s). *When it is not met* the dwell is split at the gap. The pieces on both sides are tied by
+their trend lines when each has at least ``min_piece_reads`` reads and the gap is at most
+``max_bridge``; otherwise the tag's reads fall into groups whose relative π is unknown: the group
+with the most reads is kept, the others' reads are dropped and :attr:`Sweep.notes` says how many
+and why (a tag left with too few reads is dropped, :attr:`Sweep.dropped`). Never is a piece of
+unknown π silently summed with the rest.
+
+*What is not corrected.* A tag's own per-channel phase (the phase of its chip and antenna varies
+with frequency: a group-delay slope, which :func:`stitch_joint` absorbs into the tag's apparent
+range, and a small per-channel residue) stays in the samples as a per-dwell phase error; it
+costs coherence (σ 0.1 rad: 0.5 %) but does not accumulate along the pass.
 """
 
 from __future__ import annotations
@@ -45,6 +81,9 @@ class Sweep:
     reads_per_tag : tuple of int, length N
     dropped : dict
         EPC → why that tag was left out.
+    notes : dict
+        EPC → which of the reads of a tag *in* the sweep were left out and why (reads whose π
+        could not be tied to the rest, see the module doc); tags not listed kept all their reads.
     """
 
     epcs: tuple[str, ...]
@@ -57,6 +96,7 @@ class Sweep:
     t_end_us: int = 0
     reads_per_tag: tuple[int, ...] = ()
     dropped: dict[str, str] = field(default_factory=dict)
+    notes: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         a = np.asarray(self.antenna_xyz)
@@ -152,6 +192,17 @@ class SweepConfig:
     stitch : {"joint", "per_tag"}
         How hopping reads are made coherent: ``joint`` (:func:`stitch_joint`, the reader's
         per-channel offset shared by all tags) or ``per_tag`` (:func:`stitch_phase`).
+    pi_ambiguity : bool
+        The reader may report a read's phase as θ or θ + π (Impinj): resolve it as the module doc
+        says. ``False`` takes every phase as reported (a reader known not to do it).
+    max_read_gap : float or None
+        Antenna travel (m) between consecutive reads of a tag beyond which its dwell is split into
+        pieces; ``None``: λ/8 of the highest carrier of the pass.
+    max_bridge : float
+        Longest travel without a read of a tag (m) across which two pieces are tied by their trend
+        lines; beyond it their relative π is taken as unknown.
+    min_piece_reads : int
+        Reads each side needs to be tied across a gap longer than ``max_read_gap``.
     """
 
     n_positions: int = 200
@@ -161,6 +212,18 @@ class SweepConfig:
     antenna_id: int | None = None
     stitch_window: int = 6
     stitch: str = "joint"
+    pi_ambiguity: bool = True
+    max_read_gap: float | None = None
+    max_bridge: float = 0.08
+    min_piece_reads: int = 3
+
+    def __post_init__(self):
+        if self.stitch not in ("joint", "per_tag"):
+            raise InputError(f"stitch is 'joint' or 'per_tag', not {self.stitch!r}")
+        if self.max_read_gap is not None and not self.max_read_gap > 0:
+            raise InputError(f"max_read_gap is a positive travel in metres (or None), not {self.max_read_gap}")
+        if not (self.max_bridge >= 0 and self.min_piece_reads >= 1):
+            raise InputError("max_bridge must be >= 0 m and min_piece_reads >= 1")
 
 
 def track_axis(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,8 +240,8 @@ def track_axis(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([origin[0], origin[1], xyz[:, 2].mean()]), np.array([u[0], u[1], 0.0])
 
 
-def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: float, window: int = 6
-                 ) -> np.ndarray:
+def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: float, window: int = 6,
+                 unit: np.ndarray | None = None) -> np.ndarray:
     """Unwrapped phase of one tag referred to ``ref_hz``, continuous across channel changes.
 
     Parameters
@@ -192,6 +255,9 @@ def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: flo
     ref_hz : float
     window : int
         Reads on each side of a channel change used to fit the local phase-vs-position line.
+    unit : ndarray of int, shape (R,), optional
+        Runs of reads with one free offset each (e.g. the pieces of :func:`resolve_pieces`, whose
+        π is unknown); default: each dwell.
 
     Returns
     -------
@@ -202,7 +268,7 @@ def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: flo
         sides meet at the boundary.
     """
     out = np.empty_like(phase, dtype=float)
-    change = np.flatnonzero(np.diff(freq) != 0) + 1
+    change = np.flatnonzero(np.diff(freq if unit is None else unit) != 0) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(phase)]])
     for k, (a, b) in enumerate(zip(starts, ends, strict=True)):
@@ -219,8 +285,15 @@ def stitch_phase(phase: np.ndarray, s: np.ndarray, freq: np.ndarray, ref_hz: flo
     return out
 
 
+def dwell_index(freq: np.ndarray) -> np.ndarray:
+    """Dwell number of each read (reads of all tags in time order): it grows at every change of carrier."""
+    d = np.zeros(len(freq), int)
+    d[1:] = np.diff(freq) != 0
+    return np.cumsum(d)
+
+
 def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.ndarray,
-                 max_range_diff: float = 4.0, iterations: int = 3) -> np.ndarray:
+                 max_range_diff: float = 4.0, iterations: int = 3, harmonic: int = 1) -> np.ndarray:
     """Phases of all tags made continuous across channel dwells, with one model for all tags.
 
     At the change from dwell ``k-1`` (carrier ``f_{k-1}``) to dwell ``k`` the reported phase of
@@ -233,28 +306,37 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
     ``iterations`` times. The predicted jumps — known for every tag at every change, even where the
     tag was not read in one of the two dwells — are then removed.
 
+    A real tag's own phase depends on the carrier too, so ``C_k`` is not all that a channel
+    change does to a tag. The tag's group-delay slope (linear in ``f``) is absorbed in ``d_n``,
+    which is thus an apparent range (a coherent periodogram, without a constant per tag); what
+    remains per (tag, channel) is in no model term: it is left in the residuals, each tag's
+    measured jumps enter ``C_k`` only as unit phasors (a circular mean, whose pull by one tag
+    is bounded), and the predicted jumps, not the measured ones, are removed, so that residue
+    stays a per-dwell phase error of that tag instead of adding up along the pass.
+
     Parameters
     ----------
     tag : ndarray of int, shape (R,)
         Tag code of each read, reads in time order.
     s, phase, freq : ndarray, shape (R,)
         Along-track position (m), reported phase (rad), carrier (Hz) of each read.
+    harmonic : int
+        Fit the jumps of ``harmonic * phase``; with 2 the fit is blind to a π in any read (the
+        reader's ambiguity) and the correction returned is known modulo ``2*pi / harmonic``.
 
     Returns
     -------
     ndarray, shape (R,)
-        Phase with the jumps removed (radians, defined modulo 2*pi), referring to about the mean
-        carrier of the pass.
+        Phase with the jumps removed (radians; defined modulo ``2*pi / harmonic`` per tag and
+        dwell), referring to about the mean carrier of the pass.
     """
     r = len(phase)
-    change = np.flatnonzero(np.diff(freq) != 0) + 1
-    dwell = np.zeros(r, int)
-    dwell[change] = 1
-    dwell = np.cumsum(dwell)
-    n_dw = int(dwell[-1]) + 1
+    dwell = dwell_index(freq)
+    n_dw = int(dwell[-1]) + 1 if r else 1
     n_tag = int(tag.max()) + 1
     if n_dw == 1:
         return phase.astype(float)
+    y = harmonic * np.asarray(phase, float)
     f_dw = np.empty(n_dw)
     f_dw[dwell] = freq
     df = np.diff(f_dw)  # (K-1,) change of carrier at each boundary
@@ -266,8 +348,8 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
         for k in np.unique(dw[1:][np.diff(dw) == 1]):  # boundaries k-1 -> k where the tag has reads on both sides
             a = idx[dw == k - 1][-6:]
             b = idx[dw == k][:6]
-            ya = np.unwrap(phase[a])
-            yb = np.unwrap(phase[b])
+            ya = np.unwrap(y[a])
+            yb = np.unwrap(y[b])
             yb = yb + 2 * np.pi * np.round((ya[-1] - yb[0]) / (2 * np.pi))
             x = np.r_[s[a], s[b]]
             design = np.column_stack([np.ones(len(x)), x - x.mean(), np.r_[np.zeros(len(a)), np.ones(len(b))]])
@@ -278,21 +360,287 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
     weight = np.abs(jump)
     ddiff = np.zeros(n_tag)
     grid = np.linspace(-max_range_diff, max_range_diff, int(2 * max_range_diff / 0.01) + 1)
-    k4 = 4.0 * np.pi / 299_792_458.0
+    k4 = harmonic * 4.0 * np.pi / 299_792_458.0
+    steer = np.exp(-1j * k4 * grid[:, None] * df[None, :])  # (G, K-1)
     for _ in range(iterations):
         rot = np.exp(-1j * k4 * ddiff[:, None] * df[None, :])
         common = np.angle(np.sum(weight * unit * rot, axis=0))  # C_k
         resid = unit * np.exp(-1j * common)[None, :]
-        # periodogram over the relative range of each tag
-        steer = np.exp(-1j * k4 * grid[:, None] * df[None, :])  # (G, K-1)
-        power = np.abs((weight * resid) @ steer.T)  # (N, G)
+        # periodogram over the relative range of each tag, its real part: the model has no constant
+        # per tag (the magnitude would let one in, and with it aliases where the carrier steps
+        # share a common divisor)
+        power = ((weight * resid) @ steer.T).real  # (N, G)
         ddiff = grid[np.argmax(power, axis=1)]
         ddiff -= np.median(ddiff)
     rot = np.exp(-1j * k4 * ddiff[:, None] * df[None, :])
     common = np.angle(np.sum(weight * unit * rot, axis=0))
     predicted = common[None, :] + k4 * ddiff[:, None] * df[None, :]  # (N, K-1)
     offset = np.concatenate([np.zeros((n_tag, 1)), np.cumsum(predicted, axis=1)], axis=1)  # (N, K)
-    return phase - offset[tag, dwell]
+    return phase - offset[tag, dwell] / harmonic
+
+
+SPEED_OF_LIGHT = 299_792_458.0
+FCC_TOP_HZ = 927.25e6  # highest carrier of the FCC plan (shortest wavelength)
+
+
+def max_pass_speed(read_rate_per_tag: float, frequency_hz: float = FCC_TOP_HZ, split_fraction: float = 0.01
+                   ) -> float:
+    """Fastest pass (m/s) at which sweep assembly can resolve the reader's π ambiguity.
+
+    Consecutive reads of a tag within a dwell must be at most λ/8 of antenna travel apart (module
+    doc). A tag's reads arrive about as a Poisson process (Gen2 slots drawn at random), so the
+    travel between two of them is exponential with mean ``v / r``; at the speed returned a
+    fraction ``split_fraction`` of the gaps exceeds λ/8. Those split a dwell into pieces that are
+    tied by their trend lines or, failing that, dropped and counted (:attr:`Sweep.notes`)::
+
+        v = r * (λ / 8) / ln(1 / split_fraction)
+
+    Parameters
+    ----------
+    read_rate_per_tag : float
+        Successful reads per second of one tag (the reader's rate shared by the tags in view).
+    frequency_hz : float
+        Carrier (default the top of the FCC plan, the shortest wavelength).
+    split_fraction : float
+        Share of gaps allowed above λ/8, in (0, 1).
+
+    Returns
+    -------
+    float
+        m/s; e.g. 0.26 at 30 reads/s per tag (400 reads/s over 13 tags).
+    """
+    if not (read_rate_per_tag > 0 and frequency_hz > 0 and 0 < split_fraction < 1):
+        raise InputError("max_pass_speed needs a positive read rate (reads/s per tag) and carrier (Hz), "
+                         f"and 0 < split_fraction < 1; got {read_rate_per_tag}, {frequency_hz}, {split_fraction}")
+    wavelength = SPEED_OF_LIGHT / frequency_hz
+    return float(read_rate_per_tag * wavelength / 8.0 / math.log(1.0 / split_fraction))
+
+
+def pieces(tag: np.ndarray, s: np.ndarray, dwell: np.ndarray, max_gap: float, max_length: float) -> np.ndarray:
+    """Piece number of each read (reads in time order), shape (R,).
+
+    A piece is a run of one tag's consecutive reads within one dwell, none more than ``max_gap``
+    metres of travel after the tag's previous read, spanning at most ``max_length`` metres.
+    Pieces of a tag are numbered in time order."""
+    order = np.lexsort((np.arange(len(tag)), tag))  # by tag, then time
+    t, d, x = tag[order], dwell[order], s[order]
+    new = np.ones(len(order), bool)
+    new[1:] = (t[1:] != t[:-1]) | (d[1:] != d[:-1]) | (np.abs(np.diff(x)) > max_gap)
+    run = np.cumsum(new) - 1
+    chunk = np.floor(np.abs(x - x[np.flatnonzero(new)][run]) / max_length).astype(int)
+    new[1:] |= chunk[1:] != chunk[:-1]
+    out = np.empty(len(order), int)
+    out[order] = np.cumsum(new) - 1
+    return out
+
+
+@dataclass(frozen=True)
+class PieceFit:
+    """A line fitted to the doubled phase of every piece: ``2 phase ≈ doubled + slope2 (s - centre)``.
+
+    Attributes
+    ----------
+    centre : ndarray, shape (P,)
+        Energy-weighted along-track centre, metres.
+    slope2 : ndarray, shape (P,)
+        Slope of the doubled phase, rad/m.
+    doubled : ndarray, shape (P,)
+        Doubled phase at the centre, radians.
+    energy : ndarray, shape (P,)
+        Sum of the squared amplitudes of the piece's reads.
+    first, last : ndarray, shape (P,)
+        Along-track position of the piece's first and last read, metres.
+    n_reads : ndarray of int, shape (P,)
+    """
+
+    centre: np.ndarray
+    slope2: np.ndarray
+    doubled: np.ndarray
+    energy: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    n_reads: np.ndarray
+
+
+def fit_pieces(phase: np.ndarray, amp: np.ndarray, s: np.ndarray, piece: np.ndarray, max_slope: float,
+               n_slopes: int = 33) -> PieceFit:
+    """Fit a line to the doubled phase of each piece (blind to a π in any read).
+
+    The slope is the peak of the energy-weighted periodogram of ``amp**2 exp(2j phase)`` over
+    ``n_slopes`` slopes in ``[-2 max_slope, 2 max_slope]`` (twice the round trip's ``4 pi / λ``),
+    the doubled phase at the centre that of the sum at the peak: a noisy or faded read weighs as
+    its energy, and no read is unwrapped against another.
+
+    Parameters
+    ----------
+    phase, amp, s : ndarray, shape (R,)
+        Phase (rad), amplitude, along-track position (m) of each read, in time order.
+    piece : ndarray of int, shape (R,)
+        Piece numbers 0..P-1 (:func:`pieces`).
+    max_slope : float
+        rad/m.
+    """
+    n = int(piece.max()) + 1
+    w = amp**2
+    energy = np.bincount(piece, weights=w, minlength=n)
+    centre = np.bincount(piece, weights=w * s, minlength=n) / np.maximum(energy, 1e-300)
+    x = s - centre[piece]
+    u = w * np.exp(2j * phase)
+    best = np.full(n, -1.0)
+    slope2 = np.zeros(n)
+    doubled = np.zeros(n)
+    for b in np.linspace(-2.0 * max_slope, 2.0 * max_slope, n_slopes):  # a few tens of passes over the reads
+        v = u * np.exp(-1j * b * x)
+        tot = np.bincount(piece, weights=v.real, minlength=n) + 1j * np.bincount(piece, weights=v.imag, minlength=n)
+        better = np.abs(tot) > best
+        best[better] = np.abs(tot[better])
+        slope2[better] = b
+        doubled[better] = np.angle(tot[better])
+    reads = np.arange(len(s))
+    first = np.full(n, len(s))
+    last = np.zeros(n, int)
+    np.minimum.at(first, piece, reads)
+    np.maximum.at(last, piece, reads)
+    return PieceFit(centre, slope2, doubled, energy, s[first], s[last], np.bincount(piece, minlength=n))
+
+
+def resolve_pieces(phase: np.ndarray, s: np.ndarray, piece: np.ndarray, fit: PieceFit) -> np.ndarray:
+    """Which reads to take as reported + π: each read goes on the branch nearer its piece's line.
+
+    The line of a piece (:func:`fit_pieces`, halved: one of its two branches, the same for all the
+    piece's reads) is fitted to all its reads at once, so a noisy read lands where it lands without
+    moving any other read's branch, as one can in a read-by-read unwrap of the doubled phase.
+
+    Returns
+    -------
+    ndarray of bool, shape (R,)
+        True where the read's phase is to be taken as reported + π.
+    """
+    model = 0.5 * (fit.doubled[piece] + fit.slope2[piece] * (s - fit.centre[piece]))
+    return np.abs(np.angle(np.exp(1j * (phase - model)))) > 0.5 * np.pi
+
+
+def noise_power(z: np.ndarray, s: np.ndarray, piece: np.ndarray, fit: PieceFit) -> float:
+    """Receiver noise power per read (units of ``|z|**2``) from consecutive reads of one piece.
+
+    Two consecutive reads of a piece see nearly the same channel (a few mm apart, turned by the
+    piece's slope), so their difference is mostly noise: ``|Δz|**2`` is exponential with mean
+    ``2 N0``, whose median gives ``N0`` robustly (``z`` after :func:`resolve_pieces`)."""
+    order = np.lexsort((np.arange(len(piece)), piece))
+    pc, zz, xs = piece[order], z[order], s[order]
+    same = pc[1:] == pc[:-1]
+    if not np.any(same):
+        return float(np.median(np.abs(z) ** 2))
+    dz = np.abs(zz[1:] - zz[:-1] * np.exp(-0.5j * fit.slope2[pc[1:]] * np.diff(xs)))[same] ** 2
+    return float(np.median(dz) / (2.0 * math.log(2.0)))
+
+
+def tie_pieces(ptag: np.ndarray, fit: PieceFit, pfreq: np.ndarray, n0: float, max_gap: float, max_bridge: float,
+               min_reads: int = 3, multipath_spread: float = 1.5, slope_sigma: float = 5.0, reach: int = 6,
+               min_tie: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Tie the pieces of each tag together: every piece's π chosen jointly (Z2 synchronisation).
+
+    After :func:`resolve_pieces` piece ``p`` lies near ``phase_p + slope_p (s - centre_p)`` up to
+    one π of its own (``phase_p = doubled_p / 2``, ``slope_p = slope2_p / 2``). For two pieces
+    ``q < p`` of a tag at most ``reach`` pieces apart the mismatch ``r_qp = phase_p - phase_q -
+    slope (centre_p - centre_q)`` (``slope``: energy-weighted mean over the pieces from ``q`` to
+    ``p``) is near 0 or π. Taken as von Mises about the true value with concentration
+    ``1 / var_qp`` — ``var_qp`` adds the noise of both phases (``N0 / 2E``), how much a multipath
+    channel changes with frequency between the two dwells (``(4 pi Δf multipath_spread / c)**2``:
+    the hop correction removes the direct path's range term, not the other paths') and the
+    extension of the line (``(slope_sigma Δs)**2``) — the turns ``t`` of all the pieces of a tag
+    maximise ``sum_qp cos(r_qp - π (t_p - t_q)) / var_qp``. The problem is banded and solved
+    exactly by dynamic programming over the turns of the last ``reach`` pieces. A weak piece, or
+    one across a large frequency step, is outvoted by its neighbours instead of turning every
+    piece after it.
+
+    Two pieces are linked only when the travel between them is at most ``max_gap``, or at most
+    ``max_bridge`` with ``min_reads`` reads in each. Where the links across a point of the pass add
+    up to a concentration under ``min_tie`` (a single link with about 0.7 rad of phase error), the
+    pieces after it start a new *group*, whose π relative to the earlier ones is unknown.
+
+    Parameters
+    ----------
+    ptag : ndarray of int, shape (P,)
+        Tag of each piece (pieces of a tag numbered in time order).
+    fit : PieceFit
+    pfreq : ndarray, shape (P,)
+        Carrier of each piece, Hz.
+    n0 : float
+        Noise power per read (:func:`noise_power`).
+    max_gap, max_bridge, multipath_spread : float
+        Metres.
+    slope_sigma : float
+        Uncertainty of the phase slope a piece is extended with, rad/m.
+
+    Returns
+    -------
+    turn : ndarray of bool, shape (P,)
+        Pieces to turn by π.
+    group : ndarray of int, shape (P,)
+        Group of each piece, numbered per tag from 0.
+    """
+    turn = np.zeros(len(ptag), bool)
+    group = np.zeros(len(ptag), int)
+    k4 = 4.0 * np.pi / SPEED_OF_LIGHT
+    half = 0.5 * fit.doubled
+    inv_e = 1.0 / np.maximum(fit.energy, 1e-300)
+    for n in np.unique(ptag):
+        idx = np.flatnonzero(ptag == n)
+        m = len(idx)
+        e = fit.energy[idx]
+        cum_es = np.r_[0.0, np.cumsum(e * 0.5 * fit.slope2[idx])]
+        cum_e = np.r_[0.0, np.cumsum(e)]
+        J = np.zeros((m, reach))  # J[j, lag - 1]: coupling of piece j with piece j - lag
+        cut = np.zeros(m + 1)  # concentration of the links across the point before piece j
+        for lag in range(1, min(reach, m - 1) + 1):
+            jq = np.arange(m - lag)
+            q, p = idx[jq], idx[jq + lag]
+            slope = (cum_es[jq + lag + 1] - cum_es[jq]) / np.maximum(cum_e[jq + lag + 1] - cum_e[jq], 1e-300)
+            ds = fit.centre[p] - fit.centre[q]
+            var = (0.5 * n0 * (inv_e[p] + inv_e[q]) + (k4 * (pfreq[p] - pfreq[q]) * multipath_spread) ** 2
+                   + (slope_sigma * ds) ** 2)
+            gap = np.abs(fit.first[p] - fit.last[q])
+            enough = (fit.n_reads[p] >= min_reads) & (fit.n_reads[q] >= min_reads)
+            kappa = np.where((gap <= max_gap) | ((gap <= max_bridge) & enough), 1.0 / np.maximum(var, 1e-6), 0.0)
+            J[lag:, lag - 1] = kappa * np.cos(half[p] - half[q] - slope * ds)
+            step = np.zeros(m + 1)
+            np.add.at(step, jq + 1, kappa)
+            np.add.at(step, jq + lag + 1, -kappa)
+            cut += np.cumsum(step)
+        starts = [0] + [j for j in range(1, m) if cut[j] < min_tie]
+        for g, (a, b) in enumerate(zip(starts, [*starts[1:], m], strict=True)):
+            group[idx[a:b]] = g
+            turn[idx[a:b]] = _best_turns(J[a:b], reach)
+    return turn, group
+
+
+def _best_turns(J: np.ndarray, reach: int) -> np.ndarray:
+    """Turns ``t`` (the first piece's 0) maximising ``sum_j sum_lag J[j, lag-1] (-1)**(t_j + t_{j-lag})``.
+
+    Dynamic programming over states = turns of the last ``reach`` pieces (bit ``i``: piece
+    ``j - i``); each state has two predecessors, the turn of the piece that drops out."""
+    m = len(J)
+    n_states = 1 << reach
+    states = np.arange(n_states)
+    t = states & 1
+    pred = np.stack([states >> 1, (states >> 1) | (1 << (reach - 1))])  # (2, S)
+    bits = (states[:, None] >> np.arange(reach)[None, :]) & 1  # (S, reach): turn of piece j - lag in state j
+    agree = np.where(bits[pred] == t[None, :, None], 1.0, -1.0)  # (2, S, reach)
+    score = np.full(n_states, -np.inf)
+    score[0] = 0.0
+    back = np.zeros((m, n_states), np.int64)
+    for j in range(1, m):
+        cand = score[pred] + agree @ J[j]  # (2, S)
+        k = np.argmax(cand, axis=0)
+        back[j] = pred[k, states]
+        score = cand[k, states]
+    state = int(np.argmax(score))
+    out = np.zeros(m, bool)
+    for j in range(m - 1, 0, -1):
+        out[j] = bool(state & 1)
+        state = int(back[j, state])
+    return out
 
 
 def _line_at(x: np.ndarray, y: np.ndarray, x0: float) -> float:
@@ -370,8 +718,6 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     centres = 0.5 * (edges[:-1] + edges[1:])
     antenna = origin[None, :] + centres[:, None] * u[None, :]
     antenna[:, 2] = xyz[:, 2].mean()
-    if cfg.stitch not in ("joint", "per_tag"):
-        raise InputError(f"stitch is 'joint' or 'per_tag', not {cfg.stitch!r}")
     hopping = len(np.unique(freq)) > 1
     if hopping and cfg.stitch == "joint":
         # within a dwell the phase advances at that dwell's carrier: on average, the reads' mean
@@ -379,35 +725,79 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     else:
         ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(np.unique(freq)))
     bins = np.clip(np.searchsorted(edges, s_all, side="right") - 1, 0, m - 1)
-
-    if hopping and cfg.stitch == "joint":
-        _, codes = np.unique(epc, return_inverse=True)
-        joint = stitch_joint(codes, s_all, phase, freq)
+    names, codes = np.unique(epc, return_inverse=True)
+    keep = np.ones(len(epc), bool)
+    notes: dict[str, str] = {}
+    if cfg.pi_ambiguity:
+        phase, group, piece = _resolve_ambiguity(codes, s_all, phase, amp, freq, cfg)
+        for n in np.unique(codes):
+            sel = codes == n
+            g = group[sel]
+            if g.max() > 0:  # pieces whose π could not be tied: keep the group with the most reads
+                best = np.argmax(np.bincount(g))
+                out = sel & (group != best)
+                keep &= ~out
+                notes[str(names[n])] = (
+                    f"{int(out.sum())} of {int(sel.sum())} reads ({len(np.unique(piece[out]))} pieces) dropped: "
+                    f"their π could not be tied to the rest (over {cfg.max_bridge * 100:g} cm of travel without "
+                    "a read, or too few reads beside a gap); the pass may be too fast for the read rate "
+                    "(max_pass_speed)")
+    elif hopping and cfg.stitch == "joint":
+        phase = stitch_joint(codes, s_all, phase, freq)
+    per_tag = hopping and cfg.stitch == "per_tag"
     epcs, rows, counts, dropped = [], [], [], {}
-    for tag in sorted(set(epc.tolist())):
-        idx = np.flatnonzero(epc == tag)
+    for n, tag in enumerate(names.tolist()):
+        idx = np.flatnonzero((codes == n) & keep)
         if len(idx) < cfg.min_reads:
-            dropped[tag] = f"{len(idx)} reads < min_reads {cfg.min_reads}"
+            dropped[tag] = f"{len(idx)} reads < min_reads {cfg.min_reads}" + (f" ({notes.pop(tag)})" if tag in notes
+                                                                               else "")
             continue
         b = bins[idx]
         filled = np.bincount(b, minlength=m) > 0
         if filled.mean() < cfg.min_coverage:
             dropped[tag] = f"covers {filled.mean():.0%} of the track < min_coverage {cfg.min_coverage:.0%}"
+            notes.pop(tag, None)
             continue
-        if not hopping:
-            z = amp[idx] * np.exp(-1j * phase[idx])
-        elif cfg.stitch == "joint":
-            z = amp[idx] * np.exp(-1j * joint[idx])
+        if per_tag:
+            ph = stitch_phase(phase[idx], s_all[idx], freq[idx], ref, cfg.stitch_window,
+                              unit=piece[idx] if cfg.pi_ambiguity else None)
         else:
-            z = amp[idx] * np.exp(-1j * stitch_phase(phase[idx], s_all[idx], freq[idx], ref,
-                                                     cfg.stitch_window))
-        rows.append(_resample(z, b, m, filled))
+            ph = phase[idx]
+        rows.append(_resample(amp[idx] * np.exp(-1j * ph), b, m, filled))
         epcs.append(tag)
         counts.append(len(idx))
     if not epcs:
         raise InputError(f"pass {sweep_id}: no tag was read often enough ({dropped})")
     return Sweep(tuple(epcs), antenna, np.vstack(rows), ref, sweep_id=sweep_id, frame=frame,
-                 t_start_us=int(t_us[0]), t_end_us=int(t_us[-1]), reads_per_tag=tuple(counts), dropped=dropped)
+                 t_start_us=int(t_us[0]), t_end_us=int(t_us[-1]), reads_per_tag=tuple(counts), dropped=dropped,
+                 notes=notes)
+
+
+def _resolve_ambiguity(codes: np.ndarray, s: np.ndarray, phase: np.ndarray, amp: np.ndarray, freq: np.ndarray,
+                       cfg: SweepConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 3–5 of the module doc: (phase, group, piece) per read, reads in time order.
+
+    With hopping and ``stitch="per_tag"`` the pieces are left for :func:`stitch_phase` to tie
+    (all in group 0)."""
+    wavelength = SPEED_OF_LIGHT / float(freq.max())
+    max_gap = cfg.max_read_gap if cfg.max_read_gap is not None else wavelength / 8.0
+    max_slope = 4.0 * np.pi / wavelength
+    dwell = dwell_index(freq)
+    piece = pieces(codes, s, dwell, max_gap, wavelength / 16.0)
+    if dwell[-1] > 0 and cfg.stitch == "joint":
+        phase = stitch_joint(codes, s, phase, freq, harmonic=2)
+    fit = fit_pieces(phase, amp, s, piece, max_slope)
+    phase = phase + np.pi * resolve_pieces(phase, s, piece, fit)
+    if dwell[-1] > 0 and cfg.stitch == "per_tag":
+        return phase, np.zeros(len(phase), int), piece
+    n_p = int(piece.max()) + 1
+    ptag = np.zeros(n_p, int)
+    ptag[piece] = codes
+    pfreq = np.zeros(n_p)
+    pfreq[piece] = freq
+    n0 = noise_power(amp * np.exp(-1j * phase), s, piece, fit)
+    turn, pgroup = tie_pieces(ptag, fit, pfreq, n0, max_gap, cfg.max_bridge, cfg.min_piece_reads)
+    return phase + np.pi * turn[piece], pgroup[piece], piece
 
 
 def _resample(z: np.ndarray, b: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
