@@ -3,6 +3,7 @@
 from .channel import Geometry, one_way, round_trip
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
+from .realism import Realism
 from .robot import Manipulator, SlipModel, TagMount
 from .room import Panel, Room, Scatterer
 from .scene import ROOMS, Scene, TagTruth, World, load_catalog, preset
@@ -15,6 +16,7 @@ __all__ = [
     "Panel",
     "PassTruth",
     "ReaderConfig",
+    "Realism",
     "Room",
     "Scatterer",
     "Scene",

@@ -7,7 +7,8 @@ sensitivity`` (forward one-way channel ``h``); its reply reaches the reader with
 reader's sensitivity. Receiver noise is complex Gaussian with a fixed floor, stated as the SNR of
 an unobstructed tag at 2 m in free space (``snr_db``): nearer/stronger tags get more, farther or
 shadowed ones less. Each read carries the tag's constant phase offset and the reader's
-per-channel phase offset.
+per-channel phase offset. With ``pi_ambiguity`` the reported phase is the true one or that + π,
+independently per read with probability 1/2, as an Impinj reader may report it.
 """
 
 from __future__ import annotations
@@ -19,7 +20,15 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..core.errors import InputError
-from ..tag_sensing.reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog, quantise_phase, quantise_rssi
+from ..tag_sensing.reads import (
+    PHASE_LEVELS,
+    FrequencyPlan,
+    Pass,
+    ReaderOdometry,
+    ReadLog,
+    quantise_phase,
+    quantise_rssi,
+)
 from .channel import C, Geometry, one_way, round_trip
 
 
@@ -49,6 +58,9 @@ class ReaderConfig:
         Hop over the FCC plan (dwell ``dwell_s``) or stay on ``frequency_hz``.
     frequency_hz, dwell_s : float
     antenna_id : int
+    pi_ambiguity : bool
+        Report each read's phase as the true one or that + π (probability 1/2 each), as an Impinj
+        reader may: its receiver cannot tell the backscatter's two modulation states apart.
     """
 
     tx_power_dbm: float = 30.0
@@ -63,6 +75,7 @@ class ReaderConfig:
     frequency_hz: float = 920e6
     dwell_s: float = 0.2
     antenna_id: int = 1
+    pi_ambiguity: bool = True
 
     def plan(self) -> FrequencyPlan:
         return FrequencyPlan.fcc() if self.hopping else FrequencyPlan.fixed(self.frequency_hz)
@@ -160,7 +173,8 @@ def _smooth_noise(rng: np.random.Generator, s: np.ndarray, sigma: float, corr: f
 
 def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: Mapping[str, np.ndarray],
                   tag_gain_db: Mapping[str, float], tag_phase: Mapping[str, float], channel_phase: np.ndarray,
-                  rng: np.random.Generator, t0_us: int = 0, pass_id: str = "pass") -> tuple[Pass, PassTruth]:
+                  rng: np.random.Generator, t0_us: int = 0, pass_id: str = "pass",
+                  flip_rng: np.random.Generator | None = None) -> tuple[Pass, PassTruth]:
     """Simulate one pass: the reads a reader reports and the reader robot's odometry.
 
     Parameters
@@ -176,6 +190,9 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
     rng : numpy Generator
     t0_us : int
         Reader clock at the start of the pass.
+    flip_rng : numpy Generator, optional
+        Source of the π flips (``reader.pi_ambiguity``); default ``rng``. A stream of its own
+        keeps every other draw of the pass the same with the ambiguity on or off.
 
     Returns
     -------
@@ -231,11 +248,15 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
     rssi = 10.0 * np.log10(np.abs(x) ** 2)
     heard = 10.0 * np.log10(np.abs(g_lin * hh) ** 2) >= reader.reader_sensitivity_dbm
     slot, who, x, rssi = slot[heard], who[heard], x[heard], rssi[heard]
+    phase_raw = quantise_phase(-np.angle(x))
+    if reader.pi_ambiguity:
+        flip = (rng if flip_rng is None else flip_rng).random(len(phase_raw)) < 0.5
+        phase_raw = ((phase_raw.astype(np.int64) + flip * (PHASE_LEVELS // 2)) % PHASE_LEVELS).astype(np.uint16)
     reads = ReadLog(
         epc=np.asarray(epcs, dtype="<U24")[who],
         antenna_id=np.full(len(slot), reader.antenna_id, np.int64),
         channel_index=(ch[slot] + plan.first_index).astype(np.int64),
-        phase_raw=quantise_phase(-np.angle(x)),
+        phase_raw=phase_raw,
         rssi_dbm=quantise_rssi(rssi),
         timestamp_us=(t0_us + np.round(t[slot] * 1e6)).astype(np.int64),
     )

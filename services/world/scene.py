@@ -21,6 +21,7 @@ from ..tag_sensing.reads import Pass
 from .channel import Geometry
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
+from .realism import STREAM_PI, Realism
 from .robot import Manipulator, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
 from .tracks import track_at
@@ -56,6 +57,8 @@ class Scene:
     name : str
     body_scatterers : bool
         The metal base of the manipulator scatters (four corner points moving with it).
+    realism : Realism
+        Which non-ideal effects are on (default: all); :meth:`Realism.ideal` for closed forms.
     """
 
     room: Room
@@ -70,6 +73,7 @@ class Scene:
     seed: int = 0
     name: str = "scene"
     body_scatterers: bool = True
+    realism: Realism = field(default_factory=Realism)
 
     def to_dict(self) -> dict:
         return {
@@ -78,6 +82,7 @@ class Scene:
             "robot": self.robot, "base_pose": list(self.base_pose), "hand_pose": list(self.hand_pose),
             "parts": {k: list(v) for k, v in self.parts.items()}, "tracks": [t.to_dict() for t in self.tracks],
             "reader": self.reader.to_dict(), "body_scatterers": self.body_scatterers,
+            "realism": self.realism.to_dict(),
         }
 
     @classmethod
@@ -98,6 +103,7 @@ class Scene:
                 reader=ReaderConfig.from_dict(d.get("reader", {})),
                 seed=int(d.get("seed", 0)), name=str(d.get("name", "scene")),
                 body_scatterers=bool(d.get("body_scatterers", True)),
+                realism=Realism.from_dict(d.get("realism")),
             )
         except (TypeError, ValueError) as exc:
             raise InputError(f"scene: {exc}") from exc
@@ -135,7 +141,7 @@ def _furniture(rng: np.random.Generator, room: Room, count: int, rcs: tuple[floa
 def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str = "table_leg_1",
            part_offset: tuple[float, float, float] | None = None, hopping: bool = False,
            n_tracks: int = 1, reader: ReaderConfig | None = None, stand: float = 2.0, track_length: float = 1.2,
-           nlos_every_track: bool = False) -> Scene:
+           nlos_every_track: bool = False, realism: Realism | None = None, ideal: bool = False) -> Scene:
     """A ready scene: the youBot with its hand over ``part``, the reader robot's track(s) beside it.
 
     Parameters
@@ -164,6 +170,10 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     nlos_every_track : bool
         With ``nlos``, a board between the robot and *every* track (default: before the first
         track only, as the paper's single reader).
+    realism : Realism, optional
+        The world's non-ideal effects (default: all on).
+    ideal : bool
+        Shorthand for ``realism=Realism.ideal()`` (every effect off), for tests against closed forms.
     """
     try:
         size, walls, n_furn, rcs = ROOMS[room]
@@ -219,7 +229,8 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     return Scene(room=r, panels=tuple(panels), scatterers=tuple(scat), base_pose=(base[0], base[1], base_yaw),
                  hand_pose=hand, parts={part: part_pose}, tracks=tuple(tracks),
                  reader=reader or ReaderConfig(hopping=hopping), seed=seed,
-                 name=f"{room}/{'nlos' if nlos else 'los'}/seed{seed}")
+                 name=f"{room}/{'nlos' if nlos else 'los'}/seed{seed}",
+                 realism=Realism.ideal() if ideal else (realism or Realism()))
 
 
 @dataclass(frozen=True)
@@ -242,6 +253,8 @@ class World:
 
     def __init__(self, scene: Scene, catalog: Mapping | None = None):
         self.scene = scene
+        self.realism = scene.realism
+        self.reader = scene.realism.reader(scene.reader)
         self.catalog = dict(catalog or load_catalog())
         self.rng = np.random.default_rng([scene.seed, 11])
         try:
@@ -260,7 +273,8 @@ class World:
         # per-tag constants: gain spread of inlays and mounting (σ 2 dB), phase offset of the chip
         self.tag_gain_db = {e: float(self.rng.normal(0.0, 2.0)) for e in epcs}
         self.tag_phase = {e: float(self.rng.uniform(0, 2 * np.pi)) for e in epcs}
-        self.channel_phase = self.rng.uniform(0, 2 * np.pi, len(scene.reader.plan()))
+        self.channel_phase = self.rng.uniform(0, 2 * np.pi, len(self.reader.plan()))
+        self.flip_rng = np.random.default_rng([scene.seed, STREAM_PI])
         self.clock_us = 0
 
     # --- bodies ---------------------------------------------------------------------------
@@ -288,9 +302,9 @@ class World:
         """Run one pass of the reader robot along ``track`` (index into the scene or a Track)."""
         tr = self.scene.tracks[track] if isinstance(track, int) else track
         tags = {t.epc: t.xyz for t in self.tags()}
-        p, truth = simulate_pass(self.geometry(), tr, self.scene.reader, tags, self.tag_gain_db, self.tag_phase,
+        p, truth = simulate_pass(self.geometry(), tr, self.reader, tags, self.tag_gain_db, self.tag_phase,
                                  self.channel_phase, self.rng, t0_us=self.clock_us,
-                                 pass_id=pass_id or f"pass{self.clock_us}")
+                                 pass_id=pass_id or f"pass{self.clock_us}", flip_rng=self.flip_rng)
         self.clock_us = int(p.odometry.timestamp_us[-1]) + 1_000_000
         return p, truth
 

@@ -33,7 +33,7 @@ import dataclasses
 import json
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,7 +47,7 @@ from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
-from . import ROOMS, Panel, Scatterer, Scene, Surface, Track, World, preset
+from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, preset
 from .tracks import plan_time, scan_plan
 
 LAYOUTS = ("fetch", "reach")
@@ -81,6 +81,12 @@ class SceneSettings:
         [``distance_min``, ``distance_max``] (limited by the room).
     hopping : bool
         FCC frequency hopping instead of a fixed 920 MHz carrier.
+    ideal : bool
+        Turn every non-ideal effect of the world off (:meth:`rfcompass.world.Realism.ideal`: one
+        fixed 920 MHz channel, no π ambiguity, ...), for tests against closed forms.
+    realism : dict
+        Single effects set on top (of the defaults, or of ``ideal``), e.g.
+        ``{"pi_ambiguity": false}``; the entries are the fields of :class:`rfcompass.world.Realism`.
     """
 
     scene: str = ""
@@ -93,6 +99,15 @@ class SceneSettings:
     distance_min: float = 2.0
     distance_max: float = 6.0
     hopping: bool = False
+    ideal: bool = False
+    realism: dict = field(default_factory=dict)
+
+    def realism_for(self, base: Realism | None = None) -> Realism:
+        """The scene's :class:`Realism`: ``base`` (all on) or ideal, then the ``realism`` table."""
+        try:
+            return Realism.from_dict(self.realism, Realism.ideal() if self.ideal else base)
+        except InputError as exc:
+            raise ConfigError(str(exc)) from exc
 
     def check_scene(self) -> None:
         """Raise :class:`ConfigError` for an unknown room or layout or impossible distances."""
@@ -106,6 +121,7 @@ class SceneSettings:
                 raise ConfigError(f"{name} must be a positive number, got {v!r}")
         if self.distance < 0 or self.distance_min > self.distance_max:
             raise ConfigError("need distance >= 0 and distance_min <= distance_max")
+        self.realism_for()
 
 
 @dataclass
@@ -241,28 +257,31 @@ def board_for(track: Track, base_xy, rng: np.random.Generator) -> tuple[Panel, l
     return board, posts
 
 
-def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bool = False) -> Scene:
+def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bool = False,
+                realism: Realism | None = None) -> Scene:
     """The localization experiment's scene (§6.2): the library's preset, part within 25 cm of the hand.
 
     With ``nlos`` the part is under the chair-like obstacle of :func:`nlos_obstacles` (the board
-    comes per pass, :func:`board_for`).
+    comes per pass, :func:`board_for`). ``realism``: the world's effects (default: all on).
     """
-    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping, realism=realism)
     if nlos:
         sc = nlos_obstacles(sc, part, preset(room, nlos=True, seed=seed, part=part, hopping=hopping))
     return dataclasses.replace(sc, name=f"{room}/reach/{part}/{'nlos' if nlos else 'los'}/seed{seed}")
 
 
 def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
-                hopping: bool = False, margin: float = 0.5, nlos: bool = False) -> Scene:
+                hopping: bool = False, margin: float = 0.5, nlos: bool = False,
+                realism: Realism | None = None) -> Scene:
     """A preset room with the robot at its place and ``part`` ``distance`` m away, any heading.
 
     The preset's own part placement (within 25 cm of the hand, for the localization
     experiments) is replaced; the furniture stays. With ``nlos`` the part is under the
     chair-like obstacle of :func:`nlos_obstacles` (the board comes per pass,
-    :func:`board_for`). Raises :class:`ConfigError` when the room is too small for the distance.
+    :func:`board_for`). ``realism``: the world's effects (default: all on). Raises
+    :class:`ConfigError` when the room is too small for the distance.
     """
-    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping)
+    sc = preset(room, nlos=False, seed=seed, part=part, hopping=hopping, realism=realism)
     rng = np.random.default_rng([seed, 23])
     base = np.array(sc.base_pose[:2])
     size = np.array(sc.room.size[:2])
@@ -286,18 +305,20 @@ def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=
 def scene_for(s: SceneSettings) -> Scene:
     """The scene the settings describe: the ``scene`` file, else a ``fetch`` or ``reach`` layout.
 
-    Shared by the world and by simulated sensors that must see the same room (``mocap``).
+    Shared by the world and by simulated sensors that must see the same room (``mocap``). A scene
+    file's own realism is kept, unless ``ideal`` replaces it; the ``realism`` table applies on top.
     """
     if s.scene:
         try:
             with open(s.scene, encoding="utf-8") as f:
-                return Scene.from_dict(json.load(f))
-        except (OSError, json.JSONDecodeError) as exc:
+                sc = Scene.from_dict(json.load(f))
+        except (OSError, json.JSONDecodeError, InputError) as exc:
             raise ConfigError(f"cannot read scene {s.scene}: {exc}") from exc
+        return dataclasses.replace(sc, realism=s.realism_for(sc.realism))
     if s.layout == "reach":
-        return reach_scene(s.room, s.seed, s.part, s.hopping, s.nlos)
+        return reach_scene(s.room, s.seed, s.part, s.hopping, s.nlos, realism=s.realism_for())
     return fetch_scene(s.room, s.seed, s.part, s.distance, (s.distance_min, s.distance_max), s.hopping,
-                       nlos=s.nlos)
+                       nlos=s.nlos, realism=s.realism_for())
 
 
 def follow_tracks(base2world: Rigid2, room_size, n: int = 1, stand: float = 2.0, length: float = 1.2,

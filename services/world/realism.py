@@ -1,0 +1,80 @@
+"""Which of the world's non-ideal effects are on, and how large they are.
+
+A real reader, real tags and a real robot differ from the closed forms the estimators are built
+on. :class:`Realism` lists those differences as switches, each with its magnitudes, all on by
+default; :meth:`Realism.ideal` turns every one off (one fixed 920 MHz channel, one constant
+phase per tag, uniform singulation without collisions, tags exactly at their catalog positions,
+no body scatterers, an exact hand, grasps decided by :class:`rfcompass.grasp.model.GraspModel`),
+for tests against closed forms. Physics, magnitudes and sources: ``docs/sensing.md`` §1.
+
+The reader's own effects (π ambiguity, hopping) are also fields of
+:class:`rfcompass.world.reader.ReaderConfig`, which describes one reader; an effect is on when
+both the reader config and the realism say so (:meth:`Realism.reader`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from ..core.errors import InputError
+
+# Stream numbers of the world's random draws, one per effect (np.random.default_rng([seed, k])),
+# so that switching one effect off does not redraw the others.
+STREAM_PI = 101
+
+
+@dataclass(frozen=True)
+class Realism:
+    """The world's non-ideal effects (docs/sensing.md §1); every switch on by default.
+
+    Parameters
+    ----------
+    pi_ambiguity : bool
+        Each read's reported phase is the true one or that + π, independently with probability
+        1/2, as an Impinj reader may report it.
+    hopping : bool
+        The reader may hop (FCC plan) when its config asks for it; off: one fixed channel.
+    """
+
+    pi_ambiguity: bool = True
+    hopping: bool = True
+
+    @classmethod
+    def ideal(cls) -> Realism:
+        """Every effect off: the world of the closed forms."""
+        return cls(**{f.name: False for f in dataclasses.fields(cls) if f.type in ("bool", bool)})
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None, base: Realism | None = None) -> Realism:
+        """``base`` (default: all on) with the entries of ``d`` replaced; unknown keys or wrong
+        types raise :class:`InputError` naming the entry."""
+        base = base or cls()
+        if d is None:
+            return base
+        if not isinstance(d, Mapping):
+            raise InputError(f"realism is a table of effect settings, got {d!r}")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        out = {}
+        for k, v in d.items():
+            if k not in fields:
+                raise InputError(f"realism: unknown entry {k!r}; known: {', '.join(fields)}")
+            want_bool = fields[k].type in ("bool", bool)
+            if want_bool and not isinstance(v, bool):
+                raise InputError(f"realism.{k} is true or false, got {v!r}")
+            if not want_bool:
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+                    raise InputError(f"realism.{k} is a number >= 0, got {v!r}")
+                v = float(v)
+            out[k] = v
+        return dataclasses.replace(base, **out)
+
+    def reader(self, config):
+        """The reader config with the reader effects this realism turns off switched off."""
+        return dataclasses.replace(config, pi_ambiguity=config.pi_ambiguity and self.pi_ambiguity,
+                                   hopping=config.hopping and self.hopping)
