@@ -76,8 +76,9 @@ def main(argv=None) -> int:
     ap.add_argument("--part", default="table_leg_6", help="catalog part (table_leg_6 has 4 tags)")
     ap.add_argument("--passes", type=int, default=1, help="passes per track, averaged")
     ap.add_argument("--tracks", type=int, default=1, choices=(1, 2), help="1 track or 2 at 90°")
-    ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
-    ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with --hopping)")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
+    ap.add_argument("--stitch", default="joint", choices=("joint", "per_tag"), help="hop stitching (with hopping)")
     ap.add_argument("--free-space", action="store_true",
                     help="ablation: drop wall reflections and scatterers (shows what multipath costs)")
     args = ap.parse_args(argv)

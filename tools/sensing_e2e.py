@@ -50,7 +50,7 @@ def method_options(m: str, world: World, references: str) -> dict:
 
 
 def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, catalog: dict,
-          n_tracks: int = 1, scene_tracks: int | None = None, hopping: bool = False, references: str = "robot",
+          n_tracks: int = 1, scene_tracks: int | None = None, hopping: bool = True, references: str = "robot",
           nlos_every_track: bool = False) -> dict:
     """Centre error (m) and orientation error (rad or None) per method, or an error string.
 
@@ -121,7 +121,8 @@ def main(argv=None) -> int:
                     help="SAR tracks per move (2: at 90°; 3, 4: round the robot)")
     ap.add_argument("--scene-tracks", type=int, choices=(1, 2, 3, 4),
                     help="build the scenes with this many tracks (furniture clear of all), drive the first --tracks")
-    ap.add_argument("--hopping", action="store_true", help="FCC hopping instead of fixed 920 MHz")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
     ap.add_argument("--references", default="robot", choices=("robot", "base"),
                     help="multitrack's references: base and hand tags (robot) or base tags only")
     ap.add_argument("--nlos-every-track", action="store_true", help="NLOS: a board before every track")

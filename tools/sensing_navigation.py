@@ -94,7 +94,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plan", default="follow", choices=("follow", "scan"),
                     help="follow: the world runner's follow_tracks (1-2); scan: world.tracks.scan_plan (1-4)")
     ap.add_argument("--part", default="table_leg_3", help="the fetch task's part (2 tags)")
-    ap.add_argument("--hopping", action="store_true")
+    ap.add_argument("--hopping", action=argparse.BooleanOptionalAction, default=True,
+                    help="FCC hopping, as the world by default; --no-hopping: fixed 920 MHz")
     ap.add_argument("--no-body-scatterers", action="store_true",
                     help="ablation: the manipulator's metal base does not scatter")
     args = ap.parse_args(argv)

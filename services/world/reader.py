@@ -55,7 +55,8 @@ class ReaderConfig:
     read_rate_hz : float
         Total successful reads per second shared by all tags in view.
     hopping : bool
-        Hop over the FCC plan (dwell ``dwell_s``) or stay on ``frequency_hz``.
+        Hop over the FCC plan (dwell ``dwell_s``, as a reader must under FCC rules; the default)
+        or stay on ``frequency_hz``.
     frequency_hz, dwell_s : float
     antenna_id : int
     pi_ambiguity : bool
@@ -71,7 +72,7 @@ class ReaderConfig:
     reader_sensitivity_dbm: float = -84.0
     snr_db: float = 20.0
     read_rate_hz: float = 400.0
-    hopping: bool = False
+    hopping: bool = True
     frequency_hz: float = 920e6
     dwell_s: float = 0.2
     antenna_id: int = 1

@@ -139,7 +139,7 @@ def _furniture(rng: np.random.Generator, room: Room, count: int, rcs: tuple[floa
 
 
 def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str = "table_leg_1",
-           part_offset: tuple[float, float, float] | None = None, hopping: bool = False,
+           part_offset: tuple[float, float, float] | None = None, hopping: bool = True,
            n_tracks: int = 1, reader: ReaderConfig | None = None, stand: float = 2.0, track_length: float = 1.2,
            nlos_every_track: bool = False, realism: Realism | None = None, ideal: bool = False) -> Scene:
     """A ready scene: the youBot with its hand over ``part``, the reader robot's track(s) beside it.
@@ -157,7 +157,7 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     part_offset : (dx, dy, dyaw), optional
         Part centre relative to the hand, hand frame; default uniform within 25 cm, any yaw.
     hopping : bool
-        FCC hopping instead of fixed 920 MHz.
+        FCC hopping (the default, as a reader under FCC rules must) or one fixed 920 MHz channel.
     n_tracks : int
         1: one track along the robot's side; 2: adds a second track at 90° to the first; 3, 4:
         the opposite sides of those (the four sides of a square round the robot, in the order

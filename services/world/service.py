@@ -80,7 +80,7 @@ class SceneSettings:
         Part centre's distance from the robot's base centre, metres; 0 draws it uniformly in
         [``distance_min``, ``distance_max``] (limited by the room).
     hopping : bool
-        FCC frequency hopping instead of a fixed 920 MHz carrier.
+        FCC frequency hopping (the default) or a fixed 920 MHz carrier.
     ideal : bool
         Turn every non-ideal effect of the world off (:meth:`rfcompass.world.Realism.ideal`: one
         fixed 920 MHz channel, no π ambiguity, ...), for tests against closed forms.
@@ -98,7 +98,7 @@ class SceneSettings:
     distance: float = 0.0
     distance_min: float = 2.0
     distance_max: float = 6.0
-    hopping: bool = False
+    hopping: bool = True
     ideal: bool = False
     realism: dict = field(default_factory=dict)
 
@@ -257,7 +257,7 @@ def board_for(track: Track, base_xy, rng: np.random.Generator) -> tuple[Panel, l
     return board, posts
 
 
-def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bool = False,
+def reach_scene(room: str, seed: int, part: str, hopping: bool = True, nlos: bool = False,
                 realism: Realism | None = None) -> Scene:
     """The localization experiment's scene (§6.2): the library's preset, part within 25 cm of the hand.
 
@@ -271,7 +271,7 @@ def reach_scene(room: str, seed: int, part: str, hopping: bool = False, nlos: bo
 
 
 def fetch_scene(room: str, seed: int, part: str, distance: float = 0.0, d_range=(2.0, 6.0),
-                hopping: bool = False, margin: float = 0.5, nlos: bool = False,
+                hopping: bool = True, margin: float = 0.5, nlos: bool = False,
                 realism: Realism | None = None) -> Scene:
     """A preset room with the robot at its place and ``part`` ``distance`` m away, any heading.
 

@@ -117,12 +117,13 @@ def _message(schema, body, frame="", stamp_ns=0):
 
 # -- the proximity service with multitrack ---------------------------------------------------
 def _scan_sweeps(seed=2, distance=2.0, n=4):
-    """The sweeps of one ``scan`` plan of ``n`` passes round the robot, and the world."""
+    """The sweeps of one ``scan`` plan of ``n`` passes round the robot, and the world (ideal: the
+    closed-form world multitrack is built on)."""
     from rfcompass.tag_sensing import SweepConfig, assemble_sweep
-    from rfcompass.world import World
+    from rfcompass.world import Realism, World
     from rfcompass.world.service import fetch_scene
 
-    scene = fetch_scene("small_lab", seed, "table_leg_3", distance)
+    scene = fetch_scene("small_lab", seed, "table_leg_3", distance, realism=Realism.ideal())
     world = World(scene, catalog=CAT.to_file_dict())
     tracks = scan_plan(world.robot.base2world, scene.room.size, n)
     return [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)], world

@@ -19,7 +19,7 @@ from rfcompass.core.frames import Rigid2
 from rfcompass.proximity import batch, proximity_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, default_references, robot_references
 from rfcompass.tag_sensing import Sweep, assemble_sweep
-from rfcompass.world import World, scan_plan, track_at
+from rfcompass.world import Realism, World, scan_plan, track_at
 from rfcompass.world.room import Room
 from rfcompass.world.scene import Scene
 
@@ -165,11 +165,12 @@ def test_parallel_passes_keep_the_along_track_rule():
 
 def test_scan_plan_passes_in_an_empty_room_calibrate_and_locate_the_part():
     # the whole chain without multipath: simulated reads and odometry, sweeps, scan_plan's side convention
+    # (the ideal world: one channel, no π ambiguity, tags where the catalog puts them)
     base2world = Rigid2(4.0, 4.0, 0.6)
     part_w = (5.2, 4.9, 0.3)
     scene = Scene(room=Room(size=(8.0, 8.0, 3.0), max_order=0), body_scatterers=False,
                   base_pose=base2world.as_list(), parts={"table_leg_1": part_w},
-                  tracks=tuple(scan_plan(base2world, (8.0, 8.0), 2)), seed=3)
+                  tracks=tuple(scan_plan(base2world, (8.0, 8.0), 2)), seed=3, realism=Realism.ideal())
     world = World(scene)
     w2b = base2world.inverse()
     sweeps = [assemble_sweep(world.sar_pass(i)[0]) for i in range(2)]

@@ -53,3 +53,20 @@ def test_pi_ambiguity_flips_half_the_reads_and_nothing_else():
     for e in np.unique(on.reads.epc):
         sel = on.reads.epc == e
         assert np.mean(d[sel] == PHASE_LEVELS // 2) == pytest.approx(0.5, abs=0.15)
+
+
+def test_hopping_is_on_by_default_with_a_new_order_every_pass_and_off_when_ideal():
+    w = World(preset("small_lab", seed=2))
+    assert Settings().hopping and w.reader.hopping and len(w.reader.plan()) == 50
+    orders = []
+    for _ in range(2):
+        p, _ = w.sar_pass()
+        ch = p.reads.channel_index
+        assert len(np.unique(ch)) > 40 and p.plan.frequencies_hz[0] == pytest.approx(902.75e6)
+        # channels in order of first use: one per 0.2 s dwell
+        first = np.sort(np.unique(ch, return_index=True)[1])
+        orders.append(ch[first][:20].tolist())
+    assert orders[0] != orders[1]
+    for realism in (Realism.ideal(), Realism(hopping=False)):
+        p, _ = World(preset("small_lab", seed=2, realism=realism)).sar_pass()
+        assert set(p.reads.channel_index.tolist()) == {1} and p.plan.frequencies_hz == (920e6,)

@@ -66,8 +66,8 @@ def test_hopping_uses_the_fcc_channels():
 
 
 def test_board_attenuates_the_tags_behind_it():
-    los = World(preset("small_lab", seed=3))
-    nlos = World(preset("small_lab", seed=3, nlos=True))
+    los = World(preset("small_lab", seed=3, ideal=True))
+    nlos = World(preset("small_lab", seed=3, nlos=True, ideal=True))
     a, _ = los.sar_pass()
     b, _ = nlos.sar_pass()
     assert np.median(b.reads.rssi_dbm) < np.median(a.reads.rssi_dbm)
@@ -110,8 +110,8 @@ def test_sources_sim_and_replay_give_the_same_pass(tmp_path):
 
 
 def test_hand_tags_come_out_closer_to_the_part_than_base_end_tags_in_free_space():
-    """Sanity of the whole chain without multipath: sar_dtw orders clear-cut pairs right."""
-    sc = preset("large_hall", seed=0, part="table_leg_5", part_offset=(0.05, 0.0, 0.0))
+    """Sanity of the whole chain in the ideal world: nearfield orders clear-cut pairs right."""
+    sc = preset("large_hall", seed=0, part="table_leg_5", part_offset=(0.05, 0.0, 0.0), ideal=True)
     w = World(sc)
     p, _ = w.sar_pass()
     sw = assemble_sweep(p)
