@@ -10,7 +10,9 @@ free-space path is the Friis field ratio ``lambda/(4 pi L) * exp(-1j k L)``:
 - single-bounce point scatterers, ``lambda/(4 pi) sqrt(rcs/(4 pi)) exp(1j phase) / (d1 d2)`` (each
   leg's distance in the amplitude floored at the object's size ``sqrt(rcs)``);
 - every straight leg that crosses a panel picks up the panel's transmission coefficient;
-- the reader antenna is a vertical half-wave dipole: field pattern ``cos(pi/2 cos psi)/sin psi``.
+- the reader antenna is a vertical half-wave dipole: field pattern ``cos(pi/2 cos psi)/sin psi``;
+- the tag's own pattern (``tag_pattern``, optional) weighs each path by the direction in which it
+  leaves the tag: towards the antenna, its image's mirror, or the scatterer.
 
 No far-field shortcut: every path length is the exact distance from the antenna position to
 the (image of the) tag. The backscatter (monostatic) round trip is ``h_fwd * h_rev = h**2``,
@@ -19,7 +21,7 @@ see :func:`round_trip`.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import product
 
@@ -92,7 +94,8 @@ def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq:
     return out
 
 
-def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz) -> np.ndarray:
+def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz,
+            tag_pattern: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
     """One-way channel for pairs ``antenna[r]`` ↔ ``tag[r]``.
 
     Parameters
@@ -101,6 +104,8 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     antenna, tag : ndarray, shape (R, 3)
         Positions in the room frame, metres (broadcast: one of them may be (1, 3)).
     frequency_hz : float or ndarray, shape (R,)
+    tag_pattern : callable, optional
+        Unit directions (R, 3) in which a path leaves the tag → complex field factor (R,).
 
     Returns
     -------
@@ -124,6 +129,10 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
         v = antenna - img
         length = np.linalg.norm(v, axis=1)
         amp = lam / (4.0 * np.pi * length) * np.exp(-1j * k * length) * dipole_pattern(-v)
+        if tag_pattern is not None:
+            # the real path leaves the tag along v mirrored on every axis with an odd image index
+            sign = np.array([-1.0 if ua % 2 else 1.0 for ua in u])
+            amp = amp * tag_pattern(v * sign / length[:, None])
         for a in range(3):
             if u[a] == 0:
                 continue
@@ -145,6 +154,8 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
         size = np.sqrt(sc.rcs)
         amp = (lam / (4.0 * np.pi) * np.sqrt(sc.rcs / (4.0 * np.pi)) / (np.maximum(d1, size) * np.maximum(d2, size))
                * np.exp(-1j * (k * (d1 + d2) - sc.phase)) * dipole_pattern(p - antenna))
+        if tag_pattern is not None:
+            amp = amp * tag_pattern((p - tag) / np.maximum(d2, 1e-12)[:, None])
         if geometry.panels:
             pp = np.broadcast_to(p, (n, 3))
             amp = (amp * _panel_factor(antenna.copy(), pp.copy(), geometry.panels, freq)

@@ -1,20 +1,24 @@
 """The reader robot: an antenna sliding at constant speed along a straight track, a Gen2 reader
-sharing its read rate among the tags it powers, and what it reports (reads + odometry).
+singulating the tags it powers, and what it reports (reads + odometry).
 
 Link budget (all in dB): a tag is powered when ``P_tx + G_r + G_t + 20 log10 |h| >= tag
-sensitivity`` (forward one-way channel ``h``); its reply reaches the reader with
-``P_rx = P_tx + 2 G_r + 2 G_t - L_mod + 20 log10 |h_fwd h_rev|`` and is decoded when above the
-reader's sensitivity. Receiver noise is complex Gaussian with a fixed floor, stated as the SNR of
-an unobstructed tag at 2 m in free space (``snr_db``): nearer/stronger tags get more, farther or
-shadowed ones less. Each read carries the tag's constant phase offset and the reader's
-per-channel phase offset. With ``pi_ambiguity`` the reported phase is the true one or that + π,
-independently per read with probability 1/2, as an Impinj reader may report it.
+sensitivity`` (forward one-way channel ``h``, the tag's pattern and gain in it); its reply reaches
+the reader with ``P_rx = P_tx + 2 G_r + 2 G_t - L_mod + 20 log10 |h_fwd h_rev|`` and is decoded
+when above the reader's sensitivity. Receiver noise is complex Gaussian with a fixed floor, stated
+as the SNR of an unobstructed tag at 2 m in free space (``snr_db``): nearer/stronger tags get
+more, farther or shadowed ones less. Each read carries the tag's phase offset
+(:meth:`rfcompass.world.tags.TagRadio.offsets`) and the reader's per-channel phase offset. With
+``pi_ambiguity`` the reported phase is the true one or that + π, independently per read with
+probability 1/2, as an Impinj reader may report it.
+
+Which tags are powered is evaluated on a grid along the pass (every ``POWER_GRID_M`` of travel);
+the channel of every read is then computed exactly at the antenna's position at its time.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -30,6 +34,9 @@ from ..tag_sensing.reads import (
     quantise_rssi,
 )
 from .channel import C, Geometry, one_way, round_trip
+from .tags import TagRadio
+
+POWER_GRID_M = 0.002  # antenna travel between two evaluations of which tags are powered
 
 
 @dataclass(frozen=True)
@@ -156,26 +163,38 @@ class PassTruth:
     """Ground truth of one pass, for evaluation only."""
 
     antenna_xyz: np.ndarray  # (R, 3) true antenna position at each read (room frame)
-    tag_xyz: dict[str, np.ndarray] = field(default_factory=dict)  # EPC -> (3,) room frame
+    tag_xyz: dict[str, np.ndarray] = field(default_factory=dict)  # EPC -> (3,) room frame (the tag itself)
     odom2world: tuple[float, float, float] = (0.0, 0.0, 0.0)  # reader odometry frame in the room
+    phase_centre_xyz: dict[str, np.ndarray] = field(default_factory=dict)  # EPC -> (3,) where its phase comes from
 
 
-def _smooth_noise(rng: np.random.Generator, s: np.ndarray, sigma: float, corr: float) -> np.ndarray:
-    """Gaussian process sample along ``s`` with std ``sigma`` and squared-exponential correlation."""
+def _smooth_field(rng: np.random.Generator, lo: float, hi: float, sigma: float,
+                  corr: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A Gaussian-process sample on [lo, hi] with std ``sigma`` and squared-exponential
+    correlation ``corr``, as a function of position."""
     if sigma <= 0:
-        return np.zeros_like(s)
-    knots = np.arange(s.min() - 2 * corr, s.max() + 2 * corr + corr / 4, corr / 4)
+        return np.zeros_like
+    knots = np.arange(lo - 2 * corr, hi + 2 * corr + corr / 4, corr / 4)
     white = rng.normal(0.0, 1.0, len(knots))
     kern = np.exp(-0.5 * ((knots[:, None] - knots[None, :]) / (corr / 2)) ** 2)
     field_ = kern @ white
     field_ *= sigma / max(np.std(field_), 1e-12)
-    return np.interp(s, knots, field_)
+    return lambda s: np.interp(s, knots, field_)
 
 
-def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: Mapping[str, np.ndarray],
-                  tag_gain_db: Mapping[str, float], tag_phase: Mapping[str, float], channel_phase: np.ndarray,
+def _channels(tags: TagRadio, geometry: Geometry, ant: np.ndarray, freq: np.ndarray, who: np.ndarray) -> np.ndarray:
+    """One-way channel of tag ``who[r]`` at antenna position ``ant[r]`` and ``freq[r]``, (R,)."""
+    h = np.zeros(len(who), complex)
+    for i in np.unique(who):
+        sel = who == i
+        h[sel] = one_way(geometry, ant[sel], tags.xyz[i][None, :], freq[sel], tag_pattern=tags.pattern_of(int(i)))
+    return h
+
+
+def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: TagRadio, channel_phase: np.ndarray,
                   rng: np.random.Generator, t0_us: int = 0, pass_id: str = "pass",
-                  flip_rng: np.random.Generator | None = None) -> tuple[Pass, PassTruth]:
+                  flip_rng: np.random.Generator | None = None, slot_rng: np.random.Generator | None = None,
+                  tag_truth: Mapping[str, np.ndarray] | None = None) -> tuple[Pass, PassTruth]:
     """Simulate one pass: the reads a reader reports and the reader robot's odometry.
 
     Parameters
@@ -183,84 +202,78 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
     geometry : Geometry
     track : Track
     reader : ReaderConfig
-    tags : mapping EPC → (3,) position in the room (static during the pass)
-    tag_gain_db, tag_phase : mapping EPC → float
-        Per-tag constant gain (dB) and phase offset (rad).
+    tags : TagRadio
+        The tags as the radio sees them (static during the pass); :meth:`TagRadio.simple` for
+        isotropic tags with constant offsets.
     channel_phase : ndarray, shape (n_channels,)
         Reader phase offset per channel of the plan.
     rng : numpy Generator
+        The reader robot's motion and odometry, the hop order, the receiver noise.
     t0_us : int
         Reader clock at the start of the pass.
-    flip_rng : numpy Generator, optional
-        Source of the π flips (``reader.pi_ambiguity``); default ``rng``. A stream of its own
-        keeps every other draw of the pass the same with the ambiguity on or off.
+    flip_rng, slot_rng : numpy Generator, optional
+        Sources of the π flips (``reader.pi_ambiguity``) and of the singulation; default ``rng``.
+        Streams of their own keep every other draw the same when an effect is switched.
+    tag_truth : mapping EPC → (3,), optional
+        Where the tags truly are (for :class:`PassTruth`; default: ``tags.xyz``).
 
     Returns
     -------
     Pass, PassTruth
     """
-    if not tags:
+    if not len(tags):
         raise InputError("a pass needs at least one tag")
     if track.length <= 0 or track.speed <= 0:
         raise InputError("a track needs a positive length and speed")
+    slot_rng = rng if slot_rng is None else slot_rng
     plan = reader.plan()
+    freqs = np.asarray(plan.frequencies_hz)
     duration = track.length / track.speed
-    n_slots = int(rng.poisson(reader.read_rate_hz * duration))
-    t = np.sort(rng.uniform(0.0, duration, n_slots))
+    # the reader robot: a distance-scale error and a lateral wobble its odometry does not see
     u = np.array([math.cos(track.heading), math.sin(track.heading)])
     nrm = np.array([-u[1], u[0]])
     scale = 1.0 + rng.normal(0.0, track.odometry_scale_sigma)
-    s_cmd = track.speed * t
-    s_true = s_cmd * scale
-    lateral = _smooth_noise(rng, s_true, track.wobble_sigma, track.wobble_length)
+    wobble = _smooth_field(rng, 0.0, track.length * scale, track.wobble_sigma, track.wobble_length)
     start = np.asarray(track.start, float)
-    ant = np.column_stack([start[0] + s_true * u[0] + lateral * nrm[0],
-                           start[1] + s_true * u[1] + lateral * nrm[1], np.full(n_slots, track.height)])
-    # channel per slot: pseudo-random hop sequence, one channel per dwell
-    if len(plan) > 1:
-        seq = rng.permutation(len(plan))
-        ch = seq[(t // reader.dwell_s).astype(int) % len(plan)]
-    else:
-        ch = np.zeros(n_slots, int)
-    freq = np.asarray(plan.frequencies_hz)[ch]
 
-    epcs = sorted(tags)
-    pos = np.array([tags[e] for e in epcs])
-    # one-way channel of every tag at every slot: (N, R)
-    h = np.vstack([one_way(geometry, ant, pos[i][None, :], freq) for i in range(len(epcs))])
-    gain = np.array([tag_gain_db[e] for e in epcs])[:, None]
-    p_tag = reader.tx_power_dbm + reader.antenna_gain_dbi + reader.tag_gain_dbi + gain + 20 * np.log10(np.abs(h))
-    powered = p_tag >= reader.tag_sensitivity_dbm
-    # Gen2 singulation: each slot goes to one powered tag, uniformly (Q algorithm, no capture)
-    nview = powered.sum(axis=0)
-    r = rng.random(n_slots)
-    cum = np.cumsum(powered, axis=0)
-    pick = np.argmax(cum > (r * nview)[None, :], axis=0)
-    ok = nview > 0
-    slot = np.flatnonzero(ok)
-    who = pick[ok]
-    hh = round_trip(h[who, slot])
+    def antenna_at(t: np.ndarray) -> np.ndarray:
+        s_true = track.speed * t * scale
+        lat = wobble(s_true)
+        return np.column_stack([start[0] + s_true * u[0] + lat * nrm[0], start[1] + s_true * u[1] + lat * nrm[1],
+                                np.full(len(t), track.height)])
+
+    # pseudo-random hop sequence, one channel per dwell
+    seq = rng.permutation(len(plan)) if len(plan) > 1 else np.zeros(1, int)
+
+    def channel_at(t: np.ndarray) -> np.ndarray:
+        return seq[(t // reader.dwell_s).astype(int) % len(seq)]
+
+    # which tags are powered, on a grid along the pass: (N, G)
+    n = len(tags)
+    dt = min(0.02, POWER_GRID_M / track.speed)
+    grid_t = np.arange(0.0, duration, dt)
+    g_ant, g_freq = antenna_at(grid_t), freqs[channel_at(grid_t)]
+    g_who = np.repeat(np.arange(n), len(grid_t))
+    h_grid = _channels(tags, geometry, np.tile(g_ant, (n, 1)), np.tile(g_freq, n), g_who).reshape(n, -1)
+    fwd_db = reader.tx_power_dbm + reader.antenna_gain_dbi + reader.tag_gain_dbi + tags.gain_db[:, None]
+    h_db = 20 * np.log10(np.maximum(np.abs(h_grid), 1e-30))
+    powered = fwd_db + h_db >= reader.tag_sensitivity_dbm
+    t, who = _singulate_uniform(powered, dt, duration, reader.read_rate_hz, slot_rng)
+
+    # every read: the exact channel at the antenna's position then
+    ant, ch = antenna_at(t), channel_at(t)
+    freq = freqs[ch]
+    h = _channels(tags, geometry, ant, freq, who)
+    g_db = tags.gain_db[who]
+    hh = round_trip(h)
     g_lin = 10.0 ** ((reader.tx_power_dbm + 2 * reader.antenna_gain_dbi + 2 * reader.tag_gain_dbi
-                      - reader.modulation_loss_db + 2 * gain[who, 0]) / 20.0)
-    offs = np.array([tag_phase[e] for e in epcs])[who] + channel_phase[ch[slot]]
-    x = g_lin * hh * np.exp(-1j * offs)  # sqrt(mW) complex amplitude
-    n0 = 10.0 ** (reader.noise_dbm() / 10.0)
-    x = x + math.sqrt(n0 / 2.0) * (rng.normal(size=len(x)) + 1j * rng.normal(size=len(x)))
-    rssi = 10.0 * np.log10(np.abs(x) ** 2)
-    heard = 10.0 * np.log10(np.abs(g_lin * hh) ** 2) >= reader.reader_sensitivity_dbm
-    slot, who, x, rssi = slot[heard], who[heard], x[heard], rssi[heard]
-    phase_raw = quantise_phase(-np.angle(x))
-    if reader.pi_ambiguity:
-        flip = (rng if flip_rng is None else flip_rng).random(len(phase_raw)) < 0.5
-        phase_raw = ((phase_raw.astype(np.int64) + flip * (PHASE_LEVELS // 2)) % PHASE_LEVELS).astype(np.uint16)
-    reads = ReadLog(
-        epc=np.asarray(epcs, dtype="<U24")[who],
-        antenna_id=np.full(len(slot), reader.antenna_id, np.int64),
-        channel_index=(ch[slot] + plan.first_index).astype(np.int64),
-        phase_raw=phase_raw,
-        rssi_dbm=quantise_rssi(rssi),
-        timestamp_us=(t0_us + np.round(t[slot] * 1e6)).astype(np.int64),
-    )
+                      - reader.modulation_loss_db + 2 * g_db) / 20.0)
+    offs = tags.offsets(who, ch, freq) + channel_phase[ch]
+    clean = g_lin * hh * np.exp(-1j * offs)  # sqrt(mW) complex amplitude
+    heard = ((reader.tx_power_dbm + reader.antenna_gain_dbi + reader.tag_gain_dbi + g_db
+              + 20 * np.log10(np.maximum(np.abs(h), 1e-30)) >= reader.tag_sensitivity_dbm)
+             & (20.0 * np.log10(np.maximum(np.abs(clean), 1e-30)) >= reader.reader_sensitivity_dbm))
+    t, who, ant, ch, clean = t[heard], who[heard], ant[heard], ch[heard], clean[heard]
     # odometry: the reader robot believes it drives straight at the commanded speed, plus jitter,
     # in its odometry frame (origin: base at the start, antenna mounted at the base origin)
     t_odo = np.arange(0.0, duration + 1e-9, 1.0 / track.odometry_rate_hz)
@@ -272,6 +285,47 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
         pose=np.column_stack([s_odo, np.zeros_like(s_odo), np.zeros_like(s_odo)]),
         antenna_offset=(0.0, 0.0, track.height),
     )
-    truth = PassTruth(ant[slot], {e: pos[i].copy() for i, e in enumerate(epcs)},
-                      (float(start[0]), float(start[1]), float(track.heading)))
+    # receiver noise last: its draws depend on how many reads there are
+    n0 = 10.0 ** (reader.noise_dbm() / 10.0)
+    x = clean + math.sqrt(n0 / 2.0) * (rng.normal(size=len(clean)) + 1j * rng.normal(size=len(clean)))
+    phase_raw = quantise_phase(-np.angle(x))
+    if reader.pi_ambiguity:
+        flip = (rng if flip_rng is None else flip_rng).random(len(phase_raw)) < 0.5
+        phase_raw = ((phase_raw.astype(np.int64) + flip * (PHASE_LEVELS // 2)) % PHASE_LEVELS).astype(np.uint16)
+    reads = ReadLog(
+        epc=np.asarray(tags.epc, dtype="<U24")[who],
+        antenna_id=np.full(len(t), reader.antenna_id, np.int64),
+        channel_index=(ch + plan.first_index).astype(np.int64),
+        phase_raw=phase_raw,
+        rssi_dbm=quantise_rssi(10.0 * np.log10(np.abs(x) ** 2)),
+        timestamp_us=(t0_us + np.round(t * 1e6)).astype(np.int64),
+    )
+    centres = {e: tags.xyz[i].copy() for i, e in enumerate(tags.epc)}
+    truth_xyz = {e: np.asarray(v, float).copy() for e, v in tag_truth.items()} if tag_truth else dict(centres)
+    truth = PassTruth(ant, truth_xyz, (float(start[0]), float(start[1]), float(track.heading)), centres)
     return Pass(reads, odo, plan, pass_id), truth
+
+
+def _singulate_uniform(powered: np.ndarray, dt: float, duration: float, rate_hz: float,
+                       rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The ideal reader: Poisson slots at ``rate_hz``, each to one powered tag, uniformly.
+
+    Parameters
+    ----------
+    powered : ndarray of bool, shape (N, G)
+        Tag ``i`` powered at grid time ``g * dt``.
+
+    Returns
+    -------
+    t, who : ndarray, shape (R,)
+        Read times (s from the start of the pass) and tag indices.
+    """
+    n_slots = int(rng.poisson(rate_hz * duration))
+    t = np.sort(rng.uniform(0.0, duration, n_slots))
+    g = np.minimum((t / dt).astype(int), powered.shape[1] - 1)
+    p = powered[:, g]
+    nview = p.sum(axis=0)
+    r = rng.random(n_slots)
+    pick = np.argmax(np.cumsum(p, axis=0) > (r * nview)[None, :], axis=0)
+    ok = nview > 0
+    return t[ok], pick[ok]

@@ -24,6 +24,9 @@ from ..core.errors import InputError
 # Stream numbers of the world's random draws, one per effect (np.random.default_rng([seed, k])),
 # so that switching one effect off does not redraw the others.
 STREAM_PI = 101
+STREAM_CHANNEL = 102
+STREAM_TAG_PHASE = 103
+STREAM_SLOTS = 105
 
 
 @dataclass(frozen=True)
@@ -37,10 +40,32 @@ class Realism:
         1/2, as an Impinj reader may report it.
     hopping : bool
         The reader may hop (FCC plan) when its config asks for it; off: one fixed channel.
+    tag_phase : bool
+        Each tag's phase offset depends on the channel and on the direction of the antenna:
+        ``phi0 + 2 pi tau (f - f0) + e_(tag, channel) + a(direction)``
+        (:mod:`rfcompass.world.tags`); off: one constant ``phi0`` per tag.
+    tag_delay_sigma : float
+        Std of the group delay ``tau`` over tags (spread of the inlays' resonance), seconds.
+    tag_channel_sigma : float
+        Std of the per-(tag, channel) jitter ``e``, radians.
+    tag_aspect_peak : float
+        Peak of each tag's aspect term ``a`` (a second-order Fourier series in the azimuth of the
+        antenna seen from the tag, in the tag's frame), radians.
+    tag_pattern : bool
+        Tags radiate as horizontal half-wave dipoles along their axis (x of their body's frame
+        unless the catalog gives ``axis_yaw``); off: isotropic.
+    tag_null_depth_db : float
+        How far below the broadside field the dipole's null along its axis stays, dB.
     """
 
     pi_ambiguity: bool = True
     hopping: bool = True
+    tag_phase: bool = True
+    tag_delay_sigma: float = 0.5e-9
+    tag_channel_sigma: float = 0.1
+    tag_aspect_peak: float = 0.2
+    tag_pattern: bool = True
+    tag_null_depth_db: float = 20.0
 
     @classmethod
     def ideal(cls) -> Realism:

@@ -16,14 +16,15 @@ from importlib import resources
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.frames import Rigid2
+from ..core.frames import Rigid2, concat
 from ..tag_sensing.reads import Pass
 from .channel import Geometry
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
-from .realism import STREAM_PI, Realism
+from .realism import STREAM_CHANNEL, STREAM_PI, STREAM_SLOTS, STREAM_TAG_PHASE, Realism
 from .robot import Manipulator, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
+from .tags import N_CHANNELS_DRAWN, TagRadio, draw_aspect
 from .tracks import track_at
 
 PART_TAG_Z = 0.05  # tags on top of a 5 cm table leg lying on the floor
@@ -268,25 +269,67 @@ class World:
             if name not in self.catalog["parts"]:
                 raise InputError(f"part {name!r} is not in the catalog")
             self.parts[name] = Rigid2.from_sequence(pose)
-        epcs = [t.epc for t in self.robot.tags]
-        epcs += [t["epc"] for p in self.parts for t in self.catalog["parts"][p]["tags"]]
+        # every tag: EPC -> (catalog id, body, position in the body's frame, axis azimuth in it)
+        self.mounts: dict[str, tuple[str, str, np.ndarray, float]] = {
+            t.epc: (t.tag_id, t.body, np.array(t.xyz, float), 0.0) for t in self.robot.tags}
+        for name in self.parts:
+            for t in self.catalog["parts"][name]["tags"]:
+                self.mounts[t["epc"]] = (t["id"], name, np.array([*t["xy"], PART_TAG_Z], float),
+                                         float(t.get("axis_yaw", 0.0)))
+        axes = {t["epc"]: float(t.get("axis_yaw", 0.0)) for t in robot["tags"]}
+        for e, (tid, body, xyz, _) in list(self.mounts.items()):
+            if e in axes:
+                self.mounts[e] = (tid, body, xyz, axes[e])
+        epcs = list(self.mounts)
         # per-tag constants: gain spread of inlays and mounting (σ 2 dB), phase offset of the chip
         self.tag_gain_db = {e: float(self.rng.normal(0.0, 2.0)) for e in epcs}
         self.tag_phase = {e: float(self.rng.uniform(0, 2 * np.pi)) for e in epcs}
-        self.channel_phase = self.rng.uniform(0, 2 * np.pi, len(self.reader.plan()))
+        self.channel_phase = np.random.default_rng([scene.seed, STREAM_CHANNEL]).uniform(0, 2 * np.pi,
+                                                                                         len(self.reader.plan()))
+        # the tags' phase over frequency and aspect (drawn whether used or not: the stream stays put)
+        trng = np.random.default_rng([scene.seed, STREAM_TAG_PHASE])
+        r = self.realism
+        self.tag_delay = dict(zip(epcs, trng.normal(0.0, r.tag_delay_sigma, len(epcs)), strict=True))
+        self.tag_aspect = dict(zip(epcs, draw_aspect(trng, len(epcs), r.tag_aspect_peak), strict=True))
+        self.tag_jitter = dict(zip(epcs, trng.normal(0.0, r.tag_channel_sigma, (len(epcs), N_CHANNELS_DRAWN)),
+                                   strict=True))
         self.flip_rng = np.random.default_rng([scene.seed, STREAM_PI])
+        self.slot_rng = np.random.default_rng([scene.seed, STREAM_SLOTS])
         self.clock_us = 0
 
     # --- bodies ---------------------------------------------------------------------------
+    def body_pose(self, body: str) -> Rigid2:
+        """Pose of a tagged body in the room: ``base``, ``hand`` or a part name (truth)."""
+        if body == "base":
+            return self.robot.base2world
+        if body == "hand":
+            return concat(self.robot.hand2base, self.robot.base2world)
+        return self.parts[body]
+
     def tags(self) -> list[TagTruth]:
         """Every tag with its true room position."""
-        pos = self.robot.tag_positions()
-        out = [TagTruth(t.epc, t.tag_id, t.body, pos[t.epc]) for t in self.robot.tags]
-        for name, pose in self.parts.items():
-            for t in self.catalog["parts"][name]["tags"]:
-                xy = pose.apply(np.array(t["xy"], float))
-                out.append(TagTruth(t["epc"], t["id"], name, np.array([xy[0], xy[1], PART_TAG_Z])))
+        out = []
+        for e, (tid, body, xyz, _) in self.mounts.items():
+            xy = self.body_pose(body).apply(xyz[:2])
+            out.append(TagTruth(e, tid, body, np.array([xy[0], xy[1], xyz[2]])))
         return out
+
+    def radio(self) -> TagRadio:
+        """The tags as the radio sees them now (:class:`rfcompass.world.tags.TagRadio`)."""
+        truth = self.tags()
+        epcs = tuple(t.epc for t in truth)
+        r = self.realism
+        n_ch = len(self.reader.plan())
+        yaw = np.array([self.body_pose(self.mounts[e][1]).yaw + self.mounts[e][3] for e in epcs])
+        return TagRadio(
+            epcs, np.array([t.xyz for t in truth]), np.array([self.tag_gain_db[e] for e in epcs]),
+            np.array([self.tag_phase[e] for e in epcs]),
+            delay_s=np.array([self.tag_delay[e] for e in epcs]) if r.tag_phase else None,
+            channel_phase=np.array([self.tag_jitter[e][:n_ch] for e in epcs]) if r.tag_phase else None,
+            axis_yaw=yaw if (r.tag_phase or r.tag_pattern) else None,
+            aspect=np.array([self.tag_aspect[e] for e in epcs]) if r.tag_phase else None,
+            pattern=r.tag_pattern, null_floor=10.0 ** (-r.tag_null_depth_db / 20.0),
+            f0=float(np.mean(self.reader.plan().frequencies_hz)))
 
     def geometry(self) -> Geometry:
         sc = list(self.scene.scatterers)
@@ -301,10 +344,10 @@ class World:
     def sar_pass(self, track: int | Track = 0, pass_id: str | None = None) -> tuple[Pass, PassTruth]:
         """Run one pass of the reader robot along ``track`` (index into the scene or a Track)."""
         tr = self.scene.tracks[track] if isinstance(track, int) else track
-        tags = {t.epc: t.xyz for t in self.tags()}
-        p, truth = simulate_pass(self.geometry(), tr, self.reader, tags, self.tag_gain_db, self.tag_phase,
-                                 self.channel_phase, self.rng, t0_us=self.clock_us,
-                                 pass_id=pass_id or f"pass{self.clock_us}", flip_rng=self.flip_rng)
+        p, truth = simulate_pass(self.geometry(), tr, self.reader, self.radio(), self.channel_phase, self.rng,
+                                 t0_us=self.clock_us, pass_id=pass_id or f"pass{self.clock_us}",
+                                 flip_rng=self.flip_rng, slot_rng=self.slot_rng,
+                                 tag_truth={t.epc: t.xyz for t in self.tags()})
         self.clock_us = int(p.odometry.timestamp_us[-1]) + 1_000_000
         return p, truth
 

@@ -70,3 +70,94 @@ def test_hopping_is_on_by_default_with_a_new_order_every_pass_and_off_when_ideal
     for realism in (Realism.ideal(), Realism(hopping=False)):
         p, _ = World(preset("small_lab", seed=2, realism=realism)).sar_pass()
         assert set(p.reads.channel_index.tolist()) == {1} and p.plan.frequencies_hz == (920e6,)
+
+
+def _free_space(realism: Realism, seed: int = 4) -> Scene:
+    """The robot and a part in a room without reflections or scatterers, one track beside them."""
+    sc = preset("large_hall", seed=seed, part="table_leg_6", realism=realism)
+    return dataclasses.replace(sc, room=dataclasses.replace(sc.room, max_order=0), scatterers=(),
+                               body_scatterers=False)
+
+
+def _phase_rad(p):
+    return p.reads.phase_raw.astype(float) * 2 * np.pi / PHASE_LEVELS
+
+
+def test_tag_phase_per_channel_is_the_group_delay_slope_plus_jitter_in_the_reads():
+    base = Realism(pi_ambiguity=False, tag_aspect_peak=0.0)
+    w_on = World(_free_space(base))
+    on, _ = w_on.sar_pass()
+    off, _ = World(_free_space(dataclasses.replace(base, tag_phase=False))).sar_pass()
+    np.testing.assert_array_equal(on.reads.timestamp_us, off.reads.timestamp_us)  # free space: same reads
+    d = np.angle(np.exp(1j * (_phase_rad(on) - _phase_rad(off))))
+    f = on.plan.frequency(on.reads.channel_index)
+    col = on.reads.channel_index - on.plan.first_index
+    model = np.array([2 * np.pi * w_on.tag_delay[e] * (fi - 915e6) + w_on.tag_jitter[e][c]
+                      for e, fi, c in zip(on.reads.epc, f, col, strict=True)])
+    # what the reads carry is the model's offset, to within receiver noise and the 12-bit step
+    assert np.median(np.abs(np.angle(np.exp(1j * (d - model))))) < 0.02
+    assert np.std(d) > 0.05
+
+
+def test_tag_phase_constants_have_the_stated_spread():
+    delays, jitter = [], []
+    for seed in range(20):
+        w = World(preset("small_lab", seed=seed, part="table_leg_6"))
+        delays += list(w.tag_delay.values())
+        jitter += [j for v in w.tag_jitter.values() for j in v]
+    assert np.std(delays) == pytest.approx(0.5e-9, rel=0.15)
+    assert np.std(jitter) == pytest.approx(0.1, rel=0.05)
+    # and they are the scene's: the same seed draws them again, another seed does not
+    a, b = World(preset("small_lab", seed=3)), World(preset("small_lab", seed=3))
+    assert a.tag_delay == b.tag_delay and a.tag_delay != World(preset("small_lab", seed=4)).tag_delay
+
+
+def test_aspect_term_is_smooth_of_the_stated_peak_and_in_the_reads():
+    from rfcompass.world.tags import aspect_phase
+
+    w = World(preset("small_lab", seed=5, part="table_leg_6"))
+    radio = w.radio()
+    psi = np.linspace(-np.pi, np.pi, 3601)
+    for i in range(len(radio)):
+        a = aspect_phase(radio.aspect[i], psi)
+        assert np.max(np.abs(a)) == pytest.approx(0.2, rel=0.01)
+        assert np.max(np.abs(np.diff(a))) < 0.2 * 2 * 2 * np.pi / 3600 * 1.01  # second order: smooth
+        # the one-way factor carries half of it (the round trip adds a(psi)); its size is the dipole pattern
+        yaw = radio.axis_yaw[i]
+        d = np.column_stack([np.cos(psi + yaw), np.sin(psi + yaw), np.zeros_like(psi)])
+        fac = radio.pattern_of(i)(d)
+        np.testing.assert_allclose(-2 * np.angle(fac), a, atol=1e-9)
+    # in the reads (free space, no delay or jitter): the phase moves with the antenna's azimuth
+    base = Realism(pi_ambiguity=False, tag_delay_sigma=0.0, tag_channel_sigma=0.0)
+    w_on = World(_free_space(base))
+    on, truth = w_on.sar_pass()
+    off, _ = World(_free_space(dataclasses.replace(base, tag_phase=False))).sar_pass()
+    d = np.angle(np.exp(1j * (_phase_rad(on) - _phase_rad(off))))
+    radio = w_on.radio()
+    idx = {e: i for i, e in enumerate(radio.epc)}
+    model = np.empty(len(d))
+    for e in np.unique(on.reads.epc):
+        sel = on.reads.epc == e
+        i = idx[e]
+        v = truth.antenna_xyz[sel] - radio.xyz[i]
+        model[sel] = aspect_phase(radio.aspect[i], np.arctan2(v[:, 1], v[:, 0]) - radio.axis_yaw[i])
+    assert np.median(np.abs(np.angle(np.exp(1j * (d - model))))) < 0.02
+
+
+def test_tag_pattern_is_a_horizontal_dipole_along_the_tag_axis():
+    from rfcompass.world.tags import dipole_field
+
+    assert dipole_field(np.array([0.0]))[0] == pytest.approx(1.0)
+    assert dipole_field(np.array([1.0]), floor=0.1)[0] == pytest.approx(0.1)
+    assert dipole_field(np.cos(np.radians([60.0])))[0] == pytest.approx(np.cos(np.pi / 4) / np.sin(np.radians(60)))
+    w = World(preset("small_lab", seed=5, part="table_leg_6"))
+    radio = w.radio()
+    yaws = {e: y for e, y in zip(radio.epc, radio.axis_yaw, strict=True)}
+    base_yaw = w.robot.base2world.yaw
+    for t in w.tags():
+        want = w.parts[t.body].yaw if t.body not in ("base", "hand") else (
+            base_yaw if t.body == "base" else base_yaw + w.robot.hand2base.yaw)
+        assert yaws[t.epc] == pytest.approx(want)
+    ideal = World(preset("small_lab", seed=5, ideal=True)).radio()
+    assert ideal.axis_yaw is None and ideal.delay_s is None and ideal.pattern_of(0) is None
+

@@ -70,7 +70,8 @@ def test_board_attenuates_the_tags_behind_it():
     nlos = World(preset("small_lab", seed=3, nlos=True, ideal=True))
     a, _ = los.sar_pass()
     b, _ = nlos.sar_pass()
-    assert np.median(b.reads.rssi_dbm) < np.median(a.reads.rssi_dbm)
+    # a fraction of a dB through 4 cm of wood: the mean, not the median of 0.5 dB steps
+    assert np.mean(b.reads.rssi_dbm) < np.mean(a.reads.rssi_dbm)
 
 
 def test_manipulator_reach_slip_and_hand_tags():
