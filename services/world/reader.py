@@ -1,5 +1,6 @@
 """The reader robot: an antenna sliding at constant speed along a straight track, a Gen2 reader
-singulating the tags it powers, and what it reports (reads + odometry).
+singulating the tags it powers (inventory rounds with collisions, :mod:`rfcompass.world.gen2`,
+or the ideal reader's uniform sharing), and what it reports (reads + odometry).
 
 Link budget (all in dB): a tag is powered when ``P_tx + G_r + G_t + 20 log10 |h| >= tag
 sensitivity`` (forward one-way channel ``h``, the tag's pattern and gain in it); its reply reaches
@@ -34,6 +35,7 @@ from ..tag_sensing.reads import (
     quantise_rssi,
 )
 from .channel import C, Geometry, one_way, round_trip
+from .gen2 import SlotTimes, inventory
 from .tags import TagRadio
 
 POWER_GRID_M = 0.002  # antenna travel between two evaluations of which tags are powered
@@ -60,7 +62,9 @@ class ReaderConfig:
     snr_db : float
         SNR of one read of a free-space tag at 2 m (sets the noise floor).
     read_rate_hz : float
-        Total successful reads per second shared by all tags in view.
+        With ``singulation = "uniform"`` only: the successful reads per second, shared uniformly
+        among the tags in view at each instant (the ideal reader). With ``"gen2"`` the rate comes
+        out of the link profile and the tags in view.
     hopping : bool
         Hop over the FCC plan (dwell ``dwell_s``, as a reader must under FCC rules; the default)
         or stay on ``frequency_hz``.
@@ -69,6 +73,18 @@ class ReaderConfig:
     pi_ambiguity : bool
         Report each read's phase as the true one or that + π (probability 1/2 each), as an Impinj
         reader may: its receiver cannot tell the backscatter's two modulation states apart.
+    singulation : str
+        ``gen2``: inventory rounds of the Q algorithm with collisions (:mod:`rfcompass.world.gen2`);
+        ``uniform``: each of ``read_rate_hz`` Poisson slots goes to one tag in view, no collisions.
+    tari_s, blf_hz, miller, pie : float, float, int, float
+        Link profile: reader symbol Tari (12.5 µs), backscatter link frequency (320 kHz), Miller
+        subcarrier M (2), PIE ratio data-1/data-0 (2): a hybrid-type profile (Impinj's mode 1,
+        "Hybrid", is Miller 2).
+    q_start, q_c : float
+        The Q algorithm's initial Qfp and step C.
+    capture_db : float
+        Colliding replies: the strongest is read when this much above the sum of the others
+        (``inf``: no capture).
     """
 
     tx_power_dbm: float = 30.0
@@ -84,6 +100,30 @@ class ReaderConfig:
     dwell_s: float = 0.2
     antenna_id: int = 1
     pi_ambiguity: bool = True
+    singulation: str = "gen2"
+    tari_s: float = 12.5e-6
+    blf_hz: float = 320e3
+    miller: int = 2
+    pie: float = 2.0
+    q_start: float = 4.0
+    q_c: float = 0.3
+    capture_db: float = 6.0
+
+    def __post_init__(self):
+        if self.singulation not in ("gen2", "uniform"):
+            raise InputError(f"reader config: singulation is 'gen2' or 'uniform', got {self.singulation!r}")
+        if self.miller not in (1, 2, 4, 8):
+            raise InputError(f"reader config: miller is 1 (FM0), 2, 4 or 8, got {self.miller!r}")
+        for name in ("tari_s", "blf_hz", "pie", "q_c", "read_rate_hz", "dwell_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InputError(f"reader config: {name} must be a positive number, got {v!r}")
+        if not 0 <= self.q_start <= 15:
+            raise InputError(f"reader config: q_start is 0 to 15, got {self.q_start!r}")
+
+    def slot_times(self) -> SlotTimes:
+        """Durations of an empty, a collided and a read slot of this link profile."""
+        return SlotTimes.of(self.tari_s, self.blf_hz, self.miller, self.pie)
 
     def plan(self) -> FrequencyPlan:
         return FrequencyPlan.fcc() if self.hopping else FrequencyPlan.fixed(self.frequency_hz)
@@ -258,7 +298,13 @@ def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: 
     fwd_db = reader.tx_power_dbm + reader.antenna_gain_dbi + reader.tag_gain_dbi + tags.gain_db[:, None]
     h_db = 20 * np.log10(np.maximum(np.abs(h_grid), 1e-30))
     powered = fwd_db + h_db >= reader.tag_sensitivity_dbm
-    t, who = _singulate_uniform(powered, dt, duration, reader.read_rate_hz, slot_rng)
+    if reader.singulation == "gen2":
+        reply_dbm = fwd_db + reader.antenna_gain_dbi + reader.tag_gain_dbi + tags.gain_db[:, None] \
+            - reader.modulation_loss_db + 2 * h_db
+        t, who = inventory(powered, reply_dbm, dt, duration, reader.slot_times(), slot_rng, reader.q_start,
+                           reader.q_c, reader.capture_db)
+    else:
+        t, who = _singulate_uniform(powered, dt, duration, reader.read_rate_hz, slot_rng)
 
     # every read: the exact channel at the antenna's position then
     ant, ch = antenna_at(t), channel_at(t)

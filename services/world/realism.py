@@ -56,6 +56,11 @@ class Realism:
         unless the catalog gives ``axis_yaw``); off: isotropic.
     tag_null_depth_db : float
         How far below the broadside field the dipole's null along its axis stays, dB.
+    collisions : bool
+        Gen2 inventory rounds (Q algorithm): replies in the same slot collide
+        (``ReaderConfig.singulation = "gen2"``); off: every slot reads one tag in view.
+    capture : bool
+        Of colliding replies the strongest is read when ``ReaderConfig.capture_db`` above the others.
     """
 
     pi_ambiguity: bool = True
@@ -66,6 +71,8 @@ class Realism:
     tag_aspect_peak: float = 0.2
     tag_pattern: bool = True
     tag_null_depth_db: float = 20.0
+    collisions: bool = True
+    capture: bool = True
 
     @classmethod
     def ideal(cls) -> Realism:
@@ -102,4 +109,6 @@ class Realism:
     def reader(self, config):
         """The reader config with the reader effects this realism turns off switched off."""
         return dataclasses.replace(config, pi_ambiguity=config.pi_ambiguity and self.pi_ambiguity,
-                                   hopping=config.hopping and self.hopping)
+                                   hopping=config.hopping and self.hopping,
+                                   singulation=config.singulation if self.collisions else "uniform",
+                                   capture_db=config.capture_db if self.capture else math.inf)

@@ -161,3 +161,53 @@ def test_tag_pattern_is_a_horizontal_dipole_along_the_tag_axis():
     ideal = World(preset("small_lab", seed=5, ideal=True)).radio()
     assert ideal.axis_yaw is None and ideal.delay_s is None and ideal.pattern_of(0) is None
 
+
+def test_gen2_slot_timing_and_q_algorithm_give_an_r420_like_read_rate():
+    from rfcompass.world import ReaderConfig
+    from rfcompass.world.gen2 import SlotTimes, inventory
+
+    def rate(times, n, capture_db=float("inf"), seed=1):
+        on = np.ones((n, 600), bool)
+        strength = np.random.default_rng(seed).normal(-60.0, 5.0, (n, 600))
+        t, who = inventory(on, strength, 0.02, 12.0, times, np.random.default_rng(seed), capture_db=capture_db)
+        return len(t) / 12.0, np.bincount(who, minlength=n)
+
+    hybrid = ReaderConfig().slot_times()
+    one, _ = rate(hybrid, 1)
+    assert one == pytest.approx(1.0 / (hybrid.query_extra + hybrid.read), rel=0.01)  # Q = 0: a read a round
+    thirteen, counts = rate(hybrid, 13)
+    assert 300 < thirteen < 450 and thirteen < 0.9 * one  # collisions and empty slots cost
+    assert counts.min() > 0.8 * counts.mean()  # every tag draws its slot alike: fair shares
+    captured, _ = rate(hybrid, 13, capture_db=6.0)
+    assert thirteen < captured < 1.0 / hybrid.read
+    # the same timing with the fastest profile (FM0, 640 kHz, Tari 6.25 us) gives the R420's ~1,100 reads/s
+    fast, _ = rate(SlotTimes.of(6.25e-6, 640e3, 1, 1.5), 13)
+    assert fast == pytest.approx(1100, rel=0.1)
+
+
+def test_capture_reads_the_strongest_of_colliding_replies():
+    from rfcompass.world import ReaderConfig
+    from rfcompass.world.gen2 import inventory
+
+    on = np.ones((6, 600), bool)
+    strength = np.full((6, 600), -70.0)
+    strength[0] = -55.0  # 15 dB above the others together (5 tags: +7 dB)
+    args = (on, strength, 0.02, 12.0, ReaderConfig().slot_times())
+    _, none = inventory(*args, np.random.default_rng(2))
+    _, cap = inventory(*args, np.random.default_rng(2), capture_db=6.0)
+    none, cap = np.bincount(none, minlength=6), np.bincount(cap, minlength=6)
+    assert cap[0] > 1.3 * none[0]
+    assert abs(none[0] - none[1:].mean()) < 0.2 * none.mean()
+
+
+def test_world_read_rate_with_the_robots_tags_in_view_is_in_the_r420_band():
+    for seed in (1, 2):
+        w = World(preset("small_lab", seed=seed, part="table_leg_6"))
+        p, _ = w.sar_pass()
+        duration = (p.odometry.timestamp_us[-1] - p.odometry.timestamp_us[0]) / 1e6
+        assert len(np.unique(p.reads.epc)) == 13
+        assert 300 < len(p.reads) / duration < 450
+    ideal = World(preset("small_lab", seed=1, part="table_leg_6", ideal=True))
+    p, _ = ideal.sar_pass()
+    assert len(p.reads) / 12.0 == pytest.approx(400, rel=0.05)  # read_rate_hz shared, no collisions
+
