@@ -27,6 +27,7 @@ STREAM_PI = 101
 STREAM_CHANNEL = 102
 STREAM_TAG_PHASE = 103
 STREAM_SLOTS = 105
+STREAM_PLACEMENT = 107
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,14 @@ class Realism:
         (``ReaderConfig.singulation = "gen2"``); off: every slot reads one tag in view.
     capture : bool
         Of colliding replies the strongest is read when ``ReaderConfig.capture_db`` above the others.
+    placement : bool
+        Every tag sits off its catalog position (fixed per scene, unknown to the catalog).
+    placement_sigma : float
+        Std of the offset per horizontal axis of the body's frame, metres.
+    placement_height : float
+        Half-width of the uniform height offset, metres.
+    placement_yaw_sigma : float
+        Std of the tag's turn about z (its axis), radians.
     """
 
     pi_ambiguity: bool = True
@@ -73,6 +82,10 @@ class Realism:
     tag_null_depth_db: float = 20.0
     collisions: bool = True
     capture: bool = True
+    placement: bool = True
+    placement_sigma: float = 0.003
+    placement_height: float = 0.001
+    placement_yaw_sigma: float = math.radians(2.0)
 
     @classmethod
     def ideal(cls) -> Realism:

@@ -21,7 +21,7 @@ from ..tag_sensing.reads import Pass
 from .channel import Geometry
 from .materials import Surface
 from .reader import PassTruth, ReaderConfig, Track, simulate_pass
-from .realism import STREAM_CHANNEL, STREAM_PI, STREAM_SLOTS, STREAM_TAG_PHASE, Realism
+from .realism import STREAM_CHANNEL, STREAM_PI, STREAM_PLACEMENT, STREAM_SLOTS, STREAM_TAG_PHASE, Realism
 from .robot import Manipulator, SlipModel
 from .room import WALL_NAMES, Panel, Room, Scatterer
 from .tags import N_CHANNELS_DRAWN, TagRadio, draw_aspect
@@ -293,6 +293,13 @@ class World:
         self.tag_aspect = dict(zip(epcs, draw_aspect(trng, len(epcs), r.tag_aspect_peak), strict=True))
         self.tag_jitter = dict(zip(epcs, trng.normal(0.0, r.tag_channel_sigma, (len(epcs), N_CHANNELS_DRAWN)),
                                    strict=True))
+        # where each tag truly sits in its body's frame: (dx, dy, dz, dyaw), fixed per scene
+        prng = np.random.default_rng([scene.seed, STREAM_PLACEMENT])
+        n = len(epcs)
+        off = np.column_stack([prng.normal(0.0, r.placement_sigma, (n, 2)),
+                               prng.uniform(-r.placement_height, r.placement_height, n),
+                               prng.normal(0.0, r.placement_yaw_sigma, n)])
+        self.placement = {e: (off[i] if r.placement else np.zeros(4)) for i, e in enumerate(epcs)}
         self.flip_rng = np.random.default_rng([scene.seed, STREAM_PI])
         self.slot_rng = np.random.default_rng([scene.seed, STREAM_SLOTS])
         self.clock_us = 0
@@ -307,11 +314,12 @@ class World:
         return self.parts[body]
 
     def tags(self) -> list[TagTruth]:
-        """Every tag with its true room position."""
+        """Every tag with its true room position (its placement error included)."""
         out = []
         for e, (tid, body, xyz, _) in self.mounts.items():
-            xy = self.body_pose(body).apply(xyz[:2])
-            out.append(TagTruth(e, tid, body, np.array([xy[0], xy[1], xyz[2]])))
+            d = self.placement[e]
+            xy = self.body_pose(body).apply(xyz[:2] + d[:2])
+            out.append(TagTruth(e, tid, body, np.array([xy[0], xy[1], xyz[2] + d[2]])))
         return out
 
     def radio(self) -> TagRadio:
@@ -320,7 +328,8 @@ class World:
         epcs = tuple(t.epc for t in truth)
         r = self.realism
         n_ch = len(self.reader.plan())
-        yaw = np.array([self.body_pose(self.mounts[e][1]).yaw + self.mounts[e][3] for e in epcs])
+        yaw = np.array([self.body_pose(self.mounts[e][1]).yaw + self.mounts[e][3] + self.placement[e][3]
+                        for e in epcs])
         return TagRadio(
             epcs, np.array([t.xyz for t in truth]), np.array([self.tag_gain_db[e] for e in epcs]),
             np.array([self.tag_phase[e] for e in epcs]),

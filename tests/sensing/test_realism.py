@@ -157,7 +157,7 @@ def test_tag_pattern_is_a_horizontal_dipole_along_the_tag_axis():
     for t in w.tags():
         want = w.parts[t.body].yaw if t.body not in ("base", "hand") else (
             base_yaw if t.body == "base" else base_yaw + w.robot.hand2base.yaw)
-        assert yaws[t.epc] == pytest.approx(want)
+        assert yaws[t.epc] == pytest.approx(want + w.placement[t.epc][3])  # x of its body, turned as placed
     ideal = World(preset("small_lab", seed=5, ideal=True)).radio()
     assert ideal.axis_yaw is None and ideal.delay_s is None and ideal.pattern_of(0) is None
 
@@ -211,3 +211,35 @@ def test_world_read_rate_with_the_robots_tags_in_view_is_in_the_r420_band():
     p, _ = ideal.sar_pass()
     assert len(p.reads) / 12.0 == pytest.approx(400, rel=0.05)  # read_rate_hz shared, no collisions
 
+
+def _catalog_xyz(w: World, epc: str) -> np.ndarray:
+    """Where the catalog says the tag is, in the room (its body's true pose)."""
+    _, body, xyz, _ = w.mounts[epc]
+    xy = w.body_pose(body).apply(xyz[:2])
+    return np.array([xy[0], xy[1], xyz[2]])
+
+
+def test_tags_sit_off_their_catalog_positions_by_the_stated_spread_fixed_per_scene():
+    local = []
+    for seed in range(30):
+        w = World(preset("small_lab", seed=seed, part="table_leg_6"))
+        for t in w.tags():
+            pose = w.body_pose(t.body)
+            local.append(np.r_[pose.inverse().apply(t.xyz[:2]) - pose.inverse().apply(_catalog_xyz(w, t.epc)[:2]),
+                               t.xyz[2] - _catalog_xyz(w, t.epc)[2], w.placement[t.epc][3]])
+    local = np.array(local)  # 30 scenes x 13 tags
+    assert np.std(local[:, :2], axis=0) == pytest.approx([0.003, 0.003], rel=0.12)
+    assert np.max(np.abs(local[:, 2])) <= 0.001 and np.std(local[:, 2]) == pytest.approx(0.001 / np.sqrt(3), rel=0.15)
+    assert np.degrees(np.std(local[:, 3])) == pytest.approx(2.0, rel=0.12)
+    # fixed per scene: the same seed places them alike, and they move with their body
+    a, b = World(preset("small_lab", seed=3)), World(preset("small_lab", seed=3))
+    e = a.tags()[2].epc
+    np.testing.assert_array_equal(a.placement[e], b.placement[e])
+    before = a.body_pose("base").inverse().apply(a.tags()[2].xyz[:2])
+    a.robot.move_relative(0.5, 0.2, 0.3)
+    np.testing.assert_allclose(a.body_pose("base").inverse().apply(a.tags()[2].xyz[:2]), before, atol=1e-12)
+    # the radio turns the tag's axis with it; off, every tag is where the catalog says
+    assert a.radio().axis_yaw[2] == pytest.approx(a.body_pose("base").yaw + a.placement[e][3])
+    off = World(preset("small_lab", seed=3, realism=Realism(placement=False)))
+    for t in off.tags():
+        np.testing.assert_allclose(t.xyz, _catalog_xyz(off, t.epc), atol=1e-12)
