@@ -170,6 +170,7 @@ def sweep_body(s: Sweep, reader: str, group: Group | None = None) -> dict:
         "frequency_hz": float(s.frequency_hz),
         "reads_per_tag": np.asarray(s.reads_per_tag or [0] * len(s.epcs), dtype="<i8"),
         "dropped": {str(k): str(v) for k, v in s.dropped.items()},
+        **({"notes": {str(k): str(v) for k, v in s.notes.items()}} if s.notes else {}),
     }
 
 
@@ -178,4 +179,4 @@ def sweep_from_body(b: dict, frame: str) -> Sweep:
     return Sweep(tuple(b["epcs"]), np.asarray(b["antenna"]), np.asarray(b["iq"]), float(b["frequency_hz"]),
                  sweep_id=b["sweep_id"], frame=frame, t_start_us=b["t_start_ns"] // 1000,
                  t_end_us=b["t_end_ns"] // 1000, reads_per_tag=tuple(int(v) for v in b["reads_per_tag"]),
-                 dropped=dict(b["dropped"]))
+                 dropped=dict(b["dropped"]), notes=dict(b.get("notes", {})))

@@ -33,12 +33,16 @@ class Settings(ServiceSettings):
         Fraction of the track its reads must span.
     max_open_passes : int
         Incomplete passes kept at once.
+    pi_ambiguity : bool
+        The reader may report a phase as θ or θ + π (Impinj readers do): resolve it while
+        assembling (:mod:`rfcompass.tag_sensing.sweep`); ``false`` only for a reader known not to.
     """
 
     n_positions: int = 200
     min_reads: int = 40
     min_coverage: float = 0.5
     max_open_passes: int = 4
+    pi_ambiguity: bool = True
 
     def check(self) -> None:
         self.positive("n_positions", "min_reads", "min_coverage", "max_open_passes")
@@ -48,10 +52,12 @@ class TagSensingNode:
     def __init__(self, svc: Service, s: Settings):
         self.svc = svc
         self.s = s
-        self.cfg = SweepConfig(n_positions=s.n_positions, min_reads=s.min_reads, min_coverage=s.min_coverage)
+        self.cfg = SweepConfig(n_positions=s.n_positions, min_reads=s.min_reads, min_coverage=s.min_coverage,
+                               pi_ambiguity=s.pi_ambiguity)
         self.assembler = PassAssembler(s.max_open_passes)
         self.key = keys.SWEEP.key(s.prefix, reader=s.reader)
         self.sweeps = 0
+        self.tags_with_notes = 0  # tags kept with some of their reads left out (ambiguous π)
 
     def on_reads(self, msg: Message, key: str) -> None:
         if msg["reader"] != self.s.reader:
@@ -63,6 +69,7 @@ class TagSensingNode:
         p, group = done
         sweep = assemble_sweep(p, self.cfg)  # InputError when no tag survives: counted, logged
         self.sweeps += 1
+        self.tags_with_notes += len(sweep.notes)
         self.svc.publish(self.key, "rfc.sweep", sweep_body(sweep, self.s.reader, group), frame=sweep.frame,
                          stamp_ns=int(sweep.t_end_us) * 1000)
 
@@ -71,7 +78,8 @@ def main(settings: Settings, zconf) -> int:
     with Service("tag_sensing", settings, zconf) as svc:
         node = TagSensingNode(svc, settings)
         svc.subscribe(keys.READS.key(settings.prefix, reader=settings.reader), node.on_reads, expect="rfc.reads")
-        svc.extra = lambda: {"sweeps": node.sweeps, "open_passes": len(node.assembler.open),
+        svc.extra = lambda: {"sweeps": node.sweeps, "tags_with_notes": node.tags_with_notes,
+                             "open_passes": len(node.assembler.open),
                              "abandoned_passes": node.assembler.abandoned}
         svc.ready()
         svc.run()

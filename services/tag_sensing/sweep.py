@@ -203,6 +203,10 @@ class SweepConfig:
         lines; beyond it their relative π is taken as unknown.
     min_piece_reads : int
         Reads each side needs to be tied across a gap longer than ``max_read_gap``.
+    min_focus_gain : float
+        Groups of pieces that continuity could not tie are tied by focusing the tag
+        (:func:`focus_groups`) when the image's peak with the chosen sign is at least this many
+        times the peak with the other; else their reads are dropped (``Sweep.notes``).
     """
 
     n_positions: int = 200
@@ -216,6 +220,7 @@ class SweepConfig:
     max_read_gap: float | None = None
     max_bridge: float = 0.08
     min_piece_reads: int = 3
+    min_focus_gain: float = 1.1
 
     def __post_init__(self):
         if self.stitch not in ("joint", "per_tag"):
@@ -451,6 +456,9 @@ class PieceFit:
     first, last : ndarray, shape (P,)
         Along-track position of the piece's first and last read, metres.
     n_reads : ndarray of int, shape (P,)
+    moment : ndarray, shape (P,)
+        ``sum amp**2 (s - centre)**2``: how much the piece tells about its slope (0 for one read,
+        whose slope is set to 0).
     """
 
     centre: np.ndarray
@@ -460,6 +468,7 @@ class PieceFit:
     first: np.ndarray
     last: np.ndarray
     n_reads: np.ndarray
+    moment: np.ndarray
 
 
 def fit_pieces(phase: np.ndarray, amp: np.ndarray, s: np.ndarray, piece: np.ndarray, max_slope: float,
@@ -496,12 +505,18 @@ def fit_pieces(phase: np.ndarray, amp: np.ndarray, s: np.ndarray, piece: np.ndar
         best[better] = np.abs(tot[better])
         slope2[better] = b
         doubled[better] = np.angle(tot[better])
+    moment = np.bincount(piece, weights=w * x**2, minlength=n)
+    flat = moment <= 1e-9 * np.maximum(energy, 1e-300)  # one read, or reads at one place: no slope
+    slope2[flat] = 0.0
+    doubled[flat] = np.angle(np.bincount(piece, weights=u.real, minlength=n)
+                             + 1j * np.bincount(piece, weights=u.imag, minlength=n))[flat]
     reads = np.arange(len(s))
     first = np.full(n, len(s))
     last = np.zeros(n, int)
     np.minimum.at(first, piece, reads)
     np.maximum.at(last, piece, reads)
-    return PieceFit(centre, slope2, doubled, energy, s[first], s[last], np.bincount(piece, minlength=n))
+    return PieceFit(centre, slope2, doubled, energy, s[first], s[last], np.bincount(piece, minlength=n),
+                    np.where(flat, 0.0, moment))
 
 
 def resolve_pieces(phase: np.ndarray, s: np.ndarray, piece: np.ndarray, fit: PieceFit) -> np.ndarray:
@@ -535,9 +550,9 @@ def noise_power(z: np.ndarray, s: np.ndarray, piece: np.ndarray, fit: PieceFit) 
     return float(np.median(dz) / (2.0 * math.log(2.0)))
 
 
-def tie_pieces(ptag: np.ndarray, fit: PieceFit, pfreq: np.ndarray, n0: float, max_gap: float, max_bridge: float,
-               min_reads: int = 3, multipath_spread: float = 1.5, slope_sigma: float = 5.0, reach: int = 6,
-               min_tie: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def tie_pieces(ptag: np.ndarray, fit: PieceFit, pfreq: np.ndarray, n0: float, max_bridge: float, max_slope: float,
+               fade_var: float = 1.1, multipath_spread: float = 1.5, slope_sigma: float = 5.0, min_span: float = 0.003,
+               reach: int = 6, min_tie: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Tie the pieces of each tag together: every piece's π chosen jointly (Z2 synchronisation).
 
     After :func:`resolve_pieces` piece ``p`` lies near ``phase_p + slope_p (s - centre_p)`` up to
@@ -588,22 +603,32 @@ def tie_pieces(ptag: np.ndarray, fit: PieceFit, pfreq: np.ndarray, n0: float, ma
     for n in np.unique(ptag):
         idx = np.flatnonzero(ptag == n)
         m = len(idx)
-        e = fit.energy[idx]
-        cum_es = np.r_[0.0, np.cumsum(e * 0.5 * fit.slope2[idx])]
-        cum_e = np.r_[0.0, np.cumsum(e)]
-        J = np.zeros((m, reach))  # J[j, lag - 1]: coupling of piece j with piece j - lag
-        cut = np.zeros(m + 1)  # concentration of the links across the point before piece j
+        mom = fit.moment[idx]
+        cum_ms = np.r_[0.0, np.cumsum(mom * 0.5 * fit.slope2[idx])]
+        cum_m = np.r_[0.0, np.cumsum(mom)]
+        cum_e = np.r_[0.0, np.cumsum(fit.energy[idx])]
+        links = []
         for lag in range(1, min(reach, m - 1) + 1):
             jq = np.arange(m - lag)
             q, p = idx[jq], idx[jq + lag]
-            slope = (cum_es[jq + lag + 1] - cum_es[jq]) / np.maximum(cum_e[jq + lag + 1] - cum_e[jq], 1e-300)
+            m_sum = cum_m[jq + lag + 1] - cum_m[jq]
+            slope = (cum_ms[jq + lag + 1] - cum_ms[jq]) / np.maximum(m_sum, 1e-300)
+            # pieces of a few reads within a millimetre or so tell nothing of the slope: any in ±max_slope
+            known = m_sum >= (min_span**2) * (cum_e[jq + lag + 1] - cum_e[jq])
             ds = fit.centre[p] - fit.centre[q]
-            var = (0.5 * n0 * (inv_e[p] + inv_e[q]) + (k4 * (pfreq[p] - pfreq[q]) * multipath_spread) ** 2
-                   + (slope_sigma * ds) ** 2)
-            gap = np.abs(fit.first[p] - fit.last[q])
-            enough = (fit.n_reads[p] >= min_reads) & (fit.n_reads[q] >= min_reads)
-            kappa = np.where((gap <= max_gap) | ((gap <= max_bridge) & enough), 1.0 / np.maximum(var, 1e-6), 0.0)
-            J[lag:, lag - 1] = kappa * np.cos(half[p] - half[q] - slope * ds)
+            r = half[p] - half[q] - slope * ds
+            inv_snr = n0 * (inv_e[p] + inv_e[q])  # the two pieces' 1 / SNR, summed
+            root = np.sqrt(n0 * inv_e[p]) + np.sqrt(n0 * inv_e[q])
+            fixed = (0.5 * inv_snr + fade_var * root
+                     + np.where(known, slope_sigma**2, max_slope**2 / 3.0) * ds**2)
+            ok = np.abs(fit.first[p] - fit.last[q]) <= max_bridge
+            links.append((lag, jq, r, fixed, k4 * (pfreq[p] - pfreq[q]), ok))
+        spread2 = _tag_spread2(links, multipath_spread)
+        J = np.zeros((m, reach))  # J[j, lag - 1]: coupling of piece j with piece j - lag
+        cut = np.zeros(m + 1)  # concentration of the links across the point before piece j
+        for lag, jq, r, fixed, kdf, ok in links:
+            kappa = np.where(ok, 1.0 / np.maximum(fixed + spread2 * kdf**2, 1e-6), 0.0)
+            J[lag:, lag - 1] = kappa * np.cos(r)
             step = np.zeros(m + 1)
             np.add.at(step, jq + 1, kappa)
             np.add.at(step, jq + lag + 1, -kappa)
@@ -613,6 +638,105 @@ def tie_pieces(ptag: np.ndarray, fit: PieceFit, pfreq: np.ndarray, n0: float, ma
             group[idx[a:b]] = g
             turn[idx[a:b]] = _best_turns(J[a:b], reach)
     return turn, group
+
+
+def _tag_spread2(links, default: float) -> float:
+    """Squared multipath spread (m²) of one tag from its links' doubled mismatches.
+
+    ``2 r`` is blind to the π being resolved, so its spread measures how much the tag's phase
+    really moves between dwells on different carriers: per link the excess of ``wrap(2 r)**2 / 4``
+    over the noise and extension variance, divided by ``(4 pi Δf / c)**2``; the median over the
+    links with a carrier step, divided by the median of a χ² with one degree of freedom (0.455).
+    ``default`` where the tag has fewer than 5 such links."""
+    excess = []
+    for _lag, _jq, r, fixed, kdf, ok in links:
+        use = ok & (np.abs(kdf) > 1e-3)  # carrier steps above ~24 kHz... in practice every hop
+        d2 = np.angle(np.exp(2j * r[use]))
+        excess.append(np.maximum(d2**2 / 4.0 - fixed[use], 0.0) / kdf[use] ** 2)
+    excess = np.concatenate(excess) if excess else np.zeros(0)
+    if len(excess) < 5:
+        return default**2
+    return float(np.clip(np.median(excess) / 0.455, 0.01, 9.0))
+
+
+def focus_groups(s: np.ndarray, z: np.ndarray, group: np.ndarray, k2: float, bins: np.ndarray, n_bins: int,
+                 rho: tuple[float, float] = (0.3, 5.0), margin: float = 1.0, step: float = 0.05
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Relative π of a tag's groups of pieces from focusing all its reads as one point source.
+
+    A tag is a point: its reads focus (near-field back-projection with the round trip's spherical
+    wavefronts, ``|sum_r z_r exp(+j k2 sqrt((s_r - s)**2 + rho**2))|``, as
+    :mod:`rfcompass.proximity.methods.nearfield`) best when every group has its true sign. The
+    signs are chosen, relative to the group with the most energy, to maximise the image's peak
+    over a grid of ``(s, rho)`` (exhaustively up to 8 groups, else one group at a time); the
+    *gain* of a group is the peak with its chosen sign over the peak with the other one.
+
+    Parameters
+    ----------
+    s : ndarray, shape (R,)
+        Along-track positions of the tag's reads, metres.
+    z : ndarray of complex, shape (R,)
+        Samples, each group continuous in itself.
+    group : ndarray of int, shape (R,)
+        Group of each read, 0..G-1.
+    k2 : float
+        Round-trip wavenumber ``4 pi f / c``, rad/m.
+    bins, n_bins
+        Bin of each read along the track (the sweep's), to focus bin sums instead of reads.
+
+    Returns
+    -------
+    sign : ndarray, shape (G,)
+        +1 or -1 per group.
+    gain : ndarray, shape (G,)
+        Peak ratio of the chosen sign to the other (inf for the reference group).
+    """
+    n_g = int(group.max()) + 1
+    key = group * n_bins + bins
+    sums = np.bincount(key, weights=z.real, minlength=n_g * n_bins) + 1j * np.bincount(
+        key, weights=z.imag, minlength=n_g * n_bins)
+    pos = np.bincount(key, weights=s, minlength=n_g * n_bins) / np.maximum(np.bincount(key, minlength=n_g * n_bins), 1)
+    used = np.flatnonzero(sums != 0)
+    gs = np.arange(s.min() - margin, s.max() + margin + 1e-9, step)
+    gr = np.arange(rho[0], rho[1] + 1e-9, step)
+    S_, R_ = np.meshgrid(gs, gr, indexing="ij")
+    d = np.sqrt((pos[used][None, :] - S_.reshape(-1, 1)) ** 2 + R_.reshape(-1, 1) ** 2)  # (P, B)
+    steer = np.exp(1j * k2 * d)
+    images = np.zeros((n_g, len(d)), complex)
+    for gi in range(n_g):
+        mine = used // n_bins == gi
+        images[gi] = steer[:, mine] @ sums[used][mine]
+    energy = np.bincount(group, weights=np.abs(z) ** 2, minlength=n_g)
+    ref = int(np.argmax(energy))
+    others = [gi for gi in range(n_g) if gi != ref]
+    sign = np.ones(n_g)
+
+    def peak(sg):
+        return float(np.max(np.abs(sg @ images)))
+
+    if len(others) <= 7:
+        best = -1.0
+        for bits in range(1 << len(others)):
+            sg = np.ones(n_g)
+            for i, gi in enumerate(others):
+                if bits >> i & 1:
+                    sg[gi] = -1.0
+            v = peak(sg)
+            if v > best:
+                best, sign = v, sg
+    else:
+        for gi in sorted(others, key=lambda x: -energy[x]):
+            alt = sign.copy()
+            alt[gi] = -1.0
+            if peak(alt) > peak(sign):
+                sign = alt
+    gain = np.full(n_g, np.inf)
+    top = peak(sign)
+    for gi in others:
+        alt = sign.copy()
+        alt[gi] = -alt[gi]
+        gain[gi] = top / max(peak(alt), 1e-300)
+    return sign, gain
 
 
 def _best_turns(J: np.ndarray, reach: int) -> np.ndarray:
@@ -730,40 +854,48 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     notes: dict[str, str] = {}
     if cfg.pi_ambiguity:
         phase, group, piece = _resolve_ambiguity(codes, s_all, phase, amp, freq, cfg)
+        k2 = 4.0 * np.pi * ref / SPEED_OF_LIGHT
         for n in np.unique(codes):
-            sel = codes == n
+            sel = np.flatnonzero(codes == n)
             g = group[sel]
-            if g.max() > 0:  # pieces whose π could not be tied: keep the group with the most reads
-                best = np.argmax(np.bincount(g))
-                out = sel & (group != best)
-                keep &= ~out
-                notes[str(names[n])] = (
-                    f"{int(out.sum())} of {int(sel.sum())} reads ({len(np.unique(piece[out]))} pieces) dropped: "
-                    f"their π could not be tied to the rest (over {cfg.max_bridge * 100:g} cm of travel without "
-                    "a read, or too few reads beside a gap); the pass may be too fast for the read rate "
-                    "(max_pass_speed)")
+            if g.max() == 0:
+                continue
+            # groups whose π continuity could not give: by focusing the tag's reads as one point
+            sign, gain = focus_groups(s_all[sel], amp[sel] * np.exp(-1j * phase[sel]), g, k2, bins[sel], m)
+            phase[sel[sign[g] < 0]] += np.pi
+            out = sel[gain[g] < cfg.min_focus_gain]
+            keep[out] = False
+            tied = int(np.sum(gain[np.unique(g)] >= cfg.min_focus_gain)) - 1
+            notes[str(names[n])] = (
+                f"{g.max() + 1} groups of pieces not tied by continuity (fades or too few reads), {tied} tied by "
+                f"focusing" + (f"; {len(out)} of {len(sel)} reads ({len(np.unique(piece[out]))} pieces) dropped: "
+                               "their π stayed ambiguous (the pass may be too fast for the read rate, "
+                               "max_pass_speed)" if len(out) else ""))
     elif hopping and cfg.stitch == "joint":
         phase = stitch_joint(codes, s_all, phase, freq)
     per_tag = hopping and cfg.stitch == "per_tag"
     epcs, rows, counts, dropped = [], [], [], {}
     for n, tag in enumerate(names.tolist()):
+        read = np.bincount(bins[codes == n], minlength=m) > 0  # what the reader saw of the tag
         idx = np.flatnonzero((codes == n) & keep)
         if len(idx) < cfg.min_reads:
             dropped[tag] = f"{len(idx)} reads < min_reads {cfg.min_reads}" + (f" ({notes.pop(tag)})" if tag in notes
                                                                                else "")
             continue
-        b = bins[idx]
-        filled = np.bincount(b, minlength=m) > 0
-        if filled.mean() < cfg.min_coverage:
-            dropped[tag] = f"covers {filled.mean():.0%} of the track < min_coverage {cfg.min_coverage:.0%}"
+        if read.mean() < cfg.min_coverage:
+            dropped[tag] = f"covers {read.mean():.0%} of the track < min_coverage {cfg.min_coverage:.0%}"
             notes.pop(tag, None)
             continue
+        b = bins[idx]
+        filled = np.bincount(b, minlength=m) > 0
         if per_tag:
             ph = stitch_phase(phase[idx], s_all[idx], freq[idx], ref, cfg.stitch_window,
                               unit=piece[idx] if cfg.pi_ambiguity else None)
         else:
             ph = phase[idx]
-        rows.append(_resample(amp[idx] * np.exp(-1j * ph), b, m, filled))
+        row = _resample(amp[idx] * np.exp(-1j * ph), b, m, filled)
+        row[read & ~filled] = 0.0  # read, but every read there dropped for its ambiguous π: no sample
+        rows.append(row)
         epcs.append(tag)
         counts.append(len(idx))
     if not epcs:
@@ -796,7 +928,7 @@ def _resolve_ambiguity(codes: np.ndarray, s: np.ndarray, phase: np.ndarray, amp:
     pfreq = np.zeros(n_p)
     pfreq[piece] = freq
     n0 = noise_power(amp * np.exp(-1j * phase), s, piece, fit)
-    turn, pgroup = tie_pieces(ptag, fit, pfreq, n0, max_gap, cfg.max_bridge, cfg.min_piece_reads)
+    turn, pgroup = tie_pieces(ptag, fit, pfreq, n0, cfg.max_bridge, max_slope)
     return phase + np.pi * turn[piece], pgroup[piece], piece
 
 

@@ -1,4 +1,7 @@
-"""Sweeps assembled from shuffled and hopping reads."""
+"""Sweeps assembled from shuffled, hopping and π-flipped reads."""
+
+import itertools
+import math
 
 import numpy as np
 import pytest
@@ -6,6 +9,15 @@ import pytest
 from rfcompass.core.errors import InputError
 from rfcompass.tag_sensing import FrequencyPlan, Pass, ReaderOdometry, ReadLog, SweepConfig, assemble_sweep
 from rfcompass.tag_sensing.reads import quantise_phase
+from rfcompass.tag_sensing.sweep import (
+    FCC_TOP_HZ,
+    SPEED_OF_LIGHT,
+    _best_turns,
+    fit_pieces,
+    max_pass_speed,
+    pieces,
+    resolve_pieces,
+)
 
 C = 299_792_458.0
 TAGS = {"E28011600001000000000001": np.array([0.4, 2.0, 0.1]),
@@ -131,3 +143,142 @@ def test_read_records_round_trip_and_reject_bad_records():
     with pytest.raises(InputError, match="24 hex"):
         ReadLog.from_records([{"epc": "E2801", "channel_index": 1, "phase_raw": 1, "rssi_dbm": -50,
                                "timestamp_us": 1}])
+
+
+# --- the reader's π ambiguity -----------------------------------------------------------
+def flipped(p: Pass, seed: int) -> Pass:
+    """The same reads with π added to a random half of them, as an Impinj reader may report."""
+    r = p.reads
+    flip = np.random.default_rng(seed).random(len(r)) < 0.5
+    raw = ((r.phase_raw.astype(np.int64) + 2048 * flip) % 4096).astype(np.uint16)
+    return Pass(ReadLog(r.epc, r.antenna_id, r.channel_index, raw, r.rssi_dbm, r.timestamp_us), p.odometry, p.plan,
+                p.pass_id)
+
+
+def same_up_to_a_phase(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest sample-wise phase difference of two rows after removing their mean difference, rad."""
+    d = b * np.conj(a)
+    d = d[np.abs(d) > 0]
+    return float(np.max(np.abs(np.angle(d * np.exp(-1j * np.angle(d.sum()))))))
+
+
+def test_max_pass_speed_is_lambda_over_8_per_read_at_the_stated_share_of_gaps():
+    lam = SPEED_OF_LIGHT / FCC_TOP_HZ
+    v = max_pass_speed(30.0)
+    assert v == pytest.approx(30.0 * lam / 8 / math.log(100.0))
+    assert 0.25 < v < 0.28  # the world's default pass (0.1 m/s) is well inside
+    # at that speed the travel between two Poisson reads exceeds λ/8 in 1 % of the gaps
+    gaps = np.random.default_rng(0).exponential(v / 30.0, 200_000)
+    assert np.mean(gaps > lam / 8) == pytest.approx(0.01, abs=0.002)
+    assert max_pass_speed(60.0) == pytest.approx(2 * v)
+    with pytest.raises(InputError, match="read rate"):
+        max_pass_speed(0.0)
+
+
+def test_dynamic_programme_finds_the_best_turns():
+    rng = np.random.default_rng(1)
+    reach, m = 3, 9
+    J = rng.normal(size=(m, reach))
+    for lag in range(1, reach + 1):
+        J[:lag, lag - 1] = 0.0  # no piece before the first
+
+    def score(t):
+        return sum(J[j, lag - 1] * (1 if t[j] == t[j - lag] else -1) for j in range(m) for lag in range(1, reach + 1)
+                   if j - lag >= 0)
+
+    best = max((score((0, *t)), (0, *t)) for t in itertools.product((0, 1), repeat=m - 1))
+    got = _best_turns(J, reach)
+    assert score(tuple(int(v) for v in got)) == pytest.approx(best[0])
+
+
+def test_a_piece_line_is_fitted_through_flipped_reads_and_each_read_put_back():
+    rng = np.random.default_rng(2)
+    s = np.sort(rng.uniform(0.0, 0.02, 40))
+    slope = 25.0  # rad/m, under the round trip's 4π/λ
+    true = 1.0 + slope * s + rng.normal(0, 0.05, len(s))
+    flip = rng.random(len(s)) < 0.5
+    phase = np.mod(true + np.pi * flip, 2 * np.pi)
+    piece = np.zeros(len(s), int)
+    max_slope = 4 * np.pi * FCC_TOP_HZ / SPEED_OF_LIGHT
+    fit = fit_pieces(phase, np.ones(len(s)), s, piece, max_slope)
+    assert fit.slope2[0] == pytest.approx(2 * slope, abs=2 * max_slope / 32)  # the periodogram's grid step
+    turn = resolve_pieces(phase, s, piece, fit)
+    # the resolved phases are the true ones up to one π for the whole piece
+    d = np.angle(np.exp(1j * (phase + np.pi * turn - true)))
+    assert np.all(np.abs(d) < 0.3) or np.all(np.abs(np.abs(d) - np.pi) < 0.3)
+
+
+def test_pieces_split_at_dwells_gaps_and_length():
+    tag = np.array([0, 0, 0, 0, 1, 1, 0])
+    s = np.array([0.0, 0.001, 0.002, 0.05, 0.0, 0.001, 0.051])
+    dwell = np.array([0, 0, 1, 1, 1, 1, 1])
+    p = pieces(tag, s, dwell, max_gap=0.04, max_length=0.02)
+    assert p[0] == p[1] != p[2]  # dwell change
+    assert p[2] != p[3]  # 4.8 cm gap
+    assert p[3] == p[6]  # same tag, same dwell, 1 mm apart (other tags' reads in between)
+    assert p[4] == p[5] and p[4] not in p[:4]
+
+
+@pytest.mark.parametrize("hop", [False, True])
+def test_flipped_synthetic_pass_gives_the_unflipped_sweep_and_the_true_channel(hop):
+    rng = np.random.default_rng(3)
+    plan = FrequencyPlan.fcc() if hop else FrequencyPlan.fixed(920e6)
+    p, _, _ = synthetic_pass(rng, plan, n=4000, noise=0.05)
+    a = assemble_sweep(p, SweepConfig(n_positions=150))
+    b = assemble_sweep(flipped(p, 4), SweepConfig(n_positions=150))
+    plain = assemble_sweep(flipped(p, 4), SweepConfig(n_positions=150, pi_ambiguity=False))
+    exp = expected_iq(a.antenna_xyz, a.frequency_hz)
+    assert a.epcs == b.epcs == tuple(sorted(TAGS)) and not b.notes
+    for e in a.epcs:
+        assert same_up_to_a_phase(a.iq[a.index(e)], b.iq[b.index(e)]) < 1e-9
+        assert coherence(b.iq[b.index(e)], exp[e]) > 0.97
+        assert coherence(plain.iq[plain.index(e)], exp[e]) < 0.3  # taken at face value the flips scramble it
+
+
+def read_bins(sw, p: Pass) -> dict:
+    """Per tag, the sweep's bins that hold at least one of its reads (the others are interpolated)."""
+    x = p.odometry.antenna_xyz(p.reads.timestamp_us)[:, 0]
+    edges = np.r_[sw.antenna_xyz[:, 0] - 0.5 * np.diff(sw.antenna_xyz[:2, 0]), sw.antenna_xyz[-1, 0] + 1.0]
+    b = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, sw.n_positions - 1)
+    return {e: np.bincount(b[p.reads.epc == e], minlength=sw.n_positions) > 0 for e in sw.epcs}
+
+
+def test_a_tag_in_fades_too_long_to_bridge_is_reported_and_not_garbled():
+    """Three 15 cm stretches without a read of one tag (over ``max_bridge``): its reads fall into
+    four groups continuity cannot tie; the sweep says so, and what it keeps is coherent (free
+    space: the tag focuses well, so focusing ties them)."""
+    rng = np.random.default_rng(5)
+    p, _, _ = synthetic_pass(rng, FrequencyPlan.fixed(920e6), n=4000, noise=0.05)
+    r = p.reads
+    x = p.odometry.antenna_xyz(r.timestamp_us)[:, 0]
+    faded = (r.epc == "E28011600001000000000002") & (((x > 0.2) & (x < 0.35)) | ((x > 0.6) & (x < 0.75))
+                                                     | ((x > 0.95) & (x < 1.1)))
+    p = flipped(Pass(r.select(~faded), p.odometry, p.plan, "p"), 6)
+    sw = assemble_sweep(p, SweepConfig(n_positions=120, min_coverage=0.2))
+    note = sw.notes["E28011600001000000000002"]
+    assert note.startswith("4 groups") and "not tied by continuity" in note
+    assert "E28011600001000000000001" not in sw.notes
+    row = sw.iq[sw.index("E28011600001000000000002")]
+    seen = read_bins(sw, p)["E28011600001000000000002"] & (np.abs(row) > 0)
+    exp = expected_iq(sw.antenna_xyz, sw.frequency_hz)["E28011600001000000000002"]
+    assert seen.mean() > 0.2 and coherence(row[seen], exp[seen]) > 0.98
+
+
+def test_a_pass_too_fast_for_the_read_rate_is_reported_and_not_garbled():
+    """At 2 m/s the thinned tag is read every ~5 cm (over λ/8): every piece is one read whose slope
+    is unknown, so continuity ties none; the sweep reports it and keeps only what it could tie."""
+    rng = np.random.default_rng(7)
+    p, _, _ = synthetic_pass(rng, FrequencyPlan.fixed(920e6), n=600, speed=2.0, length=2.0, noise=0.05)
+    assert max_pass_speed(75 / 1.0) < 2.0  # 600 reads/s over 2 tags, one thinned to 1 in 8
+    r = p.reads
+    keep = (r.epc != "E28011600001000000000002") | (np.arange(len(r)) % 8 == 0)
+    p = flipped(Pass(r.select(keep), p.odometry, p.plan, "p"), 8)
+    sw = assemble_sweep(p, SweepConfig(n_positions=100, min_reads=10, min_coverage=0.1))
+    assert "E28011600001000000000001" not in sw.notes
+    assert "not tied by continuity" in sw.notes.get("E28011600001000000000002", sw.dropped.get(
+        "E28011600001000000000002", ""))
+    exp = expected_iq(sw.antenna_xyz, sw.frequency_hz)
+    for e, seen in read_bins(sw, p).items():
+        row = sw.iq[sw.index(e)]
+        seen &= np.abs(row) > 0
+        assert coherence(row[seen], exp[e][seen]) > 0.97
