@@ -297,15 +297,17 @@ def dwell_index(freq: np.ndarray) -> np.ndarray:
     return np.cumsum(d)
 
 
-def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.ndarray,
+def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.ndarray, amp: np.ndarray | None = None,
                  max_range_diff: float = 4.0, iterations: int = 3, harmonic: int = 1) -> np.ndarray:
     """Phases of all tags made continuous across channel dwells, with one model for all tags.
 
     At the change from dwell ``k-1`` (carrier ``f_{k-1}``) to dwell ``k`` the reported phase of
     tag ``n`` jumps by ``J_nk = C_k + 4*pi*(f_k - f_{k-1}) * d_n / c``: ``C_k`` is the change of
     the reader's per-channel offset, common to all tags, and the second term depends on the tag's
-    range ``d_n``. Each measured jump (a line with a common slope and a step fitted to the tag's
-    reads of the two dwells) is noisy; the model is fitted to all of them: ``C_k`` as the
+    range ``d_n``. Each measured jump (:func:`_jumps`: a common slope and a step fitted to the
+    tag's last and first reads of the two dwells, as phasors weighted by their energy, so that
+    no noisy read is unwrapped against another) is noisy; the model is fitted to all of them,
+    each weighted by the coherent energy of its two sides: ``C_k`` as the
     circular mean over tags, the range of each tag relative to the others (``C_k`` absorbs the
     common part) by a periodogram over ``[-max_range_diff, max_range_diff]`` metres, alternated
     ``iterations`` times. The predicted jumps — known for every tag at every change, even where the
@@ -325,6 +327,8 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
         Tag code of each read, reads in time order.
     s, phase, freq : ndarray, shape (R,)
         Along-track position (m), reported phase (rad), carrier (Hz) of each read.
+    amp : ndarray, shape (R,), optional
+        Amplitude of each read (default: all 1).
     harmonic : int
         Fit the jumps of ``harmonic * phase``; with 2 the fit is blind to a π in any read (the
         reader's ambiguity) and the correction returned is known modulo ``2*pi / harmonic``.
@@ -345,21 +349,8 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
     f_dw = np.empty(n_dw)
     f_dw[dwell] = freq
     df = np.diff(f_dw)  # (K-1,) change of carrier at each boundary
-    # measured jump per (tag, boundary) as a unit phasor with a weight
-    jump = np.zeros((n_tag, n_dw - 1), complex)
-    for n in range(n_tag):
-        idx = np.flatnonzero(tag == n)
-        dw = dwell[idx]
-        for k in np.unique(dw[1:][np.diff(dw) == 1]):  # boundaries k-1 -> k where the tag has reads on both sides
-            a = idx[dw == k - 1][-6:]
-            b = idx[dw == k][:6]
-            ya = np.unwrap(y[a])
-            yb = np.unwrap(y[b])
-            yb = yb + 2 * np.pi * np.round((ya[-1] - yb[0]) / (2 * np.pi))
-            x = np.r_[s[a], s[b]]
-            design = np.column_stack([np.ones(len(x)), x - x.mean(), np.r_[np.zeros(len(a)), np.ones(len(b))]])
-            coef, *_ = np.linalg.lstsq(design, np.r_[ya, yb], rcond=None)
-            jump[n, k - 1] = min(len(a), len(b)) * np.exp(1j * coef[2])
+    jump = _jumps(tag, s, y, np.ones(r) if amp is None else np.asarray(amp, float), dwell, n_tag, n_dw,
+                  harmonic * 4.0 * np.pi * float(np.max(freq)) / 299_792_458.0)
     have = jump != 0
     unit = np.where(have, jump / np.where(have, np.abs(jump), 1.0), 0.0)
     weight = np.abs(jump)
@@ -382,6 +373,57 @@ def stitch_joint(tag: np.ndarray, s: np.ndarray, phase: np.ndarray, freq: np.nda
     predicted = common[None, :] + k4 * ddiff[:, None] * df[None, :]  # (N, K-1)
     offset = np.concatenate([np.zeros((n_tag, 1)), np.cumsum(predicted, axis=1)], axis=1)  # (N, K)
     return phase - offset[tag, dwell] / harmonic
+
+
+def _jumps(tag: np.ndarray, s: np.ndarray, y: np.ndarray, amp: np.ndarray, dwell: np.ndarray, n_tag: int, n_dw: int,
+           max_slope: float, side: int = 6, n_slopes: int = 33) -> np.ndarray:
+    """Measured jump of ``y`` (a multiple of the phase) of every tag at every dwell change it was read across.
+
+    For the last ``side`` reads ``a`` of dwell ``k-1`` and the first ``side`` reads ``b`` of dwell
+    ``k`` of a tag, the phasors ``amp**2 exp(j y)``, taken relative to the boundary (the midpoint of
+    the two reads that meet there), are summed on each side after turning them by a common slope,
+    the slope in ``[-max_slope, max_slope]`` (``n_slopes`` steps) that makes both sums largest; the
+    jump is the angle of ``S_b conj(S_a)``, its weight ``|S_a| |S_b| / (|S_a| + |S_b|)``.
+
+    Returns
+    -------
+    ndarray of complex, shape (n_tag, n_dw - 1)
+        ``weight * exp(1j * jump)`` at [tag, boundary k - 1]; 0 where the tag was not read on both sides.
+    """
+    key = tag * n_dw + dwell
+    order = np.lexsort((np.arange(len(key)), key))  # by (tag, dwell), then time
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    ends = np.r_[starts[1:], len(ks)]
+    gk = ks[starts]
+    nxt = np.minimum(np.searchsorted(gk, gk + 1), len(gk) - 1)
+    pairs = np.flatnonzero((gk[nxt] == gk + 1) & ((gk + 1) % n_dw != 0))  # the same tag's next dwell
+    out = np.zeros((n_tag, n_dw - 1), complex)
+    if not len(pairs):
+        return out
+    i, j = pairs, nxt[pairs]
+    offs = np.arange(side)
+    ia = ends[i][:, None] - side + offs[None, :]  # (P, side): last reads of dwell k - 1
+    ma = ia >= starts[i][:, None]
+    ib = starts[j][:, None] + offs[None, :]
+    mb = ib < ends[j][:, None]
+    ra, rb = order[np.where(ma, ia, ends[i][:, None] - 1)], order[np.where(mb, ib, starts[j][:, None])]
+    s0 = 0.5 * (s[order[ends[i] - 1]] + s[order[starts[j]]])[:, None]
+    xa, xb = s[ra] - s0, s[rb] - s0
+    ua = np.where(ma, amp[ra] ** 2 * np.exp(1j * y[ra]), 0.0)
+    ub = np.where(mb, amp[rb] ** 2 * np.exp(1j * y[rb]), 0.0)
+    best = np.full(len(pairs), -1.0)
+    sa = np.zeros(len(pairs), complex)
+    sb = np.zeros(len(pairs), complex)
+    for beta in np.linspace(-max_slope, max_slope, n_slopes):
+        ta = (ua * np.exp(-1j * beta * xa)).sum(axis=1)
+        tb = (ub * np.exp(-1j * beta * xb)).sum(axis=1)
+        score = np.abs(ta) + np.abs(tb)
+        better = score > best
+        best[better], sa[better], sb[better] = score[better], ta[better], tb[better]
+    weight = np.abs(sa) * np.abs(sb) / np.maximum(np.abs(sa) + np.abs(sb), 1e-300)
+    out[gk[i] // n_dw, gk[i] % n_dw] = weight * np.exp(1j * np.angle(sb * np.conj(sa)))
+    return out
 
 
 SPEED_OF_LIGHT = 299_792_458.0
@@ -872,7 +914,7 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
                                "their π stayed ambiguous (the pass may be too fast for the read rate, "
                                "max_pass_speed)" if len(out) else ""))
     elif hopping and cfg.stitch == "joint":
-        phase = stitch_joint(codes, s_all, phase, freq)
+        phase = stitch_joint(codes, s_all, phase, freq, amp)
     per_tag = hopping and cfg.stitch == "per_tag"
     epcs, rows, counts, dropped = [], [], [], {}
     for n, tag in enumerate(names.tolist()):
@@ -917,7 +959,7 @@ def _resolve_ambiguity(codes: np.ndarray, s: np.ndarray, phase: np.ndarray, amp:
     dwell = dwell_index(freq)
     piece = pieces(codes, s, dwell, max_gap, wavelength / 16.0)
     if dwell[-1] > 0 and cfg.stitch == "joint":
-        phase = stitch_joint(codes, s, phase, freq, harmonic=2)
+        phase = stitch_joint(codes, s, phase, freq, amp, harmonic=2)
     fit = fit_pieces(phase, amp, s, piece, max_slope)
     phase = phase + np.pi * resolve_pieces(phase, s, piece, fit)
     if dwell[-1] > 0 and cfg.stitch == "per_tag":
