@@ -149,7 +149,8 @@ def main(argv=None) -> int:
             continue
         t, c, y = np.array(tags) * 100, np.array(centres) * 100, np.degrees(yaws)
         print(f"| {label} | {len(centres)} | {np.median(t):.1f} / {np.percentile(t, 75):.1f} | {np.median(c):.1f} / "
-              f"{np.percentile(c, 75):.1f} | {np.nanmedian(y):.1f} / {np.nanpercentile(y, 75):.1f} | {out} |", flush=True)
+              f"{np.percentile(c, 75):.1f} | {np.nanmedian(y):.1f} / {np.nanpercentile(y, 75):.1f} | {out} |",
+              flush=True)
     print(f"({time.time() - t0:.0f} s, load average {os.getloadavg()[0]:.1f} at the end)")
     return 0
 

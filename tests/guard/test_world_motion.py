@@ -9,7 +9,6 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from types import SimpleNamespace
 
 import pytest
 
@@ -23,52 +22,7 @@ CAT = default_catalog()
 PLANNER = "rfc/svc/planner/main"
 
 
-class SteppedService:
-    """Publishing recorded; ``call_later`` queued and run by :meth:`pump` (one loop turn per call)."""
 
-    def __init__(self):
-        self.published: list[tuple[str, str, dict, int]] = []
-        self.timers: list = []
-        self.log = SimpleNamespace(warning=lambda *a, **k: None, info=lambda *a, **k: None,
-                                   error=lambda *a, **k: None)
-        self.state = ""
-
-    def publish(self, key, schema, body, *, frame="", stamp_ns=None):
-        self.published.append((key, schema, body, stamp_ns))
-
-    def call_later(self, delay, fn):
-        self.timers.append(fn)
-
-    def post(self, fn):
-        fn()
-
-    def set_state(self, state):
-        self.state = state
-
-    def _guard(self, where, fn, *args):
-        try:
-            return fn(*args)
-        except InputError:
-            return None
-
-    def pump(self, n: int = 1) -> int:
-        done = 0
-        while self.timers and done < n:
-            self.timers.pop(0)()
-            done += 1
-        return done
-
-    def states(self):
-        return [b for _k, s, b, _t in self.published if s == "rfc.cmd.state"]
-
-
-def _node(**settings):
-    s = WorldSettings(seed=3, distance=2.0, **settings)
-    svc = SteppedService()
-    node = WorldNode(svc, s, CAT, background=False)
-    node.start()
-    node.on_planner_token(PLANNER, True)
-    return svc, node
 
 
 def _cmd(seq, action="move_base", stamp_ns=None, task="t1", **target):
@@ -91,8 +45,8 @@ def _send(node, msg):
     return None
 
 
-def test_refused_commands_do_not_move_the_robot_and_are_counted():
-    svc, node = _node()
+def test_refused_commands_do_not_move_the_robot_and_are_counted(stepped_world):
+    svc, node = stepped_world()
     rob = node.world.robot
     start, odom0, clock0 = rob.base2world, rob.base2odom, node.now_ns()
     # a recording of a task's first command, played back 3 s later
@@ -126,8 +80,8 @@ def test_refused_commands_do_not_move_the_robot_and_are_counted():
     assert odom0 != rob.base2odom and node.now_ns() > clock0
 
 
-def test_a_motion_advances_in_steps_of_at_most_20_ms():
-    svc, node = _node()
+def test_a_motion_advances_in_steps_of_at_most_20_ms(stepped_world):
+    svc, node = stepped_world()
     t0 = node.now_ns()
     svc.published.clear()                            # the wheel's first message, at the start
     _send(node, _cmd(1, x=0.6))                      # 2 s at 0.3 m/s
@@ -152,8 +106,8 @@ def test_a_motion_advances_in_steps_of_at_most_20_ms():
 
 
 @pytest.mark.parametrize("cut", ["estop", "dead_man"])
-def test_a_motion_cut_short_stops_within_one_step_where_it_got_to(cut):
-    svc, node = _node()
+def test_a_motion_cut_short_stops_within_one_step_where_it_got_to(cut, stepped_world):
+    svc, node = stepped_world()
     rob = node.world.robot
     start, odom0 = rob.base2world, rob.base2odom
     _send(node, _cmd(1, x=1.2))                     # 4 s of motion
@@ -190,8 +144,8 @@ def test_a_motion_cut_short_stops_within_one_step_where_it_got_to(cut):
     assert svc.states()[-1]["state"] == "done"
 
 
-def test_a_grasp_cut_short_grasps_nothing():
-    svc, node = _node()
+def test_a_grasp_cut_short_grasps_nothing(stepped_world):
+    svc, node = stepped_world()
     _send(node, _cmd(1, action="grasp", x=0.5, y=0.1))
     svc.pump(5)
     node.on_estop(_estop(), "rfc/youbot/estop")
@@ -200,8 +154,8 @@ def test_a_grasp_cut_short_grasps_nothing():
     assert node.grasps == {"ok": 0, "failed": 0} and node.holding is None
 
 
-def test_no_motion_without_a_planner():
+def test_no_motion_without_a_planner(stepped_world):
     s = WorldSettings(seed=3, distance=2.0)
-    svc = SteppedService()
+    svc = stepped_world.service()
     node = WorldNode(svc, s, CAT, background=False)
     assert _send(node, _cmd(1, x=0.1)) == "no_planner"

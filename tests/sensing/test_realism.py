@@ -349,24 +349,9 @@ def test_tags_near_metal_are_detuned_and_their_phase_centre_moves():
     assert np.linalg.norm(r2.xyz[i] - tag.xyz) == pytest.approx(wgt[i] * np.linalg.norm(w.centre_shift[tag.epc]))
 
 
-class _Svc:
-    """What :class:`rfcompass.world.service.WorldNode` needs of a service: publishing, recorded."""
-
-    def __init__(self):
-        self.published = []
-
-    def publish(self, key, schema, body, *, frame="", stamp_ns=None):
-        self.published.append((schema, body))
-
-    def last(self, schema):
-        return [b for s, b in self.published if s == schema][-1]
-
-
-def test_the_hand_lands_within_the_arms_repeatability_and_the_encoders_report_the_command():
-    from rfcompass.catalog.model import default_catalog
+def test_the_hand_lands_within_the_arms_repeatability_and_the_encoders_report_the_command(stepped_world):
     from rfcompass.core.frames import Rigid2
     from rfcompass.world import Manipulator, Repeatability, load_catalog
-    from rfcompass.world.service import WorldNode
 
     robot = load_catalog()["robots"]["youbot"]
     m = Manipulator.from_catalog(robot, "youbot", Rigid2(1.0, 1.0, 0.0), rng=np.random.default_rng(0),
@@ -388,69 +373,62 @@ def test_the_hand_lands_within_the_arms_repeatability_and_the_encoders_report_th
     exact = World(preset("small_lab", seed=3, ideal=True)).robot
     assert exact.hand2base == exact.hand_commanded
     # the runner publishes the command as the arm's state; the truth key has where the hand is
-    s = _settings(seed=3)
-    svc = _Svc()
-    node = WorldNode(svc, s, default_catalog())
-    node.on_cmd(_cmd_message("move_hand", {"x": 0.5, "y": 0.05, "yaw": 0.2}), "k")
+    svc, node = stepped_world(seed=3)
+    _run_cmd(svc, node, "move_hand", {"x": 0.5, "y": 0.05, "yaw": 0.2})
     arm = svc.last("rfc.arm")["hand"]
     assert (arm["x"], arm["y"], arm["yaw"]) == (0.5, 0.05, 0.2)
-    truth = [b for sch, b in svc.published if sch == "rfc.truth" and b["kind"] == "hand"][-1]["pose"]
+    truth = [b for _k, sch, b, _t in svc.published if sch == "rfc.truth" and b["kind"] == "hand"][-1]["pose"]
     true_hand = node.world.body_pose("hand")
     assert (truth["x"], truth["y"]) == pytest.approx((true_hand.x, true_hand.y))
     assert node.world.robot.hand2base.as_list() != pytest.approx([0.5, 0.05, 0.2], abs=1e-6)
 
 
-def _settings(**kw):
-    from rfcompass.world.service import Settings as WorldSettings
+def _run_cmd(svc, node, action, target=None, part=None):
+    """Send the next rfc.cmd v2 of one task to ``node`` and run its motion to the end."""
+    import time
 
-    s = WorldSettings(distance=2.0, **kw)
-    s.check()
-    return s
+    from rfcompass.mesh.codec import Message
 
-
-def _cmd_message(action, target=None, part=None):
-    from types import SimpleNamespace
-
-    body = {"cmd_id": f"c-{action}", "robot": "youbot", "action": action}
+    seq = node.test_seq = getattr(node, "test_seq", 0) + 1
+    body = {"cmd_id": f"c-{action}-{seq}", "robot": "youbot", "action": action, "task_id": "t", "seq": seq}
     if target is not None:
         body["target"] = target
     if part is not None:
         body["part"] = part
-    return SimpleNamespace(body=body)
+    node.on_cmd(Message("rfc.cmd", 2, time.time_ns(), "youbot/base", body), "k")
+    while svc.pump():
+        pass
 
 
-def test_the_world_decides_a_grasp_by_contact_geometry_not_by_the_grasp_model():
+def test_the_world_decides_a_grasp_by_contact_geometry_not_by_the_grasp_model(stepped_world):
     import math
 
-    from rfcompass.catalog.model import default_catalog
     from rfcompass.core.frames import Rigid2, concat
-    from rfcompass.world.service import WorldNode
 
     def attempt(realism, part_in_base):
-        svc = _Svc()
-        node = WorldNode(svc, _settings(seed=4, part="table_leg_3", realism=realism), default_catalog())
+        svc, node = stepped_world(seed=4, part="table_leg_3", realism=realism)
         b2w = node.world.robot.base2world
         node.world.parts["table_leg_3"] = concat(Rigid2(*part_in_base), b2w)
         before = node.world.parts["table_leg_3"]
-        node.on_cmd(_cmd_message("grasp", {"x": 0.5, "y": 0.0, "yaw": 0.0}, "table_leg_3"), "k")
+        _run_cmd(svc, node, "grasp", {"x": 0.5, "y": 0.0, "yaw": 0.0}, "table_leg_3")
         state = svc.last("rfc.cmd.state")
-        return state["grasped"], state["message"], before, node
+        return state["grasped"], state["message"], before, node, svc
 
     exact = {"hand_repeatability": False}
     turned = (0.5, 0.0, math.radians(25))  # fits between the fingers, but turned beyond the 20° they square up
-    ok, why, before, node = attempt(exact, turned)
+    ok, why, before, node, svc = attempt(exact, turned)
     assert not ok and "slipped" in why
     moved = node.world.parts["table_leg_3"]
     assert 0.003 - 1e-9 <= math.hypot(moved.x - before.x, moved.y - before.y) <= 0.02 + 1e-9
-    ok, _, _, node = attempt({**exact, "contact_grasp": False}, turned)
+    ok, _, _, node, svc = attempt({**exact, "contact_grasp": False}, turned)
     assert ok  # the grasp service's model (|lat| + w / (2 cos 25°) <= a / 2) would have held it
     # held: centred between the fingers, squared up, and carried with the hand
-    ok, why, _, node = attempt(exact, (0.5, 0.008, math.radians(8)))  # needs 0.8 + 2.67 < 3.75 cm
+    ok, why, _, node, svc = attempt(exact, (0.5, 0.008, math.radians(8)))  # needs 0.8 + 2.67 < 3.75 cm
     assert ok and why == "grasped" and node.holding == "table_leg_3"
     hand = node.world.body_pose("hand")
     part = node.world.parts["table_leg_3"]
     assert (part.x, part.y, part.yaw) == pytest.approx((hand.x, hand.y, hand.yaw), abs=1e-9)
-    node.on_cmd(_cmd_message("move_base", {"x": 0.3, "y": 0.0, "yaw": 0.2}), "k")
+    _run_cmd(svc, node, "move_base", {"x": 0.3, "y": 0.0, "yaw": 0.2})
     hand, part = node.world.body_pose("hand"), node.world.parts["table_leg_3"]
     assert (part.x, part.y) == pytest.approx((hand.x, hand.y), abs=1e-9)
 
