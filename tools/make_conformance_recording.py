@@ -14,7 +14,7 @@
 Rerun it after a change of keys or schemas (the conformance check says when the recording no
 longer decodes)::
 
-    python tools/make_conformance_recording.py            # about 3-6 minutes on 2 cores
+    python tools/make_conformance_recording.py --ideal    # the packaged one; about 3-10 minutes on 2 cores
 
 It prints the task's result, the recording's size and, per stage, the conformance table.
 """
@@ -55,7 +55,8 @@ def record_demo(args, log_dir: pathlib.Path) -> tuple[list[dict], list[dict], di
     import zenoh
 
     # the services' defaults (the demo's chain), the demo's room
-    settings = {"world": [f"room={args.room}", f"seed={args.seed}", f"part={args.part}", f"distance={args.distance}"]}
+    settings = {"world": [f"room={args.room}", f"seed={args.seed}", f"part={args.part}", f"distance={args.distance}"]
+                + (["ideal=true"] if args.ideal else [])}
     # generous timeouts: on a busy machine a four-pass scan and its proximity can take longer than
     # the planner's defaults (20 s a scan, 5 s for its estimate), and a retried scan changes the task
     settings["planner"] = ["query_timeout=180", "scan_timeout=240", "estimate_timeout=90"]
@@ -230,6 +231,9 @@ def main() -> int:
     parser.add_argument("--part", default="table_leg_3")
     parser.add_argument("--distance", type=float, default=0.0)
     parser.add_argument("--task-timeout", type=float, default=400.0)
+    parser.add_argument("--ideal", action="store_true",
+                        help="the world without its non-ideal effects: a shorter task, fewer branches for the "
+                             "planner's check to follow (the checks test the wire and the stages' behaviour)")
     parser.add_argument("--no-check", action="store_true", help="do not check every stage against the result")
     parser.add_argument("--demo", metavar="FILE", help="keep the demo's capture in FILE, or read it from there if "
                                                        "it exists (to remake the references without the demo)")

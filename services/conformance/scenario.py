@@ -150,6 +150,7 @@ def planner_script(rec: Recording) -> dict:
     out: dict = {"task": None, "initial": [], "scans": [], "cmds": []}
     current = out["initial"]
     replies = list(rec.scan_replies)
+    by_cmd: dict[str, list] = {}  # cmd_id -> the inputs after that command
     for t in rec.traffic:
         spec = spec_of(t["key"], rec.prefix)
         if t["kind"] == "query" and spec is keys.TASK and out["task"] is None:
@@ -160,6 +161,11 @@ def planner_script(rec: Recording) -> dict:
         elif t["kind"] == "put" and spec is keys.CMD:
             out["cmds"].append([])
             current = out["cmds"][-1]
+            by_cmd[(lenient(t["payload"]) or {}).get("cmd_id")] = current
+        elif t["kind"] == "put" and spec is keys.CMD_STATE and out["task"] is not None:
+            # a command's states go with it: the planner may ask for a scan while its hand moves, and
+            # the recorder (another session) sees keys in no guaranteed order
+            by_cmd.get((lenient(t["payload"]) or {}).get("cmd_id"), current).append(t)
         elif t["kind"] == "put" and spec in subs and out["task"] is not None:
             current.append(t)
         elif t["kind"] == "put" and spec in subs:

@@ -169,6 +169,7 @@ def _open_by_anyone(folder: pathlib.Path) -> list[int]:
 
 @pytest.mark.mesh
 @pytest.mark.slow
+@pytest.mark.full
 def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     if not pathlib.Path("/proc/self/fd").exists():
         pytest.skip("needs /proc to check that every service process ended")

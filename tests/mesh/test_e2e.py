@@ -115,6 +115,7 @@ def test_demo_grasps_the_part_and_everything_validates(tmp_path):
     assert all(v == 0 for v in summary["errors"].values()), summary["errors"]
 
 
+@pytest.mark.full
 def test_kill_and_restart_proximity_then_localization_mid_task(mesh):
     m, session, live, watch = mesh
     start_task(session, "faults")

@@ -94,6 +94,7 @@ def _estop(ep, *extra):
                            *extra], capture_output=True, text=True, timeout=60)
 
 
+@pytest.mark.full
 def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_mesh):
     _m, ep, session, _live, watch = paced_mesh
     _start(session, "stop-me")

@@ -85,6 +85,7 @@ def probe(ns: str, *args: str) -> dict:
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.full
 def test_secured_fetch_across_three_hosts(hosts, tmp_path):
     ws_ns, ws_ip = hosts["ws"]
     rdr_ns = hosts["rdr"][0]

@@ -148,24 +148,24 @@ def test_world_follow_plan_is_as_before():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_world_grasp_succeeds_over_the_part_and_misses_beside_it(seed):
+def test_world_grasp_succeeds_over_the_part_and_misses_beside_it(seed, stepped_world):
     """The world decides a grasp from where the part truly is, not from what the command says."""
-    s = WorldSettings(seed=seed, layout="reach", part="table_leg_3", publish_truth=False)
+    import time
+
     part = CAT.part("table_leg_3")
 
     def grasp(offset_across):
-        svc = FakeService()
-        node = WorldNode(svc, s, CAT, background=False, clock=SimClock(wall=lambda: 0))
+        svc, node = stepped_world(seed=seed, layout="reach", part="table_leg_3", publish_truth=False)
         rob = node.world.robot
         p2b = concat(node.world.parts["table_leg_3"], rob.base2world.inverse())
         # the hand over the true centre, fingers across the bar, shifted along the closing axis
         target = concat(Rigid2(0.0, offset_across, 0.0), p2b)
-        cmd = {"cmd_id": "g", "robot": "youbot", "action": "grasp", "part": part.name,
+        cmd = {"cmd_id": "g", "robot": "youbot", "action": "grasp", "part": part.name, "task_id": "t", "seq": 1,
                "target": {"x": target.x, "y": target.y, "yaw": target.yaw}}
-        node.on_cmd(_message("rfc.cmd", cmd), "rfc/youbot/cmd")
-        (_, _, state, _, _), = svc.on("rfc.cmd.state")
-        arm = svc.on("rfc.arm")[-1][2]
-        return state, arm
+        node.on_cmd(Message("rfc.cmd", 2, time.time_ns(), "youbot/base", cmd), "rfc/youbot/cmd")
+        while svc.pump():
+            pass
+        return svc.states()[-1], svc.last("rfc.arm")
 
     state, arm = grasp(0.0)
     assert state["state"] == "done" and state["grasped"] is True, state
