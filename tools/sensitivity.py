@@ -2,22 +2,23 @@
 """How much each of the world's realism effects costs the demo's chain near the hand.
 
 Each trial: a preset scene (the youBot, the 2-tag part ``table_leg_3`` drawn within 25 cm of the
-hand, any yaw; the hand over it), one scan of four passes round the robot 1.2 m away and 2 m long
-(the demo's scan, :data:`rfcompass.mesh.demo.DEMO_CHAIN`), sweeps as ``tag_sensing`` assembles them
-(π resolution on), ``multitrack`` with the base tags and the hand tags (at the arm's reported
-pose) as references, and the localization's ``ranges`` estimator over the arm's reach box, as
-the services chain them. Printed per realism setting — every effect of the world
-(:class:`rfcompass.world.Realism`) off (``ideal``), each on alone, all on (the world's
-defaults) — are the located part tags' error in the robot frame (median, p75), and the part
-centre's and orientation's error of the localization's estimate (orientation modulo 180°: the
-part is symmetric for the gripper). A trial whose part tag was not read in every pass, or whose
-scan could not be calibrated, is counted as left out.
+hand, any yaw; the hand over it; with ``--nlos`` the paper's obstruction), one scan of four passes
+round the robot 1.2 m away and 2 m long (the demo's scan), sweeps as ``tag_sensing`` assembles them
+with its default settings (π resolution on), ``multitrack`` with its defaults and the base tags and
+the hand tags (at the arm's reported pose) as references, and the localization's ``ranges``
+estimator over the arm's reach box, as the services chain them with their defaults (the chain
+``rfcompass demo`` runs: each service's ``Settings``; ``services/mesh/profiles/`` holds the
+others). Printed per realism setting — every effect of the world (:class:`rfcompass.world.Realism`)
+off (``ideal``), each on alone, all on (the world's defaults) — are the located part tags' error
+in the robot frame (median, p75), and the part centre's and orientation's error of the
+localization's estimate (orientation modulo 180°: the part is symmetric for the gripper). A trial
+whose part tag was read in no pass, or whose scan could not be calibrated, is counted as left out.
 
-    python tools/sensitivity.py                                  # seeds 1000-1001, three rooms
-    python tools/sensitivity.py --seeds 1000 1001 1002 --rooms small_lab
+    python tools/sensitivity.py                                  # seeds 2000-2001, three rooms
+    python tools/sensitivity.py --seeds 100 101 102 --rooms small_lab --nlos
     python tools/sensitivity.py --settings ideal all pi_ambiguity
 
-Seeds from 1000 up are the evaluation range (lower seeds are used to tune).
+Seeds follow :mod:`rfcompass.experiments.seeds`: 0–1999 tune the chain, 2000 and up report it.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InfeasibleError, InputError
 from rfcompass.core.frames import concat, wrap_angle
+from rfcompass.experiments.seeds import role_of
 from rfcompass.localization import LocalizeSettings, Problem, localize
 from rfcompass.localization.service import MoveRecord, problem_dict, reach_box
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
@@ -61,68 +63,97 @@ def realism_for(setting: str) -> Realism:
     return dataclasses.replace(Realism.ideal(), **{setting: True})
 
 
-def trial(room: str, seed: int, realism: Realism, cfg: SweepConfig, catalog, robot, part
-          ) -> tuple[list[float], float, float] | str:
-    """(part tag errors m, centre error m, orientation error rad), or why the trial was left out."""
+def simulate(room: str, seed: int, realism: Realism, catalog, nlos: bool = False) -> dict | str:
+    """The world's side of a trial: the four passes' reads and the truth, or why there is none.
+
+    Returns
+    -------
+    dict
+        ``passes`` (list of Pass), ``hand2base`` (what the arm reports), ``odometry``,
+        ``travelled``, ``truth`` (EPC → true (x, y) in the robot frame, m) and ``true_part``
+        (the part's true pose in the robot frame).
+    """
     try:
-        scene = preset(room, seed=seed, part=PART, n_tracks=4, stand=STAND, track_length=LENGTH, realism=realism)
+        scene = preset(room, nlos=nlos, seed=seed, part=PART, n_tracks=4, stand=STAND, track_length=LENGTH,
+                       realism=realism)
     except InputError as exc:
         return str(exc)
     world = World(scene, catalog.to_file_dict())
+    passes = [world.sar_pass(i, pass_id=f"p{i}")[0] for i in range(len(scene.tracks))]
+    w2b = world.robot.base2world.inverse()
+    return {"passes": passes, "hand2base": world.robot.hand2base, "odometry": world.robot.odometry,
+            "travelled": world.robot.travelled, "truth": {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()},
+            "true_part": concat(world.parts[PART], w2b)}
+
+
+def chain(sim: dict, cfg: SweepConfig, robot, part, multitrack: dict | None = None
+          ) -> tuple[list[float], float, float] | str:
+    """The services' side: (part tag errors m, centre error m, orientation error rad), or why the
+    trial was left out. ``multitrack``: options of the method (default: its defaults)."""
     sweeps = []
-    for i in range(len(scene.tracks)):
+    for i, p in enumerate(sim["passes"]):
         try:
-            sweeps.append(assemble_sweep(world.sar_pass(i, pass_id=f"p{i}")[0], cfg))
+            sweeps.append(assemble_sweep(p, cfg))
         except InputError as exc:
             return f"pass {i}: {exc}"
     pe = [t.epc for t in part.tags]
-    missing = [e for e in pe if not all(e in s.epcs for s in sweeps)]
+    missing = [e for e in pe if not any(e in s.epcs for s in sweeps)]
     if missing:
-        return f"part tag(s) {', '.join(missing)} not in every sweep"
-    hand2base = world.robot.hand2base  # what the arm reports
-    refs = robot_references(robot, hand2base)
-    rob_epcs = [t.epc for t in robot.tags if all(t.epc in s.epcs for s in sweeps)]
-    mt = MultiTrack(references=refs)
+        return f"part tag(s) {', '.join(missing)} in no sweep"
+    refs = robot_references(robot, sim["hand2base"])
+    rob_epcs = [t.epc for t in robot.tags if any(t.epc in s.epcs for s in sweeps)]
+    mt = MultiTrack(references=refs, **(multitrack or {}))
     try:
         pos, poses = mt.locate(sweeps, pe + rob_epcs, {e: v for e, v in refs.items() if e in rob_epcs})
     except InputError as exc:
         return f"calibration: {exc}"
-    w2b = world.robot.base2world.inverse()
-    truth = {t.epc: w2b.apply(t.xyz[:2]) for t in world.tags()}
+    truth = sim["truth"]
+    pe = [e for e in pe if e in pos]  # the method leaves out a tag it cannot place (MultiTrack.left_out)
+    if not pe:
+        return f"no part tag located: {mt.left_out}"
     tag_err = [float(np.linalg.norm(pos[e] - truth[e])) for e in pe]
     dist = mt.distances(pos, poses, pe, rob_epcs)
     ids = {t.epc: t.id for t in (*part.tags, *robot.tags)}
     plist = [{"object_tag": ids[o], "robot_tag": ids[r], "distance": float(dist[i, j])}
              for i, o in enumerate(pe) for j, r in enumerate(rob_epcs)]
-    layout = robot.tag_positions(hand2base)
-    move = MoveRecord("scan", 0, world.robot.odometry, world.robot.travelled, layout, plist)
+    layout = robot.tag_positions(sim["hand2base"])
+    move = MoveRecord("scan", 0, sim["odometry"], sim["travelled"], layout, plist)
     try:
         est = localize(Problem.from_json(problem_dict(layout, part.tag_positions(), [move], "s", reach_box(robot))),
                        LocalizeSettings(estimator="ranges"))
     except InfeasibleError as exc:
         return f"localization: {exc}"
-    true = concat(world.parts[PART], world.robot.base2world.inverse())
+    true = sim["true_part"]
     yaw = abs(float(wrap_angle(2.0 * (est.yaw - true.yaw))) / 2.0) if est.yaw is not None else math.nan
     return tag_err, math.hypot(est.x - true.x, est.y - true.y), yaw
 
 
+def trial(room: str, seed: int, realism: Realism, cfg: SweepConfig, catalog, robot, part, nlos: bool = False
+          ) -> tuple[list[float], float, float] | str:
+    """:func:`simulate` then :func:`chain`."""
+    sim = simulate(room, seed, realism, catalog, nlos)
+    return sim if isinstance(sim, str) else chain(sim, cfg, robot, part)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, nargs="+", default=[1000, 1001])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[2000, 2001],
+                    help="scene seeds (default 2000 2001: evaluation; 0-1999 are the tuning range)")
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
     ap.add_argument("--settings", nargs="+", default=None,
                     help="ideal, ideal_plain (ideal, sweeps assembled without π resolution), all, or effect "
                          f"names ({', '.join(effects())}); default: ideal_plain, ideal, each effect, all")
+    ap.add_argument("--nlos", action="store_true", help="the paper's obstruction between the first pass and the robot")
     args = ap.parse_args(argv)
-    if min(args.seeds) < 1000:
-        print("note: seeds below 1000 are the tuning range", file=sys.stderr)
+    roles = sorted({role_of(s) for s in args.seeds})
     settings = args.settings or ["ideal_plain", "ideal", *effects(), "all"]
     cat = default_catalog()
     robot, part = cat.robot("youbot"), cat.part(PART)
     t0 = time.time()
     print(f"command: python tools/sensitivity.py {' '.join(sys.argv[1:] if argv is None else argv)}".rstrip())
     print(f"part {PART} (2 tags) within 25 cm of the hand, four passes {STAND:g} m from the robot, {LENGTH:g} m long; "
-          f"rooms {', '.join(args.rooms)}, seeds {', '.join(map(str, args.seeds))}; "
+          f"{'NLOS' if args.nlos else 'LOS'}; rooms {', '.join(args.rooms)}, "
+          f"seeds {', '.join(map(str, args.seeds))} ({' and '.join(roles)}); "
           f"{platform.processor() or platform.machine()}, nproc {os.cpu_count()}, python {platform.python_version()}, "
           f"load average {os.getloadavg()[0]:.1f} at the start")
     print("| world | trials | tag error median / p75 (cm) | centre median / p75 (cm) | orientation median / p75 (°) "
@@ -134,7 +165,7 @@ def main(argv=None) -> int:
         tags, centres, yaws, out = [], [], [], 0
         for room in args.rooms:
             for seed in args.seeds:
-                r = trial(room, seed, realism, cfg, cat, robot, part)
+                r = trial(room, seed, realism, cfg, cat, robot, part, args.nlos)
                 if isinstance(r, str):
                     out += 1
                     print(f"  {setting} {room} seed {seed}: left out: {r}", file=sys.stderr)

@@ -50,7 +50,9 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
     Parameters
     ----------
     sweeps : Sweep or sequence of Sweep
-        One pass, or several (more passes, other tracks); each must hold every tag named.
+        One pass, or several (more passes, other tracks); each must hold every tag named, except
+        for a method whose ``partial_sweeps`` is true (``multitrack``): there every tag must be
+        in at least one.
     object_tags, robot_tags : sequence of str
         EPCs.
     method : str or ProximityMethod
@@ -60,7 +62,8 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
     Raises
     ------
     InputError
-        A tag missing from a sweep, an empty or overlapping tag list, an unknown method.
+        A tag missing from a sweep (from every sweep: ``partial_sweeps``), an empty or overlapping
+        tag list, an unknown method.
     """
     sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
     if not sweeps:
@@ -74,9 +77,14 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
     shape = (len(object_tags), len(robot_tags))
     joint = getattr(m, "joint", None)
     if joint is not None:
-        for sw in sweeps:
+        if getattr(m, "partial_sweeps", False):  # every tag in at least one sweep
             for e in (*object_tags, *robot_tags):
-                sw.index(e)  # InputError naming the tag and sweep
+                if not any(e in sw.epcs for sw in sweeps):
+                    sweeps[0].index(e)  # InputError naming the tag (and why the sweep dropped it)
+        else:
+            for sw in sweeps:
+                for e in (*object_tags, *robot_tags):
+                    sw.index(e)  # InputError naming the tag and sweep
         d = np.asarray(joint(sweeps, object_tags, robot_tags), dtype=float)
         if d.shape != shape or not np.all(np.isfinite(d)):
             raise InputError(f"method {m.name} returned an unusable matrix for sweeps "

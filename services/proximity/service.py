@@ -138,9 +138,10 @@ class ProximityNode:
     def compute(self, gid: str, g: dict) -> None:
         """Proximity of every part in view to every robot in view, over the sweeps that saw them.
 
-        A tag has to be in every sweep used for it; a part seen by only some of the scan's
-        sweeps (the other track was too far, say) is measured on those. Parts seen by the same
-        sweeps are computed in one call.
+        A tag has to be in every sweep used for it (a method with ``partial_sweeps``, as
+        ``multitrack``: in one of them at least); a part seen by only some of the scan's sweeps
+        (the other track was too far, say) is measured on those. Parts seen by the same sweeps
+        are computed in one call.
         """
         sweeps = [g["sweeps"][i] for i in sorted(g["sweeps"])]
         robots: dict[str, list[tuple[str, str]]] = defaultdict(list)  # name -> [(epc, tag id)]
@@ -160,9 +161,10 @@ class ProximityNode:
             robots = {n: v for n, v in robots.items() if n in self.s.robots}
         # which sweeps measure each part: those that saw it, keeping its tags seen in all of them
         plan: dict[tuple, list[tuple[str, list]]] = defaultdict(list)
+        partial = bool(robots) and getattr(self.method_for(next(iter(robots))), "partial_sweeps", False)
         for part, ptags in parts.items():
             use = tuple(i for i, sw in enumerate(sweeps) if any(e in sw.epcs for e, _ in ptags))
-            kept = [(e, t) for e, t in ptags if all(e in sweeps[i].epcs for i in use)]
+            kept = [(e, t) for e, t in ptags if partial or all(e in sweeps[i].epcs for i in use)]
             if not kept:  # no tag in every such sweep: the sweep that saw most of them
                 best = max(use, key=lambda i: sum(e in sweeps[i].epcs for e, _ in ptags))
                 use = (best,)
@@ -173,7 +175,7 @@ class ProximityNode:
         for use, group_parts in plan.items():
             subset = [sweeps[i] for i in use]
             for robot, rtags in robots.items():
-                rin = [(e, t) for e, t in rtags if all(e in sw.epcs for sw in subset)]
+                rin = [(e, t) for e, t in rtags if (any if partial else all)(e in sw.epcs for sw in subset)]
                 if len(rin) < 2:
                     continue
                 object_epcs = [e for _, ptags in group_parts for e, _ in ptags]

@@ -30,7 +30,7 @@ class Settings(ServiceSettings):
     min_reads : int
         Reads a tag needs to be in the sweep.
     min_coverage : float
-        Fraction of the track its reads must span.
+        Fraction of the track its reads must span (bins without a read hold zero samples).
     max_open_passes : int
         Incomplete passes kept at once.
     pi_ambiguity : bool
@@ -40,7 +40,7 @@ class Settings(ServiceSettings):
 
     n_positions: int = 200
     min_reads: int = 40
-    min_coverage: float = 0.5
+    min_coverage: float = 0.2
     max_open_passes: int = 4
     pi_ambiguity: bool = True
 

@@ -10,8 +10,11 @@ Steps (:func:`assemble_sweep`):
    jumps are modelled jointly for all tags (:func:`stitch_joint`), else per tag
    (:func:`stitch_phase`);
 5. tie the pieces of each tag together: each piece's π by continuity with the tag's reads before it;
-6. average the samples falling into each of ``n_positions`` equal bins along the track, fill empty
-   bins by interpolating amplitude and unwrapped phase;
+6. average the samples falling into each of ``n_positions`` equal bins along the track; a bin
+   without a read of the tag holds a zero sample (nothing is interpolated: a tag powered over
+   part of the track only — the dipole's null, the body's shadow, collisions — keeps its samples
+   where it was read, and the methods that need a continuous phase mask the zeros,
+   :attr:`Sweep.read_mask`);
 7. drop tags read too rarely or covering too little of the track, saying why.
 
 **The π ambiguity** (``SweepConfig.pi_ambiguity``, on by default). An Impinj reader may report a
@@ -72,7 +75,8 @@ class Sweep:
         Antenna positions along the pass, metres, in ``frame`` (from the reader's odometry).
     iq : ndarray of complex, shape (N, M)
         Complex round-trip channel sample of tag ``n`` at position ``m`` (arbitrary common scale,
-        per-tag constant phase offset unknown), phase referred to ``frequency_hz``.
+        per-tag constant phase offset unknown), phase referred to ``frequency_hz``; exactly 0
+        where the tag was not read (:attr:`read_mask`).
     frequency_hz : float
         Carrier the phases refer to.
     sweep_id, frame : str
@@ -115,6 +119,16 @@ class Sweep:
     @property
     def n_positions(self) -> int:
         return len(self.antenna_xyz)
+
+    @property
+    def read_mask(self) -> np.ndarray:
+        """(N, M) bool: where each tag holds a sample (was read); elsewhere its ``iq`` is 0."""
+        return np.asarray(self.iq) != 0
+
+    @property
+    def coverage(self) -> np.ndarray:
+        """(N,) fraction of the antenna positions at which each tag holds a sample."""
+        return self.read_mask.mean(axis=1)
 
     def index(self, epc: str) -> int:
         """Row of ``epc`` in :attr:`iq`; :class:`InputError` if the sweep does not have it."""
@@ -181,7 +195,8 @@ class SweepConfig:
     min_reads : int
         Fewer reads than this in the pass → the tag is dropped.
     min_coverage : float
-        Fraction of bins that must hold at least one read of the tag.
+        Fraction of bins that must hold at least one read of the tag (the bins without one hold
+        zero samples, not interpolated ones).
     reference_hz : float or None
         Carrier the phases are referred to with ``per_tag`` stitching or one channel (``None``:
         the mean of the carriers used); joint stitching refers to the reads' mean carrier.
@@ -211,7 +226,7 @@ class SweepConfig:
 
     n_positions: int = 200
     min_reads: int = 40
-    min_coverage: float = 0.5
+    min_coverage: float = 0.2
     reference_hz: float | None = None
     antenna_id: int | None = None
     stitch_window: int = 6
@@ -936,7 +951,6 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
         else:
             ph = phase[idx]
         row = _resample(amp[idx] * np.exp(-1j * ph), b, m, filled)
-        row[read & ~filled] = 0.0  # read, but every read there dropped for its ambiguous π: no sample
         rows.append(row)
         epcs.append(tag)
         counts.append(len(idx))
@@ -975,15 +989,9 @@ def _resolve_ambiguity(codes: np.ndarray, s: np.ndarray, phase: np.ndarray, amp:
 
 
 def _resample(z: np.ndarray, b: np.ndarray, m: int, filled: np.ndarray) -> np.ndarray:
-    """Mean complex sample per bin; empty bins from amplitude and unwrapped phase interpolation."""
+    """Mean complex sample per bin (M,); 0 in the bins without a read (``~filled``)."""
     sums = np.bincount(b, weights=z.real, minlength=m) + 1j * np.bincount(b, weights=z.imag, minlength=m)
     n = np.bincount(b, minlength=m)
     out = np.zeros(m, complex)
     out[filled] = sums[filled] / n[filled]
-    if not filled.all():
-        xs = np.flatnonzero(filled)
-        ph = np.unwrap(np.angle(out[xs]))
-        a = np.abs(out[xs])
-        gaps = np.flatnonzero(~filled)
-        out[gaps] = np.interp(gaps, xs, a) * np.exp(1j * np.interp(gaps, xs, ph))
     return out

@@ -29,7 +29,7 @@ class Coherence:
     def __call__(self, sweep: Sweep, object_rows: np.ndarray, robot_rows: np.ndarray) -> np.ndarray:
         z = sweep.iq
         if self.weighting == "phase":
-            z = np.exp(1j * np.angle(z))
+            z = np.where(z != 0, np.exp(1j * np.angle(z)), 0)  # positions without a read stay out
         zo, zr = z[object_rows], z[robot_rows]
         num = np.abs(cmatmul(zo, zr.conj().T))
         den = np.linalg.norm(zo, axis=1)[:, None] * np.linalg.norm(zr, axis=1)[None, :]

@@ -157,6 +157,11 @@ class _Pass:
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
 
 
+def _spread(headings: Sequence[float]) -> float:
+    """Largest angle (radians, 0 to pi/2) between the track lines of ``headings``."""
+    return max((abs(math.remainder(a - b, math.pi)) for a in headings for b in headings), default=0.0)
+
+
 def _pose_xy(theta: float, sigma: float, r: float, side: float) -> np.ndarray:
     """Track origin in the robot frame from the robot origin's track coordinates (sigma, r)."""
     u = np.array([math.cos(theta), math.sin(theta)])
@@ -191,6 +196,20 @@ class MultiTrack:
         The references are searched up to this distance from the track line, metres.
     range_floor : float
         One pass only: the unseen range separation taken as this (see ``phase_along``), metres.
+    reference_floor : float
+        After the calibration, references whose coherence at the pose found is below this
+        (0–1) are left out and the pose is refined again on the others (at least 3 kept).
+    pass_floor : float
+        A tag's passes in which it focuses, at the position the passes found, with a coherence
+        below this fraction (0–1) of its best pass's, or below ``focus_floor`` (0–1), are left out
+        of its location; a tag whose remaining passes do not
+        cross (within ``min_heading_spread``) while the scan's do is not located (left out of
+        :meth:`locate`'s positions, :attr:`left_out` says why).
+    focus_floor : float
+        See ``pass_floor``.
+    local_length : float
+        Given (metres, > 0), each unknown tag is located again with every pass's pose refined
+        on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
     min_heading_spread : float
         Passes whose track lines all lie within this angle of each other (radians; parallel or
         antiparallel passes, or one pass) see only the along-track component: the distances
@@ -208,7 +227,12 @@ class MultiTrack:
     calibration_range: float = 5.0
     range_floor: float = 0.1
     min_heading_spread: float = math.radians(20.0)
+    reference_floor: float = 0.5
+    pass_floor: float = 0.6
+    focus_floor: float = 0.5
+    local_length: float = 0.0
     name: str = "multitrack"
+    partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
     def __post_init__(self):
         if self.side not in ("left", "right", "either"):
@@ -278,13 +302,26 @@ class MultiTrack:
                 best = pose
             if len(tried) >= 3:
                 break
+        if self.reference_floor > 0:
+            # references that focus poorly at the best pose (a garbled sweep: the dipole's null,
+            # the body's shadow, multipath off the chassis) pull it: refine again without them
+            x = np.array([best.heading, *best.origin])
+            c = ps.coherence_at(best.antenna_xy(ps.s), q, rows)
+            keep = c >= self.reference_floor
+            if keep.sum() < 3:
+                keep = c >= np.sort(c)[-3]
+            if not keep.all():
+                best = self._refine_pose(ps, rows[keep], q[keep], x)
         return best
 
-    def _refine_pose(self, ps: _Pass, rows: np.ndarray, q: np.ndarray, x0: np.ndarray) -> TrackPose:
+    def _refine_pose(self, ps: _Pass, rows: np.ndarray, q: np.ndarray, x0: np.ndarray,
+                     weights: np.ndarray | None = None) -> TrackPose:
+        w = np.full(len(rows), 1.0 / len(rows)) if weights is None else np.asarray(weights) / np.sum(weights)
+
         def neg(x):
             u = np.array([math.cos(x[0]), math.sin(x[0])])
             ant = x[1:][None, :] + ps.s[:, None] * u[None, :]
-            return -float(np.mean(ps.coherence_at(ant, q, rows)))
+            return -float(ps.coherence_at(ant, q, rows) @ w)
 
         d = self.step
         res = minimize(neg, x0, method="Nelder-Mead",
@@ -316,42 +353,102 @@ class MultiTrack:
 
     def locate(self, sweeps: Sweep | Sequence[Sweep], epcs: Sequence[str],
                references: Mapping[str, Sequence[float]] | None = None
-               ) -> tuple[dict[str, np.ndarray], list[TrackPose]]:
+               ) -> tuple[dict[str, np.ndarray], list[TrackPose | None]]:
         """Positions (robot frame, metres) of ``epcs`` and the calibrated pose of every pass.
 
-        Tags in ``references`` are returned at their known positions. Every tag must be in every
-        sweep (:class:`InputError` otherwise).
+        Tags in ``references`` are returned at their known positions. An unknown tag is located
+        over the calibrated passes that read it (a tag powered over part of the scan only, as the
+        dipole's null or the body's shadow leave it, still counts where it was read). A pass
+        that read fewer than 3 references has no pose (``None``) and is left out.
+
+        Raises
+        ------
+        InputError
+            No pass could be calibrated, or a tag is in no calibrated pass.
         """
         sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
-        poses = [self._calibrate(ps, refs) for ps in passes]
+        poses: list[TrackPose | None] = []
+        why = []
+        for ps in passes:
+            try:
+                poses.append(self._calibrate(ps, refs))
+            except InputError as exc:
+                poses.append(None)
+                why.append(str(exc))
+        if all(p is None for p in poses):
+            raise InputError("; ".join(why))
         out = {e: np.asarray(refs[e], float) for e in epcs if e in refs}
         unknown = [e for e in epcs if e not in refs]
         if not unknown:
             return out, poses
-        centre = np.mean([refs[e] for e in refs if all(e in ps.sweep.epcs for ps in passes)] or [[0.0, 0.0]], axis=0)
+        cal = [(ps, pose) for ps, pose in zip(passes, poses, strict=True) if pose is not None]
+        for e in unknown:
+            if not any(e in ps.sweep.epcs for ps, _ in cal):
+                raise InputError(f"tag {e} is in no calibrated sweep of "
+                                 f"{', '.join(ps.sweep.sweep_id for ps in passes)}")
+        seen = [e for e in refs if any(e in ps.sweep.epcs for ps, _ in cal)]
+        centre = np.mean([refs[e] for e in seen] or [[0.0, 0.0]], axis=0)
         grid = self.search_grid(centre)
-        ants = [pose.antenna_xy(ps.s) for ps, pose in zip(passes, poses, strict=True)]
-        rows = [ps.rows(unknown) for ps in passes]
         total = np.zeros((len(grid), len(unknown)))
-        for ps, pose, rw in zip(passes, poses, rows, strict=True):
+        for ps, pose in cal:
+            cols = [i for i, e in enumerate(unknown) if e in ps.sweep.epcs]
             cp = ps.coarse or ps
-            total += cp.coherence(pose.antenna_xy(cp.s), grid, rw)
+            total[:, cols] += cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
+        scan_spread = _spread([pose.heading for _, pose in cal])
+        self.left_out = {}
         for i, e in enumerate(unknown):
-            p0 = grid[int(np.argmax(total[:, i]))]
-
-            def neg(p, i=i):
-                return -sum(float(ps.coherence_at(ant, p[None, :], rw[i:i + 1])[0])
-                            for ps, ant, rw in zip(passes, ants, rows, strict=True))
-
-            h = 0.5 * max(self.step, self.far_step_ratio * float(np.linalg.norm(p0 - centre)))
-            res = minimize(neg, p0, method="Nelder-Mead",
-                           options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
-                                    "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
-            inside = np.linalg.norm(res.x - centre) <= self.search_radius
-            out[e] = res.x if res.fun <= neg(p0) and inside else p0  # one pass: the ridge runs off
+            mine = [(ps, pose.antenna_xy(ps.s), ps.rows([e]), pose.heading) for ps, pose in cal if e in ps.sweep.epcs]
+            p = self._focus(mine, grid[int(np.argmax(total[:, i]))], centre)
+            if self.local_length > 0:
+                # each pass's pose again, its references weighted by their nearness to the tag: what
+                # the pose model misses (odometry scale, a bent track) matters least near the tag
+                mine = [(ps, self._local_pose(ps, pose, refs, p).antenna_xy(ps.s), rw, h)
+                        for (ps, _, rw, h), pose in zip(mine, [pz for ps, pz in cal if e in ps.sweep.epcs],
+                                                         strict=True)]
+                p = self._focus(mine, p, centre)
+            if self.pass_floor > 0:
+                # a pass in which the tag focuses poorly where the others place it saw it through
+                # multipath only (its direct path in the dipole's null or the body's shadow)
+                c = np.array([ps.coherence_at(ant, p[None, :], rw)[0] for ps, ant, rw, _ in mine])
+                floor = max(self.pass_floor * c.max(), self.focus_floor)
+                good = [m for m, ci in zip(mine, c, strict=True) if ci >= floor]
+                if good and len(good) < len(mine):
+                    mine = good
+                    p = self._focus(mine, p, centre)
+                if scan_spread >= self.min_heading_spread and \
+                        (not good or _spread([m[3] for m in mine]) < self.min_heading_spread):
+                    # the scan crosses bearings but this tag's good passes do not: its range is unknown
+                    self.left_out[e] = (f"focused in {len(good)} of the {len(c)} passes that read it "
+                                        f"(coherence {', '.join(f'{x:.2f}' for x in c)}; in the others below "
+                                        f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
+                                        "its range is not measured")
+                    continue
+            out[e] = p
         return out, poses
+
+    def _local_pose(self, ps: _Pass, pose: TrackPose, refs: Mapping[str, np.ndarray], p: np.ndarray) -> TrackPose:
+        """``pose`` refined with the pass's references weighted ``exp(-(|q - p| / local_length)**2 / 2)``."""
+        names = [e for e in ps.sweep.epcs if e in refs]
+        q = np.array([refs[e] for e in names])
+        rows = ps.rows(names)
+        c = ps.coherence_at(pose.antenna_xy(ps.s), q, rows)
+        keep = c >= min(self.reference_floor, np.sort(c)[-3])
+        w = np.exp(-0.5 * (np.linalg.norm(q[keep] - p[None, :], axis=1) / self.local_length) ** 2) + 1e-3
+        return self._refine_pose(ps, rows[keep], q[keep], np.array([pose.heading, *pose.origin]), w)
+
+    def _focus(self, mine, p0: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Refine a tag's position from ``p0`` on the sum of its coherences over the passes ``mine``."""
+        def neg(p):
+            return -sum(float(ps.coherence_at(ant, p[None, :], rw)[0]) for ps, ant, rw, _ in mine)
+
+        h = 0.5 * max(self.step, self.far_step_ratio * float(np.linalg.norm(p0 - centre)))
+        res = minimize(neg, p0, method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
+                                "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
+        inside = np.linalg.norm(res.x - centre) <= self.search_radius
+        return res.x if res.fun <= neg(p0) and inside else p0  # one pass: the ridge runs off
 
     def _references(self, references) -> dict[str, np.ndarray]:
         refs = self.references if references is None else references
@@ -372,7 +469,7 @@ class MultiTrack:
         ``range_floor``."""
         po = np.array([positions[e] for e in object_tags])
         pr = np.array([positions[e] for e in robot_tags])
-        h = np.array([p.heading for p in poses])
+        h = np.array([p.heading for p in poses if p is not None])
         spread = max((abs(math.remainder(a - b, math.pi)) for a in h for b in h), default=0.0)
         if spread < self.min_heading_spread:
             # mean direction of the track lines (doubled angles: a line and its reverse are one)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...core.errors import InputError
 from ...tag_sensing.sweep import Sweep
 from ..profiles import SPEED_OF_LIGHT, along_track
 from .nearfield import NearField
@@ -54,9 +55,15 @@ class PhaseAlong:
             db = np.hypot(s_m - sb, rb)
             g = -k2 * (s_m - sb) / db
             for i in range(len(object_rows)):
-                dpsi = np.unwrap(np.angle(zr[j] * np.conj(zo[i])))
-                w = np.sqrt(np.minimum(ao[i], ar[j]))
-                x, *_ = np.linalg.lstsq(np.column_stack([g, np.ones_like(g)]) * w[:, None], dpsi * w, rcond=None)
+                both = (zr[j] != 0) & (zo[i] != 0)  # positions where both tags were read
+                if both.sum() < 3:
+                    raise InputError(f"tags {sweep.epcs[object_rows[i]]} and {sweep.epcs[robot_rows[j]]} were read "
+                                     f"together at {both.sum()} position(s) of sweep {sweep.sweep_id}; phase_along "
+                                     "needs at least 3")
+                dpsi = np.unwrap(np.angle(zr[j, both] * np.conj(zo[i, both])))
+                w = np.sqrt(np.minimum(ao[i, both], ar[j, both]))
+                a = np.column_stack([g[both], np.ones(both.sum())])
+                x, *_ = np.linalg.lstsq(a * w[:, None], dpsi * w, rcond=None)
                 out[i, j] = np.hypot(x[0], self.range_floor)
         return out
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...core.errors import InputError
 from ...tag_sensing.sweep import Sweep
 from ..profiles import SPEED_OF_LIGHT, along_track
 from .nearfield import NearField
@@ -48,9 +49,13 @@ class PhaseDiff:
         for i in range(n_obj):
             for j in range(len(robot_rows)):
                 b = n_obj + j
-                dpsi = np.unwrap(np.angle(z[b] * np.conj(z[i])))
-                w = np.minimum(amp[i], amp[b])
-                out[i, j] = np.linalg.norm(self._fit(dpsi, w, s_m, loc[b], loc[i] - loc[b], k2))
+                both = (z[b] != 0) & (z[i] != 0)  # positions where both tags were read
+                if both.sum() < 4:
+                    raise InputError(f"tags {sweep.epcs[rows[i]]} and {sweep.epcs[rows[b]]} were read together at "
+                                     f"{both.sum()} position(s) of sweep {sweep.sweep_id}; phase_diff needs at least 4")
+                dpsi = np.unwrap(np.angle(z[b, both] * np.conj(z[i, both])))
+                w = np.minimum(amp[i, both], amp[b, both])
+                out[i, j] = np.linalg.norm(self._fit(dpsi, w, s_m[both], loc[b], loc[i] - loc[b], k2))
         return out
 
     def _fit(self, dpsi, w, s_m, pb, delta, k2) -> np.ndarray:
