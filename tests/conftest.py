@@ -15,11 +15,12 @@ from rfcompass.core.errors import InputError
 
 
 def scan_sweeps(seed: int = 2, distance: float = 0.65, n: int = 4, stand: float = 1.2, length: float = 2.0,
-                room: str = "small_lab"):
+                room: str = "small_lab", realism=None):
     """The sweeps of one ``scan`` plan of ``n`` passes round the robot, the world and the tracks.
 
     Defaults: the demo's passes (2 m long, 1.2 m from the robot) in the fetch task's scene, the
-    part ``distance`` m off (0.65 m: where the planner stops to position the hand).
+    part ``distance`` m off (0.65 m: where the planner stops to position the hand); the world's
+    realistic defaults unless ``realism`` (a :class:`rfcompass.world.Realism`) says otherwise.
 
     Returns
     -------
@@ -35,7 +36,7 @@ def scan_sweeps(seed: int = 2, distance: float = 0.65, n: int = 4, stand: float 
     from rfcompass.world.service import fetch_scene
     from rfcompass.world.tracks import scan_plan
 
-    scene = fetch_scene(room, seed, "table_leg_3", distance)
+    scene = fetch_scene(room, seed, "table_leg_3", distance, realism=realism)
     world = World(scene, catalog=default_catalog().to_file_dict())
     tracks = scan_plan(world.robot.base2world, scene.room.size, n, stand, length)
     sweeps = [assemble_sweep(world.sar_pass(t, pass_id=f"p{i}")[0], SweepConfig()) for i, t in enumerate(tracks)]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -25,6 +25,9 @@ class ProximityMatrix:
     method : str
     n_sweeps : int
         Sweeps combined into ``distance`` (the method's ``combine``, else the mean).
+    left_out : dict
+        Object tag → why the method could not place it (``multitrack``: its passes do not
+        cross); such tags are not among ``object_tags``.
     """
 
     object_tags: tuple[str, ...]
@@ -32,6 +35,7 @@ class ProximityMatrix:
     distance: np.ndarray
     method: str
     n_sweeps: int = 1
+    left_out: dict = field(default_factory=dict)
 
     def to_list(self, rename: dict[str, str] | None = None) -> list[dict]:
         """The ``proximity`` list of ``rfcompass localize``: ``[{object_tag, robot_tag, distance}]``.
@@ -86,6 +90,15 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
                 for e in (*object_tags, *robot_tags):
                     sw.index(e)  # InputError naming the tag and sweep
         d = np.asarray(joint(sweeps, object_tags, robot_tags), dtype=float)
+        left = dict(getattr(m, "left_out", None) or {}) if d.shape == shape else {}
+        placed = [i for i, e in enumerate(object_tags) if e not in left]
+        if left and placed and np.all(np.isnan(d[[i for i in range(len(object_tags)) if i not in placed]])):
+            # the method said which tags it could not place (NaN rows): the others stand
+            return ProximityMatrix(tuple(object_tags[i] for i in placed), robot_tags, d[placed], m.name,
+                                   len(sweeps), {e: left[e] for e in object_tags if e in left})
+        if left and not placed:
+            raise InputError(f"method {m.name} could place none of the object tags: "
+                             + "; ".join(f"{e}: {why}" for e, why in left.items()))
         if d.shape != shape or not np.all(np.isfinite(d)):
             raise InputError(f"method {m.name} returned an unusable matrix for sweeps "
                              f"{', '.join(sw.sweep_id for sw in sweeps)}")

@@ -189,10 +189,14 @@ class ProximityNode:
                     self.svc.log.warning("%s", self.last_uncalibrated)
                     failed.append(f"robot {robot} with {[p for p, _ in group_parts]}: {exc}")
                     continue
-                row = 0
+                if pm.left_out:
+                    self.svc.log.warning("scan %s, robot %s: tags left out: %s", gid, robot, pm.left_out)
+                row_of = {e: i for i, e in enumerate(pm.object_tags)}
                 for part, ptags in group_parts:
-                    d = np.ascontiguousarray(pm.distance[row:row + len(ptags)], dtype="<f8")
-                    row += len(ptags)
+                    ptags = [(e, t) for e, t in ptags if e in row_of]  # a tag the method could not place: none
+                    if not ptags:
+                        continue
+                    d = np.ascontiguousarray(pm.distance[[row_of[e] for e, _ in ptags]], dtype="<f8")
                     self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
                         "sweep_id": gid, "robot": robot, "part": part,
                         "object_tags": [t for _, t in ptags], "robot_tags": [t for _, t in rin], "distance": d,

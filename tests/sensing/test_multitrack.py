@@ -1,12 +1,15 @@
 """``multitrack``: pass calibration on the robot's base tags, 2-D location over passes, proximity.
 
 The signals come from the simulated world (``rfcompass.world``), not from the method's own
-model: one scan of the demo's chain in ``small_lab`` (walls, furniture, the robot's metal base,
-noise, quantisation, the reader robot's odometry errors; tests/conftest.py), four passes 2 m long
-1.2 m round the robot, the part 0.65 m off. Antenna positions are in the reader robot's
-odometry frame, unrelated to the robot frame, so only the calibration can place a pass; truth is
-the world's. Bounds are set from what the method achieves in this scene, with margin; the
-measured values are beside them.
+model: one scan of the demo's chain in ``small_lab`` (walls, furniture, noise, quantisation, the
+reader robot's odometry errors; tests/conftest.py), four passes 2 m long 1.2 m round the robot,
+the part 0.65 m off. Antenna positions are in the reader robot's odometry frame, unrelated to
+the robot frame, so only the calibration can place a pass; truth is the world's. The method's
+geometric claims are tested on the ideal world (``scan``: every realism effect off); the same
+claims on the world's realistic defaults (``real``: π ambiguity, hopping, tag pattern and phase,
+collisions, placement error, the robot's metal body) with the bounds it meets there (tests named
+``test_realistic_*``). Bounds are set from what the method achieves in each scene, with margin;
+the measured values are beside them.
 """
 
 import argparse
@@ -22,6 +25,7 @@ from rfcompass.core.errors import InputError
 from rfcompass.proximity import batch, proximity_matrix
 from rfcompass.proximity.methods.multitrack import MultiTrack, default_references, robot_references
 from rfcompass.tag_sensing import Sweep
+from rfcompass.world import Realism
 
 ROBOT = default_catalog().robot("youbot")
 REFS = robot_references(ROBOT)  # the 7 base tags, robot frame, as the catalog has them
@@ -53,7 +57,14 @@ class Scan:
 
 
 @pytest.fixture(scope="module")
-def scan(demo_scan):
+def scan(scan_factory):
+    """The demo's scan on the ideal world (every realism effect off): the method's closed-form claims."""
+    return Scan(*scan_factory(realism=Realism.ideal()))
+
+
+@pytest.fixture(scope="module")
+def real(demo_scan):
+    """The same scan on the world's realistic defaults (tests/conftest.py ``demo_scan``)."""
     return Scan(*demo_scan)
 
 
@@ -72,7 +83,8 @@ def test_calibration_recovers_the_track_pose_of_every_pass(scan):
     heading, origin = [], []
     for i, sw in enumerate(scan.sweeps):
         pose = mt.calibrate(sw, REFS)
-        assert pose.n_references == 7 and pose.score > 0.6, pose  # measured 0.77-0.85
+        # references that focus poorly at the pose found are left out of its refinement (reference_floor)
+        assert pose.n_references >= 5 and pose.score > 0.6, pose
         heading.append(math.degrees(angle_diff(pose.heading, scan.heading[i])))
         origin.append(float(np.linalg.norm(np.subtract(pose.origin, scan.mid[i]))))
     # measured: 1.2°, 3.4°, 7.5°, 0.2° and 10, 10, 17, 7 cm (the reader's odometry errs by 1 % of
@@ -190,3 +202,53 @@ def test_batch_command_runs_the_method_with_the_catalog_references(scan):
     assert [dist[e] for e in REFS] == pytest.approx(want.tolist(), abs=1e-9)
     # one pass: the separation along its track, with the 10 cm range floor (measured 2.0 cm median)
     assert np.median(np.abs(want - np.hypot(scan.along(0, p, list(REFS)), 0.1))) < 0.06
+
+
+def test_realistic_calibration_places_every_pass(real):
+    # the realistic world: the body's metal near the base tags and the dipoles' nulls garble some
+    # references; measured 2.8°, 15°, 1.3°, 10° and 10, 45, 4, 22 cm (the ideal world: < 4° median)
+    heading, origin = [], []
+    for i, sw in enumerate(real.sweeps):
+        pose = MultiTrack().calibrate(sw, REFS)
+        heading.append(math.degrees(angle_diff(pose.heading, real.heading[i])))
+        origin.append(float(np.linalg.norm(np.subtract(pose.origin, real.mid[i]))))
+    assert np.median(heading) < 10.0 and max(heading) < 25.0, heading
+    assert np.median(origin) < 0.25 and max(origin) < 0.7, origin
+
+
+def test_realistic_scan_locates_the_part_with_the_hand_tags_as_references(real, demo_scan):
+    # as the proximity service runs it: base tags and the hand tags at the arm's reported pose
+    refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
+    pos, _ = MultiTrack().locate(real.sweeps, real.part, refs)
+    err = [float(np.linalg.norm(pos[e] - real.truth[e])) for e in real.part]
+    assert np.median(err) < 0.12 and max(err) < 0.25, err  # measured 3.8 and 15.8 cm
+    robot = list(refs)
+    pm = proximity_matrix(real.sweeps, real.part, robot, "multitrack", references=refs)
+    derr = np.abs(pm.distance - np.array([real.distances(e, robot) for e in real.part]))
+    assert np.median(derr) < 0.06 and derr.max() < 0.25, derr  # measured 3.4 cm median, 12.9 cm max
+
+
+def test_a_tag_missing_from_a_pass_is_located_over_the_others(scan):
+    p = scan.part[0]
+    full, _ = MultiTrack().locate(scan.sweeps, [p], REFS)
+    sweeps = [_keep(sw, set(REFS)) if i == 1 else sw for i, sw in enumerate(scan.sweeps)]  # pass 1 did not read it
+    pos, poses = MultiTrack().locate(sweeps, [p], REFS)
+    assert len(poses) == 4 and all(pz is not None for pz in poses)
+    assert np.linalg.norm(pos[p] - scan.truth[p]) < 0.05, pos[p]  # three crossing passes: measured < 2 cm
+    assert np.linalg.norm(pos[p] - full[p]) < 0.05
+    # proximity_matrix takes it (multitrack.partial_sweeps): every tag needs one sweep only
+    pm = proximity_matrix(sweeps, [p], list(REFS), "multitrack", references=REFS)
+    assert pm.distance.shape == (1, len(REFS))
+
+
+def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_left_out_saying_why(scan):
+    p, q = scan.part
+    sweeps = [sw if i == 0 else _keep(sw, {*REFS, q}) for i, sw in enumerate(scan.sweeps)]  # p in pass 0 only
+    mt = MultiTrack()
+    pos, _ = mt.locate(sweeps, [p, q], REFS)
+    assert p not in pos and q in pos  # its range is not measured: no position rather than a wrong one
+    assert "range is not measured" in mt.left_out[p]
+    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS)
+    assert pm.object_tags == (q,) and "range is not measured" in pm.left_out[p]
+    with pytest.raises(InputError, match="in no calibrated sweep"):
+        mt.locate([_keep(sw, set(REFS)) for sw in scan.sweeps], [p], REFS)

@@ -57,7 +57,10 @@ def expected_iq(antenna_xyz, ref_hz, tags=None):
 
 
 def coherence(a, b):
-    return abs(np.vdot(a, b)) / (np.linalg.norm(a) * np.linalg.norm(b))
+    """Coherence of a sweep row ``a`` with the model ``b`` where ``a`` holds samples (bins without a
+    read of the tag are zero, not interpolated)."""
+    held = a != 0
+    return abs(np.vdot(a[held], b[held])) / (np.linalg.norm(a[held]) * np.linalg.norm(b[held]))
 
 
 def test_shuffled_reads_give_the_same_sweep():
@@ -282,3 +285,25 @@ def test_a_pass_too_fast_for_the_read_rate_is_reported_and_not_garbled():
         row = sw.iq[sw.index(e)]
         seen &= np.abs(row) > 0
         assert coherence(row[seen], exp[e][seen]) > 0.97
+
+
+def test_a_tag_read_over_part_of_the_track_keeps_its_samples_there_and_zeros_elsewhere():
+    # the second tag is powered over the first 40 % of the pass only (a dipole's null, a shadow)
+    rng = np.random.default_rng(11)
+    p, _, _ = synthetic_pass(rng, FrequencyPlan.fcc(), n=4000)
+    e1, e2 = list(TAGS)
+    t = p.reads.timestamp_us
+    late = (p.reads.epc == e2) & (t > t.min() + 0.4 * (t.max() - t.min()))
+    part = Pass(p.reads.select(~late), p.odometry, p.plan, "p")
+    sw = assemble_sweep(part, SweepConfig(n_positions=120))
+    assert set(sw.epcs) == {e1, e2}, sw.dropped  # kept: 40 % >= min_coverage 20 %
+    row = sw.iq[sw.index(e2)]
+    mask = sw.read_mask[sw.index(e2)]
+    # no sample where it was not read (nothing interpolated or extrapolated), samples where it was
+    assert not mask[60:].any() and mask[:40].mean() > 0.9, mask
+    assert np.all(row[~mask] == 0) and 0.35 <= sw.coverage[sw.index(e2)] <= 0.45
+    exp = expected_iq(sw.antenna_xyz, sw.frequency_hz)
+    assert coherence(row, exp[e2]) > 0.95  # where read, the samples are the tag's (measured 0.99)
+    # below min_coverage the tag is dropped, saying why
+    strict = assemble_sweep(part, SweepConfig(n_positions=120, min_coverage=0.5))
+    assert e2 not in strict.epcs and "min_coverage" in strict.dropped[e2]

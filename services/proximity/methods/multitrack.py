@@ -196,6 +196,8 @@ class MultiTrack:
         The references are searched up to this distance from the track line, metres.
     range_floor : float
         One pass only: the unseen range separation taken as this (see ``phase_along``), metres.
+    candidates : int
+        Best poses of the coarse calibration search (10° of heading apart) refined.
     reference_floor : float
         After the calibration, references whose coherence at the pose found is below this
         (0–1) are left out and the pose is refined again on the others (at least 3 kept).
@@ -228,6 +230,7 @@ class MultiTrack:
     range_floor: float = 0.1
     min_heading_spread: float = math.radians(20.0)
     reference_floor: float = 0.5
+    candidates: int = 3
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
@@ -300,7 +303,7 @@ class MultiTrack:
             pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
             if best is None or pose.score > best.score:
                 best = pose
-            if len(tried) >= 3:
+            if len(tried) >= self.candidates:
                 break
         if self.reference_floor > 0:
             # references that focus poorly at the best pose (a garbled sweep: the dipole's null,
@@ -367,6 +370,7 @@ class MultiTrack:
             No pass could be calibrated, or a tag is in no calibrated pass.
         """
         sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
+        self.left_out: dict[str, str] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -397,7 +401,6 @@ class MultiTrack:
             cp = ps.coarse or ps
             total[:, cols] += cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
         scan_spread = _spread([pose.heading for _, pose in cal])
-        self.left_out = {}
         for i, e in enumerate(unknown):
             mine = [(ps, pose.antenna_xy(ps.s), ps.rows([e]), pose.heading) for ps, pose in cal if e in ps.sweep.epcs]
             p = self._focus(mine, grid[int(np.argmax(total[:, i]))], centre)
@@ -457,10 +460,19 @@ class MultiTrack:
 
     # -- proximity -------------------------------------------------------------------------
     def joint(self, sweeps: Sequence[Sweep], object_tags: Sequence[str], robot_tags: Sequence[str]) -> np.ndarray:
-        """Distances (K, N) in metres of every object tag to every robot tag, all sweeps at once."""
+        """Distances (K, N) in metres of every object tag to every robot tag, all sweeps at once; a
+        row of NaN for an object tag the passes could not place (:attr:`left_out` says why)."""
         refs = {e: v for e, v in self._references(None).items() if e in set(robot_tags)}
         pos, poses = self.locate(sweeps, list(object_tags) + list(robot_tags), refs)
-        return self.distances(pos, poses, object_tags, robot_tags)
+        missing = [e for e in robot_tags if e not in pos]
+        if missing:
+            raise InputError(f"robot tag(s) {', '.join(missing)} could not be placed: "
+                             + "; ".join(self.left_out[e] for e in missing))
+        placed = [e for e in object_tags if e in pos]
+        out = np.full((len(object_tags), len(robot_tags)), np.nan)  # NaN rows: left out (left_out says why)
+        if placed:
+            out[[list(object_tags).index(e) for e in placed]] = self.distances(pos, poses, placed, robot_tags)
+        return out
 
     def distances(self, positions: Mapping[str, np.ndarray], poses: Sequence[TrackPose], object_tags: Sequence[str],
                   robot_tags: Sequence[str]) -> np.ndarray:
