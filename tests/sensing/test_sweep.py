@@ -303,7 +303,7 @@ def test_a_tag_read_over_part_of_the_track_keeps_its_samples_there_and_zeros_els
     assert not mask[60:].any() and mask[:40].mean() > 0.9, mask
     assert np.all(row[~mask] == 0) and 0.35 <= sw.coverage[sw.index(e2)] <= 0.45
     exp = expected_iq(sw.antenna_xyz, sw.frequency_hz)
-    assert coherence(row, exp[e2]) > 0.95  # where read, the samples are the tag's (measured 0.99)
+    assert coherence(row, exp[e2]) > 0.95  # where read, the samples are the tag's (measured 0.9999)
     # below min_coverage the tag is dropped, saying why
     strict = assemble_sweep(part, SweepConfig(n_positions=120, min_coverage=0.5))
     assert e2 not in strict.epcs and "min_coverage" in strict.dropped[e2]
