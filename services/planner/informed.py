@@ -222,6 +222,10 @@ class InformedFetch(FetchTask):
             return self.fine_scan()
         if decision == "out_of_reach":
             self.phase = "navigating"
+            if self.last is not None:
+                # the fine estimate just measured is the best there is: drive by it (bounded by
+                # max_nav_steps), a coarse scan would only measure the same part worse
+                return self._navigate(self.last)
             return self.coarse_scan()
         return super().on_grasp_plan(decision, hand)
 

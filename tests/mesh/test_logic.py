@@ -275,6 +275,22 @@ def test_out_of_reach_goes_back_to_navigating():
     assert isinstance(action, Scan) and task.phase == "navigating"
 
 
+def test_out_of_reach_after_a_fine_scan_drives_by_that_estimate_without_a_coarse_scan():
+    from rfcompass.planner.informed import InformedFetch
+
+    robot = CAT.robot("youbot")
+    task = InformedFetch(robot, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    task.phase = "grasping"
+    far = Estimate(robot.arm_mount[0] + robot.arm_reach + 0.05, 0.0, 0.0, cov=np.diag([1e-4, 1e-4, 1e-3]))
+    task.last = far
+    action = task.on_grasp_plan("out_of_reach", Rigid2(0.5, 0, 0))
+    assert isinstance(action, MoveBase) and task.phase == "navigating" and action.target.x > 0
+    # with the part carried into reach by the move: the hand (or the grasp, the hand being there), no scan
+    task.last = Estimate(robot.arm_mount[0] + 0.4, 0.0, 0.0, cov=np.diag([1e-4, 1e-4, 1e-3]))
+    assert isinstance(task.on_motion_done(True), (MoveHand, PlanGrasp))
+
+
 def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
     task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_step=1.5))
     m = task.nav_move(Estimate(2.0, 0.0, None))
