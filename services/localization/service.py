@@ -409,6 +409,18 @@ class LocalizationNode:
                       "were seen in a sweep")
 
 
+    def take_up(self, svc: Service) -> None:
+        """After a (re)start: the arm's pose and the task's state as the router keeps them
+        (:data:`rfcompass.mesh.keys.KEPT`), so that a restarted localization does not wait for them
+        to change before it places the hand tags and bounds the estimates."""
+        from ..mesh.keeper import recover
+
+        for spec, handler in ((keys.ARM, self.on_arm), (keys.TASK_STATE, self.on_task_state)):
+            kept = recover(svc, spec, robot=self.s.robot)
+            if kept is not None:
+                svc._guard(f"kept {spec.name}", handler, kept, spec.key(self.s.prefix, robot=self.s.robot))
+
+
 def main(settings: Settings, zconf) -> int:
     from ..catalog.client import run_with_catalog
 
@@ -427,6 +439,7 @@ def main(settings: Settings, zconf) -> int:
                                  "in_reach": sorted(n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}
             svc.ready()
+            n.take_up(svc)
             return n
 
         run_with_catalog(svc, start)

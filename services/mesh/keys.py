@@ -53,6 +53,7 @@ def check_prefix(prefix: str) -> str:
 OPERATOR = "operator"      # a person or tool that gives tasks and the e-stop
 MONITOR = "monitor"        # read-only watchers (rfcompass monitor, record, view)
 EVALUATION = "evaluation"  # the demo's and the report's evaluation side (the only readers of the truth)
+ROUTER = "router"          # the cell's router: keeps the latest message of the kept keys (KEPT) and answers for it
 SERVICES = ("catalog", "world", "tag_sensing", "odometry", "proximity", "localization", "grasp", "planner",
             "mocap", "ros2")
 CATALOG_USERS = ("world", "proximity", "localization", "grasp", "planner", "mocap", "ros2")
@@ -234,15 +235,19 @@ WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", N
                 "robot base (world)", "odometry", put=("world",), sub=("odometry", MONITOR),
                 qos=QoS(priority="data_high"),
                 frame="{robot}/base")
-ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication", "rfc.odom", None,
-               "odometry", "localization, planner, ros2", put=("odometry",),
-               sub=("localization", "planner", "ros2", MONITOR),
+ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication + queryable", "rfc.odom", "rfc.odom",
+               "odometry; the router keeps the latest", "localization, planner, ros2; a restarted odometry asks",
+               put=("odometry",), sub=("localization", "planner", "ros2", MONITOR, ROUTER), serve=(ROUTER,),
+               get=("odometry", MONITOR),
                qos=QoS(congestion="drop", priority="data_high"),
-               frame="{robot}/odom")
-ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication", "rfc.arm", None,
-              "robot arm (world)", "localization, planner, proximity (multitrack), ros2", put=("world",),
-              sub=("localization", "planner", "proximity", "ros2", MONITOR), qos=QoS(priority="data_high"),
-              frame="{robot}/base")
+               frame="{robot}/odom", reply_frame="{robot}/odom")
+ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication + queryable", "rfc.arm", "rfc.arm",
+              "robot arm (world); the router keeps the latest",
+              "localization, planner, proximity (multitrack), ros2; a restarted planner or localization asks",
+              put=("world",),
+              sub=("localization", "planner", "proximity", "ros2", MONITOR, ROUTER), serve=(ROUTER,),
+              get=("planner", "localization", MONITOR), qos=QoS(priority="data_high"),
+              frame="{robot}/base", reply_frame="{robot}/base")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
                 "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR),
                 frame="{reader}/odom")
@@ -269,14 +274,19 @@ CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "r
 TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user",
                serve=("planner",), get=(OPERATOR, EVALUATION),
                frame="", reply_frame="{robot}/base")
-TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication", "rfc.task.state", None,
-                     "planner", "user, monitor, localization (reach bound)", put=("planner",),
-                     sub=("localization", OPERATOR, MONITOR, EVALUATION), qos=QoS(priority="interactive_low"),
-                     frame="{robot}/base")
-ESTOP = KeySpec("estop", "{prefix}/{robot}/estop", "publication", "rfc.estop", None,
-                "operator", "robot base and arm (world), planner", put=(OPERATOR,),
-                sub=("world", "planner", MONITOR, EVALUATION), qos=QoS(priority="real_time", express=True),
-                frame="")
+TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication + queryable", "rfc.task.state",
+                     "rfc.task.state", "planner; the router keeps the latest",
+                     "user, monitor, localization (reach bound); a restarted planner or localization asks",
+                     put=("planner",), sub=("localization", OPERATOR, MONITOR, EVALUATION, ROUTER), serve=(ROUTER,),
+                     get=("planner", "localization", OPERATOR, MONITOR, EVALUATION),
+                     qos=QoS(priority="interactive_low"),
+                     frame="{robot}/base", reply_frame="{robot}/base")
+ESTOP = KeySpec("estop", "{prefix}/{robot}/estop", "publication + queryable", "rfc.estop", "rfc.estop",
+                "operator; the router keeps the latest",
+                "robot base and arm (world), planner; a restarted planner asks",
+                put=(OPERATOR,), sub=("world", "planner", MONITOR, EVALUATION, ROUTER), serve=(ROUTER,),
+                get=("planner", MONITOR), qos=QoS(priority="real_time", express=True),
+                frame="", reply_frame="")
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
                 "world", "evaluation tools only", put=("world",), sub=(EVALUATION, "mocap"),
                 qos=QoS(priority="data_low"),
@@ -307,6 +317,11 @@ KEYS: tuple[KeySpec, ...] = (
 )
 
 BY_NAME: dict[str, KeySpec] = {k.name: k for k in KEYS}
+
+# Keys whose latest message the router keeps and answers queries with (a Zenoh storage would do
+# the same in zenohd): what a restarted service recovers its state from (docs/mesh.md, "State
+# after a restart").
+KEPT: tuple[KeySpec, ...] = tuple(k for k in KEYS if ROUTER in k.serve)
 
 # Every schema a message on the wire may carry (errors are replies to any queryable).
 ERROR_SCHEMA = "rfc.error"

@@ -2,8 +2,10 @@
 
 It listens where ``--listen`` says (``tcp/127.0.0.1:7447`` when nothing is given) and routes
 between the clients and peers that connect to it. It holds a liveliness token and answers its
-status query, so a deployment can see that its router is up. Any Zenoh router (``zenohd``)
-can take its place.
+status query, so a deployment can see that its router is up. It keeps the latest message of the
+key table's kept keys (task state, odometry, arm, e-stop: :mod:`rfcompass.mesh.keeper`) and answers
+queries with it, so that a restarted service recovers its state from the wire. Any Zenoh router
+(``zenohd``, with a memory storage on those keys) can take its place.
 """
 
 from __future__ import annotations
@@ -15,6 +17,8 @@ from dataclasses import dataclass
 import zenoh
 
 from ..core.errors import ConfigError
+from . import keys
+from .keeper import Keeper
 from .runtime import Service
 from .settings import ServiceSettings
 
@@ -65,7 +69,9 @@ def main(settings: Settings, zconf) -> int:
                                                            else DEFAULT_LISTEN]))
     endpoints = json.loads(zconf.get_json("listen/endpoints"))
     with Service("router", settings, zconf) as svc:
-        svc.extra = lambda: {"listen": endpoints, "access_control": settings.acl or None}
+        keeper = Keeper(keys.KEPT, settings.prefix)
+        keeper.install(svc)
+        svc.extra = lambda: {"listen": endpoints, "access_control": settings.acl or None, **keeper.status()}
         if not settings.acl:
             svc.log.warning("no access control (settings acl): every session that connects may put, "
                             "subscribe, query and answer anything")

@@ -4,6 +4,12 @@ Subscribes ``{prefix}/{robot}/wheel`` (``rfc.wheel``), integrates with
 :class:`~rfcompass.odometry.model.Odometry` and publishes ``{prefix}/{robot}/odom``
 (``rfc.odom``) after every wheel message, and again every ``republish_period`` seconds so that
 a consumer that (re)starts late learns the current pose.
+
+An odometry that restarts continues from the last pose it published, as the router keeps it
+(:data:`rfcompass.mesh.keys.KEPT`): pose, covariance, travel, stamp and sequence
+(:meth:`OdometryNode.take_up`). Wheel increments published while it was down are lost to it
+(``rfc.wheel`` carries increments, not absolute encoder counts); the pose is off by what the base
+moved meanwhile, which the guard's dead man keeps to the motion under way.
 """
 
 from __future__ import annotations
@@ -13,8 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.codec import Message
+from ..mesh.keeper import recover
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
 from .model import Odometry, SlipSigma
@@ -76,6 +84,20 @@ class OdometryNode:
         self.moving = bool(np.any(steps > 0) or np.any(d[:, 2] != 0))
         self.publish()
 
+    def take_up(self, kept: Message | None) -> bool:
+        """Continue from a kept ``rfc.odom`` of this robot (True when it did)."""
+        if kept is None or kept["robot"] != self.s.robot or self.started:
+            return False
+        p = kept["pose"]
+        o = self.odo
+        o.pose = Rigid2(p["x"], p["y"], p["yaw"])
+        o.cov = np.array(kept["covariance"], dtype=float)
+        o.travel, o.stamp_ns, o.seq = float(kept["travel"]), kept.stamp_ns, int(kept["seq"])
+        self.started = True
+        self.svc.log.info("continuing from the kept pose (%.3f, %.3f, %.3f) at seq %d", p["x"], p["y"], p["yaw"],
+                          o.seq)
+        return True
+
     def publish(self) -> None:
         if not self.started:
             return
@@ -89,9 +111,10 @@ class OdometryNode:
 def main(settings: Settings, zconf) -> int:
     with Service("odometry", settings, zconf) as svc:
         node = OdometryNode(svc, settings)
+        taken_up = node.take_up(recover(svc, keys.ODOM, robot=settings.robot))
         svc.subscribe(keys.WHEEL.key(settings.prefix, robot=settings.robot), node.on_wheel, expect="rfc.wheel")
         svc.call_every(settings.republish_period, node.publish)
-        svc.extra = lambda: {"seq": node.odo.seq, "travel": round(node.odo.travel, 4)}
+        svc.extra = lambda: {"seq": node.odo.seq, "travel": round(node.odo.travel, 4), "taken_up": taken_up}
         svc.ready()
         svc.run()
     return 0

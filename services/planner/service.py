@@ -19,12 +19,26 @@ The robot's e-stop (``{prefix}/{robot}/estop``) pauses the task (state ``paused`
 ``estop``): nothing is sent while it holds; only an explicit release (event ``released``) resumes
 it, and then by measuring again, whatever it was doing, before it moves. Every command carries
 the task's id and its place in the task's sequence (``task_id``, ``seq``) for the robot's guard.
+
+A planner that restarts (killed, crashed, its host rebooted) takes its task up again from the
+wire (:meth:`PlannerNode.recover`): the router keeps the latest task state, arm and e-stop
+(:data:`rfcompass.mesh.keys.KEPT`). The task state says which task, part and gripper, its phase,
+counters and the ``seq`` of its latest command — published (event ``command``) before each
+command, so a restarted planner continues the guard's sequence above it; as the command itself
+may not have reached the robot, the restarted planner also reads the guard's active task and last
+accepted ``seq`` from the robot driver's status (``extra.guard``, as the world gives it) and
+continues above that, or starts the sequence again at 1 when the guard holds no command of this
+task (a new task's first command, which the guard accepts). The task is rebuilt in
+that phase and measures again before it moves (what the old planner knew of the part's pose is
+not trusted across the gap: the robot may have moved meanwhile, until the guard's dead man
+stopped it); event ``recovered``.
 """
 
 from __future__ import annotations
 
 import itertools
 import time
+import uuid
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -35,6 +49,7 @@ from ..core.errors import ConfigError
 from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.codec import Message
+from ..mesh.keeper import recover
 from ..mesh.runtime import Refused, Reply, Request, Service
 from ..mesh.settings import ServiceSettings
 from .fetch import (
@@ -74,6 +89,11 @@ class Settings(ServiceSettings):
         Seconds a scan or grasp query may take.
     max_retries : int
         Timed-out scans in a row before the task fails.
+    busy_retry : float
+        Seconds before asking again when the reader refused a scan as busy (still making a scan
+        asked for before a restart, say).
+    resume_within : float
+        A restarted planner takes up a task whose latest state is at most this old, seconds.
     fetch : dict
         Fields of :class:`rfcompass.planner.fetch.PlannerSettings` (thresholds of the task).
     informed : dict
@@ -87,11 +107,14 @@ class Settings(ServiceSettings):
     cmd_timeout: float = 30.0
     query_timeout: float = 20.0
     max_retries: int = 3
+    busy_retry: float = 2.0
+    resume_within: float = 300.0
     fetch: dict = field(default_factory=dict)
     informed: dict = field(default_factory=dict)
 
     def check(self) -> None:
-        self.positive("scan_timeout", "estimate_timeout", "cmd_timeout", "query_timeout", "max_retries")
+        self.positive("scan_timeout", "estimate_timeout", "cmd_timeout", "query_timeout", "max_retries",
+                      "busy_retry", "resume_within")
         try:
             self.fetch_settings()
             self.informed_settings()
@@ -131,6 +154,7 @@ class PlannerNode:
         self.retries = 0
         self.paused = False
         self.ids = itertools.count(1)
+        self.id_prefix = ""
         self.estimates: OrderedDict[str, Message] = OrderedDict()
         self.proximity: OrderedDict[str, Message] = OrderedDict()
         self.sweeps_without_part: set[str] = set()
@@ -140,6 +164,7 @@ class PlannerNode:
         self.finished = 0
         self.estopped = False
         self.cmd_seq = 0
+        self.recovered = 0
 
     # -- liveliness ------------------------------------------------------------------------
     def on_token(self, key: str, alive: bool) -> None:
@@ -190,6 +215,7 @@ class PlannerNode:
             raise Refused(code, str(exc)) from exc
         self.task = make_task(robot, part, gripper, self.s.fetch_settings(), self.s.informed_settings())
         self.task_id = b["task_id"]
+        self.id_prefix = self.task_id
         self.cmd_seq = 0
         self.t0 = time.monotonic()
         self.retries = 0
@@ -223,6 +249,7 @@ class PlannerNode:
         obs = self.last_obs_estimate
         return {
             "task_id": self.task_id or "none", "action": "fetch", "part": t.part.name if t else None,
+            "gripper": t.gripper.name if t else None, "phase": t.phase if t else "idle", "cmd_seq": self.cmd_seq,
             "state": state, "event": event, "step": t.step if t else 0, "message": message,
             "sweep_id": obs["sweep_id"] if obs is not None else None,
             "scan_stamp_ns": obs.stamp_ns if obs is not None else None,
@@ -289,7 +316,7 @@ class PlannerNode:
         self.timer = self.svc.call_later(seconds, fn)
 
     def scan(self, action: Scan | None = None) -> None:
-        scan_id = f"{self.task_id}-scan{next(self.ids)}"
+        scan_id = f"{self.id_prefix}-scan{next(self.ids)}"
         self.wait = ("scan", scan_id, None)
         body = {"scan_id": scan_id, "requester": "planner"}
         if action is not None and action.plan:
@@ -302,6 +329,11 @@ class PlannerNode:
         if self.wait is None or self.wait[0] != "scan":
             return
         m = reply.msg
+        if m is None and reply.error is not None and reply.error["code"] == "busy":
+            # the reader still makes (or the robot still carries out) what was asked before a
+            # restart: ask again soon rather than after the whole scan timeout
+            self._arm_timer(self.s.busy_retry, self.on_busy)
+            return
         if m is None or m["scan_id"] != self.wait[1] or m["state"] == "failed":
             self.svc.log.warning("scan failed: %s", reply.describe() if m is None else m.get("message", m["state"]))
             if not (m is None and reply.timed_out):
@@ -316,6 +348,11 @@ class PlannerNode:
         self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         self.try_observe()
 
+    def on_busy(self) -> None:
+        self.timer = None
+        if self.task is not None and not self.halted and self.wait is not None and self.wait[0] == "scan":
+            self.scan(self.last_scan())
+
     def on_scan_timeout(self) -> None:
         self.timer = None
         if self.task is None or self.halted:
@@ -328,7 +365,7 @@ class PlannerNode:
         self.execute(self.last_scan())
 
     def command(self, action: Action) -> None:
-        cmd_id = f"{self.task_id}-cmd{next(self.ids)}"
+        cmd_id = f"{self.id_prefix}-cmd{next(self.ids)}"
         if isinstance(action, MoveBase):
             body = {"action": "move_base", "target": _pose_body(action.target)}
         elif isinstance(action, MoveHand):
@@ -337,6 +374,8 @@ class PlannerNode:
             body = {"action": "grasp", "target": _pose_body(action.hand), "part": self.task.part.name}
         self.wait = ("cmd", cmd_id, action)
         self.cmd_seq += 1
+        # the kept task state holds the seq before the command goes: a restarted planner continues above it
+        self.publish_state("command", f"{cmd_id}: {_describe(action)}")
         self.svc.publish(self.k_cmd, "rfc.cmd", {"cmd_id": cmd_id, "robot": self.s.robot, "task_id": self.task_id,
                                                  "seq": self.cmd_seq, **body}, frame=f"{self.s.robot}/base")
         self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
@@ -507,6 +546,72 @@ class PlannerNode:
         self.execute(self.task.measure_again())
 
 
+    # -- restart -------------------------------------------------------------------------
+    def recover(self, estop: Message | None, arm: Message | None, state: Message | None,
+                guard: dict | None = None) -> bool:
+        """Take up the task of the latest kept task state, if one was running (see the module doc).
+
+        Parameters
+        ----------
+        estop, arm, state : Message or None
+            The router's kept ``rfc.estop``, ``rfc.arm`` and ``rfc.task.state`` of this robot.
+        guard : dict, optional
+            The robot's motion guard as its driver's status gives it (``task_id``, ``last_seq``).
+
+        Returns
+        -------
+        bool
+            Whether a task was taken up.
+        """
+        if estop is not None and estop["robot"] == self.s.robot:
+            self.estopped = estop["action"] == "stop"
+        if arm is not None:
+            self.hand = _pose(arm["hand"])
+        if state is None or self.task is not None:
+            return False
+        b = state.body
+        age = (time.time_ns() - state.stamp_ns) / 1e9
+        if (state.version < 3 or b["task_id"] == "none" or b["event"] == "finished"
+                or b["phase"] in ("done", "failed", "idle") or age > self.s.resume_within):
+            return False
+        try:
+            robot = self.catalog.robot(self.s.robot)
+            part = self.catalog.part(b["part"])
+            gripper = self.catalog.gripper(b["gripper"] or robot.gripper)
+        except CatalogError as exc:
+            self.svc.log.warning("cannot take up task %s: %s", b["task_id"], exc)
+            return False
+        t = make_task(robot, part, gripper, self.s.fetch_settings(), self.s.informed_settings())
+        t.phase = b["phase"]
+        t.step, t.scans, t.attempts, t.path = b["step"], b["scans"], b["attempts"], float(b["path"])
+        t.hand = self.hand
+        self.task, self.task_id, self.cmd_seq = t, b["task_id"], b["cmd_seq"]
+        if guard is not None:
+            # the guard's word on what it accepted: above its last seq, or seq 1 again if none of ours
+            self.cmd_seq = max(self.cmd_seq, int(guard.get("last_seq") or 0)) if guard.get("task_id") == self.task_id \
+                else 0
+        # ids of this planner's scans and commands differ from those of the one before it
+        self.id_prefix = f"{self.task_id}-{uuid.uuid4().hex[:6]}"
+        self.t0 = time.monotonic() - float(b["elapsed_s"]) - max(0.0, age)
+        self.retries, self.last_obs_estimate, self.wait = 0, None, None
+        self.paused = bool(self.missing())
+        self.svc.set_state(f"running task {self.task_id} (taken up after a restart)")
+        self.publish_state("recovered", f"planner restarted: task {self.task_id} taken up in phase {t.phase} "
+                                        f"after command {self.cmd_seq}; measuring again before it moves")
+        if self.paused:
+            self.publish_state("waiting", f"waiting for {', '.join(sorted(self.missing()))}")
+        self.execute(t.measure_again())
+        return True
+
+
+def robot_guard(svc: Service, driver: str = "world", timeout: float = 3.0) -> dict | None:
+    """The motion guard's state from the robot driver's status (``extra.guard``); None when it does not say."""
+    for r in svc.query(keys.SVC_STATUS.pattern(svc.prefix, service=driver), expect="rfc.status", timeout=timeout):
+        if r.msg is not None and isinstance(r.msg["extra"].get("guard"), dict):
+            return r.msg["extra"]["guard"]
+    return None
+
+
 def _describe(action: Action) -> str:
     if isinstance(action, MoveBase):
         t = action.target
@@ -541,8 +646,10 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.ESTOP.key(p, robot=r), n.on_estop, expect="rfc.estop")
             svc.serve(keys.TASK.key(p, robot=r), n.on_task, expect="rfc.task")
             svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused, "estop": n.estopped,
-                                 "missing": sorted(n.missing()), "finished": n.finished}
+                                 "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered}
             svc.ready("idle")
+            kept = [recover(svc, spec, robot=r) for spec in (keys.ESTOP, keys.ARM, keys.TASK_STATE)]
+            n.recovered = int(n.recover(*kept, guard=robot_guard(svc)))
             return n
 
         run_with_catalog(svc, start)

@@ -18,6 +18,7 @@ zenoh = pytest.importorskip("zenoh")
 from rfcompass.mesh import codec, keys  # noqa: E402
 from rfcompass.mesh.procs import ALL_SERVICES, Mesh, client_config, free_port  # noqa: E402
 from rfcompass.mesh.runtime import LivenessWatch, query, statuses  # noqa: E402
+from rfcompass.mesh.supervise import RestartPolicy  # noqa: E402
 
 pytestmark = [pytest.mark.mesh, pytest.mark.slow]
 
@@ -136,6 +137,44 @@ def test_kill_and_restart_proximity_then_localization_mid_task(mesh):
     assert final["state"] in ("done", "failed")
     assert "did not finish a command" not in final["message"] and "timed out" not in final["message"]
     assert m.procs["proximity"].running() and m.procs["localization"].running()
+
+
+def test_planner_then_proximity_killed_mid_task_come_back_and_the_task_grasps(tmp_path):
+    """SIGKILL the planner while a command is under way, then proximity: the supervisor restarts
+    both, the planner takes its task up from the router's kept state (same task, the guard's
+    sequence continued: no command refused as out of sequence), and the part is grasped. The ideal
+    world: this is about the wire, not the estimators."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    m = Mesh(ep, tmp_path / "logs", supervise=RestartPolicy(),
+             overrides={"planner": ['fetch={"max_scans": 40}'], "world": ["distance=2.0", "seed=2", "ideal=true"]})
+    with m, zenoh.open(client_config(ep)) as session, LivenessWatch(session) as live:
+        m.start(["router", *ALL_SERVICES])
+        assert m.wait_ready(live, ["router", *ALL_SERVICES], 60) is None
+        watch = TaskWatch(session)
+        try:
+            start_task(session, "resume")
+            assert watch.wait(lambda b: b["event"] == "command" and b["cmd_seq"] >= 1, 90), "no command sent"
+            m.kill("planner")
+            assert watch.wait(lambda b: b["event"] == "recovered" and b["task_id"] == "resume", 60), \
+                "the restarted planner did not take its task up"
+            steps = watch.count("observation")
+            assert watch.wait_count("observation", steps, 90), "no step after the planner came back"
+            m.kill("proximity")
+            assert watch.wait(lambda b: b["event"] == "waiting" and "proximity" in b["message"], 30)
+            assert watch.wait(lambda b: b["event"] == "finished" and b["task_id"] == "resume", 300), "task did not end"
+            final = [b for b in watch.states if b["event"] == "finished"][-1]
+            guard = statuses(session, service="world")["world/main"]["extra"]["guard"]
+        finally:
+            watch.close()
+        restarts = m.restarts()
+    assert final["state"] == "done", final["message"]
+    assert restarts["planner"] == 1 and restarts["proximity"] == 1, restarts
+    # the restarted planner's commands continued the task's sequence
+    assert not set(guard["refused"]) & {"out_of_sequence", "replay", "not_active_task"}, guard
+    assert guard["task_id"] == "resume"
+    events = [b["event"] for b in watch.states]
+    after = [b["cmd_seq"] for b in watch.states[events.index("recovered"):] if b["event"] == "command"]
+    assert after and after == sorted(set(after)), after  # one sequence, rising, from the restart on
 
 
 def garbage_inputs() -> dict[str, list[bytes]]:

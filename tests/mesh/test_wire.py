@@ -53,7 +53,7 @@ def test_readme_key_table_matches_module():
 
 def test_key_roles_are_exact_and_complete():
     """Every key names who puts, subscribes, answers and asks, with known names only."""
-    known = {*keys.SERVICES, keys.OPERATOR, keys.MONITOR, keys.EVALUATION}
+    known = {*keys.SERVICES, keys.OPERATOR, keys.MONITOR, keys.EVALUATION, keys.ROUTER}
     for k in keys.KEYS:
         for role in ("put", "sub", "serve", "get"):
             names = getattr(k, role)
