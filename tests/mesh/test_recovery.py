@@ -1,0 +1,141 @@
+"""State after a restart, in process (no mesh): the router's keeper, the planner taking its task up,
+the odometry continuing from its kept pose."""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rfcompass.catalog.model import default_catalog
+from rfcompass.mesh import codec, keys
+from rfcompass.mesh.keeper import Keeper
+from rfcompass.odometry.service import OdometryNode
+from rfcompass.odometry.service import Settings as OdometrySettings
+from rfcompass.planner.fetch import Finish, Scan
+from rfcompass.planner.service import PlannerNode
+from rfcompass.planner.service import Settings as PlannerSettings
+
+pytest.importorskip("zenoh")
+
+CAT = default_catalog()
+
+
+class FakeService:
+    """What the planner needs of a Service: publications and requests recorded, timers kept."""
+
+    def __init__(self):
+        self.published: list[tuple[str, str, dict]] = []
+        self.requests: list[tuple[str, dict]] = []
+        self.log = SimpleNamespace(warning=lambda *a, **k: None, info=lambda *a, **k: None)
+        self.state = ""
+
+    def publish(self, key, schema, body, *, frame="", stamp_ns=None):
+        codec.encode(schema, body, frame=frame, stamp_ns=stamp_ns)  # what goes out validates
+        self.published.append((key, schema, body))
+
+    def request(self, selector, on_reply, *, schema=None, body=None, **kw):
+        self.requests.append((selector, body))
+
+    def call_later(self, delay, fn):
+        return SimpleNamespace(cancel=lambda: None)
+
+    def set_state(self, state):
+        self.state = state
+
+    def states(self):
+        return [b for _, s, b in self.published if s == "rfc.task.state"]
+
+
+ARM = {"moving": False, "gripper": "open", "holding": None}
+
+
+def msg(schema, body, frame="", stamp_ns=None):
+    return codec.decode(codec.encode(schema, body, frame=frame, stamp_ns=stamp_ns))
+
+
+def planner(**settings):
+    svc = FakeService()
+    node = PlannerNode(svc, PlannerSettings(**settings), CAT)
+    node.alive = set(node.s.requires)
+    return svc, node
+
+
+def running_state(svc, node) -> codec.Message:
+    """A task that sent three commands: its latest kept state."""
+    node.on_task(SimpleNamespace(msg=SimpleNamespace(body={"task_id": "t1", "action": "fetch", "part": "table_leg_3"}),
+                                 reply=lambda *a, **k: None))
+    node.task.phase = "positioning"
+    node.task.step, node.task.scans = 4, 5
+    node.cmd_seq = 3
+    node.publish_state("command", "hand to ...")
+    return msg("rfc.task.state", svc.states()[-1], frame="youbot/base")
+
+
+def test_keeper_keeps_the_latest_per_key_and_answers_wildcards():
+    k = Keeper(keys.KEPT)
+    arm = {"robot": "youbot", "hand": {"x": 0.4, "y": 0.0, "yaw": 0.0}, **ARM}
+    k.on_msg(msg("rfc.arm", arm, "youbot/base", 20), "rfc/youbot/arm")
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, "youbot/base", 10), "rfc/youbot/arm")
+    k.on_msg(msg("rfc.arm", arm, "r2/base", 5), "rfc/r2/arm")
+    assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.4  # the older stamp came late: ignored
+    assert [key for key, _ in k.matching("rfc/*/arm")] == ["rfc/r2/arm", "rfc/youbot/arm"]
+    assert [key for key, _ in k.matching("rfc/youbot/arm")] == ["rfc/youbot/arm"]
+    assert k.matching("rfc/youbot/odom") == []
+    assert {s.name for s in keys.KEPT} == {"task_state", "odom", "arm", "estop"}
+
+
+def test_restarted_planner_takes_the_task_up_and_continues_the_guards_sequence():
+    svc, old = planner()
+    kept = running_state(svc, old)
+    svc2, new = planner()
+    arm = msg("rfc.arm", {"robot": "youbot", "hand": {"x": 0.45, "y": 0.05, "yaw": 0.2}, **ARM},
+              "youbot/base")
+    assert new.recover(None, arm, kept, guard={"task_id": "t1", "last_seq": 2})
+    assert (new.task_id, new.task.phase, new.task.step, new.cmd_seq) == ("t1", "positioning", 4, 3)
+    assert new.hand.x == pytest.approx(0.45)
+    assert isinstance(new.action, Scan) and new.action.plan and "fine" in new.action.why  # measures first
+    assert [b["event"] for b in svc2.states()] == ["recovered"]
+    assert svc2.requests and svc2.requests[0][0] == "rfc/reader/scan"
+    assert not svc2.requests[0][1]["scan_id"].startswith("t1-scan")  # ids of its own, not the old planner's
+    # a guard further on (the command went, its state did not come back): continue above it
+    _, n2 = planner()
+    n2.recover(None, None, kept, guard={"task_id": "t1", "last_seq": 7})
+    assert n2.cmd_seq == 7
+    # the guard holds none of this task's commands: start the sequence again (a new task's seq 1)
+    _, n3 = planner()
+    n3.recover(None, None, kept, guard={"task_id": None, "last_seq": 0})
+    assert n3.cmd_seq == 0
+
+
+def test_restarted_planner_leaves_ended_old_or_foreign_tasks_and_keeps_the_estop():
+    svc, old = planner()
+    kept = running_state(svc, old)
+    old.finish(Finish(True, "grasped"))
+    finished = msg("rfc.task.state", svc.states()[-1], frame="youbot/base")
+    _, n = planner()
+    assert not n.recover(None, None, finished) and n.task is None
+    _, n = planner(resume_within=1.0)
+    stale = msg("rfc.task.state", kept.body, frame="youbot/base", stamp_ns=time.time_ns() - int(5e9))
+    assert not n.recover(None, None, stale)
+    stop = msg("rfc.estop", {"robot": "youbot", "estop_id": "e1", "action": "stop", "reason": "test"})
+    svc4, n = planner()
+    assert n.recover(stop, None, kept)
+    assert n.estopped and n.wait == ("deferred",) and not svc4.requests  # nothing sent while it holds
+
+
+def test_odometry_continues_from_the_kept_pose():
+    svc = FakeService()
+    node = OdometryNode(svc, OdometrySettings())
+    kept = msg("rfc.odom", {"robot": "youbot", "seq": 41, "pose": {"x": 1.5, "y": -0.2, "yaw": 0.3},
+                            "covariance": np.diag([1e-3, 1e-3, 1e-4]), "travel": 2.0, "moving": False},
+               "youbot/odom", 1_000)
+    assert node.take_up(kept)
+    node.on_wheel(msg("rfc.wheel", {"robot": "youbot", "seq": 1, "t_ns": np.array([2_000]),
+                                    "delta": np.array([[0.1, 0.0, 0.0]])}, "youbot/base"), "rfc/youbot/wheel")
+    _, _, b = svc.published[-1]
+    assert b["seq"] == 42 and b["travel"] == pytest.approx(2.1) and b["pose"]["x"] > 1.5
+    other = OdometryNode(FakeService(), OdometrySettings(robot="r2"))
+    assert not other.take_up(kept)  # another robot's pose is not its own
