@@ -76,12 +76,15 @@ class QoS:
         Send at once instead of batching (small messages where latency matters).
     reliable : bool
         Reliable transport (retransmitted by the link) rather than best effort.
+    why : str
+        The reason for these choices, in words (the key table and ``docs/wire.md`` print it).
     """
 
     congestion: str = "block"
     priority: str = "data"
     express: bool = False
     reliable: bool = True
+    why: str = ""
 
     def __post_init__(self):
         if self.congestion not in ("block", "drop"):
@@ -224,52 +227,62 @@ CATALOG_GRIPPER = KeySpec("catalog_gripper", "{prefix}/catalog/gripper/{gripper}
                           reply_frame="")
 CATALOG_CHANGED = KeySpec("catalog_changed", "{prefix}/catalog/changed", "publication", "rfc.catalog.changed",
                           None, "catalog", "caches everywhere", put=("catalog",), sub=(*CATALOG_USERS, MONITOR),
+                          qos=QoS(priority="interactive_low", why="rare; a lost one leaves a stale cache everywhere"),
                           frame="")
 SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request", "rfc.scan.reply",
                "reader (world in simulation)", "planner", serve=("world",), get=("planner", OPERATOR),
                frame="", reply_frame="{reader}/odom")
 READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
                 "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR),
+                qos=QoS(why="a lost batch costs its pass; large and many: batched, below commands and state"),
                 frame="{reader}/odom")
 WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", None,
                 "robot base (world)", "odometry", put=("world",), sub=("odometry", MONITOR),
-                qos=QoS(priority="data_high"),
+                qos=QoS(priority="data_high", why="increments: a lost one is an odometry error for good; small, "
+                                                  "ahead of the reads"),
                 frame="{robot}/base")
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication + queryable", "rfc.odom", "rfc.odom",
                "odometry; the router keeps the latest", "localization, planner, ros2; a restarted odometry asks",
                put=("odometry",), sub=("localization", "planner", "ros2", MONITOR, ROUTER), serve=(ROUTER,),
                get=("odometry", MONITOR),
-               qos=QoS(congestion="drop", priority="data_high"),
+               qos=QoS(congestion="drop", priority="data_high",
+                       why="the whole pose, again every half second: the next replaces a dropped one"),
                frame="{robot}/odom", reply_frame="{robot}/odom")
 ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication + queryable", "rfc.arm", "rfc.arm",
               "robot arm (world); the router keeps the latest",
               "localization, planner, proximity (multitrack), ros2; a restarted planner or localization asks",
               put=("world",),
               sub=("localization", "planner", "proximity", "ros2", MONITOR, ROUTER), serve=(ROUTER,),
-              get=("planner", "localization", MONITOR), qos=QoS(priority="data_high"),
+              get=("planner", "localization", MONITOR),
+              qos=QoS(priority="data_high", why="sent only when the arm moves: a lost one leaves a wrong hand pose"),
               frame="{robot}/base", reply_frame="{robot}/base")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
                 "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR),
+                qos=QoS(why="one per pass: a lost one costs the pass"),
                 frame="{reader}/odom")
 PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
                     "proximity", "localization, planner", put=("proximity",),
                     sub=("localization", "planner", "mocap", MONITOR),
+                    qos=QoS(why="one per scan: a lost one costs the scan"),
                     frame="{reader}/odom")
 ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
                    "rfc.estimate", "localization", "planner, ros2, anyone", put=("localization", "mocap"),
                    sub=("planner", "ros2", MONITOR, EVALUATION), serve=("localization", "mocap"),
                    get=("planner", OPERATOR, MONITOR, EVALUATION),
+                   qos=QoS(why="one per scan, the step's input: a lost one costs the scan (and the planner's wait)"),
                    frame="{robot}/base", reply_frame="{robot}/base")
 GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
                 "grasp", "planner", serve=("grasp",), get=("planner", OPERATOR),
                 frame="{robot}/base", reply_frame="{robot}/base")
 CMD = KeySpec("cmd", "{prefix}/{robot}/cmd", "publication", "rfc.cmd", None,
               "planner", "robot base and arm (world)", put=("planner",), sub=("world", MONITOR),
-              qos=QoS(priority="interactive_high", express=True),
+              qos=QoS(priority="interactive_high", express=True,
+                      why="motion: never dropped, ahead of all data, sent at once"),
               frame="{robot}/base")
 CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "rfc.cmd.state", None,
                     "robot (world)", "planner", put=("world",), sub=("planner", MONITOR, EVALUATION),
-                    qos=QoS(priority="interactive_high", express=True),
+                    qos=QoS(priority="interactive_high", express=True,
+                            why="the planner waits on it: never dropped, ahead of data, sent at once"),
                     frame="{robot}/base")
 TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user",
                serve=("planner",), get=(OPERATOR, EVALUATION),
@@ -279,17 +292,19 @@ TASK_STATE = KeySpec("task_state", "{prefix}/{robot}/task/state", "publication +
                      "user, monitor, localization (reach bound); a restarted planner or localization asks",
                      put=("planner",), sub=("localization", OPERATOR, MONITOR, EVALUATION, ROUTER), serve=(ROUTER,),
                      get=("planner", "localization", OPERATOR, MONITOR, EVALUATION),
-                     qos=QoS(priority="interactive_low"),
+                     qos=QoS(priority="interactive_low",
+                             why="the kept state a restarted planner resumes from: never dropped, ahead of data"),
                      frame="{robot}/base", reply_frame="{robot}/base")
 ESTOP = KeySpec("estop", "{prefix}/{robot}/estop", "publication + queryable", "rfc.estop", "rfc.estop",
                 "operator; the router keeps the latest",
                 "robot base and arm (world), planner; a restarted planner asks",
                 put=(OPERATOR,), sub=("world", "planner", MONITOR, EVALUATION, ROUTER), serve=(ROUTER,),
-                get=("planner", MONITOR), qos=QoS(priority="real_time", express=True),
+                get=("planner", MONITOR),
+                qos=QoS(priority="real_time", express=True, why="the e-stop: highest priority, sent at once"),
                 frame="", reply_frame="")
 TRUTH = KeySpec("truth", "{prefix}/sim/truth/{body}", "publication", "rfc.truth", None,
                 "world", "evaluation tools only", put=("world",), sub=(EVALUATION, "mocap"),
-                qos=QoS(priority="data_low"),
+                qos=QoS(priority="data_low", why="evaluation only: after everything the robots need"),
                 frame="world")
 SVC_TOKEN = KeySpec("svc_token", "{prefix}/svc/{service}/{instance}", "liveliness token", None, None,
                     "every service", "planner, demo, monitor", serve=SERVICES,

@@ -314,7 +314,7 @@ def _key_table() -> list[str]:
         if k.reply_frame is not None:
             rf = f"`{k.reply_frame}`" if k.reply_frame else '`""`'
             frame = rf if k.frame is None else f"{frame} → {rf}"
-        qos = k.qos.describe() if "publication" in k.kind else "—"
+        qos = k.qos.describe() + (f": {k.qos.why}" if k.qos.why else "") if "publication" in k.kind else "—"
         key = k.template.replace("{prefix}", keys.DEFAULT_PREFIX)
         out.append(f"| `{key}` | {k.kind} | {msg} | {_roles((*k.put, *k.serve))} | {_roles((*k.sub, *k.get))} "
                    f"| {frame} | {qos} |")
@@ -356,7 +356,16 @@ def markdown() -> str:
         "",
         "The QoS is how publishers put: `reliable` transport; congestion control `block` (wait rather",
         "than drop: a lost reads batch loses a pass, a lost command a step) or `drop` (state that is",
-        "sent again soon); the Zenoh priority; `express` sends at once instead of batching.",
+        "sent again soon); the Zenoh priority; `express` sends at once instead of batching. The order",
+        "of priorities: the e-stop (`real_time`) above commands and their states (`interactive_high`),",
+        "above the task state and catalog changes (`interactive_low`), above the robot's own state",
+        "(`data_high`: wheel, odometry, arm), above the sensing data (`data`: reads, sweeps, proximity,",
+        "estimates), above the truth (`data_low`, evaluation only). Every key is reliable: on Wi-Fi a",
+        "best-effort reads batch would cost its pass; what the link loses the transport sends again.",
+        "",
+        "The router keeps the latest message of the keys it answers for (`router` among the answerers:",
+        "task state, odometry, arm, e-stop) and answers queries on them with it: what a restarted",
+        "service recovers its state from (`docs/mesh.md`, \"State after a restart\").",
         "",
         "## 2. Messages",
         "",
