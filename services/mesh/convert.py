@@ -3,11 +3,15 @@
 Pure functions. A pass travels as one or more ``rfc.reads`` batches (``seq`` 0, 1, …; the last
 has ``last: true``); every batch carries the reader robot's odometry samples over its time span
 and the frequency plan, so a receiver needs nothing else to place the reads on the track.
-:class:`PassAssembler` puts batches back together and refuses gaps.
+:class:`PassAssembler` puts batches back together; nothing it loses goes unsaid: a batch missing
+in the middle (a gap in ``seq``), a pass whose last batch never came (stalled), a batch that comes
+after its pass was closed or twice (late) are counted, and the pass is completed from the batches
+that did arrive, with the missing ones named (:class:`Assembled`).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -107,36 +111,88 @@ class _Partial:
     offset: tuple = (0.0, 0.0, 0.3)
     plan: FrequencyPlan | None = None
     group: Group | None = None
+    missing: list = field(default_factory=list)
+    seen: float = 0.0
+
+
+@dataclass(frozen=True)
+class Assembled:
+    """A pass put back together.
+
+    Attributes
+    ----------
+    pass_ : Pass
+        The reads and odometry of the batches that arrived.
+    group : Group
+    missing : tuple of int
+        ``seq`` of batches that never arrived before a later one did.
+    stalled : bool
+        Its last batch never came: completed after ``stall`` seconds without a batch.
+    """
+
+    pass_: Pass
+    group: Group
+    missing: tuple[int, ...] = ()
+    stalled: bool = False
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing and not self.stalled
+
+    def describe(self) -> str:
+        what = []
+        if self.missing:
+            what.append(f"batches {list(self.missing)} lost")
+        if self.stalled:
+            what.append("its last batch never came")
+        return f"pass {self.pass_.pass_id}: " + ("complete" if not what else ", ".join(what))
 
 
 class PassAssembler:
-    """Collects ``rfc.reads`` batches into :class:`Pass` objects.
+    """Collects ``rfc.reads`` batches into passes (pure: the caller gives the time).
 
-    :meth:`add` returns the pass and its :class:`Group` when its last batch arrives. A batch out of sequence drops
-    its pass (:class:`InputError`); a new pass while another is incomplete drops the old one.
+    :meth:`add` returns the :class:`Assembled` pass when its last batch arrives; a gap in ``seq``
+    is noted and the pass goes on; :meth:`expire` completes passes that have had no batch for a
+    while. A new pass while ``max_open`` are incomplete completes the oldest as stalled. A batch of
+    a pass already completed, or one that arrives twice, is refused (:class:`InputError`, counted
+    as ``late``). Counters: ``gaps`` (batches missing), ``stalls``, ``late``, ``abandoned``
+    (passes completed early to make room).
     """
 
     def __init__(self, max_open: int = 4):
         self.open: dict[str, _Partial] = {}
         self.max_open = max_open
+        self.closed: deque[str] = deque(maxlen=256)
         self.abandoned = 0
+        self.gaps = 0
+        self.stalls = 0
+        self.late = 0
+        self.evicted: list[Assembled] = []
 
-    def add(self, b: dict) -> tuple[Pass, Group] | None:
+    def add(self, b: dict, now: float = 0.0) -> Assembled | None:
+        """One batch at time ``now`` (seconds, any monotonic clock)."""
         check_batch(b)
         group = Group.of(b)
-        pid = b["pass_id"]
+        pid, seq = b["pass_id"], b["seq"]
         part = self.open.get(pid)
         if part is None:
-            if b["seq"] != 0:
-                raise InputError(f"rfc.reads: pass {pid} starts at batch {b['seq']}; its first batches were lost")
+            if pid in self.closed:
+                self.late += 1
+                raise InputError(f"rfc.reads: batch {seq} of pass {pid} came after the pass was completed")
             while len(self.open) >= self.max_open:
-                self.open.pop(next(iter(self.open)))
+                old = next(iter(self.open))
                 self.abandoned += 1
+                self.evicted.append(self._close(old, stalled=True))
             part = self.open[pid] = _Partial(b["reader"], group=group)
-        if b["seq"] != part.next_seq:
-            self.open.pop(pid, None)
-            raise InputError(f"rfc.reads: pass {pid} expected batch {part.next_seq}, got {b['seq']}; pass dropped")
-        part.next_seq += 1
+        if seq < part.next_seq:
+            self.late += 1
+            raise InputError(f"rfc.reads: pass {pid} got batch {seq} again or late (expected {part.next_seq}); "
+                             "ignored")
+        if seq > part.next_seq:
+            part.missing.extend(range(part.next_seq, seq))
+            self.gaps += seq - part.next_seq
+        part.next_seq = seq + 1
+        part.seen = now
         epcs = np.asarray(b["epcs"], dtype=str)
         part.reads.append((epcs[b["tag_index"]] if len(b["tag_index"]) else np.array([], str),
                            b["antenna_id"], b["channel_index"], b["phase_raw"], b["rssi_dbm"], b["timestamp_us"]))
@@ -146,14 +202,27 @@ class PassAssembler:
         part.plan = FrequencyPlan(tuple(float(f) for f in b["plan_hz"]), int(b["plan_first_index"]))
         if not b["last"]:
             return None
-        self.open.pop(pid)
+        return self._close(pid)
+
+    def expire(self, now: float, stall: float) -> list[Assembled]:
+        """Complete every open pass without a batch for ``stall`` seconds (and those evicted by :meth:`add`)."""
+        out, self.evicted = self.evicted, []
+        for pid in [p for p, part in self.open.items() if now - part.seen >= stall]:
+            out.append(self._close(pid, stalled=True))
+        return out
+
+    def _close(self, pid: str, stalled: bool = False) -> Assembled:
+        part = self.open.pop(pid)
+        self.closed.append(pid)
+        if stalled:
+            self.stalls += 1
         cols = list(zip(*part.reads, strict=True))
         reads = ReadLog.from_columns(*(np.concatenate(c) for c in cols))
         t = np.concatenate(part.odom_t)
         pose = np.concatenate(part.odom_pose)
         t, keep = np.unique(t, return_index=True)  # batches share their edge samples
         odo = ReaderOdometry(t, pose[keep], part.offset)
-        return Pass(reads, odo, part.plan, pid), part.group
+        return Assembled(Pass(reads, odo, part.plan, pid), part.group, tuple(part.missing), stalled)
 
 
 def sweep_body(s: Sweep, reader: str, group: Group | None = None) -> dict:

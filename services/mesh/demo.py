@@ -493,8 +493,8 @@ def fault_summary(supervision: dict, states: list, task_id: str, stats: dict) ->
     """
     mine = [m.body for m in states if m.body["task_id"] == task_id]
     sensing = {k: v for k, v in stats.get("tag_sensing/main", {}).get("extra", {}).items()
-               if k in ("gaps", "stalls", "resend_requests", "batches_recovered", "passes_recovered",
-                        "passes_incomplete", "passes_lost")}
+               if k in ("gaps", "stalls", "late", "abandoned_passes", "passes_incomplete", "passes_recovered",
+                        "passes_lost")}
     return {
         "given_up": supervision["given_up"],
         "supervisor_events": supervision["events"],

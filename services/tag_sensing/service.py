@@ -1,19 +1,31 @@
 """``rfcompass run tag_sensing``: raw reads in, one sweep per SAR pass out.
 
 Subscribes ``{prefix}/{reader}/reads`` (``rfc.reads`` batches), puts each pass back together
-(:class:`rfcompass.mesh.convert.PassAssembler`: a batch out of sequence drops its pass),
-builds the sweep with :func:`rfcompass.tag_sensing.assemble_sweep` and publishes it on
-``{prefix}/{reader}/sweep`` (``rfc.sweep``). A pass that yields no sweep (no tag with enough
-reads) is counted as rejected and logged.
+(:class:`rfcompass.mesh.convert.PassAssembler`), builds the sweep with
+:func:`rfcompass.tag_sensing.assemble_sweep` and publishes it on ``{prefix}/{reader}/sweep``
+(``rfc.sweep``). A pass that yields no sweep (no tag with enough reads) is counted as rejected
+and logged.
+
+Nothing is lost silently. Batches carry their ``seq`` within the pass and the last one says so:
+a batch missing before a later one (a gap), a pass whose last batch has not come
+``stall_timeout`` seconds after the one before (stalled: longer than Zenoh's 10 s lease, after
+which a silent session is closed and what it held is gone), a batch that comes twice or after
+its pass are noted. An incomplete pass is completed from the batches that arrived — the sweep is
+assembled when they still cover enough of the track (``min_coverage``, ``min_reads``), the same
+test as for any pass — or else counted lost; the reader keeps no passes to send again, so
+nothing is re-requested (the planner scans again when no estimate comes). The status counts it
+all (``gaps``, ``stalls``, ``late``, ``passes_incomplete``, ``passes_recovered``, ``passes_lost``).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
+from ..core.errors import InputError
 from ..mesh import keys
 from ..mesh.codec import Message
-from ..mesh.convert import PassAssembler, sweep_body
+from ..mesh.convert import Assembled, PassAssembler, sweep_body
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
 from . import SweepConfig, assemble_sweep
@@ -36,6 +48,8 @@ class Settings(ServiceSettings):
     pi_ambiguity : bool
         The reader may report a phase as θ or θ + π (Impinj readers do): resolve it while
         assembling (:mod:`rfcompass.tag_sensing.sweep`); ``false`` only for a reader known not to.
+    stall_timeout : float
+        Seconds without a batch after which an open pass is completed from what arrived.
     """
 
     n_positions: int = 200
@@ -43,9 +57,10 @@ class Settings(ServiceSettings):
     min_coverage: float = 0.2
     max_open_passes: int = 4
     pi_ambiguity: bool = True
+    stall_timeout: float = 15.0
 
     def check(self) -> None:
-        self.positive("n_positions", "min_reads", "min_coverage", "max_open_passes")
+        self.positive("n_positions", "min_reads", "min_coverage", "max_open_passes", "stall_timeout")
 
 
 class TagSensingNode:
@@ -58,16 +73,37 @@ class TagSensingNode:
         self.key = keys.SWEEP.key(s.prefix, reader=s.reader)
         self.sweeps = 0
         self.tags_with_notes = 0  # tags kept with some of their reads left out (ambiguous π)
+        self.incomplete = 0  # passes with batches lost or a last batch that never came
+        self.recovered = 0  # ... that still gave a sweep
+        self.lost = 0  # ... that did not
 
     def on_reads(self, msg: Message, key: str) -> None:
         if msg["reader"] != self.s.reader:
             raise Refused("unknown_robot", f"reads of reader {msg['reader']!r} on {key}; this service handles "
                           f"{self.s.reader!r}")
-        done = self.assembler.add(msg.body)
-        if done is None:
-            return
-        p, group = done
-        sweep = assemble_sweep(p, self.cfg)  # InputError when no tag survives: counted, logged
+        done = self.assembler.add(msg.body, time.monotonic())
+        if done is not None:
+            self.complete(done)
+
+    def check_stalls(self) -> None:
+        """Complete the passes that stopped (their last batch has not come): from the loop's timer."""
+        for done in self.assembler.expire(time.monotonic(), self.s.stall_timeout):
+            self.svc._guard(f"stalled pass {done.pass_.pass_id}", self.complete, done)
+
+    def complete(self, done: Assembled) -> None:
+        p, group = done.pass_, done.group
+        if not done.complete:
+            self.incomplete += 1
+            self.svc.log.warning("%s: completing it from the batches that arrived", done.describe())
+        try:
+            sweep = assemble_sweep(p, self.cfg)  # InputError when no tag survives: counted, logged
+        except InputError as exc:
+            if not done.complete:
+                self.lost += 1
+                raise InputError(f"{done.describe()}; what arrived gives no sweep: {exc}") from exc
+            raise
+        if not done.complete:
+            self.recovered += 1
         self.sweeps += 1
         self.tags_with_notes += len(sweep.notes)
         self.svc.publish(self.key, "rfc.sweep", sweep_body(sweep, self.s.reader, group), frame=sweep.frame,
@@ -78,9 +114,13 @@ def main(settings: Settings, zconf) -> int:
     with Service("tag_sensing", settings, zconf) as svc:
         node = TagSensingNode(svc, settings)
         svc.subscribe(keys.READS.key(settings.prefix, reader=settings.reader), node.on_reads, expect="rfc.reads")
+        svc.call_every(1.0, node.check_stalls)
+        a = node.assembler
         svc.extra = lambda: {"sweeps": node.sweeps, "tags_with_notes": node.tags_with_notes,
-                             "open_passes": len(node.assembler.open),
-                             "abandoned_passes": node.assembler.abandoned}
+                             "open_passes": len(a.open), "abandoned_passes": a.abandoned,
+                             "gaps": a.gaps, "stalls": a.stalls, "late": a.late,
+                             "passes_incomplete": node.incomplete, "passes_recovered": node.recovered,
+                             "passes_lost": node.lost}
         svc.ready()
         svc.run()
     return 0
