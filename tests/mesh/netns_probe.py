@@ -2,6 +2,8 @@
 
     python netns_probe.py connect ENDPOINT CA [CERTS IDENTITY]   # can a session be opened at all?
     python netns_probe.py intrude ENDPOINT CERTS IDENTITY        # puts on cmd and estop, asks for a task
+    python netns_probe.py status ENDPOINT CERTS IDENTITY [S1,S2]  # every service's restarts and extra status
+                                                                 # (once services S1, S2, ... are up)
 
 Prints one JSON object. ``intrude`` waits for the world and the planner, reads the world's status,
 puts a well-formed command (next in the planner's sequence as far as anyone can tell), an e-stop,
@@ -69,10 +71,18 @@ def intrude(endpoint: str, certs: str, identity: str) -> dict:
     return out
 
 
+def status(endpoint: str, certs: str, identity: str, wait: str = "") -> dict:
+    with zenoh.open(client_config(endpoint, certs=certs, identity=identity)) as s, LivenessWatch(s) as live:
+        if wait:
+            live.wait_for(wait.split(","), 90)
+        return {name: {"restarts": st["restarts"], "extra": st["extra"]}
+                for name, st in statuses(s, timeout=5.0).items()}
+
+
 def main(argv: list[str]) -> int:
     what, *rest = argv
-    result = connect(*rest) if what == "connect" else intrude(*rest)
-    print(json.dumps(result))
+    result = {"connect": connect, "intrude": intrude, "status": status}[what](*rest)
+    print(json.dumps(result, default=str))
     return 0
 
 
