@@ -165,6 +165,7 @@ class PlannerNode:
         self.estopped = False
         self.cmd_seq = 0
         self.recovered = 0
+        self.cmd_interrupted = False
 
     # -- liveliness ------------------------------------------------------------------------
     def on_token(self, key: str, alive: bool) -> None:
@@ -298,6 +299,8 @@ class PlannerNode:
         if isinstance(self.action, Scan) or (self.wait and self.wait[0] in ("scan", "sweep")):
             self.execute(self.last_scan())  # the measurement may have been lost with the service: measure again
         elif self.wait and self.wait[0] == "cmd":
+            # the command, or its outcome, may have been lost while a service or the router was gone
+            self.cmd_interrupted = True
             self._arm_timer(self.s.cmd_timeout, self.on_cmd_timeout)
         else:
             self.execute(self.action)
@@ -373,6 +376,7 @@ class PlannerNode:
         else:
             body = {"action": "grasp", "target": _pose_body(action.hand), "part": self.task.part.name}
         self.wait = ("cmd", cmd_id, action)
+        self.cmd_interrupted = False
         self.cmd_seq += 1
         # the kept task state holds the seq before the command goes: a restarted planner continues above it
         self.publish_state("command", f"{cmd_id}: {_describe(action)}")
@@ -382,6 +386,9 @@ class PlannerNode:
 
     def on_cmd_timeout(self) -> None:
         self.timer = None
+        if self.task is not None and not self.halted and self.cmd_interrupted and self.wait and self.wait[0] == "cmd":
+            self.lost_command()
+            return
         if self.task is not None and not self.halted:
             self.finish(Finish(False, f"the robot did not finish a command within {self.s.cmd_timeout:.0f} s"))
 
@@ -545,6 +552,15 @@ class PlannerNode:
         self.wait = None
         self.execute(self.task.measure_again())
 
+
+    def lost_command(self) -> None:
+        """No outcome of a command that a pause interrupted (the router restarted, say): the guard's
+        dead man stopped the motion if the planner's token went; measure where the robot is now."""
+        cmd_id = self.wait[1]
+        self.wait = None
+        self.cmd_interrupted = False
+        self.publish_state("retry", f"no outcome of {cmd_id} after the pause: measuring again")
+        self.execute(self.task.measure_again())
 
     # -- restart -------------------------------------------------------------------------
     def recover(self, estop: Message | None, arm: Message | None, state: Message | None,

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.core.frames import Rigid2
 from rfcompass.mesh import codec, keys
 from rfcompass.mesh.keeper import Keeper
 from rfcompass.odometry.service import OdometryNode
 from rfcompass.odometry.service import Settings as OdometrySettings
-from rfcompass.planner.fetch import Finish, Scan
+from rfcompass.planner.fetch import Finish, MoveHand, Scan
 from rfcompass.planner.service import PlannerNode
 from rfcompass.planner.service import Settings as PlannerSettings
 
@@ -139,3 +140,17 @@ def test_odometry_continues_from_the_kept_pose():
     assert b["seq"] == 42 and b["travel"] == pytest.approx(2.1) and b["pose"]["x"] > 1.5
     other = OdometryNode(FakeService(), OdometrySettings(robot="r2"))
     assert not other.take_up(kept)  # another robot's pose is not its own
+
+
+def test_a_command_whose_outcome_was_lost_in_a_pause_is_followed_by_a_measurement():
+    svc, node = planner()
+    running_state(svc, node)
+    node.action = MoveHand(Rigid2(0.5, 0.0, 0.0))
+    node.wait = ("cmd", "t1-cmd3", node.action)
+    node.on_token("rfc/svc/world/main", False)  # the router went: every token with it
+    node.on_token("rfc/svc/world/main", True)
+    assert node.cmd_interrupted and node.wait[0] == "cmd"
+    n = len(svc.requests)
+    node.on_cmd_timeout()  # no cmd/state came: not a failed task, a measurement
+    assert node.task is not None and node.wait[0] == "scan" and len(svc.requests) == n + 1
+    assert svc.states()[-1]["event"] == "retry" and "no outcome of t1-cmd3" in svc.states()[-1]["message"]
