@@ -11,9 +11,11 @@ this runner carries its actions out:
   its ``cmd/state``;
 - ``PlanGrasp``: asks ``{prefix}/{robot}/grasp/{part}``.
 
-Services it needs (``requires``) are watched through their liveliness tokens: when one goes,
-the task waits (state ``waiting``) and no timeout runs; when all are back, it resumes, measuring
-again if it was waiting for a measurement.
+Services it needs (``requires``) are watched through their liveliness tokens — with ``cell`` set,
+only those of that instance name (a deployment of several robots runs one cell of services per
+robot, each cell under its own instance name) —: when one goes, the task waits (state
+``waiting``) and no timeout runs; when all are back, it resumes, measuring again if it was
+waiting for a measurement.
 
 The robot's e-stop (``{prefix}/{robot}/estop``) pauses the task (state ``paused``, event
 ``estop``): nothing is sent while it holds; only an explicit release (event ``released``) resumes
@@ -94,6 +96,9 @@ class Settings(ServiceSettings):
         asked for before a restart, say).
     resume_within : float
         A restarted planner takes up a task whose latest state is at most this old, seconds.
+    cell : str
+        Instance name of the services of this robot's cell (a fleet runs one cell per robot):
+        only their tokens count for ``requires``; empty: any instance (one robot).
     fetch : dict
         Fields of :class:`rfcompass.planner.fetch.PlannerSettings` (thresholds of the task).
     informed : dict
@@ -109,6 +114,7 @@ class Settings(ServiceSettings):
     max_retries: int = 3
     busy_retry: float = 2.0
     resume_within: float = 300.0
+    cell: str = ""
     fetch: dict = field(default_factory=dict)
     informed: dict = field(default_factory=dict)
 
@@ -170,8 +176,8 @@ class PlannerNode:
     # -- liveliness ------------------------------------------------------------------------
     def on_token(self, key: str, alive: bool) -> None:
         fields = keys.SVC_TOKEN.match(key, self.s.prefix)
-        if not fields:
-            return
+        if not fields or (self.s.cell and fields["instance"] != self.s.cell):
+            return  # another cell's service (a fleet: each cell's services share an instance name)
         name = fields["service"]
         (self.alive.add if alive else self.alive.discard)(name)
         missing = self.missing()
@@ -620,9 +626,10 @@ class PlannerNode:
         return True
 
 
-def robot_guard(svc: Service, driver: str = "world", timeout: float = 3.0) -> dict | None:
+def robot_guard(svc: Service, driver: str = "world", cell: str = "", timeout: float = 3.0) -> dict | None:
     """The motion guard's state from the robot driver's status (``extra.guard``); None when it does not say."""
-    for r in svc.query(keys.SVC_STATUS.pattern(svc.prefix, service=driver), expect="rfc.status", timeout=timeout):
+    key = keys.SVC_STATUS.pattern(svc.prefix, service=driver, instance=cell or "*")
+    for r in svc.query(key, expect="rfc.status", timeout=timeout):
         if r.msg is not None and isinstance(r.msg["extra"].get("guard"), dict):
             return r.msg["extra"]["guard"]
     return None
@@ -665,7 +672,7 @@ def main(settings: Settings, zconf) -> int:
                                  "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered}
             svc.ready("idle")
             kept = [recover(svc, spec, robot=r) for spec in (keys.ESTOP, keys.ARM, keys.TASK_STATE)]
-            n.recovered = int(n.recover(*kept, guard=robot_guard(svc)))
+            n.recovered = int(n.recover(*kept, guard=robot_guard(svc, cell=settings.cell)))
             return n
 
         run_with_catalog(svc, start)

@@ -191,6 +191,9 @@ class Settings(SceneSettings, ServiceSettings):
         Publish ``{prefix}/sim/truth/**``.
     guard : dict
         Fields of :class:`rfcompass.guard.GuardSettings` (the safety envelope, the 2 s window).
+    cell : str
+        Instance name of this robot's cell (a fleet runs one cell of services per robot): the
+        dead man counts only that planner's token; empty: any planner's (one robot).
     motion_step : float
         Simulated seconds per step of a motion (at most 0.02): the e-stop stops within one step.
     motion_pace : float
@@ -218,6 +221,7 @@ class Settings(SceneSettings, ServiceSettings):
     gripper: str = ""
     publish_truth: bool = True
     guard: dict = field(default_factory=dict)
+    cell: str = ""
     motion_step: float = MAX_STEP
     motion_pace: float = 0.0
 
@@ -920,7 +924,8 @@ def main(settings: Settings, zconf) -> int:
             svc.serve(keys.SCAN.key(p, reader=settings.reader), n.on_scan, expect="rfc.scan.request")
             svc.subscribe(keys.CMD.key(p, robot=settings.robot), n.on_cmd, expect="rfc.cmd")
             svc.subscribe(keys.ESTOP.key(p, robot=settings.robot), n.on_estop, expect="rfc.estop")
-            svc.watch(keys.SVC_TOKEN.pattern(p, service="planner"), n.on_planner_token)
+            # the dead man: with `cell`, only the planner of this robot's cell (another robot's does not count)
+            svc.watch(keys.SVC_TOKEN.pattern(p, service="planner", instance=settings.cell or "*"), n.on_planner_token)
             svc.extra = lambda: {"scene": n.scene.name, "room_size": list(n.scene.room.size[:2]),
                                  "layout": settings.layout, "nlos": settings.nlos,
                                  "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
