@@ -154,3 +154,18 @@ def test_a_command_whose_outcome_was_lost_in_a_pause_is_followed_by_a_measuremen
     node.on_cmd_timeout()  # no cmd/state came: not a failed task, a measurement
     assert node.task is not None and node.wait[0] == "scan" and len(svc.requests) == n + 1
     assert svc.states()[-1]["event"] == "retry" and "no outcome of t1-cmd3" in svc.states()[-1]["message"]
+
+
+def test_a_planner_with_a_cell_counts_only_its_cells_services():
+    _, node = planner(cell="cell2")
+    node.alive = set()
+    for service in node.s.requires:
+        node.on_token(f"rfc/svc/{service}/main", True)  # another robot's cell
+    assert node.missing() == set(node.s.requires)
+    for service in node.s.requires:
+        node.on_token(f"rfc/svc/{service}/cell2", True)
+    assert node.missing() == set()
+    _, anyone = planner()
+    anyone.alive = set()
+    anyone.on_token("rfc/svc/world/cell7", True)  # without a cell: any instance (one robot)
+    assert "world" in anyone.alive
