@@ -10,8 +10,9 @@ instance name (``main``, ``cell2``, ...), the robot and reader named ``youbot``/
 ``youbot2``/``reader2``, ... — the key layout (``{prefix}/{robot}/...``, ``{prefix}/{reader}/...``)
 keeps each cell's traffic on its own keys; the planner's ``requires`` and the world's dead man
 count only their cell's tokens (``cell`` setting). One router and one catalog (with a robot entry
-per cell, its own EPCs) serve every cell. Only the first cell's world publishes the truth
-(evaluation only; parts of the same name would share its keys).
+per cell, its own EPCs) serve every cell. Every cell's world is its own room, the same one
+(small_lab, seed 2, the part 2 m away): the same task side by side. Only the first cell's world
+publishes the truth (evaluation only; parts of the same name would share its keys).
 
 For every cell count it reports the sweep → estimate latency (from the last sweep of a scan
 arriving at this tool to its estimate arriving, p50/p99 over every scan of every task), the
@@ -42,7 +43,7 @@ from rfcompass.mesh.procs import Mesh, client_config, free_port
 from rfcompass.mesh.runtime import LivenessWatch, query, statuses
 
 CELL_SERVICES = ("world", "tag_sensing", "odometry", "proximity", "localization", "grasp", "planner")
-PARTS = ("table_leg_3", "table_leg_1", "table_leg_2", "table_leg_4")
+PART = "table_leg_3"  # every cell the same room, seed and part: the same task, side by side
 
 
 def cell_names(i: int) -> dict:
@@ -144,7 +145,7 @@ def run_cells(n: int, logs: pathlib.Path, timeout: float) -> dict:
             for svc in CELL_SERVICES:
                 sets = [f"instance={c['instance']}", f"robot={c['robot']}", f"reader={c['reader']}"]
                 if svc == "world":
-                    sets += ["ideal=true", f"seed={i + 1}", "distance=2.0", f"part={PARTS[(i - 1) % len(PARTS)]}",
+                    sets += ["ideal=true", "seed=2", "distance=2.0", f"part={PART}",
                              f"cell={c['instance']}", f"publish_truth={'true' if i == 1 else 'false'}"]
                 if svc == "planner":
                     sets += [f"cell={c['instance']}", 'fetch={"max_scans": 40}']
@@ -167,7 +168,7 @@ def run_cells(n: int, logs: pathlib.Path, timeout: float) -> dict:
                 c = cell_names(i)
                 task_id = f"fleet-{c['robot']}"
                 r = query(session, keys.TASK.key(robot=c["robot"]), schema="rfc.task",
-                          body={"task_id": task_id, "action": "fetch", "part": PARTS[(i - 1) % len(PARTS)]},
+                          body={"task_id": task_id, "action": "fetch", "part": PART},
                           expect="rfc.task.state", timeout=10)
                 assert r and r[0].ok, r[0].describe() if r else "no reply"
                 tasks[c["robot"]] = task_id

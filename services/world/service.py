@@ -431,6 +431,9 @@ class WorldNode:
         self.s = s
         p, r, rd = s.prefix, s.robot, s.reader
         scene = scene_for(s)
+        if not s.scene and scene.robot != r:
+            # a preset layout holds whichever catalog robot the settings name (a fleet: youbot2, ...)
+            scene = dataclasses.replace(scene, robot=r)
         if scene.robot != r:
             raise ConfigError(f"the scene's robot is {scene.robot!r} but settings.robot is {r!r}")
         self.scene = scene
