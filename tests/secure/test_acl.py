@@ -134,6 +134,22 @@ def test_the_safety_relevant_cases(block):
                                                                                          instance="main"))
 
 
+def test_restarted_services_may_ask_the_router_for_the_kept_state_and_nobody_may_answer_for_it(block):
+    """The router keeps task state, odometry, arm and e-stop (local to it: no rule); the hosts whose
+    services take them up after a restart may ask, the answers come back to them, and no host may
+    declare a queryable of its own on them (a false kept state)."""
+    asks = {"workstation": (keys.TASK_STATE, keys.ARM, keys.ESTOP), "robot": (keys.ODOM,)}
+    for who, specs in asks.items():
+        for spec in specs:
+            key = spec.key(robot="youbot")
+            assert allowed(block, who, "query", "ingress", key), (who, spec.name)
+            assert allowed(block, who, "reply", "egress", key), (who, spec.name)
+    for spec in keys.KEPT:
+        for who in ("workstation", "robot", "reader"):
+            assert not allowed(block, who, "declare_queryable", "ingress", spec.key(robot="youbot")), (who, spec.name)
+    assert not allowed(block, "reader", "query", "ingress", keys.TASK_STATE.key(robot="youbot"))
+
+
 def test_hosts_without_a_certificate_or_profile_are_refused():
     from rfcompass.core.errors import ConfigError
 
