@@ -10,8 +10,9 @@ The network faults of a deployment on Wi-Fi, each during a whole fetch task acro
 hosts (the ideal world: these test the wire, not the estimators): the reader host's link down
 for 5 s, 10 % loss and 50 ± 20 ms delay on the robot's and the reader's links (``tc netem``;
 skipped where the kernel has no netem), the router killed mid-task (its host's supervisor starts
-it again), proximity stopped (SIGSTOP) for 10 s. One of them runs in the default suite; the whole
-matrix, and a run without a fault to compare with, is marked ``faults``::
+it again), proximity stopped (SIGSTOP) for 10 s. The secured fetch of the default suite takes the
+reader's link down for 5 s on the way (no extra deployment, a few seconds more); the whole matrix,
+and a run without a fault to compare with, is marked ``faults``::
 
     pytest -m faults tests/mesh/test_netns.py
 
@@ -153,7 +154,6 @@ def fetch_cmd(ws_ns: str, router: str, certs) -> list[str]:
 
 @pytest.mark.full
 def test_secured_fetch_across_three_hosts(hosts, tmp_path):
-    ws_ns = hosts["ws"][0]
     rdr_ns = hosts["rdr"][0]
     stranger = tmp_path / "stranger"  # a CA of its own, with an identity named like a host of ours
     subprocess.run([*CLI, "certs", "init", "--out", str(stranger), "--hosts", "robot"], check=True,
@@ -180,8 +180,10 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
                                         "monitor"],
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                        start_new_session=True)
-            fetch = subprocess.run(fetch_cmd(ws_ns, router, certs), capture_output=True, text=True, timeout=600)
-            out = fetch.stdout + fetch.stderr
+            # the fault of the default suite: the reader host's link down for 5 s after the first step
+            lines, returncode, did, _wall = fetch_with_fault(hosts, router, certs, "link_down")
+            out = "\n".join(lines)
+            assert did, "the link never went down"
             monitor.send_signal(signal.SIGTERM)
             seen, _err = monitor.communicate(timeout=30)
             # each namespace holds the services its profile lists
@@ -196,7 +198,7 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
             steps = [line for line in out.splitlines() if " observation " in line]
             assert len(steps) >= 2, f"no measurement crossed the namespaces:\n{out}"
             # the robot profile's scene (small_lab, seed 1, 2 m) with the default chain: grasped
-            assert "result: done" in out and fetch.returncode == 0, f"the fetch did not grasp the part:\n{out}"
+            assert "result: done" in out and returncode == 0, f"the fetch did not grasp the part:\n{out}"
             keys_seen = json.loads(seen)["keys"]
             assert any("/estimate/" in k for k in keys_seen), sorted(keys_seen)
             assert not any(k.startswith("rfc/sim/truth") for k in keys_seen), "a monitor read the truth"
@@ -257,9 +259,32 @@ FAULTS = {"link_down": link_down, "router_restart": router_restart, "sigstop": s
 NETEM = ("loss", "10%", "delay", "50ms", "20ms", "distribution", "normal")
 
 
+def fetch_with_fault(hosts, router: str, certs, fault: str) -> tuple[list[str], int, list[str], float]:
+    """``deploy/fetch.py`` as the operator, with ``fault`` (of :data:`FAULTS`; others: none) started
+    after the first measurement. Returns its lines, exit code, what the fault did and the wall time."""
+    t0 = time.monotonic()
+    fetch = subprocess.Popen(fetch_cmd(hosts["ws"][0], router, certs), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines, did, worker = [], [], None
+    try:
+        for line in fetch.stdout:
+            lines.append(line.rstrip())
+            if worker is None and fault in FAULTS and " observation " in line:
+                # mid-task: after the first measurement, while the robot moves and the next scan is made
+                worker = threading.Thread(target=lambda: did.append(FAULTS[fault](hosts)), daemon=True)
+                worker.start()
+        fetch.wait(30)
+    finally:
+        if fetch.poll() is None:
+            fetch.kill()
+            fetch.wait()
+        if worker is not None:
+            worker.join(30)
+    return lines, fetch.returncode, did, time.monotonic() - t0
+
+
 def run_fault(hosts, tmp_path, fault: str) -> dict:
     """One fetch across the three hosts with ``fault`` during it (``none``: without); the outcome and costs."""
-    ws_ns = hosts["ws"][0]
     netem = []
     with deployment(hosts, tmp_path, ["--set", "world.ideal=true"]) as (router, certs, _launchers):
         if fault == "netem":
@@ -269,32 +294,15 @@ def run_fault(hosts, tmp_path, fault: str) -> dict:
                 ns = hosts[h][0]
                 sh("ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", LINKS[ns], "root", "netem", *NETEM)
                 netem.append(ns)
-        fetch = None
         try:
             before = probe(hosts["rdr"][0], "status", router, str(certs), "monitor",
                            ",".join(["router", "catalog", "world", "tag_sensing", "odometry", "proximity",
                                      "localization", "grasp", "planner"]))
-            t0 = time.monotonic()
-            fetch = subprocess.Popen(fetch_cmd(ws_ns, router, certs), stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, text=True, start_new_session=True)
-            lines, did, worker = [], [], None
-            for line in fetch.stdout:
-                lines.append(line.rstrip())
-                if worker is None and fault in FAULTS and " observation " in line:
-                    # mid-task: after the first measurement, while the robot moves and the next scan is made
-                    worker = threading.Thread(target=lambda: did.append(FAULTS[fault](hosts)), daemon=True)
-                    worker.start()
-            fetch.wait(30)
-            wall = time.monotonic() - t0
-            if worker is not None:
-                worker.join(30)
+            lines, _code, did, wall = fetch_with_fault(hosts, router, certs, fault)
             stats = probe(hosts["rdr"][0], "status", router, str(certs), "monitor")
         finally:
             for ns in netem:
                 sh("ip", "netns", "exec", ns, "tc", "qdisc", "del", "dev", LINKS[ns], "root", check=False)
-            if fetch is not None and fetch.poll() is None:
-                fetch.kill()
-                fetch.wait()
     world = stats.get("world/main", {}).get("extra", {})
     world0 = before.get("world/main", {}).get("extra", {})
     sensing = stats.get("tag_sensing/main", {}).get("extra", {})
@@ -324,11 +332,6 @@ def _check(row: dict) -> None:
     log = "\n".join(row["lines"])
     assert row["grasped"], f"{row['fault']}: the task did not grasp ({row['result']}):\n{log}"
     assert row["fault"] not in FAULTS or row["did"] != "none", "the fault never happened"
-
-
-def test_reader_link_down_for_5_s_mid_task_and_the_task_grasps(hosts, tmp_path):
-    """The representative fault of the default suite (the others: ``-m faults``)."""
-    _check(run_fault(hosts, tmp_path, "link_down"))
 
 
 @pytest.mark.faults
