@@ -400,7 +400,7 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
                         ys = "" if yerr is None else f"{math.degrees(yerr):.1f}°"
                         say(f"{b['step']:>4}  {b['state']:<11}  {_fmt_est(b['estimate'])}  {d2g:>7}  {es:>8}  "
                             f"{ys:>7}  {b['message']}")
-                    elif b["event"] in ("grasp_plan", "grasp_result", "waiting", "resumed", "retry"):
+                    elif b["event"] in ("grasp_plan", "grasp_result", "waiting", "resumed", "retry", "recovered"):
                         say(f"{'':>4}  {b['state']:<11}  {b['event']}: {b['message']}")
                     if b["event"] == "finished":
                         final = b
@@ -500,6 +500,7 @@ def fault_summary(supervision: dict, states: list, task_id: str, stats: dict) ->
         "supervisor_events": supervision["events"],
         "waits": [b["message"] for b in mine if b["event"] == "waiting"],
         "resumes": [b["message"] for b in mine if b["event"] == "resumed"],
+        "recovered": [b["message"] for b in mine if b["event"] == "recovered"],
         "retries": [b["message"] for b in mine if b["event"] == "retry"],
         "sensing": sensing,
     }
