@@ -172,6 +172,8 @@ class PlannerNode:
         self.cmd_seq = 0
         self.recovered = 0
         self.cmd_interrupted = False
+        self.resyncing = False
+        self.resyncs = 0
 
     # -- liveliness ------------------------------------------------------------------------
     def on_token(self, key: str, alive: bool) -> None:
@@ -507,6 +509,11 @@ class PlannerNode:
         if self.task is None or self.wait is None or self.wait[0] != "cmd" or b["cmd_id"] != self.wait[1]:
             return
         if b["state"] == "accepted":
+            self.resyncing = False
+            return
+        if (b["state"] == "rejected" and b.get("code") == "not_active_task" and self.cmd_seq > 1
+                and not self.resyncing and not self.estopped):
+            self.resync(self.wait[2])
             return
         if self.estopped:
             # cut short (or refused) by the e-stop: the release measures again before anything moves
@@ -558,6 +565,19 @@ class PlannerNode:
         self.wait = None
         self.execute(self.task.measure_again())
 
+
+    def resync(self, action: Action) -> None:
+        """The robot's guard holds no command of this task: its first one was lost on the way (sent
+        while the router was down, say), so every later ``seq`` is refused as ``not_active_task``.
+        Start the task's sequence again — the guard accepts ``seq`` 1 of a task that is not its
+        active one, stamped after its last command — and send the refused command again, once."""
+        self._cancel_timer()
+        self.resyncing = True
+        self.resyncs += 1
+        self.cmd_seq = 0
+        self.publish_state("retry", "the robot's guard holds no command of this task (its first was lost): "
+                                    "sequence started again at 1")
+        self.command(action)
 
     def lost_command(self) -> None:
         """No outcome of a command that a pause interrupted (the router restarted, say): the guard's
@@ -669,7 +689,8 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.ESTOP.key(p, robot=r), n.on_estop, expect="rfc.estop")
             svc.serve(keys.TASK.key(p, robot=r), n.on_task, expect="rfc.task")
             svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused, "estop": n.estopped,
-                                 "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered}
+                                 "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered,
+                                 "resyncs": n.resyncs}
             svc.ready("idle")
             kept = [recover(svc, spec, robot=r) for spec in (keys.ESTOP, keys.ARM, keys.TASK_STATE)]
             n.recovered = int(n.recover(*kept, guard=robot_guard(svc, cell=settings.cell)))

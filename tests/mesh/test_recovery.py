@@ -169,3 +169,24 @@ def test_a_planner_with_a_cell_counts_only_its_cells_services():
     anyone.alive = set()
     anyone.on_token("rfc/svc/world/cell7", True)  # without a cell: any instance (one robot)
     assert "world" in anyone.alive
+
+
+def test_a_task_whose_first_command_was_lost_starts_its_sequence_again_once():
+    svc, node = planner()
+    running_state(svc, node)
+    node.cmd_seq = 4
+    node.command(MoveHand(Rigid2(0.5, 0.0, 0.0)))
+    cmd = [b for _, s, b in svc.published if s == "rfc.cmd"][-1]
+    assert cmd["seq"] == 5
+
+    def refuse(c, code="not_active_task"):
+        node.on_cmd_state(msg("rfc.cmd.state", {
+            "cmd_id": c["cmd_id"], "robot": "youbot", "action": c["action"], "state": "rejected",
+            "message": "the active task is None", "hand": {"x": 0.5, "y": 0.0, "yaw": 0.0}, "grasped": None,
+            "code": code}, "youbot/base"), "rfc/youbot/cmd/state")
+
+    refuse(cmd)
+    again = [b for _, s, b in svc.published if s == "rfc.cmd"][-1]
+    assert again["seq"] == 1 and again["action"] == "move_hand" and node.resyncs == 1  # a new first command
+    refuse(again)  # refused again: not a loop of restarts, a failed motion as before
+    assert node.resyncs == 1 and [b for _, s, b in svc.published if s == "rfc.cmd"][-1] is again
