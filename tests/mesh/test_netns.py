@@ -10,9 +10,8 @@ The network faults of a deployment on Wi-Fi, each during a whole fetch task acro
 hosts (the ideal world: these test the wire, not the estimators): the reader host's link down
 for 5 s, 10 % loss and 50 ± 20 ms delay on the robot's and the reader's links (``tc netem``;
 skipped where the kernel has no netem), the router killed mid-task (its host's supervisor starts
-it again), proximity stopped (SIGSTOP) for 10 s. The secured fetch of the default suite takes the
-reader's link down for 5 s on the way (no extra deployment, a few seconds more); the whole matrix,
-and a run without a fault to compare with, is marked ``faults``::
+it again), proximity stopped (SIGSTOP) for 10 s. The link down runs in the default suite; the
+whole matrix, and a run without a fault to compare with, is marked ``faults``::
 
     pytest -m faults tests/mesh/test_netns.py
 
@@ -180,10 +179,8 @@ def test_secured_fetch_across_three_hosts(hosts, tmp_path):
                                         "monitor"],
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                        start_new_session=True)
-            # the fault of the default suite: the reader host's link down for 5 s after the first step
-            lines, returncode, did, _wall = fetch_with_fault(hosts, router, certs, "link_down")
+            lines, returncode, _did, _wall = fetch_with_fault(hosts, router, certs, "none")
             out = "\n".join(lines)
-            assert did, "the link never went down"
             monitor.send_signal(signal.SIGTERM)
             seen, _err = monitor.communicate(timeout=30)
             # each namespace holds the services its profile lists
@@ -332,6 +329,11 @@ def _check(row: dict) -> None:
     log = "\n".join(row["lines"])
     assert row["grasped"], f"{row['fault']}: the task did not grasp ({row['result']}):\n{log}"
     assert row["fault"] not in FAULTS or row["did"] != "none", "the fault never happened"
+
+
+def test_reader_link_down_for_5_s_mid_task_and_the_task_grasps(hosts, tmp_path):
+    """The representative fault of the default suite (the others: ``-m faults``)."""
+    _check(run_fault(hosts, tmp_path, "link_down"))
 
 
 @pytest.mark.faults
