@@ -139,6 +139,7 @@ def test_kill_and_restart_proximity_then_localization_mid_task(mesh):
     assert m.procs["proximity"].running() and m.procs["localization"].running()
 
 
+@pytest.mark.full
 def test_planner_then_proximity_killed_mid_task_come_back_and_the_task_grasps(tmp_path):
     """SIGKILL the planner while a command is under way, then proximity: the supervisor restarts
     both, the planner takes its task up from the router's kept state (same task, the guard's

@@ -10,8 +10,9 @@ The network faults of a deployment on Wi-Fi, each during a whole fetch task acro
 hosts (the ideal world: these test the wire, not the estimators): the reader host's link down
 for 5 s, 10 % loss and 50 ± 20 ms delay on the robot's and the reader's links (``tc netem``;
 skipped where the kernel has no netem), the router killed mid-task (its host's supervisor starts
-it again), proximity stopped (SIGSTOP) for 10 s. The link down runs in the default suite; the
-whole matrix, and a run without a fault to compare with, is marked ``faults``::
+it again), proximity stopped (SIGSTOP) for 10 s. The link down alone is in the ``full`` tier (``pytest -m
+full``, with the other whole tasks); the whole matrix, and a run without a fault to compare with,
+is marked ``faults``::
 
     pytest -m faults tests/mesh/test_netns.py
 
@@ -331,6 +332,7 @@ def _check(row: dict) -> None:
     assert row["fault"] not in FAULTS or row["did"] != "none", "the fault never happened"
 
 
+@pytest.mark.full
 def test_reader_link_down_for_5_s_mid_task_and_the_task_grasps(hosts, tmp_path):
     """The representative fault of the default suite (the others: ``-m faults``)."""
     _check(run_fault(hosts, tmp_path, "link_down"))
