@@ -92,7 +92,7 @@ def msg(b):
 
 def test_tag_sensing_recovers_a_pass_with_a_gap_and_counts_one_it_cannot():
     svc = FakeService()
-    node = TagSensingNode(svc, Settings(min_reads=20))
+    node = TagSensingNode(svc, Settings(min_reads=20, min_coverage=0.5))  # one batch of six: too little
     good = batches(make_pass("p1"))
     for b in good[:1] + good[2:]:
         node.on_reads(msg(b), "rfc/reader/reads")
