@@ -102,7 +102,13 @@ class InformedFetch(FetchTask):
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
-        return self._do(Scan(dict(self.i.coarse), "coarse: where to drive"))
+        plan = dict(self.i.coarse)
+        if self.lost:
+            # the last scan placed no part tag (too few passes crossing at it, or too weak):
+            # the next one goes round all four sides
+            plan["passes"] = max(int(plan.get("passes", 2)), 4)
+            return self._do(Scan(plan, "coarse, four sides: the last scan placed no part tag"))
+        return self._do(Scan(plan, "coarse: where to drive"))
 
     def fine_scan(self) -> Action:
         plan = dict(self.i.fine)

@@ -291,6 +291,16 @@ def test_out_of_reach_after_a_fine_scan_drives_by_that_estimate_without_a_coarse
     assert isinstance(task.on_motion_done(True), (MoveHand, PlanGrasp))
 
 
+def test_a_coarse_scan_without_an_estimate_is_followed_by_one_on_all_four_sides():
+    from rfcompass.planner.informed import InformedFetch
+
+    task = InformedFetch(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    first = task.start()
+    assert isinstance(first, Scan) and first.plan["passes"] == 2
+    again = task.on_observation(Observation(None, {}, CAT.robot("youbot").default_hand))
+    assert isinstance(again, Scan) and again.plan["passes"] == 4
+
+
 def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
     task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_step=1.5))
     m = task.nav_move(Estimate(2.0, 0.0, None))
