@@ -39,6 +39,7 @@ class CatalogCache:
         self._timeout = timeout
         self._pending: dict | None = None
         self._want_revision: int | None = None
+        self._empty = 0  # answers without a robot in a row
         p = svc.prefix
         svc.watch(keys.SVC_TOKEN.pattern(p, service="catalog"), self._on_token)
         svc.subscribe(keys.CATALOG_CHANGED.key(p), self._on_changed_msg, expect="rfc.catalog.changed")
@@ -50,6 +51,10 @@ class CatalogCache:
     def _on_changed_msg(self, msg: Message, key: str) -> None:
         if self.catalog is None or msg["revision"] != self.catalog.revision:
             self._want_revision = msg["revision"]
+            self.fetch()
+
+    def _retry(self) -> None:
+        if self.catalog is None and self._pending is None:
             self.fetch()
 
     def fetch(self) -> None:
@@ -86,7 +91,13 @@ class CatalogCache:
             if pending["problems"]:
                 self.svc.log.warning("catalog replies not understood: %s", pending["problems"][:3])
             if not pending["robots"]:
-                self.svc.log.warning("the catalog answered no robot; retrying when it changes")
+                # its token may come before its queryables answer (or a stand-in's before it is
+                # filled): ask again soon, as well as when it changes
+                self._empty += 1
+                delay = min(5.0, 0.5 * 2 ** (self._empty - 1))
+                self.svc.log.warning("the catalog answered no robot; asking again in %.1f s", delay)
+                if self.catalog is None:
+                    self.svc.call_later(delay, self._retry)
                 return
             try:
                 cat = Catalog(
@@ -101,6 +112,7 @@ class CatalogCache:
             first = self.catalog is None
             self.catalog = cat
             self._want_revision = None
+            self._empty = 0
             self.svc.log.info("catalog loaded: %d robot(s), %d part(s), %d gripper(s)",
                               len(cat.robots), len(cat.parts), len(cat.grippers))
             if first:
