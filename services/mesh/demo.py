@@ -83,7 +83,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--settings", metavar="FILE", help="settings file passed to every service")
     parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
                         help="override one service's setting, e.g. --set world.seed=3 (repeatable)")
-    parser.add_argument("--timeout", type=float, default=110.0, help="seconds the task may take")
+    parser.add_argument("--timeout", type=float, default=600.0,
+                        help="wall seconds the task may take (a scan of the realistic world costs 10-40 s of "
+                             "compute on 2 cores)")
     parser.add_argument("--start-timeout", type=float, default=60.0, help="seconds the services may take to start")
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
     parser.add_argument("--replace", metavar="SERVICE=CMD", action="append", default=[],
