@@ -117,3 +117,22 @@ def stepped_world():
 
     make.service = SteppedService  # the stand-in alone, for a node built otherwise
     return make
+
+
+def _refs(node):
+    """Every ``$ref`` value in a JSON document, depth first."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            if k == "$ref":
+                yield v
+            else:
+                yield from _refs(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _refs(v)
+
+
+@pytest.fixture(scope="session")
+def schema_refs():
+    """A function: every ``$ref`` value in a JSON document."""
+    return _refs

@@ -175,20 +175,7 @@ def test_random_maps_only_ever_raise_wire_errors(d):
         codec.decode(msgpack.packb(d, use_bin_type=True))
 
 
-def _refs(node):
-    """Every ``$ref`` value in a JSON document."""
-    if isinstance(node, dict):
-        for k, v in node.items():
-            if k == "$ref":
-                yield v
-            else:
-                yield from _refs(v)
-    elif isinstance(node, list):
-        for v in node:
-            yield from _refs(v)
-
-
-def test_schemas_are_language_neutral_json():
+def test_schemas_are_language_neutral_json(schema_refs):
     """Each file names itself by URN, and every reference resolves within the schema folder (no
     paths, no network), so any JSON Schema 2020-12 validator in any language can load the set."""
     docs = {p.name.removesuffix(".json"): json.loads(p.read_text()) for p in (ROOT / "schemas").glob("*.json")}
@@ -196,7 +183,7 @@ def test_schemas_are_language_neutral_json():
     by_id = {doc["$id"]: doc for doc in docs.values()}
     for name, doc in docs.items():
         assert doc["$id"] == f"urn:rfcompass:{name}", name
-        for ref in _refs(doc):
+        for ref in schema_refs(doc):
             base, _, pointer = ref.partition("#")
             assert base == "" or base in by_id, f"{name}: $ref {ref!r} names no schema of the folder"
             target = by_id[base] if base else doc

@@ -64,27 +64,15 @@ def exported(tmp_path_factory):
     return out
 
 
-def test_export_writes_every_version_with_refs_between_the_files(exported):
+def test_export_writes_every_version_with_refs_between_the_files(exported, schema_refs):
     files = {p.name for p in exported.glob("*.json")}
     assert files == {f"{n}.v{v}.json" for (n, v) in registry.documents()}
     for p in exported.glob("*.json"):
         doc = json.loads(p.read_text())
         assert "$id" not in doc
-        refs = list(_refs(doc))
+        refs = list(schema_refs(doc))
         assert all(r.split("#")[0] in files or r.startswith("#") for r in refs), p.name
         assert not any(r.startswith("urn:") for r in refs), p.name
-
-
-def _refs(node):
-    if isinstance(node, dict):
-        for k, v in node.items():
-            if k == "$ref":
-                yield v
-            else:
-                yield from _refs(v)
-    elif isinstance(node, list):
-        for v in node:
-            yield from _refs(v)
 
 
 def test_exported_schemas_validate_real_messages_from_the_folder_alone(exported):
