@@ -297,9 +297,21 @@ class LocalizationNode:
             raise Refused("geometry", f"task fusion places a tag from its distances to >= 3 robot tags; sweep "
                           f"{b['sweep_id']} gives {len(rows)}")
         r = np.array([robot_xy[b["robot_tags"][j]] for j in rows], dtype=float)
+        cov = b.get("covariance")
+        if cov is not None and np.shape(cov) != (len(b["object_tags"]), 2, 2):
+            raise Refused("bad_request", f"sweep {b['sweep_id']}: covariance has shape {np.shape(cov)}, not "
+                          f"({len(b['object_tags'])}, 2, 2) (one per object tag)")
         out = {}
         for i, tag in enumerate(b["object_tags"]):
             p, rms = trilaterate(d[i, rows], r)
+            if cov is not None:
+                # the proximity method located the tag and says how well (multitrack's jackknife);
+                # the trilateration's misfit adds to it
+                c = 0.5 * (np.asarray(cov[i], float) + np.asarray(cov[i], float).T) + rms * rms * np.eye(2)
+                if not (np.all(np.isfinite(c)) and np.linalg.eigvalsh(c).min() > 0):
+                    raise Refused("bad_request", f"sweep {b['sweep_id']}: covariance of tag {tag} is not positive")
+                out[tag] = (p, c)
+                continue
             sigma = max(self.s.fix_sigma, rms)
             out[tag] = (p, sigma * sigma * np.eye(2))
         return out

@@ -17,8 +17,10 @@ tags' height above the floor): methods that calibrate the passes on the robot's 
 sweep's robot tags are theirs, and otherwise the line gets an error saying what to add. Methods
 that do not need it ignore it.
 
-Output line: ``{"id": "s1", "method": ..., "proximity": [{"object_tag", "robot_tag", "distance"}, ...]}``
-or ``{"id": "s1", "error": "what is wrong"}``; the next line is processed either way.
+Output line: ``{"id": "s1", "method": ..., "proximity": [{"object_tag", "robot_tag", "distance"}, ...]}``,
+with ``"covariance": {object_tag: [[xx, xy], [xy, yy]]}`` (m², robot frame) from a method that
+locates the object tags (``multitrack`` over crossing passes); or ``{"id": "s1", "error": "what is
+wrong"}``; the next line is processed either way.
 Exit status 0 once the input was read, 2 for usage errors (e.g. an unreadable --input).
 """
 
@@ -84,7 +86,10 @@ def process_line(line: str, method: str = DEFAULT_METHOD) -> dict:
         out = pm.to_list(rename=spelt)
         if not all(math.isfinite(p["distance"]) for p in out):
             raise InputError("the method produced a non-finite distance")
-        return {"id": ident, "method": pm.method, "proximity": out}
+        res = {"id": ident, "method": pm.method, "proximity": out}
+        if pm.covariance is not None:  # a locating method: how well it placed each object tag
+            res["covariance"] = {spelt[e]: c.tolist() for e, c in zip(pm.object_tags, pm.covariance, strict=True)}
+        return res
     except InputError as exc:
         return {"id": ident, "error": str(exc)}
 

@@ -28,6 +28,9 @@ class ProximityMatrix:
     left_out : dict
         Object tag → why the method could not place it (``multitrack``: its passes do not
         cross); such tags are not among ``object_tags``.
+    covariance : ndarray, shape (K, 2, 2), optional
+        Where a method locates the object tags in the robot frame (``multitrack``), the covariance
+        of each tag's location, metres² (x, y of the robot frame); None from the other methods.
     """
 
     object_tags: tuple[str, ...]
@@ -36,6 +39,7 @@ class ProximityMatrix:
     method: str
     n_sweeps: int = 1
     left_out: dict = field(default_factory=dict)
+    covariance: np.ndarray | None = None
 
     def to_list(self, rename: dict[str, str] | None = None) -> list[dict]:
         """The ``proximity`` list of ``rfcompass localize``: ``[{object_tag, robot_tag, distance}]``.
@@ -92,17 +96,20 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
         d = np.asarray(joint(sweeps, object_tags, robot_tags), dtype=float)
         left = dict(getattr(m, "left_out", None) or {}) if d.shape == shape else {}
         placed = [i for i, e in enumerate(object_tags) if e not in left]
+        spread = getattr(m, "spread", None) or {}
+        cov = np.array([spread[object_tags[i]] for i in placed], dtype=float) \
+            if placed and all(object_tags[i] in spread for i in placed) else None
         if left and placed and np.all(np.isnan(d[[i for i in range(len(object_tags)) if i not in placed]])):
             # the method said which tags it could not place (NaN rows): the others stand
             return ProximityMatrix(tuple(object_tags[i] for i in placed), robot_tags, d[placed], m.name,
-                                   len(sweeps), {e: left[e] for e in object_tags if e in left})
+                                   len(sweeps), {e: left[e] for e in object_tags if e in left}, cov)
         if left and not placed:
             raise InputError(f"method {m.name} could place none of the object tags: "
                              + "; ".join(f"{e}: {why}" for e, why in left.items()))
         if d.shape != shape or not np.all(np.isfinite(d)):
             raise InputError(f"method {m.name} returned an unusable matrix for sweeps "
                              f"{', '.join(sw.sweep_id for sw in sweeps)}")
-        return ProximityMatrix(object_tags, robot_tags, d, m.name, len(sweeps))
+        return ProximityMatrix(object_tags, robot_tags, d, m.name, len(sweeps), covariance=cov)
     per_sweep = []
     for sw in sweeps:
         orows = np.array([sw.index(e) for e in object_tags])

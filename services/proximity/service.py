@@ -196,11 +196,14 @@ class ProximityNode:
                     ptags = [(e, t) for e, t in ptags if e in row_of]  # a tag the method could not place: none
                     if not ptags:
                         continue
-                    d = np.ascontiguousarray(pm.distance[[row_of[e] for e, _ in ptags]], dtype="<f8")
-                    self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
-                        "sweep_id": gid, "robot": robot, "part": part,
-                        "object_tags": [t for _, t in ptags], "robot_tags": [t for _, t in rin], "distance": d,
-                    }, frame=g["frame"], stamp_ns=g["stamp"])
+                    rows = [row_of[e] for e, _ in ptags]
+                    body = {"sweep_id": gid, "robot": robot, "part": part, "object_tags": [t for _, t in ptags],
+                            "robot_tags": [t for _, t in rin],
+                            "distance": np.ascontiguousarray(pm.distance[rows], dtype="<f8")}
+                    if pm.covariance is not None:  # where the method located each tag: how well
+                        body["covariance"] = np.ascontiguousarray(pm.covariance[rows], dtype="<f8")
+                    self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity",
+                                     body, frame=g["frame"], stamp_ns=g["stamp"])
                     published += 1
         self.sweeps += len(sweeps)
         if not published and failed:

@@ -80,3 +80,35 @@ def test_every_scan_of_the_task_counts_and_a_missed_grasp_or_a_new_task_discount
     node.on_odom(odom(o, 1100), k_odom)
     node.on_proximity(proximity(concat(part2odom, o.pose.inverse()), "n0", 1100, rng), k_prox)
     assert svc.published[-1][2]["moves"] == 1
+
+
+def test_the_proximity_methods_covariance_is_the_fixs_and_a_bad_one_is_refused():
+    import pytest
+
+    from rfcompass.mesh.runtime import Refused
+
+    part2base = Rigid2(0.55, 0.1, 0.4)
+    k_prox, k_state = keys.PROXIMITY.key(robot="youbot", part=PART.name), keys.TASK_STATE.key(robot="youbot")
+    sigma = {}
+    for label, sd in (("tight", 0.005), ("wide", 0.05), ("none", None)):
+        svc = FakeService()
+        node = LocalizationNode(svc, Settings(), CAT)
+        node.on_task_state(task_state("accepted"), k_state)
+        msg = proximity(part2base, "s0", 100, np.random.default_rng(1), sigma=0.0)
+        if sd is not None:
+            msg = Message("rfc.proximity", 2, msg.stamp_ns, msg.frame,
+                          {**msg.body, "covariance": np.tile(sd * sd * np.eye(2), (len(PART.tags), 1, 1))})
+        node.on_proximity(msg, k_prox)
+        body = svc.published[-1][2]
+        assert body["status"] == "ok"
+        sigma[label] = body["uncertainty"]["sigma_x"]
+    # each tag's fix carries the method's covariance; without one the service's fix_sigma (2 cm)
+    assert sigma["tight"] < sigma["none"] < sigma["wide"], sigma
+    assert sigma["wide"] > 5 * sigma["tight"]
+    node = LocalizationNode(FakeService(), Settings(), CAT)
+    node.on_task_state(task_state("accepted"), k_state)
+    msg = proximity(part2base, "s1", 100, np.random.default_rng(1))
+    n = len(PART.tags)
+    for bad, why in ((np.zeros((n, 3)), "shape"), (np.tile(-np.eye(2), (n, 1, 1)), "not positive")):
+        with pytest.raises(Refused, match=why):
+            node.on_proximity(Message("rfc.proximity", 2, 100, msg.frame, {**msg.body, "covariance": bad}), k_prox)

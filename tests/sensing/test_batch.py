@@ -111,6 +111,7 @@ def test_multitrack_runs_on_any_robot_given_its_layout():
     assert rc == 0 and "error" not in out[0], out[0]
     d = {(p["object_tag"], p["robot_tag"]): p["distance"] for p in out[0]["proximity"]}
     assert len(d) == 2 * 9 and all(np.isfinite(v) and v >= 0 for v in d.values())
+    assert "covariance" not in out[0]  # one pass places no tag in 2-D: no covariance to give
     # without the layout, another robot's tags cannot be calibrated on: a clear error, not a crash
     del body["robot_layout"]
     rc, out = run(json.dumps(body) + "\n", "multitrack")
@@ -127,6 +128,8 @@ def test_multitrack_scan_of_four_passes_on_one_line_locates_the_part_near_the_ha
     for part in body["object_tags"]:
         # the part lies within 25 cm of the hand, ~0.85 m from the base's far end
         assert max(d[(part, h)] for h in hand) < 0.45 < min(d[(part, e)] for e in ends)
+        c = np.array(out[0]["covariance"][part])  # where multitrack placed it, and how well
+        assert c.shape == (2, 2) and np.linalg.eigvalsh(c).min() > 0
 
 
 @pytest.mark.parametrize("layout,match", [

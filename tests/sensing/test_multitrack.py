@@ -23,7 +23,7 @@ import pytest
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InputError
 from rfcompass.proximity import batch, proximity_matrix
-from rfcompass.proximity.methods.multitrack import MultiTrack, default_references, robot_references
+from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, default_references, robot_references
 from rfcompass.tag_sensing import Sweep
 from rfcompass.world import Realism
 
@@ -252,3 +252,43 @@ def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_left_out_saying_why(scan):
     assert pm.object_tags == (q,) and "range is not measured" in pm.left_out[p]
     with pytest.raises(InputError, match="in no calibrated sweep"):
         mt.locate([_keep(sw, set(REFS)) for sw in scan.sweeps], [p], REFS)
+
+
+def test_each_located_tag_carries_a_covariance_that_grows_with_the_worlds_harm(scan, real, demo_scan):
+    # the jackknife over passes follows the error's scale from the ideal world to the realistic one
+    ideal_mt, real_mt = MultiTrack(), MultiTrack()
+    ideal_mt.locate(scan.sweeps, scan.part, REFS)
+    real_mt.locate(real.sweeps, real.part, robot_references(ROBOT, demo_scan[1].robot.hand2base))
+    for mt, parts in ((ideal_mt, scan.part), (real_mt, real.part)):
+        assert set(mt.spread) == set(parts)
+        for c in mt.spread.values():
+            assert c.shape == (2, 2) and np.allclose(c, c.T) and np.linalg.eigvalsh(c).min() > 0
+            assert np.linalg.eigvalsh(c).min() >= mt.spread_floor ** 2 * 0.999
+    sd = {name: np.median([math.sqrt(np.trace(c)) for c in mt.spread.values()])
+          for name, mt in (("ideal", ideal_mt), ("real", real_mt))}
+    # measured 0.5-0.7 cm ideal, 6-15 cm realistic (errors 0.8-2.0 and 3.8-15.8 cm)
+    assert sd["real"] > 2.0 * sd["ideal"], sd
+    # proximity_matrix hands it on, one (2, 2) per object tag, in the rows' order
+    pm = proximity_matrix(scan.sweeps, scan.part, list(REFS), "multitrack", references=REFS)
+    assert pm.covariance.shape == (len(scan.part), 2, 2)
+    assert np.allclose(pm.covariance[0], ideal_mt.spread[scan.part[0]])
+
+
+def test_a_pass_that_disagrees_widens_the_covariance(scan):
+    # the same passes with one pass's calibrated pose turned 6 degrees: its bearings cross the others'
+    # elsewhere, the leave-one-out locations disagree and the covariance says so
+    base = MultiTrack()
+    _, poses = base.locate(scan.sweeps, scan.part, REFS)
+    turned = dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))
+    p1 = turned[scan.sweeps[1].sweep_id]
+    turned[scan.sweeps[1].sweep_id] = TrackPose(p1.heading + math.radians(6.0), p1.origin, p1.score, p1.n_references)
+    mt = MultiTrack()
+    mt._calibrate = lambda ps, refs: turned[ps.sweep.sweep_id]
+    mt.locate(scan.sweeps, scan.part, REFS)
+    for e in scan.part:
+        assert np.trace(mt.spread[e]) > 4.0 * np.trace(base.spread[e]), (mt.spread[e], base.spread[e])
+
+
+def test_one_pass_gives_no_covariance(scan):
+    pm = proximity_matrix(scan.sweeps[0], scan.part, list(REFS), "multitrack", references=REFS)
+    assert pm.covariance is None  # the along-track rule: no location to put a covariance on

@@ -216,6 +216,13 @@ class MultiTrack:
         Passes whose track lines all lie within this angle of each other (radians; parallel or
         antiparallel passes, or one pass) see only the along-track component: the distances
         follow the one-pass rule along their mean direction.
+    spread_scale, spread_floor, spread_two_passes : float
+        The covariance of a located tag (:attr:`spread`): ``spread_scale**2`` times the jackknife
+        covariance over its passes (the tag located again without each pass in turn, where the
+        others still cross) plus ``spread_floor**2`` per axis (metres). A tag located by two
+        crossing passes only has no jackknife: ``spread_two_passes`` per axis. The defaults are
+        fitted on tuning scenes (docs/sensing.md §5.5): there the jackknife's scale follows the
+        error's from the ideal world (0.7 cm) to the realistic one (5 cm), scene by scene hardly.
     """
 
     references: Mapping[str, Sequence[float]] | None = None
@@ -234,6 +241,9 @@ class MultiTrack:
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
+    spread_scale: float = 1.3
+    spread_floor: float = 0.003
+    spread_two_passes: float = 0.05
     name: str = "multitrack"
     partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
@@ -371,6 +381,7 @@ class MultiTrack:
         """
         sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
         self.left_out: dict[str, str] = {}
+        self.spread: dict[str, np.ndarray] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -429,7 +440,21 @@ class MultiTrack:
                                         "its range is not measured")
                     continue
             out[e] = p
+            if scan_spread >= self.min_heading_spread:
+                self.spread[e] = self._spread_of(mine, p, centre)
         return out, poses
+
+    def _spread_of(self, mine, p: np.ndarray, centre: np.ndarray) -> np.ndarray:
+        """Covariance (2, 2) of a tag located at ``p`` by the passes ``mine``: the jackknife over
+        its passes, scaled, plus the floor (see ``spread_scale``)."""
+        loo = [self._focus(mine[:i] + mine[i + 1:], p, centre) for i in range(len(mine))
+               if _spread([m[3] for k, m in enumerate(mine) if k != i]) >= self.min_heading_spread]
+        floor = self.spread_floor ** 2 * np.eye(2)
+        if len(loo) < 2:
+            return self.spread_two_passes ** 2 * np.eye(2) + floor
+        d = np.asarray(loo) - np.mean(loo, axis=0)
+        jack = (len(loo) - 1) / len(loo) * d.T @ d
+        return self.spread_scale ** 2 * jack + floor
 
     def _local_pose(self, ps: _Pass, pose: TrackPose, refs: Mapping[str, np.ndarray], p: np.ndarray) -> TrackPose:
         """``pose`` refined with the pass's references weighted ``exp(-(|q - p| / local_length)**2 / 2)``."""
