@@ -34,10 +34,10 @@ import zenoh
 from rfcompass.catalog.model import default_catalog
 from rfcompass.experiments.tables import cpu_model
 from rfcompass.mesh import codec, keys
-from rfcompass.mesh.convert import Group, sweep_body
 from rfcompass.mesh.procs import ALL_SERVICES, Mesh, client_config, free_port
 from rfcompass.mesh.runtime import LivenessWatch, query
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+from rfcompass.tag_sensing.convert import Group, sweep_body
 from rfcompass.world import World
 from rfcompass.world.service import fetch_scene, follow_tracks
 

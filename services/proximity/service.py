@@ -33,9 +33,9 @@ from ..core.errors import InputError
 from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.codec import Message
-from ..mesh.convert import sweep_from_body
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
+from ..tag_sensing.convert import sweep_from_body
 from . import REGISTRY, get_method, proximity_matrix
 from .methods.multitrack import robot_references
 

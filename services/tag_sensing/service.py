@@ -1,7 +1,7 @@
 """``rfcompass run tag_sensing``: raw reads in, one sweep per SAR pass out.
 
 Subscribes ``{prefix}/{reader}/reads`` (``rfc.reads`` batches), puts each pass back together
-(:class:`rfcompass.mesh.convert.PassAssembler`), builds the sweep with
+(:class:`rfcompass.tag_sensing.convert.PassAssembler`), builds the sweep with
 :func:`rfcompass.tag_sensing.assemble_sweep` and publishes it on ``{prefix}/{reader}/sweep``
 (``rfc.sweep``). A pass that yields no sweep (no tag with enough reads) is counted as rejected
 and logged.
@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from ..core.errors import InputError
 from ..mesh import keys
 from ..mesh.codec import Message
-from ..mesh.convert import Assembled, PassAssembler, sweep_body
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
 from . import SweepConfig, assemble_sweep
+from .convert import Assembled, PassAssembler, sweep_body
 
 
 @dataclass

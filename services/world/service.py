@@ -56,10 +56,10 @@ from ..grasp.model import GraspModel
 from ..guard import GuardSettings, MotionGuard
 from ..mesh import keys
 from ..mesh.codec import Message
-from ..mesh.convert import Group, pass_batches
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from ..odometry.model import split_motion
+from ..tag_sensing.convert import Group, pass_batches
 from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, contact, preset
 from .clock import SimClock
 from .motion import MAX_STEP, Motion, check_reach

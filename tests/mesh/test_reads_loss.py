@@ -9,7 +9,7 @@ import pytest
 
 from rfcompass.core.errors import InputError
 from rfcompass.mesh import codec
-from rfcompass.mesh.convert import PassAssembler, pass_batches
+from rfcompass.tag_sensing.convert import PassAssembler, pass_batches
 from rfcompass.tag_sensing.reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog
 from rfcompass.tag_sensing.service import Settings, TagSensingNode
 

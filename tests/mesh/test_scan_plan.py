@@ -193,7 +193,7 @@ def _keep(sweep, epcs):
 
 
 def _feed(node, sweeps, gid):
-    from rfcompass.mesh.convert import Group, sweep_body
+    from rfcompass.tag_sensing.convert import Group, sweep_body
 
     for i, sw in enumerate(sweeps):
         node.on_sweep(_message("rfc.sweep", sweep_body(sw, "reader", Group(gid, len(sweeps), i)), "reader/odom",

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core.errors import InputError
-from ..tag_sensing.reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog
-from ..tag_sensing.sweep import Sweep
+from .reads import FrequencyPlan, Pass, ReaderOdometry, ReadLog
+from .sweep import Sweep
 
 
 @dataclass(frozen=True)
