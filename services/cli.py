@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("rfcompass.mesh.run", "run one service (catalog, world, tag_sensing, ...) over Zenoh"),
     "demo": ("rfcompass.mesh.demo", "start every service on this machine and fetch a part in a simulated room"),
     "monitor": ("rfcompass.mesh.monitor", "live view of keys, schemas, rates and last values"),
-    "record": ("rfcompass.mesh.record", "record everything under a key expression to a file"),
+    "record": ("rfcompass.view.record", "record everything under a key expression to a file"),
     "replay": ("rfcompass.mesh.replay", "publish a recording again, with its timing"),
     "view": ("rfcompass.view.cli", "live view of a deployment for Foxglove (WebSocket server)"),
     "catalog": ("rfcompass.catalog.cli", "import, export and list the tag catalog"),

@@ -2,9 +2,9 @@
 
 A name ending in ``.mcap`` (the default, ``rfcompass-<date>-<time>.mcap``) writes MCAP
 (:mod:`rfcompass.mesh.mcapfile`, extra ``record``): one channel per key with its bundled JSON
-Schema, messages in ``msgpack`` as on the wire or ``--encoding json``, and — with the ``view``
-extra's Foxglove SDK — the scene of :mod:`rfcompass.view.scene` on ``/rfcompass/scene`` and
-``/rfcompass/tf``, so Foxglove plays the recording as a movie. Any other name writes our own
+Schema, messages in ``msgpack`` as on the wire or ``--encoding json``, and whatever the ``scene``
+hook of :func:`run` draws beside them (the ``rfcompass record`` command passes the view's Foxglove
+scene, so Foxglove plays the recording as a movie; this module knows no stage). Any other name writes our own
 msgpack stream: a header ``{"format": "rfcompass.recording", "version": 1, "keyexpr": ...,
 "started_ns": ...}`` then one record per sample ``{"t_ns": arrival time, "key": ...,
 "payload": <bin>, "encoding": ..., "kind": "put" | "delete"}``. Payloads are kept as they
@@ -25,6 +25,8 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
 import msgpack
 
@@ -38,6 +40,9 @@ from .settings import add_zenoh_arguments
 FORMAT = "rfcompass.recording"
 VERSION = 1
 
+# (recording, session, prefix) -> what to call with every record, or None (see :func:`run`)
+SceneHook = Callable[[McapRecording, Any, str], Callable[[Record], None] | None]
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("keyexpr", nargs="?", default="rfc/**", help="what to record (default rfc/**)")
@@ -45,8 +50,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="file to write: *.mcap is MCAP (default rfcompass-<date>-<time>.mcap), else our format")
     parser.add_argument("--encoding", choices=ENCODINGS, default="msgpack",
                         help="MCAP message encoding: msgpack as on the wire (default) or json")
-    parser.add_argument("--no-scene", dest="scene", action="store_false",
-                        help="MCAP: leave out the Foxglove scene channels")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--count", type=int, help="stop after this many samples")
     parser.add_argument("--prefix", default=keys.DEFAULT_PREFIX, help="key prefix of the deployment")
@@ -71,18 +74,8 @@ class _Legacy:
 
 def _sink(f, args):
     if not args.output.endswith(".mcap"):
-        return _Legacy(f, args.keyexpr), None
-    rec = McapRecording(f, args.encoding, args.keyexpr)
-    scene = None
-    if args.scene:
-        try:
-            from ..view.scene import McapScene
-        except ImportError:
-            print("rfcompass record: no Foxglove SDK (pip install 'rf-compass[view]'): the MCAP file has the wire "
-                  "channels only, no scene", file=sys.stderr)
-        else:
-            scene = McapScene(rec, prefix=_prefix_of(args.keyexpr))
-    return rec, scene
+        return _Legacy(f, args.keyexpr)
+    return McapRecording(f, args.encoding, args.keyexpr)
 
 
 def _prefix_of(keyexpr: str) -> str:
@@ -98,7 +91,18 @@ def sample_record(sample, zenoh) -> Record:
                   ts.get_time_as_ntp64().as_nanos() if ts is not None else None)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace, scene: SceneHook | None = None) -> int:
+    """Record until stopped (see the module's text); 0 when done, 2 when the file cannot be written.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options :func:`configure` adds.
+    scene : callable(recording, session, prefix) -> (callable(Record) -> None) or None, optional
+        For an MCAP file: called once the session is open with the :class:`McapRecording`, the
+        session and the deployment's prefix; returns what to call with every record (to draw beside
+        the wire channels), or None to draw nothing.
+    """
     import zenoh
 
     if args.output is None:
@@ -113,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"rfcompass record: {exc}", file=sys.stderr)
         return 2
     try:
-        sink, scene = _sink(f, args)
+        sink = _sink(f, args)
     except (BackendUnavailable, InputError) as exc:
         f.close()
         print(f"rfcompass record: {exc}", file=sys.stderr)
@@ -123,10 +127,8 @@ def run(args: argparse.Namespace) -> int:
         subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(100_000))
                 for k in subscription_keys(args, args.prefix)]
         lock = threading.Lock()
-        if scene is not None:
-            from ..view.cli import fetch_context
-
-            scene.write(fetch_context(scene.scene, session, scene.scene.prefix), time.time_ns())
+        draw = (scene(sink, session, _prefix_of(args.keyexpr))
+                if scene is not None and isinstance(sink, McapRecording) else None)
 
         def write_all(sub) -> None:
             # our own threads drain the channels (the Zenoh callbacks do no work)
@@ -136,8 +138,8 @@ def run(args: argparse.Namespace) -> int:
                 rec = sample_record(sample, zenoh)
                 with lock:
                     sink.add(rec)
-                    if scene is not None:
-                        scene.add(rec)
+                    if draw is not None:
+                        draw(rec)
                     count["n"] += 1
                     if args.count is not None and count["n"] >= args.count:
                         stop.set()
