@@ -125,13 +125,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="run navigation and fetch with the paper profile too (default: yes, no with --quick)")
     parser.add_argument("--set", dest="overrides", metavar="SERVICE.KEY=VALUE", action="append", default=[],
                         help="a setting of one service for every run, e.g. --set proximity.method=coherence")
-    from ..mesh.run import add_profile_argument
+    from ..run import add_profile_argument
 
     add_profile_argument(parser)
 
 
 def _split(items: list[str]) -> dict[str, list[str]]:
-    from ..mesh.run import SERVICES
+    from ..run import SERVICES
 
     out: dict[str, list[str]] = defaultdict(list)
     for item in items:
@@ -144,7 +144,7 @@ def _split(items: list[str]) -> dict[str, list[str]]:
 
 def _settings_used(overrides: dict[str, list[str]], profile: str | None = None) -> dict:
     """The settings the services run with (profile, defaults, --set) that decide the numbers."""
-    from ..mesh.run import load
+    from ..run import load
 
     def get(name):
         return load(name, None, overrides.get(name, ()), profile)[1]

@@ -65,7 +65,7 @@ DEMO_IDENTITY = "evaluation"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    from .run import add_profile_argument
+    from ..run import add_profile_argument
 
     add_profile_argument(parser)
     parser.add_argument("--part", default="table_leg_3", help="part to fetch (default table_leg_3)")

@@ -9,7 +9,7 @@ import pathlib
 import tomllib
 
 from rfcompass.mesh import registry
-from rfcompass.mesh.run import SERVICES
+from rfcompass.run import SERVICES
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 

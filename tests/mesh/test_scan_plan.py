@@ -9,10 +9,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from rfcompass import run as run_cmd
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError
 from rfcompass.core.frames import Rigid2, concat
-from rfcompass.mesh import run as run_cmd
 from rfcompass.mesh.codec import Message
 from rfcompass.world.clock import SimClock
 from rfcompass.world.service import Settings as WorldSettings

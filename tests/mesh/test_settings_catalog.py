@@ -8,10 +8,10 @@ import sys
 
 import pytest
 
+from rfcompass import run as run_cmd
 from rfcompass.catalog.model import Catalog, CatalogError, default_catalog
 from rfcompass.catalog.store import open_store
 from rfcompass.core.errors import ConfigError
-from rfcompass.mesh import run as run_cmd
 from rfcompass.mesh.settings import ZenohOptions, build
 
 

@@ -5,7 +5,9 @@ Every service module provides a ``Settings`` dataclass (deriving from
 Settings come from the defaults (the chain that works best as measured), a named profile
 (``--profile paper``: the paper's chain), ``--settings FILE`` (TOML or JSON: common keys at the top, one table per
 service) and ``--set KEY=VALUE`` overrides; the Zenoh options are the usual
-``--mode/--connect/--listen/--config/--cfg KEY:VALUE``::
+``--mode/--connect/--listen/--config/--cfg KEY:VALUE``. This module is where a service's name
+becomes its module (:data:`SERVICES`), so it sits beside the command (:mod:`rfcompass.cli`), above
+the stages, and the mesh layer below them names none::
 
     rfcompass run localization --connect tcp/127.0.0.1:7447 --set max_moves=3
     rfcompass run proximity --profile paper          # the paper's SAR + DTW instead of the default chain
@@ -19,8 +21,8 @@ import importlib
 import json
 import sys
 
-from ..core.errors import ConfigError
-from . import settings as _settings
+from .core.errors import ConfigError
+from .mesh import settings as _settings
 
 # service name -> module providing Settings and main(settings, zconf)
 SERVICES: dict[str, str] = {
