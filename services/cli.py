@@ -18,7 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "localize": ("rfcompass.localization.batch", "part poses from proximity (JSON lines in, JSON lines out)"),
     "proximity": ("rfcompass.proximity.batch", "proximity matrices from sweeps (JSON lines in, JSON lines out)"),
     "run": ("rfcompass.run", "run one service (catalog, world, tag_sensing, ...) over Zenoh"),
-    "demo": ("rfcompass.mesh.demo", "start every service on this machine and fetch a part in a simulated room"),
+    "demo": ("rfcompass.demo.cli", "start every service on this machine and fetch a part in a simulated room"),
     "monitor": ("rfcompass.mesh.monitor", "live view of keys, schemas, rates and last values"),
     "record": ("rfcompass.view.record", "record everything under a key expression to a file"),
     "replay": ("rfcompass.mesh.replay", "publish a recording again, with its timing"),

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ..core.frames import Rigid2, concat, wrap_angle
-from ..mesh.demo import Recorder
+from ..demo.watch import Recorder
 from .meshrun import ExperimentMesh
 from .tables import markdown_table, plot_cdfs
 

@@ -6,7 +6,7 @@ Each :meth:`ExperimentMesh.run_task` then (re)starts the services whose state be
 scene — world (with the trial's scene settings), odometry, the localizer (``localization`` or a
 swap-in such as ``mocap``) and the planner (with the trial's task mode) — waits for their
 liveliness tokens, asks the planner for the task on ``{prefix}/{robot}/task`` and records the
-task states and the simulated truth (:class:`~rfcompass.mesh.demo.Recorder`) until the task is
+task states and the simulated truth (:class:`~rfcompass.demo.watch.Recorder`) until the task is
 finished. Only this evaluation side reads ``{prefix}/sim/truth/**``.
 """
 
@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 
 from ..core.errors import ConfigError
 from ..core.frames import Rigid2
+from ..demo.watch import Recorder, robot_costs
 from ..mesh import keys
-from ..mesh.demo import Recorder, robot_costs
 from ..mesh.procs import Mesh, client_config, free_port
 from ..mesh.runtime import LivenessWatch, query, statuses
 from ..world.service import SceneSettings
@@ -62,7 +62,7 @@ class TaskRun:
     seconds : float
         Wall-clock time of the task.
     costs : dict
-        What the task cost the robots (:func:`rfcompass.mesh.demo.robot_costs`: ``robot_time_s``,
+        What the task cost the robots (:func:`rfcompass.demo.watch.robot_costs`: ``robot_time_s``,
         ``reader_path_m``, ``passes``, ``scans``), from the world's status before and after it.
     """
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..catalog.model import Robot, default_catalog
 from ..core.frames import Rigid2, concat
-from ..mesh.demo import path_length
+from ..demo.watch import path_length
 from .meshrun import ExperimentMesh
 from .tables import markdown_table, plot_cdfs
 

@@ -36,7 +36,7 @@ import time
 
 import pytest
 
-from rfcompass.mesh.demo import robot_costs
+from rfcompass.demo.watch import robot_costs
 
 pytestmark = [pytest.mark.netns, pytest.mark.mesh, pytest.mark.slow]
 

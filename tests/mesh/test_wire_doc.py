@@ -98,7 +98,7 @@ def test_mesh_runs_a_replacement_command_with_the_router_endpoint(tmp_path):
 
 def test_demo_replace_is_checked():
     from rfcompass.core.errors import ConfigError
-    from rfcompass.mesh.demo import _replacements
+    from rfcompass.demo.cli import _replacements
 
     assert _replacements(["odometry=python x.py --schemas 'a b'"]) == {"odometry": ["python", "x.py", "--schemas",
                                                                                      "a b"]}
