@@ -96,6 +96,11 @@ class FusionSettings:
         Mahalanobis distance beyond which a fix is an outlier.
     max_sightings : int
         At most this many (the newest) are kept.
+    tag_share : float
+        Share (0–1) of a tag's variance common to every tag of the part (what one pass's
+        calibration or the robot's metal does to all of them alike): the part's orientation is
+        fitted on the rest, and the common share adds whole to its position (0.5: fitted with
+        ``multitrack``'s ``spread_scale`` on tuning scenes, docs/sensing.md §5.5).
     """
 
     drift_scale: float = 1.0
@@ -105,6 +110,7 @@ class FusionSettings:
     bias_share: float = 0.7
     gate: float = 4.0
     max_sightings: int = 60
+    tag_share: float = 0.5
 
     def __post_init__(self):
         for name in ("drift_scale", "viewpoint_move", "viewpoint_turn", "viewpoint_hand", "gate"):
@@ -113,6 +119,8 @@ class FusionSettings:
                 raise InputError(f"fusion {name} must be >= 0, got {v}")
         if not 0.0 <= self.bias_share <= 1.0:
             raise InputError(f"fusion bias_share is a share in [0, 1], got {self.bias_share}")
+        if not 0.0 <= self.tag_share < 1.0:
+            raise InputError(f"fusion tag_share is a share in [0, 1), got {self.tag_share}")
         if self.max_sightings < 1:
             raise InputError(f"fusion max_sightings must be >= 1, got {self.max_sightings}")
 
@@ -257,7 +265,7 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarr
 
 
 def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[str, Sequence[float]],
-             start_yaw: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+             start_yaw: float | None = None, tag_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Part pose ``(x, y, θ)`` whose layout best fits the fused tag points (weighted least squares).
 
     Parameters
@@ -266,6 +274,9 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
     layout : tag id → (x, y) in the part frame (the catalog)
     start_yaw : float, optional
         Starting orientation (default: from the two tags furthest apart).
+    tag_share : float
+        Share of each tag's covariance common to all tags (see :class:`FusionSettings`): the fit
+        weighs the tags by the rest, and the mean common part adds to the position's covariance.
 
     Returns
     -------
@@ -277,7 +288,7 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
         raise InfeasibleError("no tag of the part was located")
     q = np.array([layout[t] for t in ids], float)
     p = np.array([tags[t][0] for t in ids], float)
-    W = [np.linalg.inv(tags[t][1]) for t in ids]
+    W = [np.linalg.inv((1.0 - tag_share) * tags[t][1]) for t in ids]
     if len(ids) == 1:
         # the single tag's offset from the part centre cannot be turned without an orientation
         cov = np.zeros((3, 3))
@@ -310,7 +321,9 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
     for qk, Wk in zip(q, W, strict=True):
         J = np.column_stack([np.eye(2), R @ _J @ qk])
         H += J.T @ Wk @ J
-    return z, np.linalg.inv(H)
+    cov = np.linalg.inv(H)
+    cov[:2, :2] += tag_share * np.mean([tags[t][1] for t in ids], axis=0)  # moves every tag alike
+    return z, cov
 
 
 def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], now2odom: Rigid2,
@@ -327,7 +340,7 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     if not sightings:
         raise InfeasibleError("no sighting of the part yet")
     tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
-    pose, cov = fit_pose(tags, layout)
+    pose, cov = fit_pose(tags, layout, tag_share=s.tag_share)
     single = sum(t in tags for t in layout) == 1
     oldest = min(contributing) if contributing else len(sightings) - 1
     vps = viewpoints(sightings, s)

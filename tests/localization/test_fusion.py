@@ -60,6 +60,21 @@ def test_fit_pose_recovers_an_exact_layout_and_one_tag_has_no_orientation():
         fit_pose({}, LAYOUT)
 
 
+def test_a_share_common_to_every_tag_moves_the_position_not_the_orientation():
+    # two tags at 1 cm each; half their variance common to both (one pass's calibration, the metal):
+    # the common half does not average out over the tags, and it tells nothing of the orientation
+    true = Rigid2(0.4, -0.1, 0.7)
+    tags = {t: (true.apply(np.array(q)), 1e-4 * np.eye(2)) for t, q in LAYOUT.items()}
+    _, free = fit_pose(tags, LAYOUT)
+    z, cov = fit_pose(tags, LAYOUT, tag_share=0.5)
+    assert z == pytest.approx([0.4, -0.1, 0.7], abs=1e-9)
+    assert cov[:2, :2] == pytest.approx(1e-4 * (0.5 / 2 + 0.5) * np.eye(2), abs=1e-12)
+    assert cov[0, 0] > free[0, 0]  # 0.75 against 0.5 of one tag's variance
+    assert cov[2, 2] == pytest.approx(0.5 * free[2, 2], rel=1e-6)
+    with pytest.raises(InputError, match="tag_share"):
+        FusionSettings(tag_share=1.0)
+
+
 def test_all_scans_of_a_moving_robot_beat_the_last_three_on_the_same_evidence():
     rng = np.random.default_rng(5)
     part2odom = Rigid2(3.0, 0.3, 0.4)

@@ -221,8 +221,10 @@ class MultiTrack:
         covariance over its passes (the tag located again without each pass in turn, where the
         others still cross) plus ``spread_floor**2`` per axis (metres). A tag located by two
         crossing passes only has no jackknife: ``spread_two_passes`` per axis. The defaults are
-        fitted on tuning scenes (docs/sensing.md §5.5): there the jackknife's scale follows the
-        error's from the ideal world (0.7 cm) to the realistic one (5 cm), scene by scene hardly.
+        fitted on tuning scenes (seeds 101–108, docs/sensing.md §5.5) with the localization's
+        ``tag_share`` so that the part's estimate covers its error at the Gaussian rates: the
+        jackknife's scale follows the error's from the ideal world (0.7 cm) to the realistic one
+        (5 cm), scene by scene hardly, and the realistic errors have heavier tails.
     """
 
     references: Mapping[str, Sequence[float]] | None = None
@@ -241,7 +243,7 @@ class MultiTrack:
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
-    spread_scale: float = 1.3
+    spread_scale: float = 2.6
     spread_floor: float = 0.003
     spread_two_passes: float = 0.05
     name: str = "multitrack"
