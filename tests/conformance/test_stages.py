@@ -30,9 +30,16 @@ def _table(res) -> str:
     return f"{res.stage}:\n{checks.table(res.rows)}"
 
 
+# The recording's first scan got no estimate (its proximity placed none of the part's tags), so the
+# planner scans again after its estimate_timeout: the recording's 90 s (set for a busy machine making
+# the demo) would be 90 s of waiting here. The checks feed every other estimate at once (1 s late at
+# the pause), so 10 s keeps ten times the longest wait they need; the task it lives is the same.
+OVERRIDES = {"planner": ["estimate_timeout=10"]}
+
+
 @pytest.mark.parametrize("stage", checks.STAGES)
 def test_our_stage_passes(rec, stage, tmp_path):
-    res = local.check_alone(stage, rec, tmp_path, OPTS)
+    res = local.check_alone(stage, rec, tmp_path, OPTS, overrides=OVERRIDES.get(stage, ()))
     assert res.ok, _table(res)
     assert {r.check for r in res.rows} >= {checks.TOKEN, checks.STATUS, checks.SCHEMAS, checks.FRAMES,
                                            checks.BAD_INPUT, checks.PAUSE}
