@@ -4,8 +4,6 @@ garbage on every input and malformed queries. Bounded in time; processes are alw
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import threading
 import time
 
@@ -90,16 +88,13 @@ def start_task(session, task_id, part="table_leg_3"):
     assert r and r[0].ok, r[0].describe() if r else "no reply"
 
 
-def test_demo_grasps_the_part_and_everything_validates(tmp_path):
-    """The demo's traffic: the part is grasped, every key is in the key table, every message
-    validates. The timeouts are generous waits on the task's end, not a time budget (its time is
-    measured in tools/bench_mesh_fetch.py and docs/benchmarks.md)."""
-    out = tmp_path / "demo"
-    p = subprocess.run([sys.executable, "-m", "rfcompass.cli", "demo", "--listen", f"tcp/127.0.0.1:{free_port()}",
-                        "--out", str(out), "--quiet", "--timeout", "400", "--start-timeout", "120",
-                        "--set", 'planner.fetch={"max_scans": 40}', "--set", "world.ideal=true"],
-                       capture_output=True, text=True, timeout=600)
-    summary = json.loads((out / "summary.json").read_text())
+def test_demo_grasps_the_part_and_everything_validates(demo_run):
+    """The demo's traffic (tests/mesh/conftest.py ``demo_run``, with the view and ROS 2 beside it):
+    the part is grasped, every key is in the key table, every message validates. The timeouts are
+    generous waits on the task's end, not a time budget (its time is measured in
+    tools/bench_mesh_fetch.py and docs/benchmarks.md)."""
+    p, out, summary = demo_run, demo_run.out, demo_run.summary
+    assert summary is not None, f"no summary (exit {p.returncode}):\n{p.stdout[-3000:]}{p.stderr[-3000:]}"
     # seed 1, the default (small_lab): grasped in every run measured with this chain
     assert summary["grasped"], f"the demo did not grasp the part: {summary['reason']}\n{p.stdout[-3000:]}"
     assert p.returncode == 0, p.stdout + p.stderr

@@ -4,26 +4,22 @@ websocket client, the scene inside MCAP recordings, and `rfcompass demo --view -
 from __future__ import annotations
 
 import io
-import json
 import math
-import struct
 import subprocess
 import sys
 import threading
-import time
 
 import numpy as np
 import pytest
 
 pytest.importorskip("foxglove", reason="the view is the optional 'view' extra")
-ws_client = pytest.importorskip("websockets.sync.client")
+pytest.importorskip("websockets.sync.client")
 
-from rfcompass.mesh import codec, keys  # noqa: E402
-from rfcompass.mesh.procs import free_port  # noqa: E402
-from rfcompass.view.scene import LOG, SCENE, TF, McapScene, Scene, ellipse_points  # noqa: E402
+from rfcompass.mesh import codec, keys
+from rfcompass.mesh.procs import free_port
+from rfcompass.view.scene import LOG, SCENE, TF, McapScene, Scene, ellipse_points
 
 CLI = [sys.executable, "-m", "rfcompass.cli"]
-SUBPROTOCOL = "foxglove.sdk.v1"
 
 
 def estimate(x=1.2, y=-0.3, yaw=0.4, stamp=1_700_000_000_000_000_000):
@@ -106,47 +102,8 @@ def test_mcap_recording_carries_the_scene():
     assert any(b"estimate/table_leg_3" in d for *_, d in chans["/rfcompass/scene"])
 
 
-def receive_channels(url: str, want: dict[str, bytes], timeout: float = 30.0) -> tuple[dict, dict[str, bytes]]:
-    """Connect as a Foxglove client, subscribe to the topics of ``want`` and return (advertised topics, per topic
-    the first message that holds the bytes ``want`` names, b"" for any)."""
-    end = time.monotonic() + timeout
-    while True:
-        try:
-            ws = ws_client.connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, max_size=None)
-            break
-        except OSError:
-            if time.monotonic() > end:
-                raise
-            time.sleep(0.2)
-    advertised: dict[str, int] = {}
-    first: dict[str, bytes] = {}
-    with ws:
-        subs: dict[int, str] = {}
-        while set(first) < set(want) and time.monotonic() < end:
-            try:
-                frame = ws.recv(timeout=max(0.1, end - time.monotonic()))
-            except TimeoutError:
-                break
-            if isinstance(frame, str):
-                msg = json.loads(frame)
-                if msg.get("op") == "advertise":
-                    for ch in msg["channels"]:
-                        advertised[ch["topic"]] = ch["id"]
-                        if ch["topic"] in want and ch["id"] not in subs.values():
-                            sid = len(subs) + 1
-                            subs[sid] = ch["topic"]
-                            ws.send(json.dumps({"op": "subscribe",
-                                                "subscriptions": [{"id": sid, "channelId": ch["id"]}]}))
-            elif frame[0] == 0x01:  # message data: opcode, subscription id, log time, payload
-                sid, _t = struct.unpack_from("<IQ", frame, 1)
-                topic, data = subs.get(sid, "?"), bytes(frame[13:])
-                if topic in want and want[topic] in data:
-                    first.setdefault(topic, data)
-    return advertised, first
-
-
 @pytest.mark.mesh
-def test_view_serves_the_channels_to_a_websocket_client(endpoint, session):
+def test_view_serves_the_channels_to_a_websocket_client(endpoint, session, foxglove_client):
     port = free_port()
     proc = subprocess.Popen([*CLI, "view", "--connect", endpoint, "--port", str(port), "--duration", "60",
                              "--refresh", "0.3"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -162,8 +119,8 @@ def test_view_serves_the_channels_to_a_websocket_client(endpoint, session):
     t = threading.Thread(target=feed, daemon=True)
     t.start()
     try:
-        advertised, first = receive_channels(f"ws://127.0.0.1:{port}",
-                                             {SCENE: b"estimate/table_leg_3", TF: b"youbot/base"})
+        advertised, first = foxglove_client(f"ws://127.0.0.1:{port}",
+                                            {SCENE: b"estimate/table_leg_3", TF: b"youbot/base"})
     finally:
         stop.set()
         t.join(5)
@@ -180,22 +137,18 @@ def test_view_serves_the_channels_to_a_websocket_client(endpoint, session):
 
 @pytest.mark.mesh
 @pytest.mark.slow
-def test_demo_runs_with_the_view_and_ros2(tmp_path):
-    out = tmp_path / "demo"
-    port = free_port()
-    p = subprocess.Popen([*CLI, "demo", "--listen", f"tcp/127.0.0.1:{free_port()}", "--out", str(out), "--quiet",
-                          "--timeout", "20", "--view", str(port), "--ros2"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        advertised, first = receive_channels(f"ws://127.0.0.1:{port}", {SCENE: b"robot/youbot", TF: b"youbot/base"},
-                                             timeout=90)
-        stdout, stderr = p.communicate(timeout=150)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-    assert p.returncode in (0, 1), stdout + stderr  # 1: not grasped within the short timeout, which is fine here
-    summary = json.loads((out / "summary.json").read_text())
+def test_demo_runs_with_the_view_and_ros2(demo_run):
+    """``rfcompass demo --view PORT --ros2`` (tests/mesh/conftest.py ``demo_run``, the demo the e2e test
+    reads): a Foxglove client sees the robot drawn and its frames, and the ROS 2 output ran to the end."""
+    if not demo_run.view:
+        pytest.skip("the demo ran without --view --ros2: the 'view' and 'ros2' extras are not both installed")
+    p = demo_run
+    assert p.returncode in (0, 1), p.stdout + p.stderr  # 1: not grasped, which the e2e test reports
+    if isinstance(p.channels, BaseException):
+        raise p.channels
+    advertised, first = p.channels
+    summary = p.summary
+    assert summary is not None, p.stdout + p.stderr
     assert summary["exit_codes"].get("ros2") == 0, summary["exit_codes"]
     assert SCENE in first and TF in first, advertised  # the robot drawn (from the catalog), its frames
-    assert "drew" in (out / "logs" / "view.log").read_text()
+    assert "drew" in (p.out / "logs" / "view.log").read_text()
