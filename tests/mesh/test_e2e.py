@@ -23,6 +23,10 @@ pytestmark = [pytest.mark.mesh, pytest.mark.slow]
 # A bounded task: the planner gives up after this many scans (the fault tests are about the mesh
 # surviving faults, not about how often the sensing chain gets the grasp).
 QUICK = ['fetch={"max_scans": 14, "max_attempts": 3}']
+# The garbage test's task: four scans, the last three after the garbage (each a scan, its reads,
+# sweeps, proximity and estimate, and the commands that follow), then the task ends, grasped or given
+# up; a longer task would only repeat those steps.
+SHORT = ['fetch={"max_scans": 4, "max_attempts": 3}']
 
 
 class TaskWatch:
@@ -65,10 +69,12 @@ class TaskWatch:
 
 
 @pytest.fixture
-def mesh(tmp_path):
+def mesh(tmp_path, request):
+    """Every service on loopback; the planner's settings :data:`QUICK`, or the test's (indirect parameter)."""
     ep = f"tcp/127.0.0.1:{free_port()}"
+    planner = getattr(request, "param", QUICK)
     # the ideal world: these tests are about faults, and the chain is built on its closed forms
-    m = Mesh(ep, tmp_path / "logs", overrides={"planner": QUICK, "world": ["distance=2.0", "seed=2", "ideal=true"]})
+    m = Mesh(ep, tmp_path / "logs", overrides={"planner": planner, "world": ["distance=2.0", "seed=2", "ideal=true"]})
     with m:
         m.start(["router", *ALL_SERVICES])
         with zenoh.open(client_config(ep)) as session, LivenessWatch(session) as live:
@@ -205,6 +211,7 @@ def garbage_inputs() -> dict[str, list[bytes]]:
     }
 
 
+@pytest.mark.parametrize("mesh", [SHORT], indirect=True, ids=["four scans"])
 def test_garbage_everywhere_during_a_task(mesh):
     m, session, live, watch = mesh
     start_task(session, "garbage")
