@@ -58,11 +58,16 @@ class Watch:
             s.undeclare()
 
 
+PACED = ["distance=2.0", "seed=1", "motion_pace=1.0"]
+
+
 @pytest.fixture
-def paced_mesh(tmp_path):
+def paced_mesh(tmp_path, request):
+    """Every service on loopback, the world's motions in real time; its settings :data:`PACED`, or the
+    test's (indirect parameter)."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     m = Mesh(ep, tmp_path / "logs", overrides={
-        "world": ["distance=2.0", "seed=1", "motion_pace=1.0"],
+        "world": getattr(request, "param", PACED),
         "planner": ['fetch={"max_scans": 20, "max_attempts": 4}', "scan_timeout=90", "cmd_timeout=60"]})
     with m:
         m.start(["router", *ALL_SERVICES])
@@ -127,6 +132,9 @@ def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_me
     assert done["state"] == "done", f"the resumed fetch did not grasp: {done['message']}"
 
 
+# the ideal world: the first motion comes after one scan of it, cheaper to simulate and to sense
+# than the realistic world's, and the dead man does not depend on what the sensing saw
+@pytest.mark.parametrize("paced_mesh", [[*PACED, "ideal=true"]], indirect=True, ids=["ideal world"])
 def test_dead_man_stops_the_base_when_the_planner_goes(paced_mesh):
     m, _ep, session, live, watch = paced_mesh
     _start(session, "dead-man")
