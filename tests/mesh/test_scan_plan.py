@@ -79,8 +79,10 @@ def _scan(node, n=1, plan=None):
     return done
 
 
+# The world runner's plans on the ideal world: where the passes go, how they are grouped and what the
+# clock says do not depend on the radio, which the ideal world simulates four times faster.
 def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follows():
-    s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False)
+    s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False, ideal=True)
     s.check()
     svc = FakeService()
     # a clock on a fixed wall: only the robots' actions move it, however slow the machine
@@ -117,7 +119,7 @@ def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follow
 
 
 def test_world_scan_follows_the_request_plan_and_counts_the_reader_robot_s_transit():
-    s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False)
+    s = WorldSettings(seed=2, distance=2.0, track_plan="scan", tracks_per_scan=4, publish_truth=False, ideal=True)
     node = WorldNode(FakeService(), s, CAT, background=False)
     first = _scan(node, 1, plan={"looks": [math.pi / 2], "stand": 1.2, "length": 1.0, "speed": 0.4})
     assert len(node.tracks) == 1 and len(first["passes"]) == 1
@@ -138,7 +140,7 @@ def test_world_scan_follows_the_request_plan_and_counts_the_reader_robot_s_trans
 
 def test_world_follow_plan_is_as_before():
     s = WorldSettings(seed=2, distance=2.0, publish_truth=False, track_plan="follow", tracks_per_scan=2,
-                      reader_stand=2.0, track_length=1.2)
+                      reader_stand=2.0, track_length=1.2, ideal=True)
     node = WorldNode(FakeService(), s, CAT, background=False)
     from rfcompass.world.service import follow_tracks
 

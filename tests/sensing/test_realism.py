@@ -68,7 +68,9 @@ def test_hopping_is_on_by_default_with_a_new_order_every_pass_and_off_when_ideal
         orders.append(ch[first][:20].tolist())
     assert orders[0] != orders[1]
     for realism in (Realism.ideal(), Realism(hopping=False)):
-        p, _ = World(preset("small_lab", seed=2, realism=realism)).sar_pass()
+        # a 3 s pass: hopping would have used 15 channels in it
+        w = World(preset("small_lab", seed=2, realism=realism))
+        p, _ = w.sar_pass(dataclasses.replace(w.scene.tracks[0], length=0.3))
         assert set(p.reads.channel_index.tolist()) == {1} and p.plan.frequencies_hz == (920e6,)
 
 

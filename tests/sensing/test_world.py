@@ -25,9 +25,11 @@ def test_scene_round_trips_through_json_and_is_seeded():
     sc = preset("cluttered_office", nlos=True, seed=4, part="table_leg_1")
     again = Scene.from_dict(json.loads(json.dumps(sc.to_dict())))
     assert again.to_dict() == sc.to_dict()
-    a, _ = World(sc).sar_pass()
-    b, _ = World(again).sar_pass()
-    assert a.reads.to_records() == b.reads.to_records()
+    # a 3 s pass (about 900 reads) of the scene's track: the same reads from each, as from a whole one
+    short = dataclasses.replace(sc.tracks[0], length=0.3)
+    a, _ = World(sc).sar_pass(short)
+    b, _ = World(again).sar_pass(short)
+    assert len(a.reads) > 500 and a.reads.to_records() == b.reads.to_records()
     assert [p.name for p in sc.panels] == ["board", "chair_seat"]
     board = sc.panels[0]
     assert (board.width, board.height) == (1.5, 2.2)
