@@ -63,6 +63,12 @@ def scan(scan_factory):
 
 
 @pytest.fixture(scope="module")
+def located(scan):
+    """``MultiTrack().locate`` of the part's tags over the four passes of ``scan`` (read-only)."""
+    return MultiTrack().locate(scan.sweeps, scan.part, REFS)
+
+
+@pytest.fixture(scope="module")
 def real(demo_scan):
     """The same scan on the world's realistic defaults (tests/conftest.py ``demo_scan``)."""
     return Scan(*demo_scan)
@@ -80,9 +86,10 @@ def _keep(sweep: Sweep, epcs) -> Sweep:
 
 def test_calibration_recovers_the_track_pose_of_every_pass(scan):
     mt = MultiTrack()
-    heading, origin = [], []
+    heading, origin, poses = [], [], []
     for i, sw in enumerate(scan.sweeps):
         pose = mt.calibrate(sw, REFS)
+        poses.append(pose)
         # references that focus poorly at the pose found are left out of its refinement (reference_floor)
         assert pose.n_references >= 5 and pose.score > 0.6, pose
         heading.append(math.degrees(angle_diff(pose.heading, scan.heading[i])))
@@ -92,15 +99,15 @@ def test_calibration_recovers_the_track_pose_of_every_pass(scan):
     assert np.median(heading) < 4.0 and max(heading) < 12.0, heading
     assert np.median(origin) < 0.15 and max(origin) < 0.3, origin
     # the mirror hypothesis (robot on the antenna's right) does not fit the plan's passes
-    good = mt.calibrate(scan.sweeps[0], REFS)
+    good = poses[0]
     wrong = MultiTrack(side="right").calibrate(scan.sweeps[0], REFS)
     assert wrong.score < good.score  # measured 0.69 against 0.82
     assert angle_diff(wrong.heading, good.heading) > math.radians(5) or \
         np.linalg.norm(np.subtract(wrong.origin, good.origin)) > 0.5  # measured 14° and 2.9 m
 
 
-def test_the_four_passes_of_a_scan_locate_the_part_and_give_euclidean_distances(scan):
-    pos, poses = MultiTrack().locate(scan.sweeps, scan.part, REFS)
+def test_the_four_passes_of_a_scan_locate_the_part_and_give_euclidean_distances(scan, located):
+    pos, poses = located
     assert len(poses) == 4
     for e in scan.part:  # measured 1.4 and 2.6 cm
         assert np.linalg.norm(pos[e] - scan.truth[e]) < 0.05, (e, pos[e], scan.truth[e])
@@ -228,9 +235,9 @@ def test_realistic_scan_locates_the_part_with_the_hand_tags_as_references(real, 
     assert np.median(derr) < 0.06 and derr.max() < 0.25, derr  # measured 3.4 cm median, 12.9 cm max
 
 
-def test_a_tag_missing_from_a_pass_is_located_over_the_others(scan):
+def test_a_tag_missing_from_a_pass_is_located_over_the_others(scan, located):
     p = scan.part[0]
-    full, _ = MultiTrack().locate(scan.sweeps, [p], REFS)
+    full, _ = located  # every pass read it
     sweeps = [_keep(sw, set(REFS)) if i == 1 else sw for i, sw in enumerate(scan.sweeps)]  # pass 1 did not read it
     pos, poses = MultiTrack().locate(sweeps, [p], REFS)
     assert len(poses) == 4 and all(pz is not None for pz in poses)
