@@ -64,14 +64,26 @@ def scan(scan_factory):
 
 @pytest.fixture(scope="module")
 def located(scan):
-    """``MultiTrack().locate`` of the part's tags over the four passes of ``scan`` (read-only)."""
-    return MultiTrack().locate(scan.sweeps, scan.part, REFS)
+    """``(method, positions, poses)``: a ``MultiTrack()`` after it located the part's tags over the four
+    passes of ``scan`` with the base tags as references (read-only: several tests read it)."""
+    mt = MultiTrack()
+    pos, poses = mt.locate(scan.sweeps, scan.part, REFS)
+    return mt, pos, poses
 
 
 @pytest.fixture(scope="module")
 def real(demo_scan):
     """The same scan on the world's realistic defaults (tests/conftest.py ``demo_scan``)."""
     return Scan(*demo_scan)
+
+
+@pytest.fixture(scope="module")
+def real_located(real, demo_scan):
+    """``(method, positions, poses)`` as :func:`located`, on ``real`` with the base tags and the hand tags at
+    the arm's pose as references, as the proximity service runs it (read-only)."""
+    mt = MultiTrack()
+    pos, poses = mt.locate(real.sweeps, real.part, robot_references(ROBOT, demo_scan[1].robot.hand2base))
+    return mt, pos, poses
 
 
 def angle_diff(a, b):
@@ -107,7 +119,7 @@ def test_calibration_recovers_the_track_pose_of_every_pass(scan):
 
 
 def test_the_four_passes_of_a_scan_locate_the_part_and_give_euclidean_distances(scan, located):
-    pos, poses = located
+    _, pos, poses = located
     assert len(poses) == 4
     for e in scan.part:  # measured 1.4 and 2.6 cm
         assert np.linalg.norm(pos[e] - scan.truth[e]) < 0.05, (e, pos[e], scan.truth[e])
@@ -223,10 +235,10 @@ def test_realistic_calibration_places_every_pass(real):
     assert np.median(origin) < 0.25 and max(origin) < 0.7, origin
 
 
-def test_realistic_scan_locates_the_part_with_the_hand_tags_as_references(real, demo_scan):
+def test_realistic_scan_locates_the_part_with_the_hand_tags_as_references(real, demo_scan, real_located):
     # as the proximity service runs it: base tags and the hand tags at the arm's reported pose
     refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
-    pos, _ = MultiTrack().locate(real.sweeps, real.part, refs)
+    _, pos, _ = real_located
     err = [float(np.linalg.norm(pos[e] - real.truth[e])) for e in real.part]
     assert np.median(err) < 0.12 and max(err) < 0.25, err  # measured 3.8 and 15.8 cm
     robot = list(refs)
@@ -237,7 +249,7 @@ def test_realistic_scan_locates_the_part_with_the_hand_tags_as_references(real, 
 
 def test_a_tag_missing_from_a_pass_is_located_over_the_others(scan, located):
     p = scan.part[0]
-    full, _ = located  # every pass read it
+    _, full, _ = located  # every pass read it
     sweeps = [_keep(sw, set(REFS)) if i == 1 else sw for i, sw in enumerate(scan.sweeps)]  # pass 1 did not read it
     pos, poses = MultiTrack().locate(sweeps, [p], REFS)
     assert len(poses) == 4 and all(pz is not None for pz in poses)
@@ -261,11 +273,9 @@ def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_left_out_saying_why(scan):
         mt.locate([_keep(sw, set(REFS)) for sw in scan.sweeps], [p], REFS)
 
 
-def test_each_located_tag_carries_a_covariance_that_grows_with_the_worlds_harm(scan, real, demo_scan):
+def test_each_located_tag_carries_a_covariance_that_grows_with_the_worlds_harm(scan, real, located, real_located):
     # the jackknife over passes follows the error's scale from the ideal world to the realistic one
-    ideal_mt, real_mt = MultiTrack(), MultiTrack()
-    ideal_mt.locate(scan.sweeps, scan.part, REFS)
-    real_mt.locate(real.sweeps, real.part, robot_references(ROBOT, demo_scan[1].robot.hand2base))
+    ideal_mt, real_mt = located[0], real_located[0]
     for mt, parts in ((ideal_mt, scan.part), (real_mt, real.part)):
         assert set(mt.spread) == set(parts)
         for c in mt.spread.values():
@@ -281,11 +291,10 @@ def test_each_located_tag_carries_a_covariance_that_grows_with_the_worlds_harm(s
     assert np.allclose(pm.covariance[0], ideal_mt.spread[scan.part[0]])
 
 
-def test_a_pass_that_disagrees_widens_the_covariance(scan):
+def test_a_pass_that_disagrees_widens_the_covariance(scan, located):
     # the same passes with one pass's calibrated pose turned 6 degrees: its bearings cross the others'
     # elsewhere, the leave-one-out locations disagree and the covariance says so
-    base = MultiTrack()
-    _, poses = base.locate(scan.sweeps, scan.part, REFS)
+    base, _, poses = located
     turned = dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))
     p1 = turned[scan.sweeps[1].sweep_id]
     turned[scan.sweeps[1].sweep_id] = TrackPose(p1.heading + math.radians(6.0), p1.origin, p1.score, p1.n_references)
