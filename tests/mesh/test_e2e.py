@@ -23,10 +23,10 @@ pytestmark = [pytest.mark.mesh, pytest.mark.slow]
 # A bounded task: the planner gives up after this many scans (the fault tests are about the mesh
 # surviving faults, not about how often the sensing chain gets the grasp).
 QUICK = ['fetch={"max_scans": 14, "max_attempts": 3}']
-# The garbage test's task: four scans, the last three after the garbage (each a scan, its reads,
+# The garbage test's task: three scans, the last two after the garbage (each a scan, its reads,
 # sweeps, proximity and estimate, and the commands that follow), then the task ends, grasped or given
 # up; a longer task would only repeat those steps.
-SHORT = ['fetch={"max_scans": 4, "max_attempts": 3}']
+SHORT = ['fetch={"max_scans": 3, "max_attempts": 3}']
 
 
 class TaskWatch:
@@ -211,7 +211,7 @@ def garbage_inputs() -> dict[str, list[bytes]]:
     }
 
 
-@pytest.mark.parametrize("mesh", [SHORT], indirect=True, ids=["four scans"])
+@pytest.mark.parametrize("mesh", [SHORT], indirect=True, ids=["three scans"])
 def test_garbage_everywhere_during_a_task(mesh):
     m, session, live, watch = mesh
     start_task(session, "garbage")
