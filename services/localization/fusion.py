@@ -16,11 +16,15 @@ a proximity method located each part tag in the robot frame at that scan, with t
    they were (within ``viewpoint_move`` / ``viewpoint_turn`` / ``viewpoint_hand``) see the same
    reflections, so repeating a scan halves only the part of the error that is noise: a group of
    ``n`` fixes with mean covariance ``C`` counts as ``bias_share · C + (1 − bias_share) · C / n``;
-3. **groups are independent** and are combined in information form;
+3. **groups** are combined in information form, but ``task_share`` of their covariance is common
+   to all of them (the hand is over the part at every fine scan, so the robot's metal errs alike
+   from every viewpoint): ``n`` groups of covariance ``C`` leave ``task_share · C +
+   (1 − task_share) · C / n``;
 4. **outliers** — a fix more than ``gate`` Mahalanobis units from the fusion of the others — are
    left out, one at a time, worst first;
 5. **the part's pose** is the weighted least-squares fit of its tag layout to the fused tag points
-   (Gauss–Newton on ``(x, y, θ)``), its covariance the inverse of the fit's information.
+   (Gauss–Newton on ``(x, y, θ)``), its covariance the inverse of the fit's information, with
+   ``tag_share`` of the tags' covariance common to all of them added to the position.
 
 Pure code (no Zenoh); :class:`Sighting` and :class:`FusionSettings` are plain data.
 """
@@ -96,6 +100,12 @@ class FusionSettings:
         Mahalanobis distance beyond which a fix is an outlier.
     max_sightings : int
         At most this many (the newest) are kept.
+    task_share : float
+        Share (0–1) of a fix's variance common to every viewpoint of the task: the hand is put
+        over the part before every fine scan, so the robot's metal stands where it stood and its
+        multipath errs alike from every viewpoint; a tag's fused covariance stays above this share
+        of a single viewpoint's (0.5: in a fetch through the services, seed 2001 cluttered_office,
+        41 estimates fused without it lay 3–4 σ from the truth, tools/bench_fetch.py).
     tag_share : float
         Share (0–1) of a tag's variance common to every tag of the part (what one pass's
         calibration or the robot's metal does to all of them alike): the part's orientation is
@@ -110,6 +120,7 @@ class FusionSettings:
     bias_share: float = 0.7
     gate: float = 4.0
     max_sightings: int = 60
+    task_share: float = 0.5
     tag_share: float = 0.5
 
     def __post_init__(self):
@@ -119,6 +130,8 @@ class FusionSettings:
                 raise InputError(f"fusion {name} must be >= 0, got {v}")
         if not 0.0 <= self.bias_share <= 1.0:
             raise InputError(f"fusion bias_share is a share in [0, 1], got {self.bias_share}")
+        if not 0.0 <= self.task_share <= 1.0:
+            raise InputError(f"fusion task_share is a share in [0, 1], got {self.task_share}")
         if not 0.0 <= self.tag_share < 1.0:
             raise InputError(f"fusion tag_share is a share in [0, 1), got {self.tag_share}")
         if self.max_sightings < 1:
@@ -204,11 +217,13 @@ def carried(sg: Sighting, now2odom: Rigid2, now_cov: np.ndarray, s: FusionSettin
     return out
 
 
-def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float) -> tuple[np.ndarray, np.ndarray]:
+def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float,
+             task_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Fixes (viewpoint, point, cov) of one tag → fused point and covariance."""
     info = np.zeros((2, 2))
     vec = np.zeros(2)
-    for vp in sorted({f[0] for f in fixes}):
+    vps = sorted({f[0] for f in fixes})
+    for vp in vps:
         grp = [f for f in fixes if f[0] == vp]
         n = len(grp)
         mean_cov = sum(f[2] for f in grp) / n
@@ -220,7 +235,12 @@ def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float)
         info += ci
         vec += ci @ p
     cov = np.linalg.inv(info)
-    return cov @ vec, cov
+    point = cov @ vec
+    if task_share > 0 and len(vps) > 1:
+        # what every viewpoint shares does not average out: n viewpoints of covariance C give
+        # task_share C + (1 - task_share) C / n (C: their information-mean, len(vps) * cov)
+        cov = task_share * len(vps) * cov + (1.0 - task_share) * cov
+    return point, cov
 
 
 def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarray,
@@ -242,14 +262,14 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarr
     for tag, fixes in per_tag.items():
         fixes = list(fixes)
         while True:
-            p, c = _combine([(f[1], f[2], f[3]) for f in fixes], s.bias_share)
+            p, c = _combine([(f[1], f[2], f[3]) for f in fixes], s.bias_share, s.task_share)
             if len(fixes) < 3:
                 break
             # the fix least consistent with the others (leave-one-out), if beyond the gate
             worst, worst_m = None, 0.0
             for j, f in enumerate(fixes):
                 rest = fixes[:j] + fixes[j + 1:]
-                pr, cr = _combine([(g[1], g[2], g[3]) for g in rest], s.bias_share)
+                pr, cr = _combine([(g[1], g[2], g[3]) for g in rest], s.bias_share, s.task_share)
                 dv = f[2] - pr
                 m = math.sqrt(max(0.0, float(dv @ np.linalg.solve(cr + f[3], dv))))
                 if m > worst_m:

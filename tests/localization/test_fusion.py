@@ -175,3 +175,18 @@ def test_trilaterate_places_a_tag_from_its_distances():
         trilaterate(d[:2], robot[:2])
     with pytest.raises(InputError, match="one line"):
         trilaterate(np.array([1.0, 1.1, 1.2]), np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]]))
+
+
+def test_what_every_viewpoint_shares_does_not_average_out():
+    # the same tag seen from four viewpoints (base moved between them), 2 cm each: independent
+    # viewpoints would leave C / 4; with half of it common to all, C (0.5 + 0.5 / 4)
+    from rfcompass.localization.fusion import fuse_tags
+
+    c = 4e-4 * np.eye(2)
+    sightings = [Sighting(f"s{i}", i, Rigid2(0.5 * i, 0.0, 0.0), np.zeros((3, 3)), 0.5 * i, Rigid2(0.5, 0.0, 0.0),
+                          {"P": (np.array([2.0 - 0.5 * i, 0.0]), c)}) for i in range(4)]
+    now = Rigid2(1.5, 0.0, 0.0)
+    for share, want in ((0.0, 0.25), (0.5, 0.625), (1.0, 1.0)):
+        tags, *_ = fuse_tags(sightings, now, np.zeros((3, 3)), FusionSettings(task_share=share))
+        assert tags["P"][0] == pytest.approx([0.5, 0.0], abs=1e-9)
+        assert tags["P"][1] == pytest.approx(want * c, rel=1e-6), share
