@@ -90,12 +90,17 @@ class CatalogCache:
             self._pending = None
             if pending["problems"]:
                 self.svc.log.warning("catalog replies not understood: %s", pending["problems"][:3])
-            if not pending["robots"]:
+            grippers = {b.get("name") for b in pending["grippers"]}
+            lacking = sorted({str(b.get("gripper")) for b in pending["robots"]
+                              if b.get("gripper") and b.get("gripper") not in grippers})
+            if not pending["robots"] or lacking:
                 # its token may come before its queryables answer (or a stand-in's before it is
-                # filled): ask again soon, as well as when it changes
+                # filled), one query's replies before another's: ask again soon, as well as when
+                # it changes
                 self._empty += 1
                 delay = min(5.0, 0.5 * 2 ** (self._empty - 1))
-                self.svc.log.warning("the catalog answered no robot; asking again in %.1f s", delay)
+                what = "no robot" if not pending["robots"] else f"robots without their gripper(s) {lacking}"
+                self.svc.log.warning("the catalog answered %s; asking again in %.1f s", what, delay)
                 if self.catalog is None:
                     self.svc.call_later(delay, self._retry)
                 return

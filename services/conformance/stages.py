@@ -193,8 +193,12 @@ def _check_cmd_effects(h: Harness, mark: int, cmd: dict, robot: str) -> list[str
     if state["state"] != "done":
         return []
     need = {"move_base": "wheel", "move_hand": "arm", "grasp": "arm"}.get(cmd["action"])
-    if need and not any(o.kind == "put" and o.key == f"{h.prefix}/{robot}/{need}" for o in outs):
-        return [f"command {cmd['cmd_id']} ({cmd['action']}) done without a {need} message"]
+    if not need:
+        return []
+    key = f"{h.prefix}/{robot}/{need}"
+    # the effect comes on its own key: it may still be on its way when the cmd/state is here
+    if not h.wait(lambda: any(o.kind == "put" and o.key == key for o in h.since(mark)), 5.0):
+        return [f"command {cmd['cmd_id']} ({cmd['action']}) done without a {need} message (waited 5 s)"]
     return []
 
 

@@ -122,6 +122,28 @@ def test_catalog_cache_loads_over_zenoh(threaded, live):
     assert cat.gripper("gripper_100").aperture == pytest.approx(0.10)
 
 
+
+def test_catalog_cache_asks_again_when_the_grippers_answer_late(threaded, live):
+    # the robots' and parts' queryables answer before the grippers' is declared: a catalog whose
+    # robots name grippers it does not hold is not taken (a service would refuse every grasp)
+    loaded = threading.Event()
+    box = {}
+
+    def serve(svc):
+        server = CatalogServer(svc, default_catalog())
+        svc.serve(keys.CATALOG_ROBOT.pattern("rfc"), server.robot, expect=None)
+        svc.serve(keys.CATALOG_PART.pattern("rfc"), server.part, expect=None)
+        svc.ready()
+        svc.call_later(1.5, lambda: svc.serve(keys.CATALOG_GRIPPER.pattern("rfc"), server.gripper, expect=None))
+
+    def client(svc):
+        CatalogCache(svc, lambda cat: (box.setdefault("cat", cat), loaded.set()))
+
+    with threaded("catalog", serve), threaded("grasp", client):
+        assert loaded.wait(20)
+    cat = box["cat"]
+    assert cat.gripper(cat.robot("youbot").gripper).aperture > 0
+
 def test_sigterm_stops_a_service_cleanly(endpoint, live):
     p = subprocess.Popen([sys.executable, "-m", "rfcompass.cli", "run", "odometry", "--mode", "peer",
                           "--connect", endpoint, "--listen", "tcp/127.0.0.1:0"],
