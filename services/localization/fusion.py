@@ -18,8 +18,9 @@ a proximity method located each part tag in the robot frame at that scan, with t
    ``n`` fixes with mean covariance ``C`` counts as ``bias_share · C + (1 − bias_share) · C / n``;
 3. **groups** are combined in information form, but ``task_share`` of their covariance is common
    to all of them (the hand is over the part at every fine scan, so the robot's metal errs alike
-   from every viewpoint): ``n`` groups of covariance ``C`` leave ``task_share · C +
-   (1 − task_share) · C / n``;
+   from every viewpoint): ``task_share`` of the best group's covariance stays whatever is added
+   (``n`` groups of covariance ``C`` leave ``task_share · C + (1 − task_share) · C / n``; a poorer
+   group lowers only the rest);
 4. **outliers** — a fix more than ``gate`` Mahalanobis units from the fusion of the others — are
    left out, one at a time, worst first;
 5. **the part's pose** is the weighted least-squares fit of its tag layout to the fused tag points
@@ -104,7 +105,7 @@ class FusionSettings:
         Share (0–1) of a fix's variance common to every viewpoint of the task: the hand is put
         over the part before every fine scan, so the robot's metal stands where it stood and its
         multipath errs alike from every viewpoint; a tag's fused covariance stays above this share
-        of a single viewpoint's (0.5: in a fetch through the services, seed 2001 cluttered_office,
+        of its best viewpoint's (0.5: in a fetch through the services, seed 2001 cluttered_office,
         41 estimates fused without it lay 3–4 σ from the truth, tools/bench_fetch.py).
     tag_share : float
         Share (0–1) of a tag's variance common to every tag of the part (what one pass's
@@ -223,6 +224,7 @@ def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float,
     info = np.zeros((2, 2))
     vec = np.zeros(2)
     vps = sorted({f[0] for f in fixes})
+    groups: list[np.ndarray] = []
     for vp in vps:
         grp = [f for f in fixes if f[0] == vp]
         n = len(grp)
@@ -231,15 +233,18 @@ def _combine(fixes: list[tuple[int, np.ndarray, np.ndarray]], bias_share: float,
         wsum = sum(w)
         p = np.linalg.solve(wsum, sum(wi @ f[1] for wi, f in zip(w, grp, strict=True)))
         c = bias_share * mean_cov + (1.0 - bias_share) * mean_cov / n
+        groups.append(c)
         ci = np.linalg.inv(c)
         info += ci
         vec += ci @ p
     cov = np.linalg.inv(info)
     point = cov @ vec
     if task_share > 0 and len(vps) > 1:
-        # what every viewpoint shares does not average out: n viewpoints of covariance C give
-        # task_share C + (1 - task_share) C / n (C: their information-mean, len(vps) * cov)
-        cov = task_share * len(vps) * cov + (1.0 - task_share) * cov
+        # what every viewpoint shares does not average out: its part of the best viewpoint's
+        # covariance stays (n viewpoints of covariance C: task_share C + (1 - task_share) C / n);
+        # a poorer viewpoint added lowers the rest and leaves that part as it was
+        best = min(groups, key=lambda c: float(np.trace(c)))
+        cov = task_share * best + (1.0 - task_share) * cov
     return point, cov
 
 

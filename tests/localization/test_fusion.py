@@ -190,3 +190,20 @@ def test_what_every_viewpoint_shares_does_not_average_out():
         tags, *_ = fuse_tags(sightings, now, np.zeros((3, 3)), FusionSettings(task_share=share))
         assert tags["P"][0] == pytest.approx([0.5, 0.0], abs=1e-9)
         assert tags["P"][1] == pytest.approx(want * c, rel=1e-6), share
+
+
+def test_a_poorer_viewpoint_never_raises_the_uncertainty():
+    # one 1 cm viewpoint, then 0, 1, 3, 10 more at 20 cm: each added viewpoint may only lower it
+    from rfcompass.localization.fusion import fuse_tags
+
+    def sighting(i, sd):
+        return Sighting(f"s{i}", i, Rigid2(0.5 * i, 0.0, 0.0), np.zeros((3, 3)), 0.5 * i, Rigid2(0.5, 0.0, 0.0),
+                        {"P": (np.array([2.0 - 0.5 * i, 0.0]), sd * sd * np.eye(2))})
+
+    prev = math.inf
+    for extra in (0, 1, 3, 10):
+        sg = [sighting(0, 0.01)] + [sighting(i + 1, 0.20) for i in range(extra)]
+        tags, *_ = fuse_tags(sg, Rigid2(0.0, 0.0, 0.0), np.zeros((3, 3)), FusionSettings())
+        sd = math.sqrt(tags["P"][1][0, 0])
+        assert sd <= prev + 1e-12 and sd <= 0.01 + 1e-12, (extra, sd)
+        prev = sd
