@@ -4,7 +4,7 @@
    loopback port) and one fetch task, recording every publication under the prefix, the planner's scan
    and grasp queries, and the catalog.
 2. Keeps what the checks play (the reads of the first three passes, the sweeps of the first three
-   complete scans, everything else whole), adds a grasp request for every estimate the planner
+   complete scans that placed the part, everything else whole), adds a grasp request for every estimate the planner
    did not ask about, cuts the wheel messages into batches of ten increments (the world sends one
    per base move; the odometry's checks need more than the task's few moves), and writes each
    scan's reply.
@@ -127,6 +127,7 @@ def trim(traffic: list[dict]) -> tuple[list[dict], list[bytes]]:
     used = {k for s in checks.STAGES for r in ("sub", "serve") for k in checks.roles(s)[r]}
     passes: list[str] = []
     groups: dict[str, dict] = defaultdict(lambda: {"size": 0, "n": 0, "reads": 0, "t0": None, "t1": None})
+    placed: set[str] = set()
     for t in traffic:
         spec = keys.identify(t["key"], PREFIX)
         if spec and spec[0] is keys.READS:
@@ -143,7 +144,11 @@ def trim(traffic: list[dict]) -> tuple[list[dict], list[bytes]]:
             b = msgpack.unpackb(t["payload"], raw=False)
             groups[b["group"]]["size"] = b["group_size"]
             groups[b["group"]]["n"] += 1
-    complete = [g for g, v in groups.items() if v["size"] and v["n"] == v["size"]][:KEEP_SCANS]
+        if spec and spec[0] is keys.PROXIMITY:
+            placed.add(msgpack.unpackb(t["payload"], raw=False).get("sweep_id"))
+    # the scans whose sweeps the checks play: complete ones that placed the part in the demo (a
+    # scan placing nothing gives a stage no output to compare, nor to answer valid input with)
+    complete = [g for g, v in groups.items() if v["size"] and v["n"] == v["size"] and g in placed][:KEEP_SCANS]
     keep_passes = set(passes[:KEEP_PASSES])
     out, replies, pending_scan = [], [], []
     for t in traffic:
