@@ -100,7 +100,9 @@ def test_timers_run_in_the_loop(threaded):
         assert len(set(ticks)) == 1 and ticks[0] != threading.get_ident()
 
 
-def test_catalog_cache_loads_over_zenoh(threaded, live):
+def _load_catalog(threaded, client_name: str, grippers_after: float = 0.0):
+    """A catalog server and a CatalogCache on the mesh; the grippers' queryable declared
+    ``grippers_after`` seconds after the others (0: with them). Returns what the cache loaded."""
     loaded = threading.Event()
     box = {}
 
@@ -108,40 +110,32 @@ def test_catalog_cache_loads_over_zenoh(threaded, live):
         server = CatalogServer(svc, default_catalog())
         svc.serve(keys.CATALOG_ROBOT.pattern("rfc"), server.robot, expect=None)
         svc.serve(keys.CATALOG_PART.pattern("rfc"), server.part, expect=None)
-        svc.serve(keys.CATALOG_GRIPPER.pattern("rfc"), server.gripper, expect=None)
+
+        def grippers():
+            svc.serve(keys.CATALOG_GRIPPER.pattern("rfc"), server.gripper, expect=None)
+
+        grippers() if grippers_after <= 0 else svc.call_later(grippers_after, grippers)
         svc.ready()
 
     def client(svc):
         CatalogCache(svc, lambda cat: (box.setdefault("cat", cat), loaded.set()))
 
-    with threaded("catalog", serve), threaded("proximity", client):
-        assert loaded.wait(15)
-    cat = box["cat"]
+    with threaded("catalog", serve), threaded(client_name, client):
+        assert loaded.wait(20)
+    return box["cat"]
+
+
+def test_catalog_cache_loads_over_zenoh(threaded, live):
+    cat = _load_catalog(threaded, "proximity")
     assert cat.robot("youbot").ids("hand") == ["H1", "H2"]
     assert set(cat.parts) == set(default_catalog().parts)
     assert cat.gripper("gripper_100").aperture == pytest.approx(0.10)
 
 
-
 def test_catalog_cache_asks_again_when_the_grippers_answer_late(threaded, live):
     # the robots' and parts' queryables answer before the grippers' is declared: a catalog whose
     # robots name grippers it does not hold is not taken (a service would refuse every grasp)
-    loaded = threading.Event()
-    box = {}
-
-    def serve(svc):
-        server = CatalogServer(svc, default_catalog())
-        svc.serve(keys.CATALOG_ROBOT.pattern("rfc"), server.robot, expect=None)
-        svc.serve(keys.CATALOG_PART.pattern("rfc"), server.part, expect=None)
-        svc.ready()
-        svc.call_later(1.5, lambda: svc.serve(keys.CATALOG_GRIPPER.pattern("rfc"), server.gripper, expect=None))
-
-    def client(svc):
-        CatalogCache(svc, lambda cat: (box.setdefault("cat", cat), loaded.set()))
-
-    with threaded("catalog", serve), threaded("grasp", client):
-        assert loaded.wait(20)
-    cat = box["cat"]
+    cat = _load_catalog(threaded, "grasp", grippers_after=1.5)
     assert cat.gripper(cat.robot("youbot").gripper).aperture > 0
 
 def test_sigterm_stops_a_service_cleanly(endpoint, live):
