@@ -10,8 +10,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     (``standoff``), less ``nav_sigmas`` times the distance's uncertainty so that it never
     overshoots, capped at ``max_step``, turning to face it. When the estimate, carried through the
     move by the odometry, puts the part within the arm's reach (its centre ``reach_sigmas``
-    standard deviations inside), the task positions the hand **without scanning first**;
-    otherwise it scans coarsely again.
+    standard deviations inside), the task positions the hand **without scanning first** (the
+    ``navigate`` mode ends there, as it does when a scan finds the part in reach); otherwise it
+    scans coarsely again.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked.
@@ -168,16 +169,20 @@ class InformedFetch(FetchTask):
             self.path += math.hypot(move.x, move.y)
             return self._do(MoveBase(move))
         if self.reachable(e):
-            if self.s.mode == "navigate":
-                return self._do(Finish(True, f"{self.part.name} in reach after {self.nav_steps} base move(s)"))
-            self.phase = "positioning"
-            return self._position(e)
+            return self._reached(e)
         self.nav_steps += 1
         if self.nav_steps > self.s.max_nav_steps:
             return self._do(Finish(False, f"part not in reach after {self.s.max_nav_steps} moves"))
         move = self.nav_move(e)
         self.path += math.hypot(move.x, move.y)
         return self._do(MoveBase(move))
+
+    def _reached(self, e: Estimate) -> Action:
+        """The part is in reach: the ``navigate`` mode ends here (§6.1), a fetch positions the hand."""
+        if self.s.mode == "navigate":
+            return self._do(Finish(True, f"{self.part.name} in reach after {self.nav_steps} base move(s)"))
+        self.phase = "positioning"
+        return self._position(e)
 
     def _position(self, e: Estimate) -> Action:
         target = self.hand_target(e)
@@ -202,9 +207,9 @@ class InformedFetch(FetchTask):
             self.fine_round = 0
             self.fine_scans = 0
             if self.phase == "navigating" and self.last is not None and self.reachable(self.last):
-                # the estimate carried through the move puts the part in reach: hand first, no scan
-                self.phase = "positioning"
-                return self._position(self.last)
+                # the estimate carried through the move puts the part in reach: hand first (or, in
+                # the navigate mode, the end), no scan
+                return self._reached(self.last)
             if self.phase == "navigating":
                 return self.coarse_scan()
             return self.fine_scan()

@@ -140,21 +140,32 @@ def _obs(p2b: Rigid2, hand: Rigid2) -> Observation:
     return Observation(Estimate(p2b.x, p2b.y, p2b.yaw, cov), prox, hand)
 
 
-def test_navigate_mode_ends_in_reach():
+@pytest.mark.parametrize("policy", ["steps", "informed"])
+def test_navigate_mode_ends_in_reach(policy):
+    """Both policies end the §6.1 task once the part is in reach, the hand never moved: the informed
+    one also when the estimate carried through its last move (no scan after it) says so."""
+    from rfcompass.planner.informed import make_task
+
     robot = CAT.robot("youbot")
-    task = FetchTask(robot, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(mode="navigate"))
+    task = make_task(robot, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                     PlannerSettings(mode="navigate", policy=policy))
     part2world, base = Rigid2(3.0, 1.0, 0.4), Rigid2.identity()
     action = task.start()
+    kinds = []
     for _ in range(50):
+        kinds.append(type(action).__name__)
         if isinstance(action, Finish):
             break
         if isinstance(action, Scan):
             action = task.on_observation(_obs(concat(part2world, base.inverse()), robot.default_hand))
         else:
-            assert isinstance(action, MoveBase)
+            assert isinstance(action, MoveBase), kinds
             base = concat(action.target, base)
+            task.after_base_move(action.target)  # as the planner's runner does after every base move
             action = task.on_motion_done(True)
     assert isinstance(action, Finish) and action.success and "in reach" in action.reason
+    if policy == "informed":
+        assert kinds[-2] == "MoveBase", kinds  # ended on the carried estimate, without a scan
     assert task.phase == "done" and task.attempts == 0
     p2b = concat(part2world, base.inverse())
     assert math.hypot(p2b.x - robot.arm_mount[0], p2b.y - robot.arm_mount[1]) <= robot.arm_reach
