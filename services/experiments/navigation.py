@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -22,6 +22,8 @@ import numpy as np
 from ..catalog.model import Robot, default_catalog
 from ..core.frames import Rigid2, concat
 from ..demo.watch import path_length
+from ..planner.fetch import PlannerSettings
+from ..world.service import SceneSettings
 from .meshrun import ExperimentMesh
 from .tables import markdown_table, plot_cdfs
 
@@ -89,6 +91,23 @@ def nav_metrics(base_poses: list[Rigid2], part2world: Rigid2 | None, robot: Robo
         out["end_reach"] = reach
         out["reached"] = reach <= robot.arm_reach
     return out
+
+
+def moves_to_reach(distance: float, fetch: Mapping[str, object] | None = None) -> int:
+    """Base moves a planner that knows where the part is needs to drive ``distance`` m to its stand-off.
+
+    Every move is at most ``max_step`` long (:class:`~rfcompass.planner.fetch.PlannerSettings`, with
+    ``fetch`` on top), so a bound on a task's moves below this number fails the task whatever
+    measures the part.
+    """
+    s = PlannerSettings(**(fetch or {}))
+    return max(1, math.ceil(max(0.0, distance - s.standoff) / s.max_step))
+
+
+def quick_nav_steps(fetch: Mapping[str, object] | None = None) -> int:
+    """The moves a shortened (``--quick``) navigation task may make: what the farthest start of the
+    scenes (``distance_max``, 6 m) needs, and one to correct the course."""
+    return moves_to_reach(SceneSettings.distance_max, fetch) + 1
 
 
 def run_navigation(em: ExperimentMesh, seeds: Iterable[int], *, room: str = "large_hall",
@@ -183,4 +202,5 @@ def as_dicts(runs: list[NavRun]) -> list[dict]:
     return [asdict(r) for r in runs]
 
 
-__all__ = ["PAPER_NAV", "NavRun", "nav_metrics", "plots", "run_navigation", "summary_rows", "table"]
+__all__ = ["PAPER_NAV", "NavRun", "moves_to_reach", "nav_metrics", "plots", "quick_nav_steps", "run_navigation",
+           "summary_rows", "table"]

@@ -91,8 +91,10 @@ class Plan:
         for name in only:
             if name not in EXPERIMENTS:
                 raise ConfigError(f"--only takes {', '.join(EXPERIMENTS)}, got {name!r}")
-        # quick: fewer base moves, hand moves and lost scans per task, so that every task is short
-        fetch = {"max_nav_steps": 3, "lost_scans": 2, "max_hand_moves": 2} if q else {}
+        # quick: fewer base moves, hand moves and lost scans per task, so that every task is short;
+        # still the base moves that the farthest start needs (a 6 m start takes 4 moves of 1.5 m),
+        # or no localizer, the motion-capture baseline included, could reach the part
+        fetch = {"max_nav_steps": navigation.quick_nav_steps(), "lost_scans": 2, "max_hand_moves": 2} if q else {}
         baseline = (not q) if getattr(a, "baseline", None) is None else a.baseline
         return cls(q, only, a.room, a.seed, pick(a.nav_runs, 10, 1), tuple(a.nav_settings or ("los", "nlos")),
                    pick(a.acc_trials, 10, 1), tuple(a.acc_settings or (("los",) if q else ("los", "nlos"))),

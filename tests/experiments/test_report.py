@@ -18,7 +18,7 @@ import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import ConfigError
-from rfcompass.core.frames import Rigid2
+from rfcompass.core.frames import Rigid2, concat
 from rfcompass.experiments import accuracy, grasping, navigation, report
 from rfcompass.grasp.model import GraspModel
 
@@ -148,6 +148,62 @@ def test_report_text_states_the_paper_and_the_shortfall(tmp_path):
     assert "centre median 3.00 cm (paper 2.76 cm)" in text and "short of the paper" in text
     assert "paper: mean 9 attempts" in text
     assert "/tmp" not in text
+
+
+# -- the quick report's navigation, in process -------------------------------------------------------
+def _navigate_with_cameras(scene, fetch: dict, max_actions: int = 100):
+    """The quick report's motion-capture navigation run without the mesh: the default planner policy
+    in ``navigate`` mode, each scan answered by the motion-capture model of the room (what the
+    ``mocap`` service reports) with the part's true tag distances as its proximity, the base moving
+    exactly. Returns the planner's last action and the base's true poses."""
+    from rfcompass.mocap.model import MocapModel, ring_cameras
+    from rfcompass.planner.fetch import Estimate, Finish, MoveBase, Observation, PlannerSettings, Scan
+    from rfcompass.planner.informed import make_task
+
+    part = CAT.part(navigation.PART)
+    cams = MocapModel(ring_cameras(scene.room.size), tuple(scene.panels))
+    part2world, base = Rigid2(*scene.parts[navigation.PART]), Rigid2(*scene.base_pose)
+    task = make_task(ROBOT, part, CAT.gripper("youbot"), PlannerSettings(**{**fetch, "mode": "navigate"}))
+    rng = np.random.default_rng(0)
+    poses, action = [base], task.start()
+    for _ in range(max_actions):
+        if isinstance(action, Finish):
+            return action, poses
+        if isinstance(action, Scan):
+            p2b = cams.measure(part2world, base, part.length, rng)
+            truth = concat(part2world, base.inverse())
+            tags = ROBOT.tag_positions(ROBOT.default_hand)
+            prox = {(t.id, r): float(np.hypot(*(truth.apply(t.xy) - np.asarray(xy))))
+                    for t in part.tags for r, xy in tags.items()}
+            est = None if p2b is None else Estimate(p2b.x, p2b.y, p2b.yaw, cams.covariance())
+            action = task.on_observation(Observation(est, prox, ROBOT.default_hand))
+        else:
+            assert isinstance(action, MoveBase), action  # navigate mode: the hand never moves
+            base = concat(action.target, base)
+            poses.append(base)
+            task.after_base_move(action.target)
+            action = task.on_motion_done(True)
+    raise AssertionError("the task did not end")
+
+
+def test_quick_plan_lets_the_motion_capture_baseline_reach_the_part_from_its_scenes():
+    """What the quick report's full-tier test asks of the baseline (in reach, truly, on a straight
+    path), in process: for the quick plan's own navigation scenes and for the farthest start the
+    scenes draw (6 m), with the quick plan's shortened task bounds."""
+    from rfcompass.world.service import fetch_scene
+
+    parser = argparse.ArgumentParser()
+    report.configure(parser)
+    plan = report.Plan.from_args(parser.parse_args(["--quick"]))
+    scenes = [fetch_scene(plan.room, seed, navigation.PART) for seed in range(plan.seed, plan.seed + plan.nav_runs)]
+    scenes.append(fetch_scene(plan.room, plan.seed, navigation.PART, distance=6.0))
+    assert navigation.moves_to_reach(6.0, plan.fetch) == 4  # 5.35 m to the stand-off, 1.5 m a move
+    for scene in scenes:
+        end, poses = _navigate_with_cameras(scene, plan.fetch)
+        m = navigation.nav_metrics(poses, Rigid2(*scene.parts[navigation.PART]), ROBOT)
+        where = f"seed {scene.seed}, {m['start_distance']:.2f} m"
+        assert end.success and "in reach" in end.reason, (where, end.reason)
+        assert m["reached"] and m["ratio"] < 1.05, (where, m)
 
 
 # -- end to end -----------------------------------------------------------------------------------
