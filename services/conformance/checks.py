@@ -309,7 +309,7 @@ TOLERANCES: dict[str, Tolerance] = {
         "documented first-order propagation with the same slip settings (services/odometry/model.py), "
         "1 % leaves room for another linearisation point"),
     "proximity": Tolerance(
-        "the same (robot, part, sweep) messages with the same tags; ≥ 95 % of the reference's "
+        "the same (robot, part, sweep) messages with the same status and tags; ≥ 95 % of the reference's "
         "comparisons (part tag k closer to robot tag i than to j) the same way; median distance "
         "difference ≤ 1 cm",
         "localization uses the order of the distances (the paper's comparisons) and, with the demo's "
@@ -457,6 +457,12 @@ def compare(stage: str, outputs: dict[tuple, dict], reference: dict[tuple, dict]
             if ident not in outputs:
                 continue
             c = outputs[ident]
+            status, ref_status = c.get("status", "ok"), r.get("status", "ok")  # v1 has no status: ok
+            if status != ref_status:
+                problems.append(f"{ident}: status {status}, reference {ref_status}")
+                continue
+            if status != "ok":
+                continue  # unplaced, as the reference: no matrix to compare
             a, t, d = _comparisons(c, r)
             if t < 0:
                 problems.append(f"{ident}: tags {c.get('object_tags')}/{c.get('robot_tags')} differ from the reference")

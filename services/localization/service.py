@@ -8,9 +8,12 @@ oldest are dropped until a region exists), builds a
 :class:`~rfcompass.localization.Problem` (poses relative to the oldest move, hand tags where
 the hand was), solves it with :func:`~rfcompass.localization.localize` and publishes an
 ``rfc.estimate`` on ``{prefix}/{robot}/estimate/{part}`` after every new proximity message,
-also when no pose agrees (``status: infeasible``). The same key answers queries ("where is
-table_leg_3?") with the latest estimate, or an ``rfc.error`` (``no_estimate``,
-``unknown_part``).
+also when no pose agrees (``status: infeasible``) and when the sweep gives no fix of the part
+(``status: invalid``, the reason in ``message``): a proximity of ``status: unplaced`` (the
+proximity stage read the part's tags but placed none of them), or one the estimator cannot use
+(too few robot tags for a fix). The planner then measures again at once. The same key answers
+queries ("where is table_leg_3?") with the latest estimate, or an ``rfc.error``
+(``no_estimate``, ``unknown_part``).
 
 It also reads the planner's ``{prefix}/{robot}/task/state`` (``rfc.task.state``): while the
 task says ``positioning`` or ``grasping`` a part, the planner has decided that the part is
@@ -205,6 +208,7 @@ class LocalizationNode:
         self.latest: dict[tuple[str, str], tuple[dict, str, int]] = {}
         self.solved = 0
         self.infeasible = 0
+        self.unplaced = 0  # proximity messages that placed none of the part's tags (rfc.proximity v3)
         self.trimmed = 0
         self.in_reach: set[str] = set()  # parts the planner of this robot holds to be in reach
         self.fusion = s.fusion_config()
@@ -257,6 +261,10 @@ class LocalizationNode:
             prt = self.catalog.part(part)
         except CatalogError as exc:
             raise Refused("unknown_part" if "part" in str(exc) else "unknown_robot", str(exc)) from exc
+        if b.get("status", "ok") != "ok":  # rfc.proximity v3: the scan placed none of the part's tags
+            self.unplaced += 1
+            self.publish_invalid(robot, part, b["sweep_id"], msg.stamp_ns, b["message"])
+            return
         d = b["distance"]
         if d.shape != (len(b["object_tags"]), len(b["robot_tags"])):
             raise Refused("shape", f"distance is {d.shape}, tags are {len(b['object_tags'])} x {len(b['robot_tags'])}")
@@ -323,8 +331,12 @@ class LocalizationNode:
             raise Refused("bad_request", f"sweep {b['sweep_id']} of {part} already used")
         if not have_odom and lst:
             lst.clear()  # without odometry, earlier scans cannot be placed relative to this one
-        sg = Sighting(b["sweep_id"], stamp_ns, base2odom, odom_cov, travel, hand,
-                      self.fixes(b, rob.tag_positions(hand)))
+        try:
+            fixes = self.fixes(b, rob.tag_positions(hand))
+        except Refused as exc:
+            self.publish_invalid(robot, part, b["sweep_id"], stamp_ns, str(exc))
+            raise
+        sg = Sighting(b["sweep_id"], stamp_ns, base2odom, odom_cov, travel, hand, fixes)
         lst.append(sg)
         lst.sort(key=lambda x: x.stamp_ns)
         del lst[:-self.fusion.max_sightings]
@@ -356,6 +368,14 @@ class LocalizationNode:
         self.solved += 1
         self.latest[(robot, part)] = (body, frame, newest.stamp_ns)
         self.svc.publish(key, "rfc.estimate", body, frame=frame, stamp_ns=newest.stamp_ns)
+
+    def publish_invalid(self, robot: str, part: str, sweep_id: str, stamp_ns: int, why: str) -> None:
+        """An estimate of ``status: invalid`` for a sweep that gives no fix of the part, saying why: the
+        planner acts on it at once (it measures again) instead of waiting for an estimate."""
+        held = (self.sightings if self.s.fusion == "task" else self.moves).get((robot, part), ())
+        self.svc.publish(keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part), "rfc.estimate",
+                         {"robot": robot, "part": part, "sweep_id": sweep_id, "status": "invalid", "message": why,
+                          "moves": len(held), "window_travel": 0.0}, frame=f"{robot}/base", stamp_ns=stamp_ns)
 
     def bump(self, part: str) -> None:
         """A grasp of ``part`` missed: its earlier fixes get ``bump_sigma`` more uncertainty."""
@@ -446,6 +466,7 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.PROXIMITY.pattern(p, robot=r), n.on_proximity, expect="rfc.proximity")
             svc.serve(keys.ESTIMATE.pattern(p, robot=r), n.on_query, expect=None)
             svc.extra = lambda: {"fusion": settings.fusion, "solved": n.solved, "infeasible": n.infeasible,
+                                 "unplaced": n.unplaced,
                                  "moves_dropped": n.trimmed, "bumps": n.bumps,
                                  "sightings": {f"{a}/{b}": len(v) for (a, b), v in n.sightings.items()},
                                  "in_reach": sorted(n.in_reach),

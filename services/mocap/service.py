@@ -5,7 +5,8 @@ millimetre when they see them, and nothing when the part is occluded. This servi
 keys and schemas of ``localization`` so the planner drives with it unchanged:
 
 - subscribes ``{prefix}/{robot}/proximity/*`` only as the clock of the scans: after every
-  proximity message it publishes an ``rfc.estimate`` for that part and sweep on
+  proximity message (also one of ``status: unplaced``, a scan the RF stage could not place the
+  part from: the cameras do not need it) it publishes an ``rfc.estimate`` for that part and sweep on
   ``{prefix}/{robot}/estimate/{part}`` (the same key, frame ``{robot}/base``), and answers
   queries there with the latest one;
 - the pose comes from the simulated truth (``{prefix}/sim/truth/**``: the robot base and the

@@ -6,7 +6,9 @@ this runner carries its actions out:
 
 - ``Scan``: asks ``{prefix}/{reader}/scan``, then waits for the estimate and the proximity of
   that sweep (``{prefix}/{robot}/estimate/{part}``, ``.../proximity/{part}``; a sweep without
-  the part's tags counts as "no estimate");
+  the part's tags counts as "no estimate", and so does an estimate that is not ``ok``, e.g. the
+  localization's ``invalid`` for a scan whose proximity is ``unplaced``: the task acts on it at
+  once, without waiting for ``estimate_timeout``);
 - ``MoveBase`` / ``MoveHand`` / ``CloseGripper``: publishes ``{prefix}/{robot}/cmd`` and waits for
   its ``cmd/state``;
 - ``PlanGrasp``: asks ``{prefix}/{robot}/grasp/{part}``.
@@ -486,9 +488,11 @@ class PlannerNode:
             obs = Observation(None, {}, self.hand)
             message = f"{est['status']}: {est['message']}"
         else:
-            pm = prox["distance"]
-            proximity = {(o, r): float(pm[i, j]) for i, o in enumerate(prox["object_tags"])
-                         for j, r in enumerate(prox["robot_tags"])}
+            proximity = {}
+            if prox.body.get("status", "ok") == "ok":  # unplaced (v3): an estimate without RF (mocap)
+                pm = prox["distance"]
+                proximity = {(o, r): float(pm[i, j]) for i, o in enumerate(prox["object_tags"])
+                             for j, r in enumerate(prox["robot_tags"])}
             cov = np.asarray(est["uncertainty"]["covariance"], dtype=float)
             obs = Observation(Estimate(est["x"], est["y"], est["yaw"], cov), proximity, self.hand)
             self.last_obs_estimate = est

@@ -9,15 +9,23 @@ one ``rfc.proximity`` per (robot, part) on ``{prefix}/{robot}/proximity/{part}``
 the catalog. Tags the catalog does not know are counted and skipped; a part needs at least one
 tag in view and a robot at least two.
 
+A part whose tags a valid scan read but which it gives no proximity to a robot — fewer than two of
+the robot's tags read with them, the method placed none of its tags (``multitrack``: its passes
+do not cross there), or the method could not calibrate the scan's passes — is published all the
+same, as ``rfc.proximity`` with ``status: unplaced`` and the reason in ``message`` (no tags, no
+matrix), so that the localization and the planner act on it at once rather than wait for a
+proximity that will not come. Such a scan is valid input: it is counted (``unplaced`` in the
+status), not rejected.
+
 With ``method = "multitrack"`` the method is built per robot and scan with that robot's
 reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.robot_references`):
 its base tags, and its hand tags at the hand pose last published on ``{prefix}/{robot}/arm``
 (``rfc.arm``, while the arm is not moving; before the first one only the base tags, and the
 hand tags are located like a part's). The method calibrates every pass of the scan on them and
-needs at least 3 read per pass: a (robot, sweeps) combination without them is skipped, counted
-(``uncalibrated`` in the status) and logged, the rest of the scan is still published; a scan of
-which nothing could be computed is refused (``geometry``). The side of the track the robot is on
-is the method's ``side`` option (default ``left``, what the world's track plans do).
+needs at least 3 read per pass: a (robot, sweeps) combination without them gives that robot's
+parts ``unplaced``, counted (``uncalibrated`` in the status) and logged, and the rest of the scan
+is still published. The side of the track the robot is on is the method's ``side`` option
+(default ``left``, what the world's track plans do).
 """
 
 from __future__ import annotations
@@ -92,6 +100,8 @@ class ProximityNode:
         self.hands: dict[str, Rigid2] = {}  # robot -> hand2base of its last rfc.arm at rest
         self.uncalibrated = 0
         self.last_uncalibrated = ""
+        self.unplaced_count = 0
+        self.last_unplaced = ""
 
     def set_catalog(self, catalog: Catalog) -> None:
         self.catalog = catalog
@@ -171,12 +181,15 @@ class ProximityNode:
                 kept = [(e, t) for e, t in ptags if e in sweeps[best].epcs]
             plan[use].append((part, kept))
         published = 0
-        failed: list[str] = []
+        unplaced: list[str] = []
         for use, group_parts in plan.items():
             subset = [sweeps[i] for i in use]
+            names = [p for p, _ in group_parts]
             for robot, rtags in robots.items():
                 rin = [(e, t) for e, t in rtags if (any if partial else all)(e in sw.epcs for sw in subset)]
                 if len(rin) < 2:
+                    why = f"{len(rin)} of the robot's tags read in the sweeps that read the part's; a proximity needs 2"
+                    unplaced += self.publish_unplaced(gid, g, robot, names, why)
                     continue
                 object_epcs = [e for _, ptags in group_parts for e, _ in ptags]
                 try:
@@ -184,21 +197,23 @@ class ProximityNode:
                 except InputError as exc:
                     # e.g. multitrack: a pass read fewer than 3 of the robot's reference tags
                     self.uncalibrated += 1
-                    self.last_uncalibrated = f"scan {gid}, robot {robot}, parts " \
-                                             f"{[p for p, _ in group_parts]}: {exc}"
+                    self.last_uncalibrated = f"scan {gid}, robot {robot}, parts {names}: {exc}"
                     self.svc.log.warning("%s", self.last_uncalibrated)
-                    failed.append(f"robot {robot} with {[p for p, _ in group_parts]}: {exc}")
+                    unplaced += self.publish_unplaced(gid, g, robot, names, f"method {self.s.method}: {exc}")
                     continue
                 if pm.left_out:
                     self.svc.log.warning("scan %s, robot %s: tags left out: %s", gid, robot, pm.left_out)
                 row_of = {e: i for i, e in enumerate(pm.object_tags)}
                 for part, ptags in group_parts:
-                    ptags = [(e, t) for e, t in ptags if e in row_of]  # a tag the method could not place: none
-                    if not ptags:
+                    placed = [(e, t) for e, t in ptags if e in row_of]  # a tag the method could not place: none
+                    if not placed:
+                        why = "; ".join(f"{t}: {pm.left_out.get(e, 'not placed')}" for e, t in ptags)
+                        why = f"method {self.s.method} placed none of the part's tags ({why})"
+                        unplaced += self.publish_unplaced(gid, g, robot, [part], why)
                         continue
-                    rows = [row_of[e] for e, _ in ptags]
-                    body = {"sweep_id": gid, "robot": robot, "part": part, "object_tags": [t for _, t in ptags],
-                            "robot_tags": [t for _, t in rin],
+                    rows = [row_of[e] for e, _ in placed]
+                    body = {"sweep_id": gid, "robot": robot, "part": part, "status": "ok", "message": "",
+                            "object_tags": [t for _, t in placed], "robot_tags": [t for _, t in rin],
                             "distance": np.ascontiguousarray(pm.distance[rows], dtype="<f8")}
                     if pm.covariance is not None:  # where the method located each tag: how well
                         body["covariance"] = np.ascontiguousarray(pm.covariance[rows], dtype="<f8")
@@ -206,12 +221,21 @@ class ProximityNode:
                                      body, frame=g["frame"], stamp_ns=g["stamp"])
                     published += 1
         self.sweeps += len(sweeps)
-        if not published and failed:
-            raise Refused("geometry", f"scan {gid}: no proximity could be computed with method {self.s.method}: "
-                          + "; ".join(failed))
-        if not published:
+        if not published and not unplaced:
             raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag in view "
                           f"(robots {sorted(robots)}, parts {sorted(parts)})")
+
+    def publish_unplaced(self, gid: str, g: dict, robot: str, parts: list[str], why: str) -> list[str]:
+        """Say on the wire that this scan gives ``robot`` no proximity of ``parts``, and why
+        (``rfc.proximity`` status ``unplaced``): its consumers act on it at once. Returns the parts."""
+        for part in parts:
+            message = f"scan {gid}: no proximity of {part} to {robot}: {why}"
+            self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
+                "sweep_id": gid, "robot": robot, "part": part, "status": "unplaced", "message": message,
+            }, frame=g["frame"], stamp_ns=g["stamp"])
+            self.unplaced_count += 1
+            self.last_unplaced = message
+        return list(parts)
 
 
 def main(settings: Settings, zconf) -> int:
@@ -227,6 +251,7 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"method": settings.method, "sweeps": n.sweeps,
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20],
                                  "uncalibrated": n.uncalibrated, "last_uncalibrated": n.last_uncalibrated[:300],
+                                 "unplaced": n.unplaced_count, "last_unplaced": n.last_unplaced[:300],
                                  "hands_known": sorted(n.hands)}
             svc.ready()
             return n

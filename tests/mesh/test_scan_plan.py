@@ -184,16 +184,6 @@ def _message(schema, body, frame="", stamp_ns=0):
 
 
 # -- the proximity service with multitrack ---------------------------------------------------
-def _keep(sweep, epcs):
-    """``sweep`` with only the tags ``epcs`` (a pass that read fewer tags)."""
-    from rfcompass.tag_sensing.sweep import Sweep
-
-    rows = [i for i, e in enumerate(sweep.epcs) if e in epcs]
-    return Sweep(tuple(sweep.epcs[i] for i in rows), sweep.antenna_xyz, sweep.iq[rows], sweep.frequency_hz,
-                 sweep_id=sweep.sweep_id, frame=sweep.frame, t_start_us=sweep.t_start_us, t_end_us=sweep.t_end_us,
-                 reads_per_tag=tuple(sweep.reads_per_tag[i] for i in rows) if sweep.reads_per_tag else None)
-
-
 def _feed(node, sweeps, gid):
     from rfcompass.tag_sensing.convert import Group, sweep_body
 
@@ -288,26 +278,6 @@ def test_proximity_multitrack_orders_the_distances_of_a_part_two_metres_off(scan
     d = body["distance"]
     # measured: Spearman 0.92; the metres are 0.58 m off (median), which the order does not need
     assert spearmanr(d.ravel(), true.ravel()).statistic > 0.8
-
-
-def test_proximity_multitrack_refuses_a_scan_it_cannot_calibrate_and_goes_on(four_passes):
-    from rfcompass.mesh.runtime import Refused
-
-    sweeps, _ = four_passes
-    node, svc = _prox_node()
-    rob, part = CAT.robot("youbot"), CAT.part("table_leg_3")
-    # no arm state: only base tags are references; two of them in view are not enough to calibrate
-    few = {t.epc for t in rob.tags if t.body == "base"}
-    few = set(sorted(few)[:2]) | {t.epc for t in part.tags}
-    with pytest.raises(Refused, match="at least 3") as exc:
-        _feed(node, [_keep(sw, few) for sw in sweeps], "bad")
-    assert exc.value.code == "geometry"
-    assert node.uncalibrated == 1 and "robot youbot" in node.last_uncalibrated
-    assert svc.on("rfc.proximity") == []
-    # the next scan is computed as usual
-    _feed(node, sweeps, "good")
-    assert [p[2]["sweep_id"] for p in svc.on("rfc.proximity")] == ["good"]
-    assert node.uncalibrated == 1
 
 
 def test_proximity_settings_refuse_references_for_multitrack():

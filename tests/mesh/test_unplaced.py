@@ -1,0 +1,184 @@
+"""A valid scan the proximity stage cannot place the part from, in process (no Zenoh): the proximity
+says so on the wire (``rfc.proximity`` v3, ``status: unplaced``), the localization answers with an
+``invalid`` estimate and the planner measures again at once, without waiting for its timeout."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from rfcompass.catalog.model import default_catalog
+from rfcompass.mesh import codec
+from rfcompass.mesh.convert import Group, sweep_body
+from rfcompass.mesh.runtime import Reply
+
+CAT = default_catalog()
+ROBOT, PART = CAT.robot("youbot"), CAT.part("table_leg_3")
+
+
+class WireService:
+    """What the nodes need of a Service: every publication encoded (so it validates) and kept as the
+    message its subscribers would decode; requests kept; timers kept, and run only when asked."""
+
+    def __init__(self):
+        self.published: list[tuple[str, codec.Message]] = []
+        self.requests: list[tuple[str, dict, object]] = []
+        self.timers: list[SimpleNamespace] = []
+        self.log = SimpleNamespace(warning=lambda *a, **k: None, info=lambda *a, **k: None)
+        self.state = ""
+
+    def publish(self, key, schema, body, *, frame="", stamp_ns=None):
+        self.published.append((key, codec.decode(codec.encode(schema, body, frame=frame, stamp_ns=stamp_ns))))
+
+    def request(self, selector, on_reply, *, schema=None, body=None, **kw):
+        self.requests.append((selector, body, on_reply))
+
+    def call_later(self, delay, fn):
+        t = SimpleNamespace(delay=delay, fn=fn, cancelled=False)
+        t.cancel = lambda: setattr(t, "cancelled", True)
+        self.timers.append(t)
+        return t
+
+    def set_state(self, state):
+        self.state = state
+
+    def of(self, schema):
+        return [(k, m) for k, m in self.published if m.schema == schema]
+
+
+def _sweep_messages(sweeps, gid):
+    return [codec.decode(codec.encode("rfc.sweep", sweep_body(sw, "reader", Group(gid, len(sweeps), i)),
+                                      frame="reader/odom", stamp_ns=1000 + i)) for i, sw in enumerate(sweeps)]
+
+
+def _keep(sweep, epcs):
+    """``sweep`` with only the tags ``epcs`` (passes that read fewer of the robot's tags)."""
+    from rfcompass.tag_sensing.sweep import Sweep
+
+    rows = [i for i, e in enumerate(sweep.epcs) if e in epcs]
+    return Sweep(tuple(sweep.epcs[i] for i in rows), sweep.antenna_xyz, sweep.iq[rows], sweep.frequency_hz,
+                 sweep_id=sweep.sweep_id, frame=sweep.frame, t_start_us=sweep.t_start_us, t_end_us=sweep.t_end_us,
+                 reads_per_tag=tuple(sweep.reads_per_tag[i] for i in rows) if sweep.reads_per_tag else None)
+
+
+def _proximity_node():
+    from rfcompass.proximity.service import ProximityNode
+    from rfcompass.proximity.service import Settings as ProxSettings
+
+    s = ProxSettings(method="multitrack")
+    s.check()
+    svc = WireService()
+    return ProximityNode(svc, s, CAT), svc
+
+
+@pytest.fixture(scope="module")
+def uncalibrated(demo_scan):
+    """The demo's scan with only two of the robot's base tags read (and the part's): valid sweeps, but
+    multitrack, without the hand's pose, has two references per pass and needs three."""
+    sweeps, _, _ = demo_scan
+    few = set(sorted(t.epc for t in ROBOT.tags if t.body == "base")[:2]) | {t.epc for t in PART.tags}
+    return [_keep(sw, few) for sw in sweeps]
+
+
+def test_a_scan_that_places_no_part_tag_is_published_as_unplaced_and_the_next_scan_as_usual(demo_scan, uncalibrated):
+    node, svc = _proximity_node()
+    for m in _sweep_messages(uncalibrated, "bad"):
+        node.on_sweep(m, "rfc/reader/sweep")  # no Refused: the sweeps were valid
+    (key, msg), = svc.of("rfc.proximity")
+    assert key == "rfc/youbot/proximity/table_leg_3" and msg.version == 3
+    assert (msg["sweep_id"], msg["status"]) == ("bad", "unplaced")
+    assert "at least 3" in msg["message"] and "distance" not in msg.body
+    assert node.uncalibrated == 1 and node.unplaced_count == 1 and "robot youbot" in node.last_uncalibrated
+    for m in _sweep_messages(demo_scan[0], "good"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    _, good = svc.of("rfc.proximity")[-1]
+    assert (good["sweep_id"], good["status"]) == ("good", "ok") and good["distance"].shape[0] == 2
+
+
+def test_a_part_the_method_leaves_out_beside_one_it_places_is_unplaced_alone(demo_scan):
+    """Two parts in one scan, the method places the tags of one only: each part gets its message."""
+    from rfcompass.tag_sensing.sweep import Sweep
+
+    other = CAT.part("table_leg_1")
+    p2 = next(t.epc for t in PART.tags if t.id == "P2")
+    # the second tag read as the other part's tag (the same channel, another EPC)
+    rename = {p2: other.tags[0].epc}
+    sweeps = [Sweep(tuple(rename.get(e, e) for e in sw.epcs), sw.antenna_xyz, sw.iq, sw.frequency_hz,
+                    sweep_id=sw.sweep_id, frame=sw.frame, t_start_us=sw.t_start_us, t_end_us=sw.t_end_us,
+                    reads_per_tag=sw.reads_per_tag) for sw in demo_scan[0]]
+
+    class PlacesOnePart:
+        """Distances for the first part's tag, a left-out row (NaN, with its reason) for the other's."""
+
+        name = "stub"
+        partial_sweeps = True
+
+        def joint(self, sweeps, object_tags, robot_tags):
+            self.left_out = {e: "its passes do not cross" for e in object_tags if e == other.tags[0].epc}
+            return np.array([[np.nan if e in self.left_out else 0.5] * len(robot_tags) for e in object_tags])
+
+    node, svc = _proximity_node()
+    node.method_for = lambda robot: PlacesOnePart()
+    for m in _sweep_messages(sweeps, "two"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    out = {k: m for k, m in svc.of("rfc.proximity")}
+    assert out["rfc/youbot/proximity/table_leg_3"]["status"] == "ok"
+    lost = out["rfc/youbot/proximity/table_leg_1"]
+    assert lost["status"] == "unplaced" and "do not cross" in lost["message"] and lost["sweep_id"] == "two"
+
+
+def _planner():
+    from rfcompass.planner.service import PlannerNode
+    from rfcompass.planner.service import Settings as PlannerSettings
+
+    svc = WireService()
+    node = PlannerNode(svc, PlannerSettings(), CAT)
+    node.alive = set(node.s.requires)
+    node.on_task(SimpleNamespace(msg=SimpleNamespace(body={"task_id": "t1", "action": "fetch", "part": PART.name}),
+                                 reply=lambda *a, **k: None))
+    return node, svc
+
+
+def _scan_reply(scan_id, pass_id, state):
+    body = {"scan_id": scan_id, "pass_id": pass_id, "reader": "reader", "state": state, "reads": 1000,
+            "t_start_ns": 1, "t_end_ns": 2}
+    return Reply("rfc/reader/scan", msg=codec.decode(codec.encode("rfc.scan.reply", body, frame="reader/odom")))
+
+
+@pytest.mark.parametrize("fusion", ["task", "window"])
+def test_an_unplaced_scan_makes_the_planner_measure_again_without_waiting_for_its_timeout(uncalibrated, fusion):
+    from rfcompass.localization.service import LocalizationNode
+    from rfcompass.localization.service import Settings as LocSettings
+
+    prox, prox_svc = _proximity_node()
+    loc_svc = WireService()
+    loc = LocalizationNode(loc_svc, LocSettings(fusion=fusion), CAT)
+    planner, plan_svc = _planner()
+    (selector, first, _), = plan_svc.requests
+    assert selector == "rfc/reader/scan" and first["plan"]["passes"] == 2  # the informed policy's coarse scan
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "bad", "accepted"))
+    sweeps = _sweep_messages(uncalibrated, "bad")
+    for m in sweeps:
+        planner.on_sweep(m, "rfc/reader/sweep")  # the part's tags are in them: not a scan without the part
+        prox.on_sweep(m, "rfc/reader/sweep")
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "bad", "done"))
+    waiting = plan_svc.timers[-1]
+    assert waiting.delay == planner.s.estimate_timeout and not waiting.cancelled
+    # proximity → localization and planner; the estimate → the planner
+    (pkey, pmsg), = prox_svc.of("rfc.proximity")
+    loc.on_proximity(pmsg, pkey)
+    planner.on_proximity(pmsg, pkey)
+    assert len(plan_svc.requests) == 1  # the proximity alone does not decide: a camera system may still see it
+    (ekey, est), = loc_svc.of("rfc.estimate")
+    assert ekey == "rfc/youbot/estimate/table_leg_3" and est["sweep_id"] == "bad"
+    assert est["status"] == "invalid" and "at least 3" in est["message"] and loc.unplaced == 1
+    planner.on_estimate(est, ekey)
+    # the next scan is asked for at once: the estimate timeout was cancelled, never run
+    assert len(plan_svc.requests) == 2 and waiting.cancelled
+    _, again, _ = plan_svc.requests[-1]
+    assert again["plan"]["passes"] == 4  # the coarse scan after one that placed no part tag: all four sides
+    retry = [m.body for _, m in plan_svc.of("rfc.task.state") if m["event"] == "retry"]
+    assert retry and "invalid" in retry[-1]["message"] and "at least 3" in retry[-1]["message"]
+    assert planner.task.lost == 1 and planner.retries == 0
