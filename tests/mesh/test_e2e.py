@@ -197,11 +197,12 @@ def garbage_inputs() -> dict[str, list[bytes]]:
     untasked = codec.encode("rfc.cmd", {"cmd_id": "old", "robot": "youbot", "action": "move_base",
                                         "target": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, frame="youbot/base", version=1)
     ghost_part = codec.encode("rfc.proximity", {
-        "sweep_id": "g", "robot": "youbot", "part": "ghost", "object_tags": ["P1"], "robot_tags": ["H1", "H2"],
+        "sweep_id": "g", "robot": "youbot", "part": "ghost", "status": "ok", "message": "", "object_tags": ["P1"],
+        "robot_tags": ["H1", "H2"],
         "distance": np.array([[0.1, 0.2]])}, frame="reader/odom")
     ghost_tag = codec.encode("rfc.proximity", {
-        "sweep_id": "g2", "robot": "youbot", "part": "table_leg_1", "object_tags": ["P9"],
-        "robot_tags": ["H1", "H2"], "distance": np.array([[0.1, 0.2]])}, frame="reader/odom")
+        "sweep_id": "g2", "robot": "youbot", "part": "table_leg_1", "status": "ok", "message": "",
+        "object_tags": ["P9"], "robot_tags": ["H1", "H2"], "distance": np.array([[0.1, 0.2]])}, frame="reader/odom")
     return {
         "rfc/reader/reads": junk, "rfc/reader/sweep": junk, "rfc/youbot/wheel": [*junk, far_wheel],
         "rfc/youbot/odom": junk, "rfc/youbot/arm": junk, "rfc/youbot/cmd": [*junk, other_robot, far_cmd, untasked],
