@@ -9,13 +9,14 @@ one ``rfc.proximity`` per (robot, part) on ``{prefix}/{robot}/proximity/{part}``
 the catalog. Tags the catalog does not know are counted and skipped; a part needs at least one
 tag in view and a robot at least two.
 
-A part whose tags a valid scan read but which it gives no proximity to a robot — fewer than two of
-the robot's tags read with them, the method placed none of its tags (``multitrack``: its passes
-do not cross there), or the method could not calibrate the scan's passes — is published all the
-same, as ``rfc.proximity`` with ``status: unplaced`` and the reason in ``message`` (no tags, no
-matrix), so that the localization and the planner act on it at once rather than wait for a
-proximity that will not come. Such a scan is valid input: it is counted (``unplaced`` in the
-status), not rejected.
+A part whose tags a valid scan read but which it gives no proximity to a robot in view (two of
+the robot's tags read in the scan, or the robot named in ``robots``) — fewer than two of the
+robot's tags read with the part's, the method placed none of the part's tags (``multitrack``:
+its passes do not cross there), or the method could not calibrate the scan's passes — is
+published all the same, as ``rfc.proximity`` with ``status: unplaced`` and the reason in
+``message`` (no tags, no matrix), so that the localization and the planner act on it at once
+rather than wait for a proximity that will not come. Such a scan is valid input: it is counted
+(``unplaced`` in the status), not rejected.
 
 With ``method = "multitrack"`` the method is built per robot and scan with that robot's
 reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.robot_references`):
@@ -188,8 +189,11 @@ class ProximityNode:
             for robot, rtags in robots.items():
                 rin = [(e, t) for e, t in rtags if (any if partial else all)(e in sw.epcs for sw in subset)]
                 if len(rin) < 2:
-                    why = f"{len(rin)} of the robot's tags read in the sweeps that read the part's; a proximity needs 2"
-                    unplaced += self.publish_unplaced(gid, g, robot, names, why)
+                    # a robot in view (2 tags read in the scan, or one this service is set to compute
+                    # for) is told; a stray tag of another robot is not
+                    if len(rtags) >= 2 or robot in self.s.robots:
+                        why = f"{len(rin)} of the robot's tags read in the sweeps that read the part's; 2 needed"
+                        unplaced += self.publish_unplaced(gid, g, robot, names, why)
                     continue
                 object_epcs = [e for _, ptags in group_parts for e, _ in ptags]
                 try:

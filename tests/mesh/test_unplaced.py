@@ -63,11 +63,11 @@ def _keep(sweep, epcs):
                  reads_per_tag=tuple(sweep.reads_per_tag[i] for i in rows) if sweep.reads_per_tag else None)
 
 
-def _proximity_node():
+def _proximity_node(**settings):
     from rfcompass.proximity.service import ProximityNode
     from rfcompass.proximity.service import Settings as ProxSettings
 
-    s = ProxSettings(method="multitrack")
+    s = ProxSettings(method="multitrack", **settings)
     s.check()
     svc = WireService()
     return ProximityNode(svc, s, CAT), svc
@@ -95,6 +95,23 @@ def test_a_scan_that_places_no_part_tag_is_published_as_unplaced_and_the_next_sc
         node.on_sweep(m, "rfc/reader/sweep")
     _, good = svc.of("rfc.proximity")[-1]
     assert (good["sweep_id"], good["status"]) == ("good", "ok") and good["distance"].shape[0] == 2
+
+
+def test_a_stray_robot_tag_is_no_robot_in_view_unless_the_service_computes_for_that_robot(demo_scan):
+    from rfcompass.mesh.runtime import Refused
+
+    one = {ROBOT.tags[0].epc} | {t.epc for t in PART.tags}
+    sweeps = [_keep(sw, one) for sw in demo_scan[0]]
+    node, svc = _proximity_node()
+    with pytest.raises(Refused) as exc:
+        for m in _sweep_messages(sweeps, "stray"):
+            node.on_sweep(m, "rfc/reader/sweep")
+    assert exc.value.code == "unknown_tag" and svc.of("rfc.proximity") == []
+    node, svc = _proximity_node(robots=["youbot"])
+    for m in _sweep_messages(sweeps, "mine"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    (_, msg), = svc.of("rfc.proximity")
+    assert msg["status"] == "unplaced" and "1 of the robot's tags" in msg["message"]
 
 
 def test_a_part_the_method_leaves_out_beside_one_it_places_is_unplaced_alone(demo_scan):
