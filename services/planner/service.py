@@ -86,7 +86,8 @@ class Settings(ServiceSettings):
         Seconds of wall time a scan may take, from the request to the reader's "done", before
         scanning again (a simulated reader computes its passes in this time).
     estimate_timeout : float
-        Seconds to wait, once the scan is done, for its estimate before scanning again.
+        Seconds to wait, once the scan is done and after each of its sweeps that comes later, for
+        its estimate before scanning again.
     cmd_timeout : float
         Seconds to wait for a motion command to finish before giving the task up.
     query_timeout : float
@@ -454,6 +455,10 @@ class PlannerNode:
     def on_sweep(self, msg: Message, key: str) -> None:
         if self.task is None:
             return
+        if self.timer is not None and self.wait is not None and self.wait[:2] == ("sweep", msg["group"]):
+            # the scan's sweeps still come (the sensing runs behind the reader): its estimate cannot
+            # come before them, so the wait runs from the latest one
+            self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         epcs = {t.epc for t in self.task.part.tags}
         seen = self.group_seen.setdefault(msg["group"], [0, False])
         seen[0] += 1

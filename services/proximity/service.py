@@ -2,12 +2,15 @@
 
 Subscribes ``{prefix}/{reader}/sweep`` (``rfc.sweep``). Sweeps of one scan (``group``, e.g.
 two perpendicular tracks) are combined: once all ``group_size`` sweeps are in (or
-``group_timeout`` seconds after the first), and with the catalog (EPC → robot or part, tag id),
+``group_timeout`` seconds after the latest one came: a scan whose sweeps are still coming is
+alive), and with the catalog (EPC → robot or part, tag id),
 it computes the distance of every part tag in view to every robot tag
 in view (:func:`rfcompass.proximity.proximity_matrix`, method from the settings) and publishes
 one ``rfc.proximity`` per (robot, part) on ``{prefix}/{robot}/proximity/{part}``, tag ids as in
 the catalog. Tags the catalog does not know are counted and skipped; a part needs at least one
-tag in view and a robot at least two.
+tag in view and a robot at least two. A scan is computed once: a sweep of it that comes after
+(its group timed out without it) is dropped, logged and counted (``late_sweeps``), as a second
+message under the same sweep id would be refused downstream anyway.
 
 A part whose tags a valid scan read but which it gives no proximity to a robot in view (two of
 the robot's tags read in the scan, or the robot named in ``robots``) — fewer than two of the
@@ -32,7 +35,7 @@ is still published. The side of the track the robot is on is the method's ``side
 from __future__ import annotations
 
 import time
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,7 +69,8 @@ class Settings(ServiceSettings):
     robots : list of str
         Robots to compute for; empty: every robot of the catalog with tags in view.
     group_timeout : float
-        Seconds to wait for the other sweeps of a scan before using those that came.
+        Seconds to wait, after the latest sweep of a scan came, for its other sweeps before using
+        those that came.
     """
 
     method: str = "multitrack"
@@ -98,6 +102,8 @@ class ProximityNode:
         self.unknown_epcs: set[str] = set()
         self.sweeps = 0
         self.groups: dict[str, dict] = {}
+        self.computed: OrderedDict[str, int] = OrderedDict()  # recent scans computed -> sweeps used
+        self.late_sweeps = 0
         self.hands: dict[str, Rigid2] = {}  # robot -> hand2base of its last rfc.arm at rest
         self.uncalibrated = 0
         self.last_uncalibrated = ""
@@ -131,8 +137,15 @@ class ProximityNode:
         if not 0 <= b["group_index"] < b["group_size"]:
             raise Refused("bad_request", f"group_index {b['group_index']} outside a group of {b['group_size']}")
         sweep = sweep_from_body(b, msg.frame)  # checks shapes, finiteness, carrier
-        g = self.groups.setdefault(b["group"], {"size": b["group_size"], "sweeps": {}, "t": time.monotonic(),
+        if b["group"] in self.computed:
+            self.late_sweeps += 1
+            self.svc.log.warning("scan %s: sweep %d of %d came after the scan was computed from %d sweep(s) "
+                                 "(raise group_timeout if the sensing is this slow); dropped", b["group"],
+                                 b["group_index"], b["group_size"], self.computed[b["group"]])
+            return
+        g = self.groups.setdefault(b["group"], {"size": b["group_size"], "sweeps": {}, "t": 0.0,
                                                 "stamp": 0, "frame": msg.frame})
+        g["t"] = time.monotonic()  # the group's timeout runs from its latest sweep
         g["sweeps"][b["group_index"]] = sweep
         g["stamp"] = max(g["stamp"], msg.stamp_ns)
         if len(g["sweeps"]) >= g["size"]:
@@ -155,6 +168,9 @@ class ProximityNode:
         are computed in one call.
         """
         sweeps = [g["sweeps"][i] for i in sorted(g["sweeps"])]
+        self.computed[gid] = len(sweeps)
+        while len(self.computed) > 200:
+            self.computed.popitem(last=False)
         robots: dict[str, list[tuple[str, str]]] = defaultdict(list)  # name -> [(epc, tag id)]
         parts: dict[str, list[tuple[str, str]]] = defaultdict(list)
         order: dict[str, int] = {}
@@ -256,6 +272,7 @@ def main(settings: Settings, zconf) -> int:
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20],
                                  "uncalibrated": n.uncalibrated, "last_uncalibrated": n.last_uncalibrated[:300],
                                  "unplaced": n.unplaced_count, "last_unplaced": n.last_unplaced[:300],
+                                 "late_sweeps": n.late_sweeps,
                                  "hands_known": sorted(n.hands)}
             svc.ready()
             return n

@@ -1,6 +1,8 @@
-"""A valid scan the proximity stage cannot place the part from, in process (no Zenoh): the proximity
-says so on the wire (``rfc.proximity`` v3, ``status: unplaced``), the localization answers with an
-``invalid`` estimate and the planner measures again at once, without waiting for its timeout."""
+"""The scan flow in process (no Zenoh). A valid scan the proximity stage cannot place the part from:
+the proximity says so on the wire (``rfc.proximity`` v3, ``status: unplaced``), the localization
+answers with an ``invalid`` estimate and the planner measures again at once, without waiting for its
+timeout. A scan whose sweeps come slowly (the sensing behind the reader): computed once with all of
+them, and the planner waits for its estimate while they come."""
 
 from __future__ import annotations
 
@@ -43,6 +45,9 @@ class WireService:
 
     def set_state(self, state):
         self.state = state
+
+    def _guard(self, where, fn, *args):
+        return fn(*args)  # the runtime's guard logs a refusal; here it should not happen
 
     def of(self, schema):
         return [(k, m) for k, m in self.published if m.schema == schema]
@@ -199,3 +204,67 @@ def test_an_unplaced_scan_makes_the_planner_measure_again_without_waiting_for_it
     retry = [m.body for _, m in plan_svc.of("rfc.task.state") if m["event"] == "retry"]
     assert retry and "invalid" in retry[-1]["message"] and "at least 3" in retry[-1]["message"]
     assert planner.task.lost == 1 and planner.retries == 0
+
+
+# -- scans whose sweeps come slowly -----------------------------------------------------------------
+class Placed:
+    """A stand-in method: every tag placed, 0.5 m from every robot tag (what is computed does not matter here)."""
+
+    name = "stub"
+    partial_sweeps = True
+
+    def __init__(self):
+        self.left_out: dict = {}
+        self.calls: list[int] = []  # sweeps per computation
+
+    def joint(self, sweeps, object_tags, robot_tags):
+        self.calls.append(len(sweeps))
+        return np.full((len(object_tags), len(robot_tags)), 0.5)
+
+
+def test_a_scan_whose_sweeps_come_slowly_is_computed_once_with_all_of_them(demo_scan, monkeypatch):
+    """The group timeout runs from the latest sweep: sweeps 15 s apart (20 s timeout) make one scan;
+    a sweep of a scan that was computed without it is dropped and counted, not computed alone."""
+    from rfcompass.proximity import service
+
+    clock = [0.0]
+    monkeypatch.setattr(service.time, "monotonic", lambda: clock[0])
+    node, svc = _proximity_node()
+    stub = Placed()
+    node.method_for = lambda robot: stub
+    slow = _sweep_messages(demo_scan[0], "slow")
+    for i, m in enumerate(slow):
+        clock[0] = 15.0 * i
+        node.flush()
+        node.on_sweep(m, "rfc/reader/sweep")
+    assert stub.calls == [4] and [m["sweep_id"] for _, m in svc.of("rfc.proximity")] == ["slow"]
+    # three sweeps, then a gap longer than the timeout: computed from three; the fourth comes late
+    gap = _sweep_messages(demo_scan[0], "gap")
+    for m in gap[:3]:
+        node.on_sweep(m, "rfc/reader/sweep")
+    clock[0] += 21.0
+    node.flush()
+    node.on_sweep(gap[3], "rfc/reader/sweep")
+    clock[0] += 60.0
+    node.flush()
+    assert stub.calls == [4, 3] and [m["sweep_id"] for _, m in svc.of("rfc.proximity")] == ["slow", "gap"]
+    assert node.late_sweeps == 1
+
+
+def test_the_planner_waits_for_the_estimate_while_the_scans_sweeps_still_come(demo_scan):
+    planner, svc = _planner()
+    (_, first, _), = svc.requests
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "late", "accepted"))
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "late", "done"))
+    sweeps = _sweep_messages(demo_scan[0], "late")
+    timers = []
+    for m in sweeps:
+        planner.on_sweep(m, "rfc/reader/sweep")  # each one after the reader said "done"
+        timers.append(svc.timers[-1])
+    # each sweep restarted the estimate's wait; only the latest runs
+    assert len({id(t) for t in timers}) == len(sweeps) and all(t.cancelled for t in timers[:-1])
+    assert timers[-1].delay == planner.s.estimate_timeout and not timers[-1].cancelled
+    # a sweep of another scan does not
+    other = _sweep_messages(demo_scan[0][:1], "other")[0]
+    planner.on_sweep(other, "rfc/reader/sweep")
+    assert svc.timers[-1] is timers[-1] and not timers[-1].cancelled
