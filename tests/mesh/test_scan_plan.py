@@ -209,13 +209,13 @@ def _proximity_of_scan(sweeps, world):
     out = svc.on("rfc.proximity")
     assert len(out) == 1 and node.uncalibrated == 0 and node.sweeps == len(sweeps)
     body = out[0][2]
-    # multitrack locates the part's tags: each comes with its covariance (rfc.proximity v2)
+    # multitrack locates the part's tags: each comes with its covariance (rfc.proximity v2 and later)
     cov = body["covariance"]
     assert cov.shape == (len(body["object_tags"]), 2, 2) and all(np.linalg.eigvalsh(c).min() > 0 for c in cov)
     from rfcompass.mesh import codec
 
-    back = codec.decode(codec.encode("rfc.proximity", body, frame=out[0][3]))  # valid on the wire, v2
-    assert back.version == 2 and np.array_equal(back.body["covariance"], cov)
+    back = codec.decode(codec.encode("rfc.proximity", body, frame=out[0][3]))  # valid on the wire, v3
+    assert back.version == 3 and back["status"] == "ok" and np.array_equal(back.body["covariance"], cov)
     return node, body, _true_distances(world, body)
 
 

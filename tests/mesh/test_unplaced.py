@@ -13,8 +13,8 @@ import pytest
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.mesh import codec
-from rfcompass.mesh.convert import Group, sweep_body
 from rfcompass.mesh.runtime import Reply
+from rfcompass.tag_sensing.convert import Group, sweep_body
 
 CAT = default_catalog()
 ROBOT, PART = CAT.robot("youbot"), CAT.part("table_leg_3")
