@@ -155,9 +155,9 @@ def demo_run(tmp_path_factory):
     Read by tests/mesh/test_e2e.py (the part grasped, every message valid) and tests/mesh/test_view.py
     (the view and ROS 2 beside the demo): one demo costs a minute of two cores, and the view and the
     ROS 2 output only read the mesh. The ideal world (the wire is under test, not the estimators) and
-    ``estimate_timeout`` 15 s: the demo's first scan, 2.2 m off, gets no proximity (multitrack places
-    none of the part's tags), so the planner scans again after that timeout (30 s by default); the
-    estimates that do come took 3-6 s after the scan's last pass with the machine loaded (load 3.6).
+    ``estimate_timeout`` 15 s: the estimates took 3-6 s after the scan's last pass with the machine
+    loaded (load 3.6). The demo's first scan, 2.2 m off, places none of the part's tags: its
+    proximity is ``unplaced`` and the planner scans again at once.
 
     Returns
     -------
