@@ -20,8 +20,13 @@ grasping — the grasp service answers ``go`` when the chance that the grasp hol
     threshold; then the gripper closes at once: **no scan once the margin is met**. Otherwise a
     **fine scan** (more, slower passes round the robot; each repeat from the same spot turns its
     passes by ``fine_turn`` so that they see other multipath), and the hand follows the estimate if
-    it moved by more than ``position_tol``. A grasp that missed may have bumped the part: fine scan
-    and try again.
+    it moved by more than ``position_tol``. **A scan that no longer shrinks the uncertainty** (its
+    centre's σ by less than ``min_shrink``) says the next one from here would not either: repeats
+    from one spot share the robot's multipath, so the gripper closes then rather than after
+    ``max_fine`` scans. A grasp that missed says the estimate from here is wrong, and may have
+    bumped the part: the base first turns in place (``reposition_turn``, to either side, at most
+    ``max_repositions`` times), so that the next fine scans see the part through other multipath
+    and count as another viewpoint in the fusion, then scans and tries again.
 
 The scans are described as ``rfc.scan.request`` plans (:attr:`InformedSettings.coarse` /
 ``fine``); the planner's robot time is what they cost, so both are settings.
@@ -75,6 +80,12 @@ class InformedSettings:
         Each fine scan from the same spot turns its look directions by this much, radians.
     max_fine : int
         Fine scans per grasp attempt before closing anyway.
+    min_shrink : float
+        A fine scan that shrinks the σ of the estimate's centre by less than this share is the
+        last of the attempt: the gripper closes (0 keeps scanning up to ``max_fine``).
+    turn_after_miss : bool
+        After a missed grasp, turn the base in place (the paper policy's ``reposition_turn``, at most
+        ``max_repositions`` times) before measuring again.
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -83,6 +94,13 @@ class InformedSettings:
     reach_sigmas: float = 2.0
     fine_turn: float = math.radians(45.0)
     max_fine: int = 4
+    min_shrink: float = 0.1
+    turn_after_miss: bool = True
+
+
+def centre_sigma(e: Estimate) -> float:
+    """Root of the trace of the estimate's centre covariance, m."""
+    return math.sqrt(max(0.0, float(np.trace(np.asarray(e.cov)[:2, :2]))))
 
 
 def sigma_along(e: Estimate, direction: float) -> float:
@@ -100,6 +118,8 @@ class InformedFetch(FetchTask):
         self.i = informed or InformedSettings()
         self.fine_scans = 0  # fine scans since the last base move or grasp attempt
         self.fine_round = 0  # fine scans from the current spot (turns the passes)
+        self.planned_sigma: float | None = None  # centre σ at the attempt's last grasp plan
+        self.stalls = 0  # attempts closed because a scan no longer shrank the uncertainty
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -206,6 +226,7 @@ class InformedFetch(FetchTask):
                 return super().on_motion_done(ok, message)
             self.fine_round = 0
             self.fine_scans = 0
+            self.planned_sigma = None
             if self.phase == "navigating" and self.last is not None and self.reachable(self.last):
                 # the estimate carried through the move puts the part in reach: hand first (or, in
                 # the navigate mode, the end), no scan
@@ -223,13 +244,23 @@ class InformedFetch(FetchTask):
             return self._do(PlanGrasp(self.last))
         return self.fine_scan()
 
+    def stalled(self) -> bool:
+        """The last fine scan shrank the centre's σ by less than ``min_shrink`` since the last plan."""
+        if self.i.min_shrink <= 0 or self.planned_sigma is None or self.last is None:
+            return False
+        return centre_sigma(self.last) > (1.0 - self.i.min_shrink) * self.planned_sigma
+
     def on_grasp_plan(self, decision: str, hand: Rigid2) -> Action:
-        if decision == "go" or (decision == "remeasure" and self.fine_scans >= self.i.max_fine):
+        stalled = decision == "remeasure" and self.stalled()
+        if decision == "go" or (decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)):
+            self.stalls += int(stalled and decision != "go" and self.fine_scans < self.i.max_fine)
             self.attempts += 1
             self.fine_scans = 0
+            self.planned_sigma = None
             return self._do(CloseGripper(hand))
         if decision == "remeasure":
             self.remeasures += 1
+            self.planned_sigma = centre_sigma(self.last) if self.last is not None else None
             return self.fine_scan()
         if decision == "out_of_reach":
             self.phase = "navigating"
@@ -246,6 +277,9 @@ class InformedFetch(FetchTask):
         if self.attempts >= self.s.max_attempts:
             return self._do(Finish(False, f"{self.attempts} grasp attempts failed"))
         self.phase = "grasping"
+        if self.i.turn_after_miss and self._may_turn():
+            # the estimate that missed would come again from here: another heading, another viewpoint
+            return self._turn()
         return self.fine_scan()
 
 

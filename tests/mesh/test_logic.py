@@ -394,6 +394,54 @@ def test_a_failed_grasp_turns_the_base_before_measuring_again_while_turns_remain
     assert kinds == [0.3, -0.6, "Scan"] and task.attempts == 3
 
 
+def test_the_default_policy_closes_when_a_fine_scan_no_longer_shrinks_the_uncertainty():
+    """A fine scan that leaves the centre's σ as it was (repeats from one spot share their multipath)
+    ends the attempt: the gripper closes then, not after ``max_fine`` scans; a shrinking σ scans on."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+
+    def run(sigmas, **kw):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(),
+                             InformedSettings(**kw))
+        task.start()
+        task.phase = "grasping"
+        seen = []
+        for sd in sigmas:
+            task.last = Estimate(0.5, 0.0, 0.0, cov=np.diag([sd ** 2, sd ** 2, 1e-3]))
+            act = task.on_grasp_plan("remeasure", hand)
+            seen.append(type(act).__name__)
+            if isinstance(act, CloseGripper):
+                break
+        return task, seen
+
+    task, seen = run([0.04, 0.038, 0.03])  # 5 % less: stalled at the second plan
+    assert seen == ["Scan", "CloseGripper"] and task.stalls == 1 and task.attempts == 1
+    task, seen = run([0.04, 0.03, 0.02, 0.015, 0.01, 0.008])  # 25-33 % less each: up to max_fine
+    assert seen == ["Scan"] * 4 + ["CloseGripper"] and task.stalls == 0
+    task, seen = run([0.04] * 6, min_shrink=0.0)  # off: max_fine as before
+    assert seen == ["Scan"] * 4 + ["CloseGripper"]
+
+
+def test_the_default_policy_turns_the_base_after_a_missed_grasp_while_turns_remain():
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    for turn, want in ((True, [0.3, -0.6, "Scan"]), (False, ["Scan", "Scan", "Scan"])):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                             PlannerSettings(reposition_turn=0.3, max_repositions=2, max_attempts=5),
+                             InformedSettings(turn_after_miss=turn))
+        task.start()
+        task.phase = "grasping"
+        kinds = []
+        for _ in range(3):
+            task.on_grasp_plan("go", rob.default_hand)
+            act = task.on_grasp_result(False)
+            kinds.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
+        assert kinds == want and task.attempts == 3
+
+
 def test_success_probability_follows_the_gaussian_and_decides_go():
     from scipy.stats import norm
 
