@@ -41,6 +41,7 @@ Go or re-measure (``k`` only: the paper profile)
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -145,14 +146,10 @@ _SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: 
 _UNIFORM = np.random.default_rng(20131004).uniform(-np.pi / 2, np.pi / 2, 4000)
 
 
-def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw: float | None,
-                        cov: np.ndarray, hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> float:
-    """Chance that closing at ``hand`` holds a part estimated at ``(x, y, yaw)`` with covariance ``cov``.
-
-    The true pose is taken as Gaussian about the estimate (``cov`` of x, y, yaw in the base
-    frame), the hand as landing within ``hand_sigma`` (m, per axis) and ``hand_yaw_sigma`` (rad)
-    of where it is sent; an unknown orientation (``yaw`` None) is uniform. 4000 fixed samples.
-    """
+def _pose_samples(x: float, y: float, yaw: float | None, cov: np.ndarray, hand_sigma: float,
+                  hand_yaw_sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 4000 fixed samples of the true part pose (x, y, yaw) about an estimate (see
+    :func:`success_probability`)."""
     c = np.array(cov, float, copy=True)
     c[0, 0] += hand_sigma**2
     c[1, 1] += hand_sigma**2
@@ -162,17 +159,78 @@ def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw
         c[:, 2] = 0.0
     w, v = np.linalg.eigh(0.5 * (c + c.T))
     e = (_SAMPLES * np.sqrt(np.maximum(w, 0.0))) @ v.T
-    px, py = x + e[:, 0], y + e[:, 1]
-    pyaw = (_UNIFORM if yaw is None else yaw + e[:, 2])
+    return x + e[:, 0], y + e[:, 1], (_UNIFORM if yaw is None else yaw + e[:, 2])
+
+
+def _holds_at(model: GraspModel, hand: Rigid2, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray) -> np.ndarray:
+    """Whether closing at ``hand`` holds a part at each sampled pose."""
     ch, sh = math.cos(hand.yaw), math.sin(hand.yaw)
     dx, dy = px - hand.x, py - hand.y
-    along, lateral = ch * dx + sh * dy, -sh * dx + ch * dy
-    return float(np.mean(model.holds(along, lateral, pyaw - hand.yaw)))
+    return model.holds(ch * dx + sh * dy, -sh * dx + ch * dy, pyaw - hand.yaw)
+
+
+def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw: float | None,
+                        cov: np.ndarray, hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> float:
+    """Chance that closing at ``hand`` holds a part estimated at ``(x, y, yaw)`` with covariance ``cov``.
+
+    The true pose is taken as Gaussian about the estimate (``cov`` of x, y, yaw in the base
+    frame), the hand as landing within ``hand_sigma`` (m, per axis) and ``hand_yaw_sigma`` (rad)
+    of where it is sent; an unknown orientation (``yaw`` None) is uniform. 4000 fixed samples.
+    """
+    px, py, pyaw = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
+    return float(np.mean(_holds_at(model, hand, px, py, pyaw)))
+
+
+def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
+                misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
+                miss_trust: float = 0.8, steps: int = 4, yaw_step: float = math.radians(4.0)
+                ) -> tuple[Rigid2, float]:
+    """Where to close next after the gripper closed on nothing at ``misses``, and the chance it holds.
+
+    A miss is evidence as well as a cost: the part is not where a close at that hand would have
+    held it. The samples of the part pose about the estimate are weighted by
+    ``prod_m (1 − miss_trust · holds(sample, miss_m))`` (``miss_trust`` < 1: a close that missed
+    may have bumped the part, or missed for another reason), and of the hands over the estimate
+    shifted across the part by up to ``steps`` times the gripper's slack each way, turned by 0 or
+    ±``yaw_step`` / ±2 ``yaw_step``, the one whose weighted chance is highest is taken (the nearest
+    to the estimate's on a tie). Without misses this is the hand over the estimate and
+    :func:`success_probability`.
+
+    Returns
+    -------
+    (hand, probability)
+        ``probability``: the chance the close at ``hand`` holds, given the estimate *and* the misses.
+    """
+    base = Rigid2(x, y, hand_yaw_for(yaw))
+    px, py, pyaw = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
+    weight = np.ones(len(px))
+    for m in misses:
+        weight *= 1.0 - miss_trust * _holds_at(model, m, px, py, pyaw)
+    total = float(weight.sum())
+    if not misses or total <= 0.0:
+        return base, float(np.mean(_holds_at(model, base, px, py, pyaw)))
+    step = max(model.slack, 1e-3)
+    u = np.array([-math.sin(base.yaw), math.cos(base.yaw)])  # across the part (the closing axis)
+    best, best_p, best_cost = base, -1.0, math.inf
+    for k in range(-steps, steps + 1):
+        for j in (0, 1, -1, 2, -2):
+            hand = Rigid2(float(x + k * step * u[0]), float(y + k * step * u[1]), float(base.yaw + j * yaw_step))
+            p = float(weight @ _holds_at(model, hand, px, py, pyaw)) / total
+            cost = abs(k) + abs(j)
+            if p > best_p + 1e-9 or (abs(p - best_p) <= 1e-9 and cost < best_cost):
+                best, best_p, best_cost = hand, p, cost
+    return best, best_p
+
+
+def _offset(hand: Rigid2, x: float, y: float) -> str:
+    lat = -math.sin(hand.yaw) * (x - hand.x) + math.cos(hand.yaw) * (y - hand.y)
+    return f"{-lat * 100:+.1f} cm across the part from its estimate"
 
 
 def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
                k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
-               hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> GraspPlan:
+               hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0, misses: Sequence[Rigid2] = (),
+               miss_trust: float = 0.8) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -190,6 +248,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
         Go when :func:`success_probability` reaches it (the default decision of the grasp service).
     hand_sigma, hand_yaw_sigma : float
         The arm's repeatability (m per axis, rad), added to the estimate's uncertainty.
+    misses, miss_trust :
+        Hands (base frame) where the gripper closed on nothing since; with ``p_go``, the hand and
+        its chance are :func:`search_hand`'s (the misses' evidence taken in).
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -210,11 +271,15 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
                          f"part centre is {math.hypot(x - arm_mount[0], y - arm_mount[1]):.2f} m from the arm "
                          f"mount, beyond its reach of {reach:.2f} m")
     if p_go is not None:
-        p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
+        if misses:
+            hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust)
+        else:
+            p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None
                   else "orientation unknown (one part tag)")
         decision = "go" if p >= p_go else "remeasure"
-        return GraspPlan(hand, decision, margin, needed, f"{spread}: the grasp holds with a chance of {p:.1%} "
+        after = f" after {len(misses)} miss(es), closing {_offset(hand, x, y)}" if misses else ""
+        return GraspPlan(hand, decision, margin, needed, f"{spread}: the grasp holds with a chance of {p:.1%}{after} "
                          f"({'at least' if decision == 'go' else 'under'} {p_go:.0%})", probability=p)
     if margin >= 0:
         return GraspPlan(hand, "go", margin, needed,

@@ -2,7 +2,9 @@
 
 Answers ``{prefix}/{robot}/grasp/{part}`` (``rfc.grasp.request`` → ``rfc.grasp``) with
 :func:`rfcompass.grasp.model.plan_grasp`; the part's size, the gripper's aperture and the
-arm's reach come from the catalog. The model is described in :mod:`rfcompass.grasp.model`.
+arm's reach come from the catalog. A request that lists ``misses`` (v2: hands where the gripper
+closed on nothing) gets the likeliest close given them too, and every reply says the chance
+that it holds (``probability``, v2). The model is described in :mod:`rfcompass.grasp.model`.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..catalog.model import Catalog, CatalogError
+from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
@@ -40,6 +43,11 @@ class Settings(ServiceSettings):
     pad, max_misalign : float
         Finger pad length along the hand's x (m) and the largest turn of the part the closing
         fingers square up (rad).
+    miss_trust : float
+        How much a request's ``misses`` (v2: where the gripper closed on nothing) say the part is not
+        there, in [0, 1): the pose samples a miss would have held weigh ``1 − miss_trust`` (a miss
+        may have bumped the part); the hand is then the likeliest close across the part
+        (:func:`rfcompass.grasp.model.search_hand`).
     """
 
     decision: str = "probability"
@@ -50,6 +58,7 @@ class Settings(ServiceSettings):
     finger_half_width: float = 0.01
     pad: float = 0.02
     max_misalign: float = math.radians(20.0)
+    miss_trust: float = 0.8
 
     def check(self) -> None:
         from ..core.errors import ConfigError
@@ -62,6 +71,8 @@ class Settings(ServiceSettings):
         for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.miss_trust < 1.0:
+            raise ConfigError(f"miss_trust is a share in [0, 1), got {self.miss_trust}")
         if not 0.0 < self.max_misalign <= math.pi / 2:
             raise ConfigError(f"max_misalign is an angle in (0, π/2], got {self.max_misalign}")
 
@@ -72,6 +83,7 @@ class GraspNode:
         self.s = s
         self.catalog = catalog
         self.decisions = {"go": 0, "remeasure": 0, "out_of_reach": 0}
+        self.searched = 0  # plans that took earlier misses into account
 
     def on_request(self, request: Request) -> None:
         b = request.msg.body
@@ -91,14 +103,18 @@ class GraspNode:
                            self.s.max_misalign)
         e = b["estimate"]
         cov = np.asarray(e["uncertainty"]["covariance"], dtype=float)
+        misses = [Rigid2(m["x"], m["y"], m["yaw"]) for m in b.get("misses") or ()]  # rfc.grasp.request v2
         plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
                           reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
-                          hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma)
+                          hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma, misses=misses,
+                          miss_trust=self.s.miss_trust)
+        self.searched += bool(misses)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {
             "robot": robot.name, "part": part.name, "gripper": gripper.name, "aperture": gripper.aperture,
             "part_width": part.width, "hand": {"x": plan.hand.x, "y": plan.hand.y, "yaw": plan.hand.yaw},
             "decision": plan.decision, "margin": plan.margin, "needed": plan.needed, "reason": plan.reason,
+            "probability": plan.probability,
         }, frame=f"{robot.name}/base", stamp_ns=request.msg.stamp_ns)
 
 
@@ -110,7 +126,7 @@ def main(settings: Settings, zconf) -> int:
             n = GraspNode(svc, settings, catalog)
             svc.serve(keys.GRASP.pattern(settings.prefix, robot=settings.robot), n.on_request,
                       expect="rfc.grasp.request")
-            svc.extra = lambda: {"decisions": dict(n.decisions)}
+            svc.extra = lambda: {"decisions": dict(n.decisions), "searched": n.searched}
             svc.ready()
             return n
 

@@ -162,9 +162,11 @@ class MoveHand:
 
 @dataclass(frozen=True)
 class PlanGrasp:
-    """Ask the grasp service about this estimate."""
+    """Ask the grasp service about this estimate (and, given, the hands where the gripper closed on
+    nothing since: ``misses``, base frame)."""
 
     estimate: Estimate
+    misses: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -407,7 +409,7 @@ class FetchTask:
         # done, or a hand target out of reach: measure and plan again
         return self._do(Scan())
 
-    def on_grasp_plan(self, decision: str, hand: Rigid2) -> Action:
+    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None) -> Action:
         if decision == "go" or (decision == "remeasure" and self.remeasures >= self.s.max_remeasure):
             self.remeasures = 0
             self.attempts += 1
@@ -424,7 +426,7 @@ class FetchTask:
             return self._do(Scan())
         raise InputError(f"unknown grasp decision {decision!r}")
 
-    def on_grasp_result(self, success: bool) -> Action:
+    def on_grasp_result(self, success: bool, closed: bool = True) -> Action:
         if success:
             return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
         if self.attempts >= self.s.max_attempts:

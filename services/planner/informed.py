@@ -23,10 +23,15 @@ grasping — the grasp service answers ``go`` when the chance that the grasp hol
     it moved by more than ``position_tol``. **A scan that no longer shrinks the uncertainty** (its
     centre's σ by less than ``min_shrink``) says the next one from here would not either: repeats
     from one spot share the robot's multipath, so the gripper closes then rather than after
-    ``max_fine`` scans. A grasp that missed says the estimate from here is wrong, and may have
-    bumped the part: the base first turns in place (``reposition_turn``, to either side, at most
+    ``max_fine`` scans. **A grasp that missed is evidence**: the part is not where that close would
+    have held it. Every grasp plan carries the task's misses (carried through base moves by the
+    odometry) and the grasp service answers with the likeliest close given the estimate *and*
+    them (across the part, :func:`rfcompass.grasp.model.search_hand`) and its chance. While that
+    chance is at least ``search_p``, the gripper closes there at once (a close costs the robots
+    a few seconds, a fine scan ~45 s), at most ``max_search`` times in a row; then — or when the
+    chance is lower — the base turns in place (``reposition_turn``, to either side, at most
     ``max_repositions`` times), so that the next fine scans see the part through other multipath
-    and count as another viewpoint in the fusion, then scans and tries again.
+    and count as another viewpoint in the fusion, and the task scans and tries again.
 
 The scans are described as ``rfc.scan.request`` plans (:attr:`InformedSettings.coarse` /
 ``fine``); the planner's robot time is what they cost, so both are settings.
@@ -40,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..catalog.model import Gripper, Part, Robot
-from ..core.frames import Rigid2
+from ..core.frames import Rigid2, concat
 from .fetch import (
     Action,
     CloseGripper,
@@ -86,6 +91,11 @@ class InformedSettings:
     turn_after_miss : bool
         After a missed grasp, turn the base in place (the paper policy's ``reposition_turn``, at most
         ``max_repositions`` times) before measuring again.
+    search_p : float
+        After a miss, close again without a scan where the grasp service's plan (given the misses)
+        holds with at least this chance (1 never does: every miss is followed by a scan).
+    max_search : int
+        Closes in a row after misses without a scan between.
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -96,6 +106,8 @@ class InformedSettings:
     max_fine: int = 4
     min_shrink: float = 0.1
     turn_after_miss: bool = True
+    search_p: float = 0.2
+    max_search: int = 3
 
 
 def centre_sigma(e: Estimate) -> float:
@@ -120,6 +132,10 @@ class InformedFetch(FetchTask):
         self.fine_round = 0  # fine scans from the current spot (turns the passes)
         self.planned_sigma: float | None = None  # centre σ at the attempt's last grasp plan
         self.stalls = 0  # attempts closed because a scan no longer shrank the uncertainty
+        self.misses: list[Rigid2] = []  # hands (base frame, carried) where the gripper closed on nothing
+        self.closing: Rigid2 | None = None  # the hand of the close under way
+        self.searching = False  # the grasp plan asked for is the one after a miss
+        self.searches = 0  # closes after misses since the last scan
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -138,6 +154,7 @@ class InformedFetch(FetchTask):
         # the square round the robot, starting beside it, turned on every repeat from here
         plan["looks"] = [math.remainder(0.5 * math.pi + turn + k * 2 * math.pi / n, 2 * math.pi) for k in range(n)]
         plan.pop("passes", None)
+        self.searches = 0
         self.fine_round += 1
         self.fine_scans += 1
         return self._do(Scan(plan, "fine: for the grasp"))
@@ -214,7 +231,15 @@ class InformedFetch(FetchTask):
         if self.s.mode == "localize":
             return self._do(Finish(True, f"localized {self.part.name} after {self.fine_scans} fine scan(s)"))
         self.phase = "grasping"
-        return self._do(PlanGrasp(e))
+        return self._plan(e)
+
+    def _plan(self, e: Estimate) -> Action:
+        return self._do(PlanGrasp(e, tuple(self.misses)))
+
+    def after_base_move(self, executed_odom: Rigid2) -> None:
+        super().after_base_move(executed_odom)
+        inv = executed_odom.inverse()
+        self.misses = [concat(m, inv) for m in self.misses]
 
     def measure_again(self) -> Action:
         return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
@@ -241,7 +266,7 @@ class InformedFetch(FetchTask):
             if self.s.mode == "localize" or self.fine_scans == 0:
                 return self.fine_scan()  # the hand is where the grasp will be: measure there once
             self.phase = "grasping"
-            return self._do(PlanGrasp(self.last))
+            return self._plan(self.last)
         return self.fine_scan()
 
     def stalled(self) -> bool:
@@ -250,14 +275,27 @@ class InformedFetch(FetchTask):
             return False
         return centre_sigma(self.last) > (1.0 - self.i.min_shrink) * self.planned_sigma
 
-    def on_grasp_plan(self, decision: str, hand: Rigid2) -> Action:
+    def close(self, hand: Rigid2) -> Action:
+        self.attempts += 1
+        self.fine_scans = 0
+        self.planned_sigma = None
+        self.closing = hand
+        return self._do(CloseGripper(hand))
+
+    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None) -> Action:
+        if self.searching:
+            # the plan after a miss: close at once where it is likeliest, or measure from elsewhere
+            self.searching = False
+            if decision == "go" or (decision == "remeasure" and probability is not None
+                                    and probability >= self.i.search_p):
+                self.searches += 1
+                return self.close(hand)
+            if decision == "remeasure":
+                return self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
         if decision == "go" or (decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)):
             self.stalls += int(stalled and decision != "go" and self.fine_scans < self.i.max_fine)
-            self.attempts += 1
-            self.fine_scans = 0
-            self.planned_sigma = None
-            return self._do(CloseGripper(hand))
+            return self.close(hand)
         if decision == "remeasure":
             self.remeasures += 1
             self.planned_sigma = centre_sigma(self.last) if self.last is not None else None
@@ -269,14 +307,23 @@ class InformedFetch(FetchTask):
                 # max_nav_steps), a coarse scan would only measure the same part worse
                 return self._navigate(self.last)
             return self.coarse_scan()
-        return super().on_grasp_plan(decision, hand)
+        return super().on_grasp_plan(decision, hand, probability)
 
-    def on_grasp_result(self, success: bool) -> Action:
+    def on_grasp_result(self, success: bool, closed: bool = True) -> Action:
         if success:
             return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
+        if closed and self.closing is not None:
+            self.misses = [*self.misses, self.closing][-32:]
+        self.closing = None
         if self.attempts >= self.s.max_attempts:
             return self._do(Finish(False, f"{self.attempts} grasp attempts failed"))
         self.phase = "grasping"
+        if closed and self.last is not None and self.searches < self.i.max_search and self.i.search_p < 1.0:
+            self.searching = True
+            return self._plan(self.last)
+        return self._after_miss()
+
+    def _after_miss(self) -> Action:
         if self.i.turn_after_miss and self._may_turn():
             # the estimate that missed would come again from here: another heading, another viewpoint
             return self._turn()

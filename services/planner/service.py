@@ -410,6 +410,8 @@ class PlannerNode:
         body = {"robot": self.s.robot, "part": self.task.part.name, "gripper": self.task.gripper.name,
                 "sweep_id": obs["sweep_id"],
                 "estimate": {k: e[k] for k in ("x", "y", "yaw", "phi", "distance", "uncertainty")}}
+        if action.misses:  # rfc.grasp.request v2: where the gripper closed on nothing since
+            body["misses"] = [{"x": m.x, "y": m.y, "yaw": m.yaw} for m in action.misses[-32:]]
         self.svc.request(keys.GRASP.key(self.s.prefix, robot=self.s.robot, part=self.task.part.name),
                          self.on_grasp_reply, schema="rfc.grasp.request", body=body, frame=f"{self.s.robot}/base",
                          expect="rfc.grasp", timeout=self.s.query_timeout)
@@ -423,7 +425,7 @@ class PlannerNode:
             self.finish(Finish(False, f"grasp service refused: {reply.describe()}"))
             return
         g = reply.msg.body
-        action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]))
+        action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]), g.get("probability"))
         turn = f"; {_describe(action)} to measure from elsewhere" if isinstance(action, MoveBase) else ""
         self.publish_state("grasp_plan", f"{g['decision']}: {g['reason']}{turn}")
         self.wait = None
@@ -536,7 +538,7 @@ class PlannerNode:
         if isinstance(action, CloseGripper):
             success = bool(ok and b["grasped"])
             self.publish_state("grasp_result", "grasped" if success else f"grasp failed: {b['message']}")
-            self.execute(self.task.on_grasp_result(success))
+            self.execute(self.task.on_grasp_result(success, closed=ok))
         else:
             if not ok:
                 self.svc.log.warning("command %s %s: %s", b["action"], b["state"], b["message"])

@@ -473,3 +473,99 @@ def test_success_probability_follows_the_gaussian_and_decides_go():
             gos += 1
             held += model.succeeds(plan.hand, Rigid2(est[0] + err[0], est[1] + err[1], est[2] + err[2]))
     assert gos > 50 and held / gos >= 0.9 - 2 * math.sqrt(0.09 / gos)
+
+
+def test_a_miss_moves_the_next_close_across_the_part_and_the_search_finds_it():
+    """A close that held nothing says where the part is not: the next hand goes across the part,
+    its chance is the one given the miss, and a search of a few closes holds
+    a part that a Gaussian estimate put off the first hand much more often than closing again there."""
+    from rfcompass.grasp.model import search_hand, success_probability
+
+    m = GraspModel(0.05, 0.4, 0.075)
+    cov = np.diag([0.03 ** 2, 0.03 ** 2, math.radians(6) ** 2])
+    first, p0 = search_hand(m, 0.5, 0.0, 0.3, cov, [])
+    assert (first.x, first.y, first.yaw) == pytest.approx((0.5, 0.0, 0.3))
+    assert p0 == pytest.approx(success_probability(m, first, 0.5, 0.0, 0.3, cov))
+    second, p1 = search_hand(m, 0.5, 0.0, 0.3, cov, [first])
+    across = -math.sin(first.yaw) * (second.x - 0.5) + math.cos(first.yaw) * (second.y - 0.0)
+    # the next window of the gripper's ±slack beside the one that missed
+    assert abs(across) == pytest.approx(2 * m.slack, abs=1e-9) and 0.1 < p1 < 0.6
+    plan = plan_grasp(m, 0.5, 0.0, 0.3, cov, p_go=0.97, misses=[first])
+    assert plan.hand == second and plan.probability == pytest.approx(p1) and "1 miss" in plan.reason
+    assert plan_grasp(m, 0.5, 0.0, 0.3, cov, p_go=0.97).hand == first  # no misses: as before
+    # true poses drawn from the estimate's Gaussian: five closes of the search against five at the estimate
+    rng = np.random.default_rng(4)
+    found = again = 0
+    for _ in range(200):
+        e = rng.multivariate_normal(np.zeros(3), cov)
+        truth = Rigid2(0.5 + e[0], e[1], 0.3 + e[2])
+        misses = []
+        for _k in range(5):
+            hand, _p = search_hand(m, 0.5, 0.0, 0.3, cov, misses)
+            if m.succeeds(hand, truth):
+                found += 1
+                break
+            misses.append(hand)
+        again += m.succeeds(first, truth)
+    assert found > 0.6 * 200 and found > 2 * again
+
+
+def test_the_grasp_service_takes_misses_and_says_the_chance():
+    from rfcompass.grasp.service import GraspNode
+    from rfcompass.grasp.service import Settings as GraspSettings
+
+    node = GraspNode(None, GraspSettings(), CAT)
+    cov = np.diag([0.02 ** 2, 0.02 ** 2, math.radians(5) ** 2])
+    body = {"robot": "youbot", "part": "table_leg_3", "sweep_id": "s1",
+            "estimate": {"x": 0.5, "y": 0.0, "yaw": 0.0, "uncertainty": {"covariance": cov}}}
+    req = FakeRequest("rfc/youbot/grasp/table_leg_3", body)
+    node.on_request(req)
+    first = req.replies[0][1]
+    assert first["hand"]["y"] == pytest.approx(0.0) and 0 < first["probability"] < 0.97
+    req = FakeRequest("rfc/youbot/grasp/table_leg_3", {**body, "misses": [first["hand"]]})
+    node.on_request(req)
+    after = req.replies[0][1]
+    assert abs(after["hand"]["y"]) > 0.01 and after["probability"] < first["probability"] + 0.2
+    assert node.searched == 1
+
+
+def test_the_default_policy_closes_again_across_the_part_after_a_miss_then_scans():
+    """After a miss the task asks for a plan with the miss; a plan that holds with ``search_p`` is
+    closed at once (no scan), at most ``max_search`` times; a poorer one turns the base and scans.
+    The misses are carried through base moves."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                         PlannerSettings(reposition_turn=0.3, max_repositions=2, max_attempts=9),
+                         InformedSettings(search_p=0.2, max_search=2))
+    task.start()
+    task.phase = "grasping"
+    task.last = Estimate(0.5, 0.0, 0.0, cov=np.diag([4e-4, 4e-4, 1e-3]))
+    hand0 = Rigid2(0.5, 0.0, 0.0)
+    assert isinstance(task.close(hand0), CloseGripper)
+    ask = task.on_grasp_result(False)
+    assert isinstance(ask, PlanGrasp) and ask.misses == (hand0,)
+    hand1 = Rigid2(0.5, 0.0125, 0.0)
+    close = task.on_grasp_plan("remeasure", hand1, 0.3)
+    assert isinstance(close, CloseGripper) and close.hand == hand1 and task.attempts == 2
+    ask = task.on_grasp_result(False)
+    assert isinstance(ask, PlanGrasp) and ask.misses == (hand0, hand1)
+    assert isinstance(task.on_grasp_plan("remeasure", Rigid2(0.5, -0.0125, 0.0), 0.25), CloseGripper)
+    turn = task.on_grasp_result(False)  # max_search closes made: the base turns
+    assert isinstance(turn, MoveBase) and turn.target.yaw == pytest.approx(0.3)
+    task.after_base_move(turn.target)
+    carried = task.misses[0]
+    assert math.hypot(carried.x, carried.y) == pytest.approx(0.5) and carried.yaw == pytest.approx(-0.3)
+    assert isinstance(task.on_motion_done(True), Scan) and task.searches == 0
+    # a poor plan after a miss: no close, the base turns
+    task.phase = "grasping"
+    task.close(Rigid2(0.5, 0.0, 0.0))
+    assert isinstance(task.on_grasp_result(False), PlanGrasp)
+    low = task.on_grasp_plan("remeasure", Rigid2(0.5, 0.02, 0.0), 0.05)
+    assert isinstance(low, MoveBase) and task.attempts == 4
+    # a failed command (not a close on nothing) is no miss
+    n = len(task.misses)
+    task.close(Rigid2(0.4, 0.0, 0.0))
+    task.on_grasp_result(False, closed=False)
+    assert len(task.misses) == n
