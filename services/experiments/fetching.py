@@ -94,6 +94,9 @@ def summarise(run: TaskRun, part: str) -> dict:
         "err_m": last[0] if last else None, "yaw_err": last[1] if last else None,
         "m2": [x[2] for x in near], "gos": gos, "go_ok": go_ok, "forced": forced,
         "ratio": path / straight if straight > 0.05 else None,
+        # where the scans went: the phase each observation was made in (navigating: coarse scans)
+        "scans_by_phase": {ph: sum(o["state"] == ph for o in run.observations)
+                           for ph in ("navigating", "positioning", "grasping")},
     }
 
 
@@ -162,5 +165,8 @@ def run_fetches(em: ExperimentMesh, scenes: Iterable[tuple[str, str, int]], prog
 def describe(r: dict) -> str:
     err = "" if r["err_m"] is None else f", error at grasp {r['err_m'] * 100:.1f} cm"
     rt = "" if r["robot_s"] is None else f"robot {r['robot_s'] / 60:.1f} min, "
+    ph = r.get("scans_by_phase")
+    where = "" if not ph else f" (navigating / positioning / grasping {'/'.join(str(v) for v in ph.values())})"
     return (f"{r['room']} {r['setting']} seed {r['seed']}: {'grasped' if r['ok'] else 'NOT grasped'} after "
-            f"{r['attempts']} attempt(s), {rt}wall {r['wall_s']:.0f} s, {r['passes']} passes{err} ({r['reason']})")
+            f"{r['attempts']} attempt(s), {rt}wall {r['wall_s']:.0f} s, {r['passes']} passes{where}{err} "
+            f"({r['reason']})")
