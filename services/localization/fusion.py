@@ -61,6 +61,9 @@ class Sighting:
     hand2base : Rigid2
         Where the hand was (the scans' multipath depends on it).
     fixes : mapping tag id → ((2,) position m, (2, 2) covariance m²)
+    near : bool
+        Made with the part in the arm's reach and the hand over it (the planner positioning or
+        grasping): a fine scan, not one to drive by.
     """
 
     sweep_id: str
@@ -70,6 +73,7 @@ class Sighting:
     travel: float
     hand2base: Rigid2
     fixes: Mapping[str, tuple[np.ndarray, np.ndarray]]
+    near: bool = False
 
     def __post_init__(self):
         c = np.asarray(self.odom_cov, float)
@@ -105,13 +109,19 @@ class FusionSettings:
         Share (0–1) of a fix's variance common to every viewpoint of the task: the hand is put
         over the part before every fine scan, so the robot's metal stands where it stood and its
         multipath errs alike from every viewpoint; a tag's fused covariance stays above this share
-        of its best viewpoint's (0.5: in a fetch through the services, seed 2001 cluttered_office,
-        41 estimates fused without it lay 3–4 σ from the truth, tools/bench_fetch.py).
+        of its best viewpoint's (1.0: more viewpoints move the estimate, they do not shrink its
+        uncertainty; of 0.5 and 1.0, the one whose fused estimates were less overconfident on four
+        recorded fetches of tuning seeds, docs/sensing.md §5.5).
     tag_share : float
         Share (0–1) of a tag's variance common to every tag of the part (what one pass's
         calibration or the robot's metal does to all of them alike): the part's orientation is
         fitted on the rest, and the common share adds whole to its position (0.5: fitted with
         ``multitrack``'s ``spread_scale`` on tuning scenes, docs/sensing.md §5.5).
+    near_only : bool
+        Once a sighting was made with the part in reach (``Sighting.near``), leave out those that
+        were not: the scans to drive by place the part's tags a metre off at 2 m (docs/sensing.md,
+        navigation) with covariances that claim centimetres, and a fix 10 σ off with a covariance
+        of its own size cannot be told from the first fine fixes by the gate.
     """
 
     drift_scale: float = 1.0
@@ -121,8 +131,9 @@ class FusionSettings:
     bias_share: float = 0.7
     gate: float = 4.0
     max_sightings: int = 60
-    task_share: float = 0.5
+    task_share: float = 1.0
     tag_share: float = 0.5
+    near_only: bool = True
 
     def __post_init__(self):
         for name in ("drift_scale", "viewpoint_move", "viewpoint_turn", "viewpoint_hand", "gate"):
@@ -364,6 +375,8 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     sightings = list(sightings)[-s.max_sightings:]
     if not sightings:
         raise InfeasibleError("no sighting of the part yet")
+    if s.near_only and any(sg.near for sg in sightings):
+        sightings = [sg for sg in sightings if sg.near]
     tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
     pose, cov = fit_pose(tags, layout, tag_share=s.tag_share)
     single = sum(t in tags for t in layout) == 1

@@ -234,8 +234,6 @@ class LocalizationNode:
             self.moves.pop((self.s.robot, part), None)
         if part and event == "grasp_result" and msg.body.get("message") != "grasped":
             self.bump(part)
-        if not self.s.reach_bound:
-            return
         if state in ("positioning", "grasping") and part:
             self.in_reach.add(part)
         elif state not in ("waiting", "accepted") and part:  # navigating or ended: it may be anywhere
@@ -336,7 +334,7 @@ class LocalizationNode:
         except Refused as exc:
             self.publish_invalid(robot, part, b["sweep_id"], stamp_ns, str(exc))
             raise
-        sg = Sighting(b["sweep_id"], stamp_ns, base2odom, odom_cov, travel, hand, fixes)
+        sg = Sighting(b["sweep_id"], stamp_ns, base2odom, odom_cov, travel, hand, fixes, near=part in self.in_reach)
         lst.append(sg)
         lst.sort(key=lambda x: x.stamp_ns)
         del lst[:-self.fusion.max_sightings]
@@ -392,7 +390,7 @@ class LocalizationNode:
         base = {"robot": robot, "part": part, "sweep_id": sweep_id, "moves": len(win),
                 "window_travel": win[-1].travel - win[0].travel}
         est = None
-        bounds = reach_box(rob) if part in self.in_reach else None
+        bounds = reach_box(rob) if self.s.reach_bound and part in self.in_reach else None
         # When the window's moves contradict each other (wrong comparisons, wheel slip), the
         # oldest moves go first: the latest move alone decides rather than nothing at all.
         for first in range(len(win)):

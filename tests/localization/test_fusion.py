@@ -207,3 +207,31 @@ def test_a_poorer_viewpoint_never_raises_the_uncertainty():
         sd = math.sqrt(tags["P"][1][0, 0])
         assert sd <= prev + 1e-12 and sd <= 0.01 + 1e-12, (extra, sd)
         prev = sd
+
+
+def test_once_the_part_is_in_reach_the_scans_to_drive_by_are_left_out():
+    """A coarse sighting 60 cm off that claims 2 cm (as the scans to drive by do) pulls the fused
+    estimate while it is counted — beside the first fine sighting the gate cannot tell which of
+    the two is wrong —; once a sighting was made with the part in reach (``near``) only those
+    count (``near_only``, the default), and before any, the coarse one is what there is."""
+    import dataclasses
+
+    rng = np.random.default_rng(5)
+    part2odom = Rigid2(0.7, 0.1, 0.2)
+    poses, covs, travel = path(4, step=0.05)
+    sights = [sighting(i, p, part2odom, rng, sigma=0.01, cov=c, travel=d) for i, (p, c, d) in
+              enumerate(zip(poses, covs, travel, strict=True))]
+    far = sighting(0, poses[0], Rigid2(1.3, 0.1, 0.2), rng, sigma=0.02, cov=covs[0], travel=travel[0])
+    near = [dataclasses.replace(sg, near=True) for sg in sights[1:]]
+    true = concat(part2odom, poses[-1].inverse())
+
+    def err(sg, **kw):
+        f = fuse(sg, LAYOUT, poses[-1], covs[-1], travel[-1], FusionSettings(**kw))
+        return math.hypot(f.x - true.x, f.y - true.y), f.sightings
+
+    kept, n_kept = err([far, near[0]], near_only=False)
+    left, n_left = err([far, near[0]])
+    assert n_left == 1 and n_kept == 2 and left < 0.02 and kept > 0.05
+    assert err([far, *near])[1] == 3
+    alone, n = err([far])  # nothing near yet: the coarse sighting is the estimate
+    assert n == 1 and alone > 0.5
