@@ -111,7 +111,12 @@ class FusionSettings:
         multipath errs alike from every viewpoint; a tag's fused covariance stays above this share
         of its best viewpoint's (1.0: more viewpoints move the estimate, they do not shrink its
         uncertainty; of 0.5 and 1.0, the one whose fused estimates were less overconfident on four
-        recorded fetches of tuning seeds, docs/sensing.md §5.5).
+        recorded fetches of tuning seeds, docs/sensing.md §5.5). It holds when every sighting fused
+        was made with the part in reach (``Sighting.near``), the hand over it;
+    drive_share : float
+        The same share otherwise (scans to drive by, from other distances and sides: 0.5, the value
+        the navigation was measured with; 1.0 there kept the uncertainty from ever shrinking enough
+        for the part to be "in reach", and the base stepped on for 20 moves).
     tag_share : float
         Share (0–1) of a tag's variance common to every tag of the part (what one pass's
         calibration or the robot's metal does to all of them alike): the part's orientation is
@@ -132,6 +137,7 @@ class FusionSettings:
     gate: float = 4.0
     max_sightings: int = 60
     task_share: float = 1.0
+    drive_share: float = 0.5
     tag_share: float = 0.5
     near_only: bool = True
 
@@ -142,8 +148,9 @@ class FusionSettings:
                 raise InputError(f"fusion {name} must be >= 0, got {v}")
         if not 0.0 <= self.bias_share <= 1.0:
             raise InputError(f"fusion bias_share is a share in [0, 1], got {self.bias_share}")
-        if not 0.0 <= self.task_share <= 1.0:
-            raise InputError(f"fusion task_share is a share in [0, 1], got {self.task_share}")
+        for name in ("task_share", "drive_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError(f"fusion {name} is a share in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.tag_share < 1.0:
             raise InputError(f"fusion tag_share is a share in [0, 1), got {self.tag_share}")
         if self.max_sightings < 1:
@@ -270,6 +277,9 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarr
     """
     s = s or FusionSettings()
     vps = viewpoints(sightings, s)
+    # the hand over the part at every fine scan makes the metal err alike; scans to drive by are
+    # made from other distances and sides
+    share = s.task_share if sightings and all(sg.near for sg in sightings) else s.drive_share
     per_tag: dict[str, list[tuple[int, int, np.ndarray, np.ndarray]]] = {}
     for i, (sg, vp) in enumerate(zip(sightings, vps, strict=True)):
         for tag, (p, c) in carried(sg, now2odom, now_cov, s).items():
@@ -278,14 +288,14 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarr
     for tag, fixes in per_tag.items():
         fixes = list(fixes)
         while True:
-            p, c = _combine([(f[1], f[2], f[3]) for f in fixes], s.bias_share, s.task_share)
+            p, c = _combine([(f[1], f[2], f[3]) for f in fixes], s.bias_share, share)
             if len(fixes) < 3:
                 break
             # the fix least consistent with the others (leave-one-out), if beyond the gate
             worst, worst_m = None, 0.0
             for j, f in enumerate(fixes):
                 rest = fixes[:j] + fixes[j + 1:]
-                pr, cr = _combine([(g[1], g[2], g[3]) for g in rest], s.bias_share, s.task_share)
+                pr, cr = _combine([(g[1], g[2], g[3]) for g in rest], s.bias_share, share)
                 dv = f[2] - pr
                 m = math.sqrt(max(0.0, float(dv @ np.linalg.solve(cr + f[3], dv))))
                 if m > worst_m:

@@ -182,14 +182,19 @@ def test_what_every_viewpoint_shares_does_not_average_out():
     # viewpoints would leave C / 4; with half of it common to all, C (0.5 + 0.5 / 4)
     from rfcompass.localization.fusion import fuse_tags
 
+    # — fine scans (the part in reach: task_share) and scans to drive by (drive_share) alike
     c = 4e-4 * np.eye(2)
-    sightings = [Sighting(f"s{i}", i, Rigid2(0.5 * i, 0.0, 0.0), np.zeros((3, 3)), 0.5 * i, Rigid2(0.5, 0.0, 0.0),
-                          {"P": (np.array([2.0 - 0.5 * i, 0.0]), c)}) for i in range(4)]
     now = Rigid2(1.5, 0.0, 0.0)
-    for share, want in ((0.0, 0.25), (0.5, 0.625), (1.0, 1.0)):
-        tags, *_ = fuse_tags(sightings, now, np.zeros((3, 3)), FusionSettings(task_share=share))
-        assert tags["P"][0] == pytest.approx([0.5, 0.0], abs=1e-9)
-        assert tags["P"][1] == pytest.approx(want * c, rel=1e-6), share
+    for near, name in ((True, "task_share"), (False, "drive_share")):
+        sightings = [Sighting(f"s{i}", i, Rigid2(0.5 * i, 0.0, 0.0), np.zeros((3, 3)), 0.5 * i,
+                              Rigid2(0.5, 0.0, 0.0), {"P": (np.array([2.0 - 0.5 * i, 0.0]), c)}, near=near)
+                     for i in range(4)]
+        for share, want in ((0.0, 0.25), (0.5, 0.625), (1.0, 1.0)):
+            other = "drive_share" if near else "task_share"
+            s = FusionSettings(**{name: share, other: 0.3})
+            tags, *_ = fuse_tags(sightings, now, np.zeros((3, 3)), s)
+            assert tags["P"][0] == pytest.approx([0.5, 0.0], abs=1e-9)
+            assert tags["P"][1] == pytest.approx(want * c, rel=1e-6), (name, share)
 
 
 def test_a_poorer_viewpoint_never_raises_the_uncertainty():
