@@ -123,10 +123,12 @@ class FusionSettings:
         fitted on the rest, and the common share adds whole to its position (0.5: fitted with
         ``multitrack``'s ``spread_scale`` on tuning scenes, docs/sensing.md §5.5).
     near_only : bool
-        Once a sighting was made with the part in reach (``Sighting.near``), leave out those that
-        were not: the scans to drive by place the part's tags a metre off at 2 m (docs/sensing.md,
-        navigation) with covariances that claim centimetres, and a fix 10 σ off with a covariance
-        of its own size cannot be told from the first fine fixes by the gate.
+        While the newest sighting was made with the part in reach (``Sighting.near``: the planner
+        positioning or grasping), leave out those that were not: the scans to drive by place the
+        part's tags a metre off at 2 m (docs/sensing.md, navigation) with covariances that claim
+        centimetres, and a fix 10 σ off with a covariance of its own size cannot be told from the
+        first fine fixes by the gate. When the task drives again (the part out of reach after
+        all), its new scans are not near and every sighting counts again.
     """
 
     drift_scale: float = 1.0
@@ -385,7 +387,7 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     sightings = list(sightings)[-s.max_sightings:]
     if not sightings:
         raise InfeasibleError("no sighting of the part yet")
-    if s.near_only and any(sg.near for sg in sightings):
+    if s.near_only and sightings[-1].near:
         sightings = [sg for sg in sightings if sg.near]
     tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
     pose, cov = fit_pose(tags, layout, tag_share=s.tag_share)

@@ -218,7 +218,8 @@ def test_once_the_part_is_in_reach_the_scans_to_drive_by_are_left_out():
     """A coarse sighting 60 cm off that claims 2 cm (as the scans to drive by do) pulls the fused
     estimate while it is counted — beside the first fine sighting the gate cannot tell which of
     the two is wrong —; once a sighting was made with the part in reach (``near``) only those
-    count (``near_only``, the default), and before any, the coarse one is what there is."""
+    count (``near_only``, the default) while the newest is one of them; before any, the coarse
+    one is what there is."""
     import dataclasses
 
     rng = np.random.default_rng(5)
@@ -240,3 +241,6 @@ def test_once_the_part_is_in_reach_the_scans_to_drive_by_are_left_out():
     assert err([far, *near])[1] == 3
     alone, n = err([far])  # nothing near yet: the coarse sighting is the estimate
     assert n == 1 and alone > 0.5
+    # driving again (the newest scan not near): every sighting counts, the near ones with the rest
+    again = dataclasses.replace(sighting(4, poses[-1], part2odom, rng, sigma=0.01, cov=covs[-1], travel=travel[-1]))
+    assert err([far, *near, again])[1] >= 4
