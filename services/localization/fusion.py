@@ -114,9 +114,8 @@ class FusionSettings:
         recorded fetches of tuning seeds, docs/sensing.md §5.5). It holds when every sighting fused
         was made with the part in reach (``Sighting.near``), the hand over it;
     drive_share : float
-        The same share otherwise (scans to drive by, from other distances and sides: 0.5, the value
-        the navigation was measured with; 1.0 there kept the uncertainty from ever shrinking enough
-        for the part to be "in reach", and the base stepped on for 20 moves).
+        The same share otherwise (scans to drive by, from other distances and sides): 0.5, the value
+        the navigation ran with (``task_share`` was chosen on fine scans only).
     tag_share : float
         Share (0–1) of a tag's variance common to every tag of the part (what one pass's
         calibration or the robot's metal does to all of them alike): the part's orientation is
