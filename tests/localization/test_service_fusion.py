@@ -43,8 +43,8 @@ def odom(o: Odometry, stamp: int) -> Message:
                                                           "travel": o.travel, "covariance": o.cov.copy()})
 
 
-def task_state(event, message="", task="t1") -> Message:
-    return Message("rfc.task.state", 1, 0, "youbot/base", {"task_id": task, "part": PART.name, "state": "grasping",
+def task_state(event, message="", task="t1", state="grasping") -> Message:
+    return Message("rfc.task.state", 1, 0, "youbot/base", {"task_id": task, "part": PART.name, "state": state,
                                                             "event": event, "message": message})
 
 
@@ -54,7 +54,9 @@ def test_every_scan_of_the_task_counts_and_a_missed_grasp_or_a_new_task_discount
     node = LocalizationNode(svc, Settings(), CAT)
     k_odom, k_prox, k_state = (keys.ODOM.key(robot="youbot"), keys.PROXIMITY.key(robot="youbot", part=PART.name),
                                keys.TASK_STATE.key(robot="youbot"))
-    node.on_task_state(task_state("accepted"), k_state)
+    # the robot drives between the scans (navigating: scans to drive by, from other places; fine
+    # scans with the part in reach keep task_share of the best one's uncertainty, tests/localization/test_fusion.py)
+    node.on_task_state(task_state("accepted", state="navigating"), k_state)
     part2odom = Rigid2(2.5, 0.4, 0.3)
     o = Odometry()
     errors, sigmas = [], []

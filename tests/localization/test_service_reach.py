@@ -87,10 +87,17 @@ def test_estimates_are_bounded_by_the_arm_reach_only_while_positioning(estimator
 
 
 def test_reach_bound_can_be_turned_off():
+    # the node still notes the phase (the task fusion's ``near``), but the estimate is not bounded
     cat = default_catalog()
-    node = LocalizationNode(FakeService(), Settings(fusion="window", reach_bound=False), cat)
-    node.on_task_state(state_msg("table_leg_1", "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
-    assert not node.in_reach
+    robot, part = cat.robot("youbot"), cat.part("table_leg_1")
+    svc = FakeService()
+    node = LocalizationNode(svc, Settings(fusion="window", reach_bound=False, engine={"estimator": "ranges"}), cat)
+    node.on_task_state(state_msg(part.name, "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
+    assert node.in_reach == {part.name}
+    far = Rigid2(3.0, 0.8, 0.4)
+    node.on_proximity(proximity_msg(robot, part, far, "s1", 1), keys.PROXIMITY.key("rfc", robot="youbot", part=part.name))
+    body = svc.published[-1][2]
+    assert body["status"] == "ok" and abs(body["x"] - robot.arm_mount[0]) > robot.arm_reach
 
 
 def test_late_proximity_is_placed_in_time_order_and_a_stale_one_is_not_used():
