@@ -95,7 +95,8 @@ def test_reach_bound_can_be_turned_off():
     node.on_task_state(state_msg(part.name, "positioning"), keys.TASK_STATE.key("rfc", robot="youbot"))
     assert node.in_reach == {part.name}
     far = Rigid2(3.0, 0.8, 0.4)
-    node.on_proximity(proximity_msg(robot, part, far, "s1", 1), keys.PROXIMITY.key("rfc", robot="youbot", part=part.name))
+    prox_key = keys.PROXIMITY.key("rfc", robot="youbot", part=part.name)
+    node.on_proximity(proximity_msg(robot, part, far, "s1", 1), prox_key)
     body = svc.published[-1][2]
     assert body["status"] == "ok" and abs(body["x"] - robot.arm_mount[0]) > robot.arm_reach
 
