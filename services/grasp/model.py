@@ -183,8 +183,8 @@ def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw
 
 def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
                 misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
-                miss_trust: float = 0.8, steps: int = 4, yaw_step: float = math.radians(4.0)
-                ) -> tuple[Rigid2, float]:
+                miss_trust: float = 0.8, steps: int = 4, yaw_step: float = math.radians(4.0),
+                arm_mount: tuple[float, float] | None = None, reach: float = math.inf) -> tuple[Rigid2, float]:
     """Where to close next after the gripper closed on nothing at ``misses``, and the chance it holds.
 
     A miss is evidence as well as a cost: the part is not where a close at that hand would have
@@ -193,7 +193,8 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     may have bumped the part, or missed for another reason), and of the hands over the estimate
     shifted across the part by up to ``steps`` times the gripper's slack each way, turned by 0 or
     ±``yaw_step`` / ±2 ``yaw_step``, the one whose weighted chance is highest is taken (the nearest
-    to the estimate's on a tie). Without misses this is the hand over the estimate and
+    to the estimate's on a tie; hands beyond ``reach`` of ``arm_mount`` are not candidates, the
+    estimate's own always is). Without misses this is the hand over the estimate and
     :func:`success_probability`.
 
     Returns
@@ -215,6 +216,8 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     for k in range(-steps, steps + 1):
         for j in (0, 1, -1, 2, -2):
             hand = Rigid2(float(x + k * step * u[0]), float(y + k * step * u[1]), float(base.yaw + j * yaw_step))
+            if k and arm_mount is not None and math.hypot(hand.x - arm_mount[0], hand.y - arm_mount[1]) > reach:
+                continue
             p = float(weight @ _holds_at(model, hand, px, py, pyaw)) / total
             cost = abs(k) + abs(j)
             if p > best_p + 1e-9 or (abs(p - best_p) <= 1e-9 and cost < best_cost):
@@ -272,7 +275,8 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
                          f"mount, beyond its reach of {reach:.2f} m")
     if p_go is not None:
         if misses:
-            hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust)
+            hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
+                                  arm_mount=arm_mount, reach=reach)
         else:
             p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None

@@ -493,6 +493,14 @@ def test_a_miss_moves_the_next_close_across_the_part_and_the_search_finds_it():
     plan = plan_grasp(m, 0.5, 0.0, 0.3, cov, p_go=0.97, misses=[first])
     assert plan.hand == second and plan.probability == pytest.approx(p1) and "1 miss" in plan.reason
     assert plan_grasp(m, 0.5, 0.0, 0.3, cov, p_go=0.97).hand == first  # no misses: as before
+    # a part at the edge of the reach: the search closes only where the arm reaches
+    # (misses at the estimate and 2.5 cm inwards: without the reach the next would be 2.5 cm outwards)
+    u = np.array([-math.sin(1.5), math.cos(1.5)])
+    misses = [Rigid2(0.8, 0.0, 1.5), Rigid2(0.8 + 0.025 * u[0], 0.025 * u[1], 1.5)]
+    out, _ = search_hand(m, 0.8, 0.0, 1.5, cov, misses)
+    assert math.hypot(out.x - 0.15, out.y) > 0.655
+    edge = plan_grasp(m, 0.8, 0.0, 1.5, cov, p_go=0.97, misses=misses, arm_mount=(0.15, 0.0), reach=0.655)
+    assert math.hypot(edge.hand.x - 0.15, edge.hand.y) <= 0.655 + 1e-9
     # true poses drawn from the estimate's Gaussian: five closes of the search against five at the estimate
     rng = np.random.default_rng(4)
     found = again = 0
