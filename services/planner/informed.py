@@ -28,7 +28,7 @@ grasping — the grasp service answers ``go`` when the chance that the grasp hol
     odometry) and the grasp service answers with the likeliest close given the estimate *and*
     them (across the part, :func:`rfcompass.grasp.model.search_hand`) and its chance. While that
     chance is at least ``search_p``, the gripper closes there at once (a close costs the robots
-    a few seconds, a fine scan ~45 s), at most ``max_search`` times in a row; then — or when the
+    a few seconds, a fine scan ~50 s), at most ``max_search`` times in a row; then — or when the
     chance is lower — the base turns in place (``reposition_turn``, to either side, at most
     ``max_repositions`` times), so that the next fine scans see the part through other multipath
     and count as another viewpoint in the fusion, and the task scans and tries again.
