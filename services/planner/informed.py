@@ -294,7 +294,7 @@ class InformedFetch(FetchTask):
                 return self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
         if decision == "go" or (decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)):
-            self.stalls += int(stalled and decision != "go" and self.fine_scans < self.i.max_fine)
+            self.stalls += int(stalled and self.fine_scans < self.i.max_fine)
             return self.close(hand)
         if decision == "remeasure":
             self.remeasures += 1

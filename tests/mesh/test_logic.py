@@ -384,14 +384,19 @@ def test_a_failed_grasp_turns_the_base_before_measuring_again_while_turns_remain
     rob = CAT.robot("youbot")
     task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
                      PlannerSettings(reposition_turn=0.3, max_repositions=2, max_attempts=5))
+    assert _after_misses(task, 3) == [0.3, -0.6, "Scan"] and task.attempts == 3
+
+
+def _after_misses(task, n):
+    """What ``task`` does after each of ``n`` missed grasps: the base turn (yaw) or the action's type."""
     task.start()
     task.phase = "grasping"
     kinds = []
-    for _ in range(3):
-        task.on_grasp_plan("go", rob.default_hand)
+    for _ in range(n):
+        task.on_grasp_plan("go", task.robot.default_hand)
         act = task.on_grasp_result(False)
         kinds.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
-    assert kinds == [0.3, -0.6, "Scan"] and task.attempts == 3
+    return kinds
 
 
 def test_the_default_policy_closes_when_a_fine_scan_no_longer_shrinks_the_uncertainty():
@@ -432,14 +437,7 @@ def test_the_default_policy_turns_the_base_after_a_missed_grasp_while_turns_rema
         task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
                              PlannerSettings(reposition_turn=0.3, max_repositions=2, max_attempts=5),
                              InformedSettings(turn_after_miss=turn))
-        task.start()
-        task.phase = "grasping"
-        kinds = []
-        for _ in range(3):
-            task.on_grasp_plan("go", rob.default_hand)
-            act = task.on_grasp_result(False)
-            kinds.append(round(act.target.yaw, 6) if isinstance(act, MoveBase) else type(act).__name__)
-        assert kinds == want and task.attempts == 3
+        assert _after_misses(task, 3) == want and task.attempts == 3
 
 
 def test_success_probability_follows_the_gaussian_and_decides_go():
