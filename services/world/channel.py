@@ -121,7 +121,8 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
         Positions in the room frame, metres (broadcast: one of them may be (1, 3)).
     frequency_hz : float or ndarray, shape (R,)
     tag_pattern : callable, optional
-        Unit directions (R, 3) in which a path leaves the tag → complex field factor (R,).
+        Unit directions (R, ..., 3) in which paths leave the tag of pair ``r`` (row ``r``; one
+        row for all pairs with one tag) → complex field factors (R, ...).
 
     Returns
     -------
@@ -195,21 +196,34 @@ def _scattered(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, one_tag
            / (np.maximum(d1, size) * np.maximum(d2, size)) * np.exp(-1j * (k[:, None] * (d1 + d2) - ph[None, :]))
            * dipole_pattern(to_sc))
     if tag_pattern is not None:
-        unit = leave / np.maximum(d2, 1e-12)[..., None]
-        amp = amp * tag_pattern(unit.reshape(-1, 3)).reshape(unit.shape[:2])
+        amp = amp * tag_pattern(leave / np.maximum(d2, 1e-12)[..., None])
     if geometry.panels or geometry.boxes:
-        n, m = amp.shape
-        a0, p1 = np.repeat(antenna, m, axis=0), np.tile(pos, (n, 1))
-        amp = amp * _leg_factor(a0, p1, geometry, np.repeat(freq, m)).reshape(n, m)
-        if geometry.panels:
-            t0 = np.repeat(np.broadcast_to(tag, (n, 3)), m, axis=0)
-            amp = amp * _panel_factor(p1, t0, geometry.panels, np.repeat(freq, m)).reshape(n, m)
-        if geometry.boxes:
-            if one_tag:  # the scatterer -> tag legs are the same segments for every row
-                amp = amp * _box_factor(pos, np.broadcast_to(tag[:1], pos.shape), geometry.boxes)[None, :]
-            else:
-                amp = amp * _box_factor(p1, np.repeat(tag, m, axis=0), geometry.boxes).reshape(n, m)
+        n = amp.shape[0]
+        # the legs' losses depend on their ends (and the frequency) only: each is computed once per
+        # distinct antenna row and once per distinct tag row (a pass has a few tags; the power grid
+        # repeats every antenna position once per tag), then spread over the pairs
+        fa, inv_a = _legs_once(np.column_stack([antenna, freq]), pos, geometry, outward=True)
+        amp = amp * fa[inv_a]
+        ft, inv_t = _legs_once(np.column_stack([np.broadcast_to(tag, (n, 3)), freq]), pos, geometry, outward=False)
+        amp = amp * ft[inv_t]
     return amp.sum(axis=1)
+
+
+def _legs_once(ends: np.ndarray, pos: np.ndarray, geometry: Geometry, outward: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Losses of the legs between each distinct row of ``ends`` (R, 4: x, y, z, frequency) and every
+    scatterer ``pos`` (S, 3): antenna → scatterer (``outward``: panels and boxes) or scatterer → tag
+    (panels, then boxes). Returns the (U, S) factors and the row → distinct-row index (R,)."""
+    uniq, inv = np.unique(ends, axis=0, return_inverse=True)
+    m = len(pos)
+    e, f = np.repeat(uniq[:, :3], m, axis=0), np.repeat(uniq[:, 3], m)
+    p = np.tile(pos, (len(uniq), 1))
+    if outward:
+        out = _leg_factor(e, p, geometry, f)
+    else:
+        out = _panel_factor(p, e, geometry.panels, f) if geometry.panels else np.ones(len(e), complex)
+        if geometry.boxes:
+            out = out * _box_factor(p, e, geometry.boxes)
+    return out.reshape(len(uniq), m), inv.reshape(-1)
 
 
 def _folded_factor(img: np.ndarray, antenna: np.ndarray, u: tuple[int, int, int], size: np.ndarray,

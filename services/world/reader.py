@@ -224,11 +224,12 @@ def _smooth_field(rng: np.random.Generator, lo: float, hi: float, sigma: float,
 
 def _channels(tags: TagRadio, geometry: Geometry, ant: np.ndarray, freq: np.ndarray, who: np.ndarray) -> np.ndarray:
     """One-way channel of tag ``who[r]`` at antenna position ``ant[r]`` and ``freq[r]``, (R,)."""
-    h = np.zeros(len(who), complex)
-    for i in np.unique(who):
-        sel = who == i
-        h[sel] = one_way(geometry, ant[sel], tags.xyz[i][None, :], freq[sel], tag_pattern=tags.pattern_of(int(i)))
-    return h
+    who = np.asarray(who, int)
+    if not len(who):
+        return np.zeros(0, complex)
+    # every tag's rows in one call: the paths are computed row by row, so this is the per-tag
+    # channel exactly, without paying the image and surface loops once per tag
+    return one_way(geometry, ant, tags.xyz[who], freq, tag_pattern=tags.pattern_rows(who))
 
 
 def simulate_pass(geometry: Geometry, track: Track, reader: ReaderConfig, tags: TagRadio, channel_phase: np.ndarray,

@@ -121,25 +121,45 @@ class TagRadio:
         return out
 
     def pattern_of(self, i: int) -> Callable[[np.ndarray], np.ndarray] | None:
-        """Tag ``i``'s one-way complex factor for unit directions (R, 3) leaving it, or ``None``.
+        """Tag ``i``'s one-way complex factor for unit directions (..., 3) leaving it, or ``None``.
 
         ``|factor|`` is the dipole field pattern; its phase is ``-a(psi) / 2`` so that the round
         trip adds ``a(psi)`` to the reported phase.
         """
         if self.axis_yaw is None or not (self.pattern or self.aspect is not None):
             return None
-        yaw = float(self.axis_yaw[i])
-        axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-        coeffs = None if self.aspect is None else self.aspect[i]
+        return self._pattern(np.asarray(float(self.axis_yaw[i])), None if self.aspect is None else self.aspect[i])
 
-        turn = np.exp(-1j * yaw)
+    def pattern_rows(self, who: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | None:
+        """As :meth:`pattern_of`, for many tags at once: directions (R, ..., 3) whose row ``r``
+        leaves tag ``who[r]`` (each row the factor ``pattern_of(who[r])`` gives), or ``None``."""
+        if self.axis_yaw is None or not (self.pattern or self.aspect is not None):
+            return None
+        who = np.asarray(who, int)
+        return self._pattern(self.axis_yaw[who].astype(float), None if self.aspect is None else self.aspect[who])
+
+    def _pattern(self, yaw: np.ndarray, coeffs: np.ndarray | None) -> Callable[[np.ndarray], np.ndarray]:
+        """The factor of tags whose axes are at ``yaw`` (scalar, or one per row) with aspect
+        ``coeffs`` ((K, 2), or (R, K, 2) one per row)."""
+        c, s, turn = np.cos(yaw), np.sin(yaw), np.exp(-1j * yaw)
 
         def factor(d: np.ndarray) -> np.ndarray:
-            out = dipole_field(d @ axis, self.null_floor) if self.pattern else np.ones(len(d))
+            lead = d.shape[:-1]
+
+            def per_row(x: np.ndarray) -> np.ndarray:  # a row's parameter against its directions
+                return x.reshape(x.shape + (1,) * (len(lead) - x.ndim))
+
+            out = (dipole_field(d[..., 0] * per_row(c) + d[..., 1] * per_row(s), self.null_floor) if self.pattern
+                   else np.ones(lead))
             if coeffs is None:
                 return out.astype(complex)
-            z = (d[:, 0] + 1j * d[:, 1]) * turn  # azimuth in the tag's frame, as exp(1j psi)
+            z = (d[..., 0] + 1j * d[..., 1]) * per_row(turn)  # azimuth in the tag's frame, as exp(1j psi)
             z = z / np.maximum(np.abs(z), 1e-12)
-            return out * np.exp(-0.5j * _aspect(coeffs, z))
+            asp = np.zeros(lead)
+            zk = np.ones(lead, complex)
+            for k in range(coeffs.shape[-2]):
+                zk = zk * z
+                asp += per_row(coeffs[..., k, 0]) * zk.real + per_row(coeffs[..., k, 1]) * zk.imag
+            return out * np.exp(-0.5j * asp)
 
         return factor

@@ -459,3 +459,30 @@ def test_ideal_gives_back_the_closed_form_reader():
     assert ideal_rate == pytest.approx(400, rel=0.05)
     real_spread, _, real_channels = residual(Realism())
     assert real_spread > 0.5 and real_channels > 40  # π flips, hops, tag phase, phase centres, metal
+
+
+def test_all_tags_in_one_channel_call_give_each_tag_its_own_channel():
+    # the pass computes every tag's rows in one call (per-row tag patterns); it must be the channel
+    # each tag gets alone, path for path: the body's scatterers and boxes, a board's panels
+    from rfcompass.world.channel import one_way
+    from rfcompass.world.reader import _channels
+
+    w = World(preset("small_lab", seed=5, part="table_leg_6", nlos=True))
+    radio, geo = w.radio(), w.geometry()
+    assert geo.panels and geo.boxes and geo.scatterers and radio.pattern_of(0) is not None
+    rng = np.random.default_rng(0)
+    r = 300
+    ant = np.column_stack([rng.uniform(0.5, 5.5, r), rng.uniform(0.5, 4.5, r), np.full(r, 0.3)])
+    freq = rng.choice(np.linspace(902.75e6, 927.25e6, 50), r)
+    who = rng.integers(0, len(radio), r)
+    together = _channels(radio, geo, ant, freq, who)
+    for i in range(len(radio)):
+        sel = who == i
+        alone = one_way(geo, ant[sel], radio.xyz[i][None, :], freq[sel], tag_pattern=radio.pattern_of(i))
+        np.testing.assert_allclose(together[sel], alone, rtol=1e-12, atol=1e-18)
+    # and the per-row pattern is each row's own tag's, for directions of any leading shape
+    d = rng.normal(size=(r, 4, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    rows = radio.pattern_rows(who)(d)
+    for k in (0, 7, 123):
+        np.testing.assert_allclose(rows[k], radio.pattern_of(int(who[k]))(d[k]), rtol=1e-12)
