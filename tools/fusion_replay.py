@@ -92,22 +92,24 @@ def main() -> int:
     ap.add_argument("recordings", nargs="+")
     ap.add_argument("--near-only", nargs="+", default=["false", "true"], choices=["false", "true"])
     ap.add_argument("--task-share", nargs="+", type=float, default=[0.5, 1.0])
+    ap.add_argument("--fit-scale", nargs="+", default=["off"], choices=["off", "fit", "all"])
     ap.add_argument("--drive-share", type=float, default=None,
                     help="the scans to drive by (default: the same as --task-share, as chosen in §5.5)")
     a = ap.parse_args()
     data = [load(p) for p in a.recordings]
     print(f"{len(a.recordings)} recording(s): {' '.join(a.recordings)}")
-    print("| near_only | task_share | estimates | error median / p90 | 1σ / 2σ | d² median |")
-    print("|---|---|---|---|---|---|")
-    for near, share in itertools.product(a.near_only, a.task_share):
-        fusion = {"near_only": near == "true", "task_share": share,
+    print("| near_only | task_share | fit_scale | estimates | error median / p90 | 1σ / 2σ | d² median |")
+    print("|---|---|---|---|---|---|---|")
+    for near, share, fs in itertools.product(a.near_only, a.task_share, a.fit_scale):
+        fusion = {"near_only": near == "true", "task_share": share, "fit_scale": fs,
                   "drive_share": share if a.drive_share is None else a.drive_share}
         r = np.array([x for msgs in data for x in replay(msgs, fusion)]).reshape(-1, 2)
         if not len(r):
-            print(f"| {near} | {share:g} | 0 | — | — | — |")
+            print(f"| {near} | {share:g} | {fs} | 0 | — | — | — |")
             continue
         e, m2 = r[:, 0], r[:, 1]
-        print(f"| {near} | {share:g} | {len(r)} | {100 * np.median(e):.1f} / {100 * np.percentile(e, 90):.1f} cm | "
+        print(f"| {near} | {share:g} | {fs} | {len(r)} | "
+              f"{100 * np.median(e):.1f} / {100 * np.percentile(e, 90):.1f} cm | "
               f"{100 * np.mean(m2 <= 1):.0f} / {100 * np.mean(m2 <= 4):.0f} % | {np.median(m2):.1f} |")
     return 0
 

@@ -128,6 +128,16 @@ class FusionSettings:
         centimetres, and a fix 10 σ off with a covariance of its own size cannot be told from the
         first fine fixes by the gate. When the task drives again (the part out of reach after
         all), its new scans are not near and every sighting counts again.
+    fit_scale : {"off", "fit", "all"}
+        The part's tags lie at known places on it (the catalog's layout); where the fused tag
+        points disagree with that layout by more than their covariances allow, the covariances are
+        too small: the pose's covariance is multiplied by the fit's reduced chi-square
+        (``sum r' W r / (2 n - 3)``, n tags, when above 1; never shrunk) — the fitted part only
+        (``fit``) or with the tags' common share too (``all``: what pulls one tag off pulls the
+        others too, by an amount the fit cannot see). One tag: nothing to test. ``off`` by
+        default: ``all`` covered the tuning replays' errors better (docs/sensing.md §5.5), but the
+        planner's reach rule (the centre ``reach_sigmas`` σ inside the reach) then held too rarely
+        and fetches ended navigating (docs/benchmarks.md).
     """
 
     drift_scale: float = 1.0
@@ -141,6 +151,7 @@ class FusionSettings:
     drive_share: float = 0.5
     tag_share: float = 0.5
     near_only: bool = True
+    fit_scale: str = "off"
 
     def __post_init__(self):
         for name in ("drift_scale", "viewpoint_move", "viewpoint_turn", "viewpoint_hand", "gate"):
@@ -154,6 +165,8 @@ class FusionSettings:
                 raise InputError(f"fusion {name} is a share in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.tag_share < 1.0:
             raise InputError(f"fusion tag_share is a share in [0, 1), got {self.tag_share}")
+        if self.fit_scale not in ("off", "fit", "all"):
+            raise InputError(f"fusion fit_scale is 'off', 'fit' or 'all', not {self.fit_scale!r}")
         if self.max_sightings < 1:
             raise InputError(f"fusion max_sightings must be >= 1, got {self.max_sightings}")
 
@@ -312,7 +325,8 @@ def fuse_tags(sightings: Sequence[Sighting], now2odom: Rigid2, now_cov: np.ndarr
 
 
 def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[str, Sequence[float]],
-             start_yaw: float | None = None, tag_share: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+             start_yaw: float | None = None, tag_share: float = 0.0,
+             fit_scale: str = "off") -> tuple[np.ndarray, np.ndarray]:
     """Part pose ``(x, y, θ)`` whose layout best fits the fused tag points (weighted least squares).
 
     Parameters
@@ -324,6 +338,8 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
     tag_share : float
         Share of each tag's covariance common to all tags (see :class:`FusionSettings`): the fit
         weighs the tags by the rest, and the mean common part adds to the position's covariance.
+    fit_scale : {"off", "fit", "all"}
+        Scale the covariance by the fit's reduced chi-square when above 1 (see :class:`FusionSettings`).
 
     Returns
     -------
@@ -369,7 +385,19 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
         J = np.column_stack([np.eye(2), R @ _J @ qk])
         H += J.T @ Wk @ J
     cov = np.linalg.inv(H)
-    cov[:2, :2] += tag_share * np.mean([tags[t][1] for t in ids], axis=0)  # moves every tag alike
+    common = tag_share * np.mean([tags[t][1] for t in ids], axis=0)  # moves every tag alike
+    scale = 1.0
+    dof = 2 * len(ids) - 3
+    if fit_scale != "off" and dof > 0:
+        # the tags' points disagree with the part's known layout by more than their covariances
+        # say: the covariances are too small by the fit's reduced chi-square (scaled, never shrunk)
+        chi2 = 0.0
+        for qk, pk, Wk in zip(q, p, W, strict=True):
+            r = z[:2] + R @ qk - pk
+            chi2 += float(r @ Wk @ r)
+        scale = max(1.0, chi2 / dof)
+    cov = scale * cov
+    cov[:2, :2] += (scale if fit_scale == "all" else 1.0) * common
     return z, cov
 
 
@@ -389,7 +417,7 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     if s.near_only and sightings[-1].near:
         sightings = [sg for sg in sightings if sg.near]
     tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
-    pose, cov = fit_pose(tags, layout, tag_share=s.tag_share)
+    pose, cov = fit_pose(tags, layout, tag_share=s.tag_share, fit_scale=s.fit_scale)
     single = sum(t in tags for t in layout) == 1
     oldest = min(contributing) if contributing else len(sightings) - 1
     vps = viewpoints(sightings, s)

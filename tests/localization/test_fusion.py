@@ -244,3 +244,23 @@ def test_once_the_part_is_in_reach_the_scans_to_drive_by_are_left_out():
     # driving again (the newest scan not near): every sighting counts, the near ones with the rest
     again = dataclasses.replace(sighting(4, poses[-1], part2odom, rng, sigma=0.01, cov=covs[-1], travel=travel[-1]))
     assert err([far, *near, again])[1] >= 4
+
+
+def test_tags_that_disagree_with_the_layout_widen_the_uncertainty():
+    # two tags fixed at 1 cm each, but 10 cm further apart than the part's layout: at least one of
+    # them is centimetres off, and the pose's covariance says so; fixes that agree leave it alone
+    true = Rigid2(0.4, -0.1, 0.7)
+    good = {t: (true.apply(np.array(q)), 1e-4 * np.eye(2)) for t, q in LAYOUT.items()}
+    stretched = {t: (true.apply(np.array(q) * (0.48 / 0.38)), 1e-4 * np.eye(2)) for t, q in LAYOUT.items()}
+    _, off = fit_pose(good, LAYOUT, tag_share=0.5, fit_scale="off")
+    _, agree = fit_pose(good, LAYOUT, tag_share=0.5, fit_scale="all")
+    assert agree == pytest.approx(off, abs=1e-15)  # never shrunk below what the fixes claim
+    z, fit = fit_pose(stretched, LAYOUT, tag_share=0.5, fit_scale="fit")
+    _, full = fit_pose(stretched, LAYOUT, tag_share=0.5, fit_scale="all")
+    assert z[:2] == pytest.approx([0.4, -0.1], abs=1e-9)  # the centre stays where both agree
+    # residuals of 5 cm per tag along the layout, at 1 cm (half of it free): chi-square 2 * 25 / 0.5 = 100, 1 dof
+    assert full[0, 0] == pytest.approx(100 * off[0, 0], rel=1e-6)
+    assert off[0, 0] < fit[0, 0] < full[0, 0]
+    assert math.sqrt(full[0, 0]) > 0.05 / 2  # the 5 cm disagreement lies within 2 σ
+    with pytest.raises(InputError, match="fit_scale"):
+        FusionSettings(fit_scale="yes")
