@@ -12,7 +12,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     move by the odometry, puts the part within the arm's reach (its centre ``reach_sigmas``
     standard deviations inside), the task positions the hand **without scanning first** (the
     ``navigate`` mode ends there, as it does when a scan finds the part in reach); otherwise it
-    scans coarsely again.
+    scans coarsely again. An estimate whose centre is within reach but too uncertain to be sure of
+    it, with no move left to make (the stand-off less ``nav_sigmas`` σ at most ``min_step`` away),
+    counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked.
@@ -171,6 +173,16 @@ class InformedFetch(FetchTask):
         s = sigma_along(e, math.atan2(e.y - my, e.x - mx))
         return r + self.i.reach_sigmas * s <= self.robot.arm_reach and not self.too_close(e)
 
+    def settled(self, e: Estimate) -> bool:
+        """The centre lies within the arm's reach (no margin) and the estimate does not ask for a move:
+        the stand-off less ``nav_sigmas`` σ is at most the smallest step away. Its uncertainty is
+        what keeps it from :meth:`reachable`, and only a scan with the hand near the part shrinks
+        that; stepping the base would not (it crept ``min_step`` at a time to ``max_nav_steps``)."""
+        mx, my = self.robot.arm_mount
+        r = math.hypot(e.x - mx, e.y - my)
+        d = e.distance - self.s.standoff - self.i.nav_sigmas * sigma_along(e, e.phi)
+        return r <= self.robot.arm_reach and d <= self.s.min_step and not self.too_close(e)
+
     def nav_move(self, e: Estimate) -> Rigid2:
         """Straight to the stand-off, short by ``nav_sigmas`` σ of the distance, capped; facing the part."""
         sd = sigma_along(e, e.phi)
@@ -205,7 +217,7 @@ class InformedFetch(FetchTask):
             move = self.back_off(e)
             self.path += math.hypot(move.x, move.y)
             return self._do(MoveBase(move))
-        if self.reachable(e):
+        if self.reachable(e) or self.settled(e):
             return self._reached(e)
         self.nav_steps += 1
         if self.nav_steps > self.s.max_nav_steps:
@@ -252,7 +264,8 @@ class InformedFetch(FetchTask):
             self.fine_round = 0
             self.fine_scans = 0
             self.planned_sigma = None
-            if self.phase == "navigating" and self.last is not None and self.reachable(self.last):
+            if self.phase == "navigating" and self.last is not None and \
+                    (self.reachable(self.last) or self.settled(self.last)):
                 # the estimate carried through the move puts the part in reach: hand first (or, in
                 # the navigate mode, the end), no scan
                 return self._reached(self.last)

@@ -291,6 +291,28 @@ def test_out_of_reach_after_a_fine_scan_drives_by_that_estimate_without_a_coarse
     assert isinstance(task.on_motion_done(True), (MoveHand, PlanGrasp))
 
 
+def test_an_uncertain_estimate_in_reach_with_no_move_left_positions_the_hand_instead_of_creeping():
+    # the centre 0.60 m from the arm mount (reach 0.655 m) at σ 10 cm: not two σ inside the reach, but
+    # a base step would not shrink σ (the base crept min_step at a time to max_nav_steps); the hand
+    # goes over the estimate and the fine scans from here decide
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    cov = np.diag([0.1**2, 0.1**2, 0.2**2])
+
+    def first_action(x):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+        task.start()
+        return task, task.on_observation(Observation(Estimate(x, 0.0, 0.0, cov), {}, rob.default_hand))
+
+    task, act = first_action(0.75)
+    assert not task.reachable(task.last) and task.settled(task.last)
+    assert isinstance(act, MoveHand) and task.phase == "positioning" and task.nav_steps == 0
+    task, act = first_action(1.2)  # out of reach: drives, short of the stand-off by 2 σ
+    assert not task.settled(task.last)
+    assert isinstance(act, MoveBase) and act.target.x == pytest.approx(1.2 - 0.65 - 2 * 0.1)
+
+
 def test_a_coarse_scan_without_an_estimate_is_followed_by_one_on_all_four_sides():
     from rfcompass.planner.informed import InformedFetch
 
