@@ -1,0 +1,176 @@
+#!/usr/bin/env python3
+"""What limits one fine scan on the realistic world: the pass calibration, or the scene itself?
+
+Each scene (tuning seeds by default): a preset room, the youBot with ``table_leg_3`` 0.6 m in front
+of its base (lateral offset within ±10 cm, any yaw) and the hand ``--hand-offset`` m from the part
+in a random direction, as the planner leaves it before a fine scan. One scan of four passes round
+the robot (1.2 m away, 2 m long, 0.25 m/s, the planner's fine scan), then ``multitrack`` three ways:
+
+- ``service``: the base and hand tags as references, as the proximity service runs it;
+- ``base only``: the base tags only (the hand's tags sit on the gripper's metal);
+- ``true poses``: the service's references, but every pass placed where the reader truly drove it
+  (its samples moved onto its true path in the robot frame, the odometry's scale error included)
+  instead of calibrated — what the location would be with a perfect calibration.
+
+It prints the part centre's error (median / p75 / max, cm) per way, and the calibrated headings'
+error against the true ones (degrees). A scene whose error stays with the true poses is limited by
+its multipath, not by the calibration. ``--ablate`` runs the same scenes again with each of the
+world's effects turned off in turn (``rfcompass.world.Realism``; the service's way only): which
+effect the calibration and the location suffer from.
+
+    python tools/fine_scan_limits.py --seeds 4 --rooms small_lab cluttered_office
+    python tools/fine_scan_limits.py --seeds 3 --ablate
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+
+import numpy as np
+from fine_scan_study import PART, looks  # the same scene and look directions (this folder)
+
+from rfcompass.catalog.model import default_catalog
+from rfcompass.core.frames import Rigid2
+from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, robot_references
+from rfcompass.proximity.profiles import along_track
+from rfcompass.tag_sensing import Sweep, assemble_sweep
+from rfcompass.world import Realism, World, load_catalog, preset
+from rfcompass.world.tracks import scan_plan
+
+WAYS = ("service", "base only", "true poses")
+EFFECTS = ("pi_ambiguity", "hopping", "tag_phase", "tag_pattern", "collisions", "placement", "body_scatterers",
+           "shadowing", "near_metal", "hand_repeatability")
+
+
+def true_track(sweep: Sweep, pas, truth, w2b: Rigid2) -> tuple[Sweep, TrackPose]:
+    """The sweep with its antenna where the reader truly was (robot frame), and that line's pose.
+
+    The reader's odometry is mapped onto its true path by a least-squares line over the pass's
+    reads (the true positions against the odometry's along-track coordinate): its scale error and
+    its start are in that map, only the few-millimetre lateral wobble is not.
+    """
+    ts = np.asarray(pas.reads.timestamp_us)
+    odo = pas.odometry.antenna_xyz(ts)[:, :2]
+    u = odo[-1] - odo[0]
+    u /= np.linalg.norm(u)
+    s_reads = odo @ u
+    true_xy = np.array([w2b.apply(x[:2]) for x in truth.antenna_xyz])
+    coef, *_ = np.linalg.lstsq(np.column_stack([np.ones_like(s_reads), s_reads]), true_xy, rcond=None)
+    s_samples = sweep.antenna_xyz[:, :2] @ u
+    xy = coef[0][None, :] + s_samples[:, None] * coef[1][None, :]
+    moved = Sweep(sweep.epcs, np.column_stack([xy, sweep.antenna_xyz[:, 2]]), sweep.iq, sweep.frequency_hz,
+                  sweep_id=sweep.sweep_id)
+    s = along_track(moved.antenna_xyz)
+    fit, *_ = np.linalg.lstsq(np.column_stack([np.ones_like(s), s]), xy, rcond=None)
+    return moved, TrackPose(math.atan2(fit[1][1], fit[1][0]), (float(fit[0][0]), float(fit[0][1])), 1.0, 0)
+
+
+def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism | None = None,
+          ways=WAYS) -> dict:
+    world = World(preset(room, seed=seed, part=PART, realism=realism), catalog)
+    rng = np.random.default_rng([seed, 99])
+    b2w = world.robot.base2world
+    lateral = float(rng.uniform(-0.1, 0.1))
+    world.parts[PART] = Rigid2(*b2w.apply(np.array([0.6, lateral])), b2w.yaw + float(rng.uniform(-np.pi, np.pi)))
+    a = rng.uniform(-np.pi, np.pi)
+    world.robot.set_hand(0.6 + offset * math.cos(a), lateral + offset * math.sin(a), float(rng.uniform(-0.3, 0.3)))
+    tracks = scan_plan(b2w, world.scene.room.size, 4, 1.2, 2.0, speed=0.25, looks=looks(4))
+    passes = [world.sar_pass(t, pass_id=f"p{i}") for i, t in enumerate(tracks)]
+    sweeps = [assemble_sweep(p) for p, _ in passes]
+    epcs = [t["epc"] for t in world.catalog["parts"][PART]["tags"]]
+    w2b = b2w.inverse()
+    part = world.parts[PART]
+    centre = w2b.apply(np.array([part.x, part.y]))
+    full = robot_references(robot, world.robot.hand_commanded)
+    oracle = {sw.sweep_id: true_track(sw, p, tru, w2b) for sw, (p, tru) in zip(sweeps, passes, strict=True)}
+    out = {}
+    for way in ways:
+        mt = MultiTrack()
+        use = sweeps
+        if way == "true poses":
+            mt._calibrate = lambda ps, refs: oracle[ps.sweep.sweep_id][1]
+            use = [oracle[sw.sweep_id][0] for sw in sweeps]
+        pos, poses = mt.locate(use, epcs, robot_references(robot) if way == "base only" else full)
+        if not all(e in pos for e in epcs):
+            out[way] = None
+            continue
+        out[way] = float(np.linalg.norm((pos[epcs[0]] + pos[epcs[1]]) / 2 - centre))
+        if way == "service":
+            out["heading"] = [abs(math.degrees(math.remainder(p.heading - oracle[sw.sweep_id][1].heading, 2 * math.pi)))
+                              for p, sw in zip(poses, sweeps, strict=True) if p is not None]
+    return out
+
+
+def ablate(args) -> int:
+    catalog, robot = load_catalog(), default_catalog().robot("youbot")
+    print(f"command: python tools/fine_scan_limits.py {' '.join(sys.argv[1:])}".rstrip())
+    print("| world | scenes placed | centre error median / p75 (cm) | heading error median / p90 (°) |")
+    print("|---|---|---|---|")
+    variants = [("realistic defaults", Realism()), ("ideal", Realism.ideal())]
+    variants += [(f"without {e}", dataclasses.replace(Realism(), **{e: False})) for e in EFFECTS]
+    # near_metal is two effects: the gain a tag on metal loses, and its phase centre's shift
+    variants += [("near_metal without its detuning", dataclasses.replace(Realism(), detune_contact_db=0.0)),
+                 ("near_metal without its centre shift",
+                  dataclasses.replace(Realism(), centre_shift_min=0.0, centre_shift_max=0.0))]
+    for name, realism in variants:
+        err, head = [], []
+        for room in args.rooms:
+            for seed in range(args.first_seed, args.first_seed + args.seeds):
+                try:
+                    r = trial(room, seed, args.hand_offset, catalog, robot, realism, ways=("service",))
+                except Exception as exc:  # a scene whose scan cannot be located: said, left out
+                    print(f"  {name}, {room} seed {seed}: left out: {exc}", file=sys.stderr)
+                    continue
+                if r["service"] is not None:
+                    err.append(100 * r["service"])
+                head += r.get("heading", [])
+        if err:
+            print(f"| {name} | {len(err)} | {np.median(err):.1f} / {np.percentile(err, 75):.1f} | "
+                  f"{np.median(head):.1f} / {np.percentile(head, 90):.1f} |", flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--first-seed", type=int, default=1000, help="first seed (default 1000: tuning seeds)")
+    ap.add_argument("--hand-offset", type=float, default=0.05, help="hand from the part centre, metres")
+    ap.add_argument("--ablate", action="store_true", help="each effect of the world off in turn")
+    args = ap.parse_args(argv)
+    if args.ablate:
+        return ablate(args)
+    catalog, robot = load_catalog(), default_catalog().robot("youbot")
+    print(f"command: python tools/fine_scan_limits.py {' '.join(sys.argv[1:] if argv is None else argv)}".rstrip())
+    t0 = time.time()
+    rows = []
+    for room in args.rooms:
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            try:
+                r = trial(room, seed, args.hand_offset, catalog, robot)
+            except Exception as exc:  # a scene whose scan cannot be located: said, left out
+                print(f"  {room} seed {seed}: left out: {exc}", file=sys.stderr)
+                continue
+            rows.append(r)
+            print(f"  {room} seed {seed}: " + ", ".join(
+                f"{w} {'—' if r[w] is None else f'{100 * r[w]:.1f} cm'}" for w in WAYS), file=sys.stderr, flush=True)
+    print(f"| way | scenes placed | centre error median / p75 / max (cm) |   ({len(rows)} scenes)")
+    print("|---|---|---|")
+    for w in WAYS:
+        e = np.array([r[w] for r in rows if r[w] is not None]) * 100
+        if len(e):
+            print(f"| {w} | {len(e)} | {np.median(e):.1f} / {np.percentile(e, 75):.1f} / {e.max():.1f} |")
+    h = np.array([x for r in rows for x in r.get("heading", [])])
+    if len(h):
+        print(f"calibrated heading error per pass: median {np.median(h):.1f}°, p90 {np.percentile(h, 90):.1f}° "
+              f"({len(h)} passes)")
+    print(f"({time.time() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
