@@ -112,14 +112,14 @@ def row(label: str, rs: list[dict]) -> str:
     m2 = [v for r in rs for v in r["m2"]]
     cov1, cov2 = (100 * c for c in coverage(m2))
     gos = sum(r["gos"] for r in rs)
-    prec = 100 * sum(r["go_ok"] for r in rs) / gos if gos else float("nan")
+    prec = f"{100 * sum(r['go_ok'] for r in rs) / gos:.0f} %" if gos else "—"  # no "go" said: nothing to count
     ratios = [r["ratio"] for r in rs if r["ratio"] is not None]
     yaw = [math.degrees(r["yaw_err"]) for r in rs if r["yaw_err"] is not None]
     return (f"| {label} | {ok}/{n} ({100 * ok / n:.0f} %) | {first}/{n} ({100 * first / n:.0f} %) | "
             f"{pct([r['robot_s'] for r in rs], 50) / 60:.1f} / {pct([r['robot_s'] for r in rs], 90) / 60:.1f} min | "
             f"{pct([r['wall_s'] for r in rs], 50):.0f} s | {pct([r['passes'] for r in rs], 50):.0f} | "
             f"{pct([r['err_m'] for r in rs], 50) * 100:.2f} cm / {pct(yaw, 50):.1f}° | "
-            f"{cov1:.0f} % / {cov2:.0f} % ({len(m2)}) | {prec:.0f} % ({gos}) | "
+            f"{cov1:.0f} % / {cov2:.0f} % ({len(m2)}) | {prec} ({gos}) | "
             f"{(statistics.mean(ratios) if ratios else float('nan')):.2f} / "
             f"{(max(ratios) if ratios else float('nan')):.2f} |")
 
