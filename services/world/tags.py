@@ -39,13 +39,19 @@ def aspect_phase(coeffs: np.ndarray, psi: np.ndarray) -> np.ndarray:
 
 
 def _aspect(coeffs: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """The aspect term for unit complex numbers ``z = exp(1j psi)``."""
+    """The aspect term for unit complex numbers ``z = exp(1j psi)``; ``coeffs`` (K, 2) for all of
+    them, or (R, K, 2) one set per row of ``z`` (R, ...)."""
     out = np.zeros(z.shape)
     zk = np.ones(z.shape, complex)
-    for a, b in coeffs:
+    for k in range(coeffs.shape[-2]):
         zk = zk * z
-        out += a * zk.real + b * zk.imag
+        out += _per_row(coeffs[..., k, 0], z.ndim) * zk.real + _per_row(coeffs[..., k, 1], z.ndim) * zk.imag
     return out
+
+
+def _per_row(x: np.ndarray, ndim: int) -> np.ndarray:
+    """A parameter per row (R,) — or one for all, () — shaped to broadcast against (R, ...) of ``ndim``."""
+    return x.reshape(x.shape + (1,) * (ndim - x.ndim))
 
 
 def draw_aspect(rng: np.random.Generator, n: int, peak: float) -> np.ndarray:
@@ -144,22 +150,13 @@ class TagRadio:
         c, s, turn = np.cos(yaw), np.sin(yaw), np.exp(-1j * yaw)
 
         def factor(d: np.ndarray) -> np.ndarray:
-            lead = d.shape[:-1]
-
-            def per_row(x: np.ndarray) -> np.ndarray:  # a row's parameter against its directions
-                return x.reshape(x.shape + (1,) * (len(lead) - x.ndim))
-
-            out = (dipole_field(d[..., 0] * per_row(c) + d[..., 1] * per_row(s), self.null_floor) if self.pattern
-                   else np.ones(lead))
+            n = d.ndim - 1
+            out = (dipole_field(d[..., 0] * _per_row(c, n) + d[..., 1] * _per_row(s, n), self.null_floor)
+                   if self.pattern else np.ones(d.shape[:-1]))
             if coeffs is None:
                 return out.astype(complex)
-            z = (d[..., 0] + 1j * d[..., 1]) * per_row(turn)  # azimuth in the tag's frame, as exp(1j psi)
+            z = (d[..., 0] + 1j * d[..., 1]) * _per_row(turn, n)  # azimuth in the tag's frame, as exp(1j psi)
             z = z / np.maximum(np.abs(z), 1e-12)
-            asp = np.zeros(lead)
-            zk = np.ones(lead, complex)
-            for k in range(coeffs.shape[-2]):
-                zk = zk * z
-                asp += per_row(coeffs[..., k, 0]) * zk.real + per_row(coeffs[..., k, 1]) * zk.imag
-            return out * np.exp(-0.5j * asp)
+            return out * np.exp(-0.5j * _aspect(coeffs, z))
 
         return factor
