@@ -169,25 +169,29 @@ class InformedFetch(FetchTask):
     def reachable(self, e: Estimate) -> bool:
         """The centre lies ``reach_sigmas`` standard deviations inside the arm's reach (and not too close)."""
         mx, my = self.robot.arm_mount
-        r = math.hypot(e.x - mx, e.y - my)
         s = sigma_along(e, math.atan2(e.y - my, e.x - mx))
-        return r + self.i.reach_sigmas * s <= self.robot.arm_reach and not self.too_close(e)
+        return self.from_mount(e) + self.i.reach_sigmas * s <= self.robot.arm_reach and not self.too_close(e)
 
     def settled(self, e: Estimate) -> bool:
         """The centre lies within the arm's reach (no margin) and the estimate does not ask for a move:
-        the stand-off less ``nav_sigmas`` σ is at most the smallest step away. Its uncertainty is
-        what keeps it from :meth:`reachable`, and only a scan with the hand near the part shrinks
-        that; stepping the base would not (it crept ``min_step`` at a time to ``max_nav_steps``)."""
+        :meth:`nav_gap` is at most the smallest step. Its uncertainty is what keeps it from
+        :meth:`reachable`, and only a scan with the hand near the part shrinks that; stepping the
+        base would not (it crept ``min_step`` at a time to ``max_nav_steps``)."""
+        return (self.from_mount(e) <= self.robot.arm_reach and self.nav_gap(e) <= self.s.min_step
+                and not self.too_close(e))
+
+    def from_mount(self, e: Estimate) -> float:
+        """Distance of the estimated centre from the arm's mount, m."""
         mx, my = self.robot.arm_mount
-        r = math.hypot(e.x - mx, e.y - my)
-        d = e.distance - self.s.standoff - self.i.nav_sigmas * sigma_along(e, e.phi)
-        return r <= self.robot.arm_reach and d <= self.s.min_step and not self.too_close(e)
+        return math.hypot(e.x - mx, e.y - my)
+
+    def nav_gap(self, e: Estimate) -> float:
+        """How far the base should drive: to the stand-off, short by ``nav_sigmas`` σ of the distance, m."""
+        return e.distance - self.s.standoff - self.i.nav_sigmas * sigma_along(e, e.phi)
 
     def nav_move(self, e: Estimate) -> Rigid2:
         """Straight to the stand-off, short by ``nav_sigmas`` σ of the distance, capped; facing the part."""
-        sd = sigma_along(e, e.phi)
-        d = e.distance - self.s.standoff - self.i.nav_sigmas * sd
-        d = min(self.s.max_step, max(self.s.min_step, d))
+        d = min(self.s.max_step, max(self.s.min_step, self.nav_gap(e)))
         yaw = e.phi if self.s.face_part else 0.0
         return Rigid2(d * math.cos(e.phi), d * math.sin(e.phi), yaw)
 
