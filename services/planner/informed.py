@@ -15,9 +15,13 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     scans coarsely again. An estimate whose centre is within reach but too uncertain to be sure of
     it, with no move left to make (the stand-off less ``nav_sigmas`` σ at most ``min_step`` away),
     counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not.
+    A move the base cannot make (halved down to ``min_step``: a wall, the room's edge) says the
+    estimate is wrong: the next coarse scan goes round all four sides, as after a coarse scan that
+    placed nothing.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
-    grasp service is asked.
+    grasp service is asked. Two fine scans in a row that place nothing say the part is not where
+    the hand was put: the task navigates again, from a coarse scan on all four sides.
 grasping — the grasp service answers ``go`` when the chance that the grasp holds reaches its
     threshold; then the gripper closes at once: **no scan once the margin is met**. Otherwise a
     **fine scan** (more, slower passes round the robot; each repeat from the same spot turns its
@@ -138,15 +142,18 @@ class InformedFetch(FetchTask):
         self.closing: Rigid2 | None = None  # the hand of the close under way
         self.searching = False  # the grasp plan asked for is the one after a miss
         self.searches = 0  # closes after misses since the last scan
+        self.blocked = False  # the base could not make the last move (the estimate lies beyond a wall)
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
         plan = dict(self.i.coarse)
-        if self.lost:
-            # the last scan placed no part tag (too few passes crossing at it, or too weak):
-            # the next one goes round all four sides
+        if self.lost or self.blocked:
+            # the last scan placed no part tag (too few passes crossing at it, or too weak), or the
+            # base could not drive where it put the part: the next one goes round all four sides
+            why = "the last scan placed no part tag" if self.lost else "the base could not drive where the estimate is"
+            self.blocked = False
             plan["passes"] = max(int(plan.get("passes", 2)), 4)
-            return self._do(Scan(plan, "coarse, four sides: the last scan placed no part tag"))
+            return self._do(Scan(plan, f"coarse, four sides: {why}"))
         return self._do(Scan(plan, "coarse: where to drive"))
 
     def fine_scan(self) -> Action:
@@ -207,6 +214,10 @@ class InformedFetch(FetchTask):
             self.lost += 1
             if self.lost >= self.s.lost_scans:
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
+            if self.phase != "navigating" and self.lost >= 2:
+                # two fine scans with the hand where the estimate is placed nothing: the part is not
+                # there (or the gripper sits on one of its tags); look for it from here all round
+                self.phase = "navigating"
             return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
         self.lost = 0
         self.step += 1
@@ -264,7 +275,15 @@ class InformedFetch(FetchTask):
         last = self.pending
         if isinstance(last, MoveBase):
             if not ok:
-                return super().on_motion_done(ok, message)
+                t = last.target
+                if math.hypot(t.x, t.y) / 2 >= self.s.min_step:
+                    return super().on_motion_done(ok, message)  # half the move
+                # the base cannot drive where the estimate puts the part (a wall, the room's edge):
+                # the estimate is wrong, measure again all round rather than from the same side
+                self.path -= math.hypot(t.x, t.y)
+                self.blocked = True
+                self.phase = "navigating"
+                return self.coarse_scan()
             self.fine_round = 0
             self.fine_scans = 0
             self.planned_sigma = None

@@ -25,7 +25,8 @@ With ``method = "multitrack"`` the method is built per robot and scan with that 
 reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.robot_references`):
 its base tags, and its hand tags at the hand pose last published on ``{prefix}/{robot}/arm``
 (``rfc.arm``, while the arm is not moving; before the first one only the base tags, and the
-hand tags are located like a part's). The method calibrates every pass of the scan on them and
+hand tags are located like a part's), and the robot's footprint as the region no part tag can be in
+(``keep_out``: a part lies beside the base, never under it). The method calibrates every pass of the scan on them and
 needs at least 3 read per pass: a (robot, sweeps) combination without them gives that robot's
 parts ``unplaced``, counted (``uncalibrated`` in the status) and logged, and the rest of the scan
 is still published. The side of the track the robot is on is the method's ``side`` option
@@ -127,8 +128,12 @@ class ProximityNode:
         """The proximity method for ``robot``: the shared one, or one with its references."""
         if self.s.method not in REFERENCED:
             return self.method
-        refs = robot_references(self.catalog.robot(robot), self.hands.get(robot))
-        return get_method(self.s.method, **{**self.s.options, "references": refs})
+        rob = self.catalog.robot(robot)
+        refs = robot_references(rob, self.hands.get(robot))
+        length, width = rob.footprint
+        # a part lies beside the base, never under it (multitrack's keep_out)
+        keep_out = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
+        return get_method(self.s.method, **{"keep_out": keep_out, **self.s.options, "references": refs})
 
     def on_sweep(self, msg: Message, key: str) -> None:
         b = msg.body

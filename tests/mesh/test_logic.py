@@ -346,6 +346,42 @@ def test_blocked_base_move_is_halved_then_measured_again():
     assert task.path == pytest.approx(0.0)  # none of the moves happened
 
 
+def test_the_default_policy_scans_all_round_when_the_base_cannot_drive_where_the_estimate_is():
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(min_step=0.2))
+    task.start()
+    move = task.on_observation(Observation(Estimate(2.0, 0.0, None, cov=np.diag([1e-4, 1e-4, 1e-3])), {},
+                                           rob.default_hand))
+    assert isinstance(move, MoveBase)
+    n = 0
+    act = task.on_motion_done(False, "the base would leave the room")
+    while isinstance(act, MoveBase):  # halved while it is still a step
+        n += 1
+        act = task.on_motion_done(False, "the base would leave the room")
+    assert n >= 1 and isinstance(act, Scan) and act.plan["passes"] == 4 and "could not drive" in act.why
+    assert task.path == pytest.approx(0.0) and task.phase == "navigating"
+    # the scan after it is the usual coarse one again
+    act = task.on_observation(Observation(Estimate(2.0, 0.0, None, cov=np.diag([1e-4, 1e-4, 1e-3])), {},
+                                          rob.default_hand))
+    act = task.on_motion_done(True)
+    assert isinstance(act, Scan) and act.plan["passes"] == 2
+
+
+def test_the_default_policy_navigates_again_when_two_fine_scans_place_nothing():
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    task.phase = "grasping"
+    first = task.on_observation(Observation(None, {}, rob.default_hand))
+    assert isinstance(first, Scan) and "fine" in first.why and task.phase == "grasping"
+    second = task.on_observation(Observation(None, {}, rob.default_hand))
+    assert isinstance(second, Scan) and second.plan["passes"] == 4 and task.phase == "navigating"
+
+
 def _in_reach_proximity(robot):
     """Hand tags nearer the part's tag than every base tag (the §4.2.B reach test passes)."""
     return {("P1", t.id): (0.1 if t.body == "hand" else 0.5) for t in robot.tags}

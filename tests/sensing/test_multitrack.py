@@ -294,15 +294,48 @@ def test_each_located_tag_carries_a_covariance_that_grows_with_the_worlds_harm(s
 def test_a_pass_that_disagrees_widens_the_covariance(scan, located):
     # the same passes with one pass's calibrated pose turned 6 degrees: its bearings cross the others'
     # elsewhere, the leave-one-out locations disagree and the covariance says so
-    base, _, poses = located
+    _, _, poses = located
     turned = dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))
     p1 = turned[scan.sweeps[1].sweep_id]
     turned[scan.sweeps[1].sweep_id] = TrackPose(p1.heading + math.radians(6.0), p1.origin, p1.score, p1.n_references)
-    mt = MultiTrack()
+    # the jackknife alone (spread_range 0: the lever arm's share is the same for both)
+    base, mt = MultiTrack(spread_range=0.0), MultiTrack(spread_range=0.0)
+    base._calibrate = lambda ps, refs: dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))[ps.sweep.sweep_id]
     mt._calibrate = lambda ps, refs: turned[ps.sweep.sweep_id]
+    base.locate(scan.sweeps, scan.part, REFS)
     mt.locate(scan.sweeps, scan.part, REFS)
     for e in scan.part:
         assert np.trace(mt.spread[e]) > 4.0 * np.trace(base.spread[e]), (mt.spread[e], base.spread[e])
+
+
+def test_a_tag_far_from_the_references_is_placed_with_the_lever_arms_uncertainty(scan, located):
+    # the same passes and poses: spread_range adds (spread_range * distance to the nearest reference)**2 per axis
+    mt0, pos, poses = located
+    mt = MultiTrack(spread_range=0.3)
+    mt._calibrate = lambda ps, refs: dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))[ps.sweep.sweep_id]
+    mt.locate(scan.sweeps, scan.part, REFS)
+    ref = np.array(list(REFS.values()))
+    for e in scan.part:
+        lever = np.linalg.norm(ref - pos[e], axis=1).min()
+        assert lever > 0.1
+        extra = mt.spread[e] - mt0.spread[e]
+        assert np.allclose(extra, (0.3 ** 2 - mt0.spread_range ** 2) * lever ** 2 * np.eye(2), atol=1e-5), (extra, lever)
+
+
+def test_no_tag_is_placed_in_the_keep_out_region(scan, located):
+    # a rectangle round where the first part tag truly is: the method must place it outside, or not at all
+    _, pos, _ = located
+    e = scan.part[0]
+    x, y = scan.truth[e]
+    box = (x - 0.15, x + 0.15, y - 0.15, y + 0.15)
+    mt = MultiTrack(keep_out=box)
+    got, _ = mt.locate(scan.sweeps, scan.part, REFS)
+    if e in got:
+        px, py = got[e]
+        assert not (box[0] < px < box[1] and box[2] < py < box[3]), got[e]
+    assert np.linalg.norm(got[scan.part[1]] - pos[scan.part[1]]) < 0.01  # the other tag is where it was
+    with pytest.raises(ValueError, match="keep_out"):
+        MultiTrack(keep_out=(1.0, 0.0, 0.0, 1.0))
 
 
 def test_one_pass_gives_no_covariance(scan):

@@ -209,6 +209,12 @@ class MultiTrack:
         :meth:`locate`'s positions, :attr:`left_out` says why).
     focus_floor : float
         See ``pass_floor``.
+    keep_out : (x_min, x_max, y_min, y_max), optional
+        A rectangle of the robot frame (metres) where no unknown tag can be — the robot's own
+        footprint, as the proximity service sets it from the catalog: a part lies beside the base,
+        never under it. The grid's candidates inside it are not taken, and a refinement that
+        ends inside it keeps its start (the robot's metal reflects a tag's signal from there, a
+        ghost that can focus better than the tag itself).
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -216,11 +222,16 @@ class MultiTrack:
         Passes whose track lines all lie within this angle of each other (radians; parallel or
         antiparallel passes, or one pass) see only the along-track component: the distances
         follow the one-pass rule along their mean direction.
-    spread_scale, spread_floor, spread_two_passes : float
+    spread_scale, spread_floor, spread_two_passes, spread_range : float
         The covariance of a located tag (:attr:`spread`): ``spread_scale**2`` times the jackknife
         covariance over its passes (the tag located again without each pass in turn, where the
         others still cross) plus ``spread_floor**2`` per axis (metres). A tag located by two
-        crossing passes only has no jackknife: ``spread_two_passes`` per axis. The defaults are
+        crossing passes only has no jackknife: ``spread_two_passes`` per axis. Either way
+        ``(spread_range * d)**2`` per axis is added, ``d`` the tag's distance from the nearest
+        reference: the passes are calibrated on the references, and away from them an error of
+        the calibration's heading or a ghost of the multipath grows with the lever arm (the
+        jackknife, over few passes that share their multipath, does not see it; fitted on
+        tuning scenes, docs/sensing.md §5.7). The others are
         fitted on tuning scenes (seeds 101–108, docs/sensing.md §5.5) with the localization's
         ``tag_share`` so that the part's estimate covers its error at the Gaussian rates: the
         jackknife's scale follows the error's from the ideal world (0.7 cm) to the realistic one
@@ -243,9 +254,11 @@ class MultiTrack:
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
+    keep_out: tuple[float, float, float, float] | None = None
     spread_scale: float = 2.6
     spread_floor: float = 0.003
     spread_two_passes: float = 0.05
+    spread_range: float = 0.15
     name: str = "multitrack"
     partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
@@ -254,6 +267,11 @@ class MultiTrack:
             raise ValueError(f"side is 'left', 'right' or 'either', not {self.side!r}")
         if not (self.step > 0 and self.search_radius > 0 and self.heading_step > 0 and self.far_step_ratio > 0):
             raise ValueError("step, search_radius, heading_step and far_step_ratio must be positive")
+        if self.keep_out is not None:
+            k = tuple(float(v) for v in self.keep_out)
+            if len(k) != 4 or not all(math.isfinite(v) for v in k) or k[0] >= k[1] or k[2] >= k[3]:
+                raise ValueError(f"keep_out is (x_min, x_max, y_min, y_max) with min < max, not {self.keep_out!r}")
+            object.__setattr__(self, "keep_out", k)
         if not 0 <= self.min_heading_spread < 0.5 * math.pi:
             raise ValueError(f"min_heading_spread is an angle in [0, pi/2) radians, not {self.min_heading_spread}")
 
@@ -413,6 +431,7 @@ class MultiTrack:
             cols = [i for i, e in enumerate(unknown) if e in ps.sweep.epcs]
             cp = ps.coarse or ps
             total[:, cols] += cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
+        total[self._kept_out(grid)] = -np.inf
         scan_spread = _spread([pose.heading for _, pose in cal])
         for i, e in enumerate(unknown):
             mine = [(ps, pose.antenna_xy(ps.s), ps.rows([e]), pose.heading) for ps, pose in cal if e in ps.sweep.epcs]
@@ -443,7 +462,8 @@ class MultiTrack:
                     continue
             out[e] = p
             if scan_spread >= self.min_heading_spread:
-                self.spread[e] = self._spread_of(mine, p, centre)
+                lever = min(float(np.linalg.norm(np.asarray(refs[r]) - p)) for r in seen) if seen else 0.0
+                self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
 
     def _spread_of(self, mine, p: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -477,8 +497,15 @@ class MultiTrack:
         res = minimize(neg, p0, method="Nelder-Mead",
                        options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
                                 "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
-        inside = np.linalg.norm(res.x - centre) <= self.search_radius
+        inside = np.linalg.norm(res.x - centre) <= self.search_radius and not self._kept_out(res.x[None, :])[0]
         return res.x if res.fun <= neg(p0) and inside else p0  # one pass: the ridge runs off
+
+    def _kept_out(self, pts: np.ndarray) -> np.ndarray:
+        """Which of ``pts`` (P, 2) lie in :attr:`keep_out` (all False without one)."""
+        if self.keep_out is None:
+            return np.zeros(len(pts), bool)
+        x0, x1, y0, y1 = self.keep_out
+        return (pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1)
 
     def _references(self, references) -> dict[str, np.ndarray]:
         refs = self.references if references is None else references
