@@ -300,7 +300,8 @@ def test_a_pass_that_disagrees_widens_the_covariance(scan, located):
     turned[scan.sweeps[1].sweep_id] = TrackPose(p1.heading + math.radians(6.0), p1.origin, p1.score, p1.n_references)
     # the jackknife alone (spread_range 0: the lever arm's share is the same for both)
     base, mt = MultiTrack(spread_range=0.0), MultiTrack(spread_range=0.0)
-    base._calibrate = lambda ps, refs: dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))[ps.sweep.sweep_id]
+    found = dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))
+    base._calibrate = lambda ps, refs: found[ps.sweep.sweep_id]
     mt._calibrate = lambda ps, refs: turned[ps.sweep.sweep_id]
     base.locate(scan.sweeps, scan.part, REFS)
     mt.locate(scan.sweeps, scan.part, REFS)
@@ -312,14 +313,16 @@ def test_a_tag_far_from_the_references_is_placed_with_the_lever_arms_uncertainty
     # the same passes and poses: spread_range adds (spread_range * distance to the nearest reference)**2 per axis
     mt0, pos, poses = located
     mt = MultiTrack(spread_range=0.3)
-    mt._calibrate = lambda ps, refs: dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))[ps.sweep.sweep_id]
+    found = dict(zip([sw.sweep_id for sw in scan.sweeps], poses, strict=True))
+    mt._calibrate = lambda ps, refs: found[ps.sweep.sweep_id]
     mt.locate(scan.sweeps, scan.part, REFS)
     ref = np.array(list(REFS.values()))
     for e in scan.part:
         lever = np.linalg.norm(ref - pos[e], axis=1).min()
         assert lever > 0.1
         extra = mt.spread[e] - mt0.spread[e]
-        assert np.allclose(extra, (0.3 ** 2 - mt0.spread_range ** 2) * lever ** 2 * np.eye(2), atol=1e-5), (extra, lever)
+        want = (0.3 ** 2 - mt0.spread_range ** 2) * lever ** 2 * np.eye(2)
+        assert np.allclose(extra, want, atol=1e-5), (extra, lever)
 
 
 def test_no_tag_is_placed_in_the_keep_out_region(scan, located):
