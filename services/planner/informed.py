@@ -21,7 +21,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked. Two fine scans in a row that place nothing say the part is not where
-    the hand was put: the task navigates again, from a coarse scan on all four sides.
+    the hand was put, or that the gripper sits on one of its tags (in contact with the metal a tag
+    is detuned past reading): the hand goes back to its rest pose and the task navigates again, from
+    a coarse scan on all four sides.
 grasping — the grasp service answers ``go`` when the chance that the grasp holds reaches its
     threshold; then the gripper closes at once: **no scan once the margin is met**. Otherwise a
     **fine scan** (more, slower passes round the robot; each repeat from the same spot turns its
@@ -142,16 +144,17 @@ class InformedFetch(FetchTask):
         self.closing: Rigid2 | None = None  # the hand of the close under way
         self.searching = False  # the grasp plan asked for is the one after a miss
         self.searches = 0  # closes after misses since the last scan
-        self.blocked = False  # the base could not make the last move (the estimate lies beyond a wall)
+        self.all_round: str | None = None  # why the next coarse scan goes round all four sides
+        self.parking = False  # the hand goes back to rest before a coarse scan (fine scans placed nothing)
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
         plan = dict(self.i.coarse)
-        if self.lost or self.blocked:
+        if self.lost or self.all_round:
             # the last scan placed no part tag (too few passes crossing at it, or too weak), or the
             # base could not drive where it put the part: the next one goes round all four sides
-            why = "the last scan placed no part tag" if self.lost else "the base could not drive where the estimate is"
-            self.blocked = False
+            why = "the last scan placed no part tag" if self.lost else self.all_round
+            self.all_round = None
             plan["passes"] = max(int(plan.get("passes", 2)), 4)
             return self._do(Scan(plan, f"coarse, four sides: {why}"))
         return self._do(Scan(plan, "coarse: where to drive"))
@@ -216,8 +219,16 @@ class InformedFetch(FetchTask):
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
             if self.phase != "navigating" and self.lost >= 2:
                 # two fine scans with the hand where the estimate is placed nothing: the part is not
-                # there (or the gripper sits on one of its tags); look for it from here all round
+                # there, or the gripper sits on one of its tags (a tag in contact with metal is
+                # detuned past reading); the hand goes back to its rest pose, and the part is
+                # looked for from here all round
                 self.phase = "navigating"
+                home = self.robot.default_hand
+                if math.hypot(self.hand.x - home.x, self.hand.y - home.y) > self.s.position_tol:
+                    self.parking = True
+                    self.lost = 0  # the tags the gripper covered can be read again: count afresh
+                    self.all_round = "fine scans placed nothing; the hand is back at rest"
+                    return self._do(MoveHand(home))
             return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
         self.lost = 0
         self.step += 1
@@ -281,7 +292,7 @@ class InformedFetch(FetchTask):
                 # the base cannot drive where the estimate puts the part (a wall, the room's edge):
                 # the estimate is wrong, measure again all round rather than from the same side
                 self.path -= math.hypot(t.x, t.y)
-                self.blocked = True
+                self.all_round = "the base could not drive where the estimate is"
                 self.phase = "navigating"
                 return self.coarse_scan()
             self.fine_round = 0
@@ -296,6 +307,11 @@ class InformedFetch(FetchTask):
                 return self.coarse_scan()
             return self.fine_scan()
         if isinstance(last, MoveHand):
+            if self.parking:
+                self.parking = False
+                if ok:
+                    self.hand = last.target
+                return self.coarse_scan()
             if not ok:
                 return self.fine_scan()  # out of reach after all: measure again
             self.hand = last.target

@@ -380,6 +380,16 @@ def test_the_default_policy_navigates_again_when_two_fine_scans_place_nothing():
     assert isinstance(first, Scan) and "fine" in first.why and task.phase == "grasping"
     second = task.on_observation(Observation(None, {}, rob.default_hand))
     assert isinstance(second, Scan) and second.plan["passes"] == 4 and task.phase == "navigating"
+    # with the hand over where the estimate was (it may sit on a part tag): back to rest first
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    task.phase = "grasping"
+    over = Rigid2(0.5, 0.2, 0.3)
+    task.on_observation(Observation(None, {}, over))
+    park = task.on_observation(Observation(None, {}, over))
+    assert isinstance(park, MoveHand) and park.target == rob.default_hand and task.phase == "navigating"
+    after = task.on_motion_done(True)
+    assert isinstance(after, Scan) and after.plan["passes"] == 4 and task.hand == rob.default_hand
 
 
 def _in_reach_proximity(robot):
