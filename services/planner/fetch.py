@@ -450,7 +450,11 @@ class FetchTask:
         return self._do(MoveBase(Rigid2(0.0, 0.0, turn)))
 
     def after_base_move(self, executed_odom: Rigid2) -> None:
-        """Keep the last estimate in the new base frame (for distance_to_go between scans)."""
+        """Keep the last estimate in the new base frame (for distance_to_go between scans), its
+        covariance turned with it (the move's own uncertainty is the localization's to add)."""
         if self.last is not None:
             p = concat(Rigid2(self.last.x, self.last.y, self.last.yaw or 0.0), executed_odom.inverse())
-            self.last = Estimate(p.x, p.y, self.last.yaw if self.last.yaw is None else p.yaw, self.last.cov)
+            c, s = math.cos(executed_odom.yaw), math.sin(executed_odom.yaw)
+            turn = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # old base axes -> new
+            cov = turn @ np.asarray(self.last.cov, float) @ turn.T
+            self.last = Estimate(p.x, p.y, self.last.yaw if self.last.yaw is None else p.yaw, cov)

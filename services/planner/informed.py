@@ -8,12 +8,14 @@ depends on, using the estimate's uncertainty (the localization's task-long fusio
 navigating — the decision is where to drive. A **coarse scan** (few, fast passes) gives the
     direction and distance. The base then drives straight to the stand-off from the part
     (``standoff``), less ``nav_sigmas`` times the distance's uncertainty so that it never
-    overshoots, capped at ``max_step``, turning to face it. When the estimate, carried through the
-    move by the odometry, puts the part within the arm's reach (its centre ``reach_sigmas``
-    standard deviations inside), the task positions the hand **without scanning first** (the
-    ``navigate`` mode ends there, as it does when a scan finds the part in reach); otherwise it
-    scans coarsely again. An estimate whose centre is within reach but too uncertain to be sure of
-    it, with no move left to make (the stand-off less ``nav_sigmas`` σ at most ``min_step`` away),
+    overshoots — but at least half the way (the paper's D/2: a far scan's σ is tens of
+    centimetres, and stopping 2 σ short crept), capped at ``max_step``, turning to face it. When
+    the estimate, carried through the move by the odometry, puts the part within the arm's reach
+    (its centre ``reach_sigmas`` standard deviations inside), the task positions the hand
+    **without scanning first** (the ``navigate`` mode ends there, as it does when a scan finds the
+    part in reach); otherwise it scans coarsely again. An estimate whose centre is within reach
+    but too uncertain to be sure of it, with no move left to make (the stand-off less
+    ``nav_sigmas`` σ at most ``min_step`` away),
     counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not.
     A move the base cannot make (halved down to ``min_step``: a wall, the room's edge) says the
     estimate is wrong: the next coarse scan goes round all four sides, as after a coarse scan that
@@ -196,8 +198,12 @@ class InformedFetch(FetchTask):
         return math.hypot(e.x - mx, e.y - my)
 
     def nav_gap(self, e: Estimate) -> float:
-        """How far the base should drive: to the stand-off, short by ``nav_sigmas`` σ of the distance, m."""
-        return e.distance - self.s.standoff - self.i.nav_sigmas * sigma_along(e, e.phi)
+        """How far the base should drive: to the stand-off, short by ``nav_sigmas`` σ of the distance
+        but at least half the way there (the paper's D/2), m. A scan from afar places the part with
+        a σ of tens of centimetres (the lever arm's share): stopping 2 σ short would creep
+        ``min_step`` at a time, a coarse scan each."""
+        gap = e.distance - self.s.standoff
+        return max(0.5 * gap, gap - self.i.nav_sigmas * sigma_along(e, e.phi))
 
     def nav_move(self, e: Estimate) -> Rigid2:
         """Straight to the stand-off, short by ``nav_sigmas`` σ of the distance, capped; facing the part."""

@@ -41,6 +41,7 @@ stopped it); event ``recovered``.
 from __future__ import annotations
 
 import itertools
+import math
 import time
 import uuid
 from collections import OrderedDict
@@ -135,6 +136,21 @@ class Settings(ServiceSettings):
 
     def informed_settings(self) -> InformedSettings:
         return InformedSettings(**self.informed)
+
+
+def _solution(e: Estimate) -> dict:
+    """An :class:`Estimate` as the wire's ``solution`` (rfc.defs): pose, covariance, σ and radius."""
+    cov = np.array(e.cov, dtype="<f8").reshape(3, 3)
+    if e.yaw is None:
+        cov[2, :] = 0.0
+        cov[:, 2] = 0.0
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return {"x": float(e.x), "y": float(e.y), "yaw": None if e.yaw is None else float(e.yaw), "phi": e.phi,
+            "distance": e.distance,
+            "uncertainty": {"sigma_x": float(sd[0]), "sigma_y": float(sd[1]),
+                            "sigma_yaw": None if e.yaw is None else float(sd[2]),
+                            "radius": 2.0 * math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2]).max()))),
+                            "covariance": cov}}
 
 
 def _pose(p: dict) -> Rigid2:
@@ -405,11 +421,12 @@ class PlannerNode:
 
     def ask_grasp(self, action: PlanGrasp) -> None:
         obs = self.last_obs_estimate
-        e = obs.body
         self.wait = ("grasp", obs["sweep_id"])
+        # the task's estimate, not the last one observed: after a base move the task carries it into
+        # the new frame (asking with the one of the old frame gave out_of_reach for a part the task
+        # held in reach, and the two asked each other again and again)
         body = {"robot": self.s.robot, "part": self.task.part.name, "gripper": self.task.gripper.name,
-                "sweep_id": obs["sweep_id"],
-                "estimate": {k: e[k] for k in ("x", "y", "yaw", "phi", "distance", "uncertainty")}}
+                "sweep_id": obs["sweep_id"], "estimate": _solution(action.estimate)}
         if action.misses:  # rfc.grasp.request v2: where the gripper closed on nothing since
             body["misses"] = [{"x": m.x, "y": m.y, "yaw": m.yaw} for m in action.misses[-32:]]
         self.svc.request(keys.GRASP.key(self.s.prefix, robot=self.s.robot, part=self.task.part.name),

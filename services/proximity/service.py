@@ -133,7 +133,9 @@ class ProximityNode:
         length, width = rob.footprint
         # a part lies beside the base, never under it (multitrack's keep_out)
         keep_out = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
-        return get_method(self.s.method, **{"keep_out": keep_out, **self.s.options, "references": refs})
+        hand_tags = tuple(t.epc for t in rob.tags if t.body == "hand")
+        return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, **self.s.options,
+                                            "references": refs})
 
     def on_sweep(self, msg: Message, key: str) -> None:
         b = msg.body

@@ -311,6 +311,10 @@ def test_an_uncertain_estimate_in_reach_with_no_move_left_positions_the_hand_ins
     task, act = first_action(1.2)  # out of reach: drives, short of the stand-off by 2 σ
     assert not task.settled(task.last)
     assert isinstance(act, MoveBase) and act.target.x == pytest.approx(1.2 - 0.65 - 2 * 0.1)
+    # a far scan's σ (50 cm at 2.5 m): 2 σ short would be no move at all; it drives half the way
+    cov = np.diag([0.5**2, 0.5**2, 0.2**2])
+    task, act = first_action(2.5)
+    assert isinstance(act, MoveBase) and act.target.x == pytest.approx(0.5 * (2.5 - 0.65))
 
 
 def test_a_coarse_scan_without_an_estimate_is_followed_by_one_on_all_four_sides():
@@ -390,6 +394,32 @@ def test_the_default_policy_navigates_again_when_two_fine_scans_place_nothing():
     assert isinstance(park, MoveHand) and park.target == rob.default_hand and task.phase == "navigating"
     after = task.on_motion_done(True)
     assert isinstance(after, Scan) and after.plan["passes"] == 4 and task.hand == rob.default_hand
+
+
+def test_a_base_move_carries_the_estimate_and_turns_its_covariance():
+    rob = CAT.robot("youbot")
+    task = FetchTask(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.last = Estimate(1.0, 0.0, 0.0, cov=np.diag([0.04, 0.0001, 0.01]))  # long along x
+    task.after_base_move(Rigid2(0.0, 0.0, math.pi / 2))  # turned left a quarter: x is now -y
+    e = task.last
+    assert (e.x, e.y) == pytest.approx((0.0, -1.0), abs=1e-9)
+    assert np.allclose(np.asarray(e.cov), np.diag([0.0001, 0.04, 0.01]), atol=1e-12)
+
+
+def test_the_grasp_request_carries_the_tasks_estimate_on_the_wire():
+    # the planner asks the grasp service with the task's estimate (carried through base moves), not
+    # the last one observed; the body must be a valid rfc.grasp.request
+    from rfcompass.mesh.codec import decode, encode
+    from rfcompass.planner.service import _solution
+
+    for e in (Estimate(0.5, -0.1, 0.3, cov=np.diag([1e-4, 4e-4, 1e-2])), Estimate(0.5, -0.1, None)):
+        body = {"robot": "youbot", "part": "table_leg_3", "gripper": "youbot", "sweep_id": "s1",
+                "estimate": _solution(e)}
+        msg = decode(encode("rfc.grasp.request", body, frame="youbot/base"), expect="rfc.grasp.request")
+        got = msg["estimate"]
+        assert (got["x"], got["y"], got["yaw"]) == (0.5, -0.1, e.yaw)
+        assert got["uncertainty"]["sigma_y"] == pytest.approx(math.sqrt(np.asarray(e.cov)[1, 1]))
+        assert got["distance"] == pytest.approx(math.hypot(0.5, 0.1))
 
 
 def _in_reach_proximity(robot):

@@ -341,6 +341,29 @@ def test_no_tag_is_placed_in_the_keep_out_region(scan, located):
         MultiTrack(keep_out=(1.0, 0.0, 0.0, 1.0))
 
 
+def test_a_tag_that_answers_like_a_far_one_next_to_the_robot_is_looked_for_beyond(scan, located):
+    # the ideal scan: no ghost by default (its tags answer as strongly as where they are placed)
+    mt0, pos0, _ = located
+    assert mt0.ghosts == {}
+    # every tag within 2 m of a reference "answers too weakly" at +40 dB: each is a ghost, located again
+    # beyond 2 m of the references (or not at all)
+    mt = MultiTrack(ghost_db=40.0, ghost_lever=2.0)
+    pos, _ = mt.locate(scan.sweeps, scan.part, REFS)
+    ref = np.array(list(REFS.values()))
+    assert set(mt.ghosts) == set(scan.part)
+    for e in scan.part:
+        assert np.linalg.norm(mt.ghosts[e] - pos0[e]) < 0.05  # where it was first focused (before pass_floor)
+        if e in pos:
+            assert np.linalg.norm(ref - pos[e], axis=1).min() >= 2.0 - 1e-9
+    # next to the hand's tags the test is not made: a part tag under the gripper is weak and there
+    near = MultiTrack(ghost_db=40.0, ghost_lever=2.0, ghost_hand=5.0, hand_tags=tuple(REFS))
+    near.locate(scan.sweeps, scan.part, REFS)
+    assert near.ghosts == {}
+    off = MultiTrack(ghost_db=None)
+    off.locate(scan.sweeps, scan.part, REFS)
+    assert off.ghosts == {}
+
+
 def test_one_pass_gives_no_covariance(scan):
     pm = proximity_matrix(scan.sweeps[0], scan.part, list(REFS), "multitrack", references=REFS)
     assert pm.covariance is None  # the along-track rule: no location to put a covariance on

@@ -157,6 +157,16 @@ class _Pass:
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
 
 
+def _amplitudes(sweep: Sweep) -> dict[str, float]:
+    """Each tag's median read amplitude over a sweep (its unread positions left out)."""
+    out = {}
+    for e, row in zip(sweep.epcs, np.abs(sweep.iq), strict=True):
+        read = row[np.isfinite(row) & (row > 0)]
+        if len(read):
+            out[e] = float(np.median(read))
+    return out
+
+
 def _spread(headings: Sequence[float]) -> float:
     """Largest angle (radians, 0 to pi/2) between the track lines of ``headings``."""
     return max((abs(math.remainder(a - b, math.pi)) for a in headings for b in headings), default=0.0)
@@ -215,6 +225,16 @@ class MultiTrack:
         never under it. The grid's candidates inside it are not taken, and a refinement that
         ends inside it keeps its start (the robot's metal reflects a tag's signal from there, a
         ghost that can focus better than the tag itself).
+    ghost_db, ghost_lever, ghost_hand : float
+        A tag placed within ``ghost_lever`` of a reference, but more than ``ghost_hand`` from every
+        hand reference, whose reads are more than ``-ghost_db`` dB weaker (median over its passes of
+        its median amplitude against the references' median in the same pass) answers like a tag
+        far away: the focus is a **ghost** of it, its reply reflected by the robot's metal and
+        arriving as from a source on the robot. It is located again over the grid beyond
+        ``ghost_lever`` of the references (:attr:`ghosts` says which, and where the ghost was);
+        ``ghost_db`` None turns the test off. Near the hand's tags (``hand_tags``: their EPCs among
+        the references, as the proximity service sets them from the catalog) it is not made: a part
+        tag under the gripper is detuned, weak and truly there. Fitted on cached tuning scans, docs/sensing.md §5.7.
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -255,6 +275,10 @@ class MultiTrack:
     focus_floor: float = 0.5
     local_length: float = 0.0
     keep_out: tuple[float, float, float, float] | None = None
+    ghost_db: float | None = -6.5
+    ghost_lever: float = 0.5
+    ghost_hand: float = 0.15
+    hand_tags: tuple[str, ...] = ()
     spread_scale: float = 2.6
     spread_floor: float = 0.003
     spread_two_passes: float = 0.05
@@ -402,6 +426,7 @@ class MultiTrack:
         sweeps = [sweeps] if isinstance(sweeps, Sweep) else list(sweeps)
         self.left_out: dict[str, str] = {}
         self.spread: dict[str, np.ndarray] = {}
+        self.ghosts: dict[str, np.ndarray] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -436,6 +461,17 @@ class MultiTrack:
         for i, e in enumerate(unknown):
             mine = [(ps, pose.antenna_xy(ps.s), ps.rows([e]), pose.heading) for ps, pose in cal if e in ps.sweep.epcs]
             p = self._focus(mine, grid[int(np.argmax(total[:, i]))], centre)
+            if self.ghost_db is not None and self._ghost(e, p, mine, refs, seen):
+                # placed next to the robot but answering like a tag far away: look beyond
+                q = np.array([refs[r] for r in seen])
+                lever = np.min(np.linalg.norm(grid[:, None, :] - q[None, :, :], axis=2), axis=1)
+                col = np.where(lever >= self.ghost_lever, total[:, i], -np.inf)
+                if np.isfinite(col.max()):
+                    self.ghosts[e] = p
+                    start = grid[int(np.argmax(col))]
+                    p = self._focus(mine, start, centre)
+                    if np.min(np.linalg.norm(q - p[None, :], axis=1)) < self.ghost_lever:
+                        p = start  # the refinement ran back to the robot: keep the grid's best beyond
             if self.local_length > 0:
                 # each pass's pose again, its references weighted by their nearness to the tag: what
                 # the pose model misses (odometry scale, a bent track) matters least near the tag
@@ -465,6 +501,25 @@ class MultiTrack:
                 lever = min(float(np.linalg.norm(np.asarray(refs[r]) - p)) for r in seen) if seen else 0.0
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
+
+    def _ghost(self, e: str, p: np.ndarray, mine, refs, seen) -> bool:
+        """Whether tag ``e`` placed at ``p`` is a ghost beside the robot (see ``ghost_db``)."""
+        if not seen:
+            return False
+        q = np.array([refs[r] for r in seen])
+        if np.min(np.linalg.norm(q - p[None, :], axis=1)) >= self.ghost_lever:
+            return False
+        hand = [r for r in seen if r in self.hand_tags]
+        if hand and np.min(np.linalg.norm(np.array([refs[r] for r in hand]) - p[None, :], axis=1)) < self.ghost_hand:
+            return False
+        rel = []
+        for ps, _ant, _rows, _h in mine:
+            amp = _amplitudes(ps.sweep)
+            mine_amp = amp.get(e)
+            ref_amp = [amp[r] for r in seen if r in amp]
+            if mine_amp is not None and ref_amp:
+                rel.append(20.0 * math.log10(mine_amp / float(np.median(ref_amp))))
+        return bool(rel) and float(np.median(rel)) < self.ghost_db
 
     def _spread_of(self, mine, p: np.ndarray, centre: np.ndarray) -> np.ndarray:
         """Covariance (2, 2) of a tag located at ``p`` by the passes ``mine``: the jackknife over
