@@ -37,6 +37,7 @@ import numpy as np
 from ..catalog.model import Catalog, CatalogError
 from ..core.errors import InfeasibleError, InputError, ProblemError
 from ..core.frames import Rigid2, concat
+from ..core.uncertainty import gaussian_uncertainty
 from ..mesh import keys
 from ..mesh.codec import Message
 from ..mesh.runtime import Refused, Request, Service
@@ -350,16 +351,11 @@ class LocalizationNode:
                                                    "status": "infeasible", "message": str(exc), "moves": len(lst),
                                                    "window_travel": 0.0}, frame=frame, stamp_ns=newest.stamp_ns)
             return
-        cov = np.array(f.cov, dtype="<f8")
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         body = {
             "robot": robot, "part": part, "sweep_id": newest.sweep_id, "status": "ok", "message": "",
             "moves": f.sightings, "window_travel": f.span_m,
             "x": f.x, "y": f.y, "yaw": f.yaw, "phi": math.atan2(f.y, f.x), "distance": math.hypot(f.x, f.y),
-            "uncertainty": {"sigma_x": float(sd[0]), "sigma_y": float(sd[1]),
-                            "sigma_yaw": None if f.yaw is None else float(sd[2]),
-                            "radius": 2.0 * math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2]).max()))),
-                            "covariance": cov},
+            "uncertainty": gaussian_uncertainty(f.cov, f.yaw is not None),
             "epsilon": 0.0, "used": int(f.used), "dropped": int(f.dropped),
             "solve_ms": (time.perf_counter() - t0) * 1e3,
         }

@@ -206,7 +206,7 @@ class InformedFetch(FetchTask):
         return max(0.5 * gap, gap - self.i.nav_sigmas * sigma_along(e, e.phi))
 
     def nav_move(self, e: Estimate) -> Rigid2:
-        """Straight to the stand-off, short by ``nav_sigmas`` σ of the distance, capped; facing the part."""
+        """Straight towards the stand-off by :meth:`nav_gap`, between ``min_step`` and ``max_step``; facing the part."""
         d = min(self.s.max_step, max(self.s.min_step, self.nav_gap(e)))
         yaw = e.phi if self.s.face_part else 0.0
         return Rigid2(d * math.cos(e.phi), d * math.sin(e.phi), yaw)

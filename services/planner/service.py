@@ -41,7 +41,6 @@ stopped it); event ``recovered``.
 from __future__ import annotations
 
 import itertools
-import math
 import time
 import uuid
 from collections import OrderedDict
@@ -52,6 +51,7 @@ import numpy as np
 from ..catalog.model import Catalog, CatalogError
 from ..core.errors import ConfigError
 from ..core.frames import Rigid2
+from ..core.uncertainty import gaussian_uncertainty
 from ..mesh import keys
 from ..mesh.codec import Message
 from ..mesh.keeper import recover
@@ -140,17 +140,8 @@ class Settings(ServiceSettings):
 
 def _solution(e: Estimate) -> dict:
     """An :class:`Estimate` as the wire's ``solution`` (rfc.defs): pose, covariance, σ and radius."""
-    cov = np.array(e.cov, dtype="<f8").reshape(3, 3)
-    if e.yaw is None:
-        cov[2, :] = 0.0
-        cov[:, 2] = 0.0
-    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     return {"x": float(e.x), "y": float(e.y), "yaw": None if e.yaw is None else float(e.yaw), "phi": e.phi,
-            "distance": e.distance,
-            "uncertainty": {"sigma_x": float(sd[0]), "sigma_y": float(sd[1]),
-                            "sigma_yaw": None if e.yaw is None else float(sd[2]),
-                            "radius": 2.0 * math.sqrt(max(0.0, float(np.linalg.eigvalsh(cov[:2, :2]).max()))),
-                            "covariance": cov}}
+            "distance": e.distance, "uncertainty": gaussian_uncertainty(e.cov, e.yaw is not None)}
 
 
 def _pose(p: dict) -> Rigid2:

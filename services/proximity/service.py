@@ -25,12 +25,13 @@ With ``method = "multitrack"`` the method is built per robot and scan with that 
 reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.robot_references`):
 its base tags, and its hand tags at the hand pose last published on ``{prefix}/{robot}/arm``
 (``rfc.arm``, while the arm is not moving; before the first one only the base tags, and the
-hand tags are located like a part's), and the robot's footprint as the region no part tag can be in
-(``keep_out``: a part lies beside the base, never under it). The method calibrates every pass of the scan on them and
-needs at least 3 read per pass: a (robot, sweeps) combination without them gives that robot's
-parts ``unplaced``, counted (``uncalibrated`` in the status) and logged, and the rest of the scan
-is still published. The side of the track the robot is on is the method's ``side`` option
-(default ``left``, what the world's track plans do).
+hand tags are located like a part's), the robot's footprint as the region no part tag can be in
+(``keep_out``: a part lies beside the base, never under it) and its hand tags' EPCs (``hand_tags``:
+next to them a weak tag is not taken for a ghost of the robot's metal). The method calibrates
+every pass of the scan on them and needs at least 3 read per pass: a (robot, sweeps) combination
+without them gives that robot's parts ``unplaced``, counted (``uncalibrated`` in the status) and
+logged, and the rest of the scan is still published. The side of the track the robot is on is the
+method's ``side`` option (default ``left``, what the world's track plans do).
 """
 
 from __future__ import annotations

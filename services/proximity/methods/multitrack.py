@@ -157,14 +157,23 @@ class _Pass:
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
 
 
-def _amplitudes(sweep: Sweep) -> dict[str, float]:
-    """Each tag's median read amplitude over a sweep (its unread positions left out)."""
+def _amplitudes(sweep: Sweep, epcs: Sequence[str]) -> dict[str, float]:
+    """The median read amplitude over a sweep of each of ``epcs`` it read (unread positions left out)."""
     out = {}
-    for e, row in zip(sweep.epcs, np.abs(sweep.iq), strict=True):
-        read = row[np.isfinite(row) & (row > 0)]
-        if len(read):
-            out[e] = float(np.median(read))
+    for e in epcs:
+        if e in sweep.epcs:
+            row = np.abs(sweep.iq[sweep.index(e)])
+            read = row[np.isfinite(row) & (row > 0)]
+            if len(read):
+                out[e] = float(np.median(read))
     return out
+
+
+def _lever(points: np.ndarray, refs_xy: np.ndarray) -> np.ndarray:
+    """Distance (P,) of each of ``points`` (P, 2) from the nearest of ``refs_xy`` (M, 2); 0 without any."""
+    if not len(refs_xy):
+        return np.zeros(len(points))
+    return np.min(np.linalg.norm(points[:, None, :] - refs_xy[None, :, :], axis=2), axis=1)
 
 
 def _spread(headings: Sequence[float]) -> float:
@@ -450,6 +459,7 @@ class MultiTrack:
                                  f"{', '.join(ps.sweep.sweep_id for ps in passes)}")
         seen = [e for e in refs if any(e in ps.sweep.epcs for ps, _ in cal)]
         centre = np.mean([refs[e] for e in seen] or [[0.0, 0.0]], axis=0)
+        seen_xy = np.array([refs[e] for e in seen], float).reshape(-1, 2)
         grid = self.search_grid(centre)
         total = np.zeros((len(grid), len(unknown)))
         for ps, pose in cal:
@@ -461,16 +471,14 @@ class MultiTrack:
         for i, e in enumerate(unknown):
             mine = [(ps, pose.antenna_xy(ps.s), ps.rows([e]), pose.heading) for ps, pose in cal if e in ps.sweep.epcs]
             p = self._focus(mine, grid[int(np.argmax(total[:, i]))], centre)
-            if self.ghost_db is not None and self._ghost(e, p, mine, refs, seen):
+            if self.ghost_db is not None and self._ghost(e, p, mine, refs, seen, seen_xy):
                 # placed next to the robot but answering like a tag far away: look beyond
-                q = np.array([refs[r] for r in seen])
-                lever = np.min(np.linalg.norm(grid[:, None, :] - q[None, :, :], axis=2), axis=1)
-                col = np.where(lever >= self.ghost_lever, total[:, i], -np.inf)
+                col = np.where(_lever(grid, seen_xy) >= self.ghost_lever, total[:, i], -np.inf)
                 if np.isfinite(col.max()):
                     self.ghosts[e] = p
                     start = grid[int(np.argmax(col))]
                     p = self._focus(mine, start, centre)
-                    if np.min(np.linalg.norm(q - p[None, :], axis=1)) < self.ghost_lever:
+                    if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
                         p = start  # the refinement ran back to the robot: keep the grid's best beyond
             if self.local_length > 0:
                 # each pass's pose again, its references weighted by their nearness to the tag: what
@@ -498,23 +506,20 @@ class MultiTrack:
                     continue
             out[e] = p
             if scan_spread >= self.min_heading_spread:
-                lever = min(float(np.linalg.norm(np.asarray(refs[r]) - p)) for r in seen) if seen else 0.0
+                lever = float(_lever(p[None, :], seen_xy)[0])
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
 
-    def _ghost(self, e: str, p: np.ndarray, mine, refs, seen) -> bool:
+    def _ghost(self, e: str, p: np.ndarray, mine, refs, seen, seen_xy: np.ndarray) -> bool:
         """Whether tag ``e`` placed at ``p`` is a ghost beside the robot (see ``ghost_db``)."""
-        if not seen:
+        if not seen or _lever(p[None, :], seen_xy)[0] >= self.ghost_lever:
             return False
-        q = np.array([refs[r] for r in seen])
-        if np.min(np.linalg.norm(q - p[None, :], axis=1)) >= self.ghost_lever:
-            return False
-        hand = [r for r in seen if r in self.hand_tags]
-        if hand and np.min(np.linalg.norm(np.array([refs[r] for r in hand]) - p[None, :], axis=1)) < self.ghost_hand:
+        hand_xy = np.array([refs[r] for r in seen if r in self.hand_tags], float).reshape(-1, 2)
+        if len(hand_xy) and _lever(p[None, :], hand_xy)[0] < self.ghost_hand:
             return False
         rel = []
         for ps, _ant, _rows, _h in mine:
-            amp = _amplitudes(ps.sweep)
+            amp = _amplitudes(ps.sweep, [e, *seen])
             mine_amp = amp.get(e)
             ref_amp = [amp[r] for r in seen if r in amp]
             if mine_amp is not None and ref_amp:
