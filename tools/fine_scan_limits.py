@@ -35,6 +35,7 @@ from fine_scan_study import PART, looks  # the same scene and look directions (t
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.frames import Rigid2
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, robot_references
 from rfcompass.proximity.profiles import along_track
 from rfcompass.tag_sensing import Sweep, assemble_sweep
@@ -137,8 +138,7 @@ def ablate(args) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
-    ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--first-seed", type=int, default=1000, help="first seed (default 1000: tuning seeds)")
+    scene_seeds.add_arguments(ap, "tuning", 4, first=1000)
     ap.add_argument("--hand-offset", type=float, default=0.05, help="hand from the part centre, metres")
     ap.add_argument("--ablate", action="store_true", help="each effect of the world off in turn")
     args = ap.parse_args(argv)

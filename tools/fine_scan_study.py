@@ -36,6 +36,7 @@ import numpy as np
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InputError
 from rfcompass.core.frames import Rigid2
+from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.tag_sensing import assemble_sweep
 from rfcompass.world import World, load_catalog, preset
@@ -105,8 +106,7 @@ def scene_trials(room, seed, distance, args, catalog, robot):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rooms", nargs="+", default=["small_lab", "cluttered_office", "large_hall"])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--first-seed", type=int, default=1000, help="first seed (default 1000: tuning seeds)")
+    scene_seeds.add_arguments(ap, "tuning", 3, first=1000)
     ap.add_argument("--distance", type=float, default=0.65, help="part in front of the base centre, metres")
     ap.add_argument("--passes", type=int, default=4)
     ap.add_argument("--stand", type=float, default=1.2)

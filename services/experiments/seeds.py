@@ -53,9 +53,13 @@ def describe(chosen: range) -> str:
     return f"seeds {chosen[0]}..{chosen[-1]} ({role})"
 
 
-def add_arguments(parser: argparse.ArgumentParser, role: str, n: int) -> None:
-    """``--seeds N`` (how many, default ``n``) and ``--first-seed S`` (default: the first of ``role``)."""
-    first = first_seed(role)
+def add_arguments(parser: argparse.ArgumentParser, role: str, n: int, first: int | None = None) -> None:
+    """``--seeds N`` (how many, default ``n``) and ``--first-seed S`` (default ``first``, a seed of
+    ``role``; without it the first of ``role``)."""
+    if first is None:
+        first = first_seed(role)
+    elif role_of(first) != role:
+        raise ValueError(f"default first seed {first} is not a {role} seed")
     parser.add_argument("--seeds", type=int, default=n, help=f"scene seeds per setting (default {n})")
     parser.add_argument("--first-seed", type=int, default=first,
                         help=f"first scene seed (default {first}: the {role} seeds; "

@@ -114,6 +114,15 @@ def test_seed_roles_and_the_tools_defaults(monkeypatch, capsys):
             main(["--help"]) if "argv" in inspect.signature(main).parameters else main()
         text = " ".join(capsys.readouterr().out.split())
         assert f"(default {seeds.first_seed(role)}: the {role} seeds" in text, tool
+    # a tool may start elsewhere among its role's seeds (the fine-scan studies: tuning seeds from 1000)
+    monkeypatch.syspath_prepend(str(root))  # fine_scan_limits imports its scene from fine_scan_study
+    for tool in ("fine_scan_limits.py", "fine_scan_study.py"):
+        main = runpy.run_path(str(root / tool), run_name="tool")["main"]
+        with pytest.raises(SystemExit):
+            main(["--help"])
+        assert "(default 1000: the tuning seeds" in " ".join(capsys.readouterr().out.split()), tool
+    with pytest.raises(ValueError, match="not a tuning seed"):
+        seeds.add_arguments(argparse.ArgumentParser(), "tuning", 4, first=2000)
 
 
 # -- the report text --------------------------------------------------------------------------------
