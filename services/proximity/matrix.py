@@ -31,6 +31,10 @@ class ProximityMatrix:
     covariance : ndarray, shape (K, 2, 2), optional
         Where a method locates the object tags in the robot frame (``multitrack``), the covariance
         of each tag's location, metres² (x, y of the robot frame); None from the other methods.
+    robot_left_out : dict
+        Robot tag → why the method could not place it (``multitrack``: a tag that is no
+        reference, e.g. the hand's when its pose is unknown, whose passes do not cross); such
+        tags are not among ``robot_tags``, the distances to the others stand.
     """
 
     object_tags: tuple[str, ...]
@@ -40,6 +44,7 @@ class ProximityMatrix:
     n_sweeps: int = 1
     left_out: dict = field(default_factory=dict)
     covariance: np.ndarray | None = None
+    robot_left_out: dict = field(default_factory=dict)
 
     def to_list(self, rename: dict[str, str] | None = None) -> list[dict]:
         """The ``proximity`` list of ``rfcompass localize``: ``[{object_tag, robot_tag, distance}]``.
@@ -95,6 +100,14 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
                     sw.index(e)  # InputError naming the tag and sweep
         d = np.asarray(joint(sweeps, object_tags, robot_tags), dtype=float)
         left = dict(getattr(m, "left_out", None) or {}) if d.shape == shape else {}
+        gone = [j for j, e in enumerate(robot_tags) if e in left]
+        if gone and len(gone) < len(robot_tags) and np.all(np.isnan(d[:, gone])):
+            # robot tags the method could not place (no reference: the hand's, its pose unknown
+            # to the caller): the distances to the others stand
+            keep = [j for j in range(len(robot_tags)) if j not in gone]
+            d, robot_tags = d[:, keep], tuple(robot_tags[j] for j in keep)
+            shape = (len(object_tags), len(robot_tags))
+        robot_left = {e: left.pop(e) for e in list(left) if e not in object_tags}
         placed = [i for i, e in enumerate(object_tags) if e not in left]
         spread = getattr(m, "spread", None) or {}
         cov = np.array([spread[object_tags[i]] for i in placed], dtype=float) \
@@ -102,14 +115,15 @@ def proximity_matrix(sweeps: Sweep | Sequence[Sweep], object_tags: Sequence[str]
         if left and placed and np.all(np.isnan(d[[i for i in range(len(object_tags)) if i not in placed]])):
             # the method said which tags it could not place (NaN rows): the others stand
             return ProximityMatrix(tuple(object_tags[i] for i in placed), robot_tags, d[placed], m.name,
-                                   len(sweeps), {e: left[e] for e in object_tags if e in left}, cov)
+                                   len(sweeps), {e: left[e] for e in object_tags if e in left}, cov, robot_left)
         if left and not placed:
             raise InputError(f"method {m.name} could place none of the object tags: "
                              + "; ".join(f"{e}: {why}" for e, why in left.items()))
         if d.shape != shape or not np.all(np.isfinite(d)):
             raise InputError(f"method {m.name} returned an unusable matrix for sweeps "
                              f"{', '.join(sw.sweep_id for sw in sweeps)}")
-        return ProximityMatrix(object_tags, robot_tags, d, m.name, len(sweeps), covariance=cov)
+        return ProximityMatrix(object_tags, robot_tags, d, m.name, len(sweeps), covariance=cov,
+                               robot_left_out=robot_left)
     per_sweep = []
     for sw in sweeps:
         orows = np.array([sw.index(e) for e in object_tags])

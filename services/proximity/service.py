@@ -231,6 +231,10 @@ class ProximityNode:
                     continue
                 if pm.left_out:
                     self.svc.log.warning("scan %s, robot %s: tags left out: %s", gid, robot, pm.left_out)
+                if pm.robot_left_out:
+                    self.svc.log.warning("scan %s, robot %s: robot tags left out (the others stand): %s",
+                                         gid, robot, pm.robot_left_out)
+                    rin = [(e, t) for e, t in rin if e in pm.robot_tags]
                 row_of = {e: i for i, e in enumerate(pm.object_tags)}
                 for part, ptags in group_parts:
                     placed = [(e, t) for e, t in ptags if e in row_of]  # a tag the method could not place: none

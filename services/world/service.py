@@ -199,6 +199,10 @@ class Settings(SceneSettings, ServiceSettings):
     motion_pace : float
         Wall seconds per simulated second of a motion (0: as fast as the steps compute; 1: real
         time, so that a person or a test can stop it midway).
+    arm_period : float
+        Wall seconds between two ``rfc.arm`` messages while the arm stands (a robot's joint states
+        come at a steady rate, not only after a motion: a service started or restarted later learns
+        where the hand is within a period); 0 sends them only after motions.
     """
 
     reader_placement: str = "follow"
@@ -224,11 +228,14 @@ class Settings(SceneSettings, ServiceSettings):
     cell: str = ""
     motion_step: float = MAX_STEP
     motion_pace: float = 0.0
+    arm_period: float = 1.0
 
     def check(self) -> None:
         self.check_scene()
         if not (isinstance(self.motion_step, int | float) and 0 < self.motion_step <= MAX_STEP):
             raise ConfigError(f"motion_step is in (0, {MAX_STEP}] s, got {self.motion_step!r}")
+        if not (isinstance(self.arm_period, int | float) and self.arm_period >= 0):
+            raise ConfigError(f"arm_period must be >= 0 s, got {self.arm_period!r}")
         if not (isinstance(self.motion_pace, int | float) and 0 <= self.motion_pace <= 10):
             raise ConfigError(f"motion_pace is 0 to 10 wall seconds per simulated second, got {self.motion_pace!r}")
         try:
@@ -503,6 +510,11 @@ class WorldNode:
             "robot": self.s.robot, "hand": {"x": h.x, "y": h.y, "yaw": h.yaw}, "moving": False,
             "gripper": "closed" if self.holding else "open", "holding": self.holding,
         }, frame=f"{self.s.robot}/base", stamp_ns=self.now_ns())
+
+    def arm_tick(self) -> None:
+        """The arm's state at its steady rate, while no motion is under way (a motion's end sends it)."""
+        if self.active is None:
+            self.publish_arm()
 
     def publish_wheel(self, commanded: Rigid2, duration: float) -> None:
         n = max(1, math.ceil(duration * self.s.wheel_rate))
@@ -937,6 +949,8 @@ def main(settings: Settings, zconf) -> int:
                                  "executed": n.executed, "moving": n.active is not None,
                                  "guard": n.guard.status(), "last_estop": n.last_estop}
             n.start()
+            if settings.arm_period > 0:
+                svc.call_every(settings.arm_period, n.arm_tick)
             svc.ready()
 
         CatalogCache(svc, start)

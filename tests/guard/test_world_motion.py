@@ -159,3 +159,22 @@ def test_no_motion_without_a_planner(stepped_world):
     svc = stepped_world.service()
     node = WorldNode(svc, s, CAT, background=False)
     assert _send(node, _cmd(1, x=0.1)) == "no_planner"
+
+
+def test_the_arm_state_comes_at_its_rate_while_the_arm_stands_not_during_a_motion(stepped_world):
+    """A proximity service started after the world learns where the hand is from the steady
+    ``rfc.arm`` (the multitrack's hand references); during a motion the tick sends nothing."""
+    svc, node = stepped_world()
+    arms = lambda: [b for _k, s, b, _t in svc.published if s == "rfc.arm"]  # noqa: E731
+    n = len(arms())
+    node.arm_tick()
+    assert len(arms()) == n + 1 and arms()[-1]["moving"] is False
+    assert _send(node, _cmd(1, action="move_hand", x=0.5, y=0.1)) is None
+    assert node.active is not None
+    node.arm_tick()
+    assert len(arms()) == n + 1
+    while svc.pump():
+        pass
+    assert node.active is None and abs(arms()[-1]["hand"]["y"] - 0.1) < 1e-9
+    with pytest.raises(Exception, match="arm_period"):
+        WorldSettings(arm_period=-1.0).check()

@@ -6,12 +6,14 @@ them, and the planner waits for its estimate while they come."""
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.core.errors import InputError
 from rfcompass.mesh import codec
 from rfcompass.mesh.runtime import Reply
 from rfcompass.tag_sensing.convert import Group, sweep_body
@@ -149,6 +151,51 @@ def test_a_part_the_method_leaves_out_beside_one_it_places_is_unplaced_alone(dem
     assert out["rfc/youbot/proximity/table_leg_3"]["status"] == "ok"
     lost = out["rfc/youbot/proximity/table_leg_1"]
     assert lost["status"] == "unplaced" and "do not cross" in lost["message"] and lost["sweep_id"] == "two"
+
+
+def test_a_robot_tag_the_method_cannot_place_is_dropped_and_the_part_still_placed(demo_scan):
+    """The hand's tags are no references while the hand's pose is unknown (no ``rfc.arm`` yet): one
+    whose passes do not cross is left out of the distances, not the whole scan."""
+    h1 = next(t.epc for t in CAT.robot("youbot").tags if t.id == "H1")
+
+    class LosesTheHand:
+        name = "stub"
+        partial_sweeps = True
+
+        def joint(self, sweeps, object_tags, robot_tags):
+            self.left_out = {h1: "its passes do not cross"}
+            return np.array([[np.nan if e == h1 else 0.5 for e in robot_tags] for _ in object_tags])
+
+    node, svc = _proximity_node()
+    node.method_for = lambda robot: LosesTheHand()
+    for m in _sweep_messages(demo_scan[0], "hand"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    (_, out), = svc.of("rfc.proximity")
+    assert out["status"] == "ok" and "H1" not in out["robot_tags"] and len(out["robot_tags"]) >= 2
+    assert np.asarray(out["distance"]).shape == (len(out["object_tags"]), len(out["robot_tags"]))
+    assert np.all(np.asarray(out["distance"]) == 0.5)
+
+
+def test_multitrack_drops_an_unplaced_robot_tag_but_needs_two():
+    """``multitrack``'s joint: a NaN column for a robot tag it could not place, an error below two."""
+    from rfcompass.proximity import proximity_matrix
+    from rfcompass.proximity.methods.multitrack import MultiTrack
+
+    class Located(MultiTrack):
+        def locate(self, sweeps, epcs, references=None):
+            self.left_out = {"H": "its passes do not cross"}
+            self.spread = {}
+            return {"P": np.array([1.0, 0.0]), "A": np.array([0.0, 0.0]), "B": np.array([0.0, 1.0])}, []
+
+        def distances(self, positions, poses, object_tags, robot_tags):
+            return np.array([[np.linalg.norm(positions[o] - positions[r]) for r in robot_tags] for o in object_tags])
+
+    sw = SimpleNamespace(epcs=("P", "A", "B", "H"))
+    pm = proximity_matrix([sw], ["P"], ["A", "B", "H"], Located(references={"A": (0, 0), "B": (0, 1)}))
+    assert pm.robot_tags == ("A", "B") and pm.robot_left_out == {"H": "its passes do not cross"}
+    assert np.allclose(pm.distance, [[1.0, math.sqrt(2.0)]])
+    with pytest.raises(InputError, match="could not be placed"):
+        Located(references={"A": (0, 0)}).joint([sw], ["P"], ["A", "H"])
 
 
 def _planner():

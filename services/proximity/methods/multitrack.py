@@ -575,17 +575,29 @@ class MultiTrack:
     # -- proximity -------------------------------------------------------------------------
     def joint(self, sweeps: Sequence[Sweep], object_tags: Sequence[str], robot_tags: Sequence[str]) -> np.ndarray:
         """Distances (K, N) in metres of every object tag to every robot tag, all sweeps at once; a
-        row of NaN for an object tag the passes could not place (:attr:`left_out` says why)."""
+        row of NaN for an object tag the passes could not place, a column of NaN for a robot tag
+        that is no reference and could not be placed either (:attr:`left_out` says why of both).
+
+        Raises
+        ------
+        InputError
+            Fewer than two robot tags placed (the references among them count as placed).
+        """
         refs = {e: v for e, v in self._references(None).items() if e in set(robot_tags)}
         pos, poses = self.locate(sweeps, list(object_tags) + list(robot_tags), refs)
-        missing = [e for e in robot_tags if e not in pos]
-        if missing:
+        mine = [e for e in robot_tags if e in pos]
+        if len(mine) < 2:
+            missing = [e for e in robot_tags if e not in pos]
             raise InputError(f"robot tag(s) {', '.join(missing)} could not be placed: "
                              + "; ".join(self.left_out[e] for e in missing))
         placed = [e for e in object_tags if e in pos]
         out = np.full((len(object_tags), len(robot_tags)), np.nan)  # NaN rows: left out (left_out says why)
         if placed:
-            out[[list(object_tags).index(e) for e in placed]] = self.distances(pos, poses, placed, robot_tags)
+            # a robot tag that is no reference (the hand's, its pose unknown here) and could not be
+            # placed is a NaN column: the distances to the others stand
+            cols = [list(robot_tags).index(e) for e in mine]
+            out[np.ix_([list(object_tags).index(e) for e in placed], cols)] = \
+                self.distances(pos, poses, placed, mine)
         return out
 
     def distances(self, positions: Mapping[str, np.ndarray], poses: Sequence[TrackPose], object_tags: Sequence[str],
