@@ -93,6 +93,9 @@ def summarise(run: TaskRun, part: str) -> dict:
         "passes": run.costs.get("passes"), "scans": run.costs.get("scans"), "reader_m": run.costs.get("reader_path_m"),
         "err_m": last[0] if last else None, "yaw_err": last[1] if last else None,
         "m2": [x[2] for x in near], "gos": gos, "go_ok": go_ok, "forced": forced,
+        # every close: what the world said of it, and how far off the estimate it was planned on was
+        "closes": [s["message"] for s in states if s["event"] == "grasp_result"],
+        "close_errors_m": [None if x is None else x[0] for x in grasp_errors],
         "ratio": path / straight if straight > 0.05 else None,
         # where the scans went: the phase each observation was made in (navigating: coarse scans)
         "scans_by_phase": {ph: sum(o["state"] == ph for o in run.observations)

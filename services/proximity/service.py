@@ -26,8 +26,9 @@ reference tags from the catalog (:func:`rfcompass.proximity.methods.multitrack.r
 its base tags, and its hand tags at the hand pose last published on ``{prefix}/{robot}/arm``
 (``rfc.arm``, while the arm is not moving; before the first one only the base tags, and the
 hand tags are located like a part's), the robot's footprint as the region no part tag can be in
-(``keep_out``: a part lies beside the base, never under it) and its hand tags' EPCs (``hand_tags``:
-next to them a weak tag is not taken for a ghost of the robot's metal). The method calibrates
+(``keep_out``: a part lies beside the base, never under it) and, while the hand is placed away from
+its rest pose (over a part), its hand tags' EPCs (``hand_tags``: next to them a weak tag is not
+taken for a ghost of the robot's metal; at rest, a part tag is not expected there). The method calibrates
 every pass of the scan on them and needs at least 3 read per pass: a (robot, sweeps) combination
 without them gives that robot's parts ``unplaced``, counted (``uncalibrated`` in the status) and
 logged, and the rest of the scan is still published. The side of the track the robot is on is the
@@ -36,6 +37,7 @@ method's ``side`` option (default ``left``, what the world's track plans do).
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict, defaultdict
 from dataclasses import dataclass, field
@@ -134,7 +136,13 @@ class ProximityNode:
         length, width = rob.footprint
         # a part lies beside the base, never under it (multitrack's keep_out)
         keep_out = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
-        hand_tags = tuple(t.epc for t in rob.tags if t.body == "hand")
+        # the hand placed away from its rest pose is over a part (the planner put it there): a weak
+        # part tag next to its tags is detuned by the gripper, not a ghost (multitrack's ghost test);
+        # at rest, a part tag is not expected there
+        hand = self.hands.get(robot)
+        rest = rob.default_hand
+        placed = hand is not None and math.hypot(hand.x - rest.x, hand.y - rest.y) > 0.05
+        hand_tags = tuple(t.epc for t in rob.tags if t.body == "hand") if placed else ()
         return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, **self.s.options,
                                             "references": refs})
 

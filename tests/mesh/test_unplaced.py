@@ -184,7 +184,7 @@ def test_multitrack_drops_an_unplaced_robot_tag_but_needs_two():
     class Located(MultiTrack):
         def locate(self, sweeps, epcs, references=None):
             self.left_out = {"H": "its passes do not cross"}
-            self.spread = {}
+            self.spread, self.from_one_side = {}, {}
             return {"P": np.array([1.0, 0.0]), "A": np.array([0.0, 0.0]), "B": np.array([0.0, 1.0])}, []
 
         def distances(self, positions, poses, object_tags, robot_tags):
@@ -196,6 +196,25 @@ def test_multitrack_drops_an_unplaced_robot_tag_but_needs_two():
     assert np.allclose(pm.distance, [[1.0, math.sqrt(2.0)]])
     with pytest.raises(InputError, match="could not be placed"):
         Located(references={"A": (0, 0)}).joint([sw], ["P"], ["A", "H"])
+
+
+def test_the_hand_tags_spare_a_weak_tag_from_the_ghost_test_only_while_the_hand_is_placed():
+    """At rest the hand is over no part: a weak tag beside it is tested as a ghost like any other;
+    placed away from rest (over a part), its tags are the method's ``hand_tags``."""
+    node, _ = _proximity_node()
+    rob = CAT.robot("youbot")
+    hand_epcs = {t.epc for t in rob.tags if t.body == "hand"}
+
+    def arm(x, y):
+        body = {"robot": "youbot", "hand": {"x": x, "y": y, "yaw": 0.0}, "moving": False}
+        node.on_arm(SimpleNamespace(body=body), "rfc/youbot/arm")
+
+    assert node.method_for("youbot").hand_tags == ()  # no arm state yet
+    arm(rob.default_hand.x, rob.default_hand.y)
+    mt = node.method_for("youbot")
+    assert mt.hand_tags == () and hand_epcs <= set(mt._references(None))
+    arm(rob.default_hand.x + 0.02, rob.default_hand.y - 0.25)
+    assert set(node.method_for("youbot").hand_tags) == hand_epcs
 
 
 def _planner():

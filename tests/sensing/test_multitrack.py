@@ -260,15 +260,33 @@ def test_a_tag_missing_from_a_pass_is_located_over_the_others(scan, located):
     assert pm.distance.shape == (1, len(REFS))
 
 
-def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_left_out_saying_why(scan):
+def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_placed_with_its_range_unknown(scan):
+    """Placed for a direction: its covariance across the pass (the range) is ``one_sided`` x the
+    lever arm, along it as a crossed fix's; with ``one_sided`` None it is left out, saying why."""
     p, q = scan.part
     sweeps = [sw if i == 0 else _keep(sw, {*REFS, q}) for i, sw in enumerate(scan.sweeps)]  # p in pass 0 only
     mt = MultiTrack()
+    pos, poses = mt.locate(sweeps, [p, q], REFS)
+    assert p in pos and q in pos and "range is not measured" in mt.from_one_side[p] and p not in mt.left_out
+    w, v = np.linalg.eigh(mt.spread[p])
+    lever = min(np.hypot(*(pos[p] - np.asarray(r))) for r in REFS.values())
+    across = max(mt.one_sided * lever, mt.one_sided_floor)
+    assert math.isclose(w[1], across ** 2 + mt.spread_two_passes ** 2, rel_tol=1e-6)
+    along = mt.one_sided_along * mt.spread_range * lever
+    assert math.isclose(w[0], along ** 2 + mt.spread_two_passes ** 2, rel_tol=1e-6)
+    # the long axis is across the pass's track line
+    track = np.array([math.cos(poses[0].heading), math.sin(poses[0].heading)])
+    assert abs(track @ v[:, 1]) < 0.1
+    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS)
+    assert pm.object_tags == (p, q) and np.allclose(pm.covariance[0], mt.spread[p])
+    mt = MultiTrack(one_sided=None)
     pos, _ = mt.locate(sweeps, [p, q], REFS)
     assert p not in pos and q in pos  # its range is not measured: no position rather than a wrong one
     assert "range is not measured" in mt.left_out[p]
-    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS)
+    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS, one_sided=None)
     assert pm.object_tags == (q,) and "range is not measured" in pm.left_out[p]
+    with pytest.raises(ValueError, match="one_sided"):
+        MultiTrack(one_sided=-1.0)
     with pytest.raises(InputError, match="in no calibrated sweep"):
         mt.locate([_keep(sw, set(REFS)) for sw in scan.sweeps], [p], REFS)
 

@@ -242,8 +242,23 @@ class MultiTrack:
         arriving as from a source on the robot. It is located again over the grid beyond
         ``ghost_lever`` of the references (:attr:`ghosts` says which, and where the ghost was);
         ``ghost_db`` None turns the test off. Near the hand's tags (``hand_tags``: their EPCs among
-        the references, as the proximity service sets them from the catalog) it is not made: a part
-        tag under the gripper is detuned, weak and truly there. Fitted on cached tuning scans, docs/sensing.md §5.7.
+        the references, as the proximity service sets them from the catalog while the hand is placed
+        away from its rest pose) it is not made: a part tag under the gripper is detuned, weak and
+        truly there — within 0.3 m, the part's half-length and the hand's error (0.15 m left one
+        in 36 fine scans of tuning scenes out as a ghost, 23 cm from the hand's tags). Fitted on
+        cached tuning scans, docs/sensing.md §5.7.
+    one_sided, one_sided_floor, one_sided_along : float
+        A tag whose good passes do not cross while the scan's do (read from one side only: the
+        others' in the dipole's null, the body's shadow, out of range) is placed all the same where
+        those passes focus it, for a direction to drive in. Across their track line — its range —
+        its σ is ``one_sided`` times its distance ``d`` from the nearest reference, at least
+        ``one_sided_floor`` metres; along it ``one_sided_along · spread_range · d`` (each plus
+        ``spread_two_passes``). :attr:`from_one_side` says which and why. Robot tags so placed are
+        left out of the distances (they have no covariance on the wire). ``one_sided`` None leaves
+        such tags out (:attr:`left_out`). On 170 cached scans of tuning scenes (docs/sensing.md
+        §5.8), 93 such fixes, 0.81 m off (median; along the track 0.12 m), d² median 1.32
+        (Gaussian 1.39), inside 1σ / 2σ 48 % / 69 % (39 / 86): heavy tails, ghosts of the
+        robot's metal placed next to it.
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -286,12 +301,15 @@ class MultiTrack:
     keep_out: tuple[float, float, float, float] | None = None
     ghost_db: float | None = -6.5
     ghost_lever: float = 0.5
-    ghost_hand: float = 0.15
+    ghost_hand: float = 0.3
     hand_tags: tuple[str, ...] = ()
     spread_scale: float = 2.6
     spread_floor: float = 0.003
     spread_two_passes: float = 0.05
     spread_range: float = 0.15
+    one_sided: float | None = 0.5
+    one_sided_floor: float = 1.0
+    one_sided_along: float = 1.5
     name: str = "multitrack"
     partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
@@ -305,6 +323,11 @@ class MultiTrack:
             if len(k) != 4 or not all(math.isfinite(v) for v in k) or k[0] >= k[1] or k[2] >= k[3]:
                 raise ValueError(f"keep_out is (x_min, x_max, y_min, y_max) with min < max, not {self.keep_out!r}")
             object.__setattr__(self, "keep_out", k)
+        if self.one_sided is not None and not (math.isfinite(self.one_sided) and self.one_sided >= 0):
+            raise ValueError(f"one_sided is a share >= 0 of the lever arm, or None; not {self.one_sided}")
+        for name in ("one_sided_floor", "one_sided_along"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
         if not 0 <= self.min_heading_spread < 0.5 * math.pi:
             raise ValueError(f"min_heading_spread is an angle in [0, pi/2) radians, not {self.min_heading_spread}")
 
@@ -436,6 +459,7 @@ class MultiTrack:
         self.left_out: dict[str, str] = {}
         self.spread: dict[str, np.ndarray] = {}
         self.ghosts: dict[str, np.ndarray] = {}
+        self.from_one_side: dict[str, str] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -499,16 +523,35 @@ class MultiTrack:
                 if scan_spread >= self.min_heading_spread and \
                         (not good or _spread([m[3] for m in mine]) < self.min_heading_spread):
                     # the scan crosses bearings but this tag's good passes do not: its range is unknown
-                    self.left_out[e] = (f"focused in {len(good)} of the {len(c)} passes that read it "
-                                        f"(coherence {', '.join(f'{x:.2f}' for x in c)}; in the others below "
-                                        f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
-                                        "its range is not measured")
+                    why = (f"focused in {len(good)} of the {len(c)} passes that read it "
+                           f"(coherence {', '.join(f'{x:.2f}' for x in c)}; in the others below "
+                           f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
+                           "its range is not measured")
+                    if not good or self.one_sided is None:
+                        self.left_out[e] = why
+                        continue
+                    # placed all the same, for a direction: along the passes as well as ever, across
+                    # them (the range) within one_sided x the lever arm
+                    out[e] = p
+                    self.from_one_side[e] = why
+                    self.spread[e] = self._one_sided_spread(mine, p, seen_xy)
                     continue
             out[e] = p
             if scan_spread >= self.min_heading_spread:
                 lever = float(_lever(p[None, :], seen_xy)[0])
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
+
+    def _one_sided_spread(self, mine, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
+        """Covariance (2, 2) of a tag placed by passes that do not cross (see ``one_sided``)."""
+        h = np.array([m[3] for m in mine])
+        line = 0.5 * math.atan2(np.sin(2 * h).sum(), np.cos(2 * h).sum())  # a line and its reverse are one
+        u = np.array([math.cos(line), math.sin(line)])
+        n = np.array([-u[1], u[0]])
+        lever = float(_lever(p[None, :], seen_xy)[0])
+        along = (self.one_sided_along * self.spread_range * lever) ** 2 + self.spread_two_passes ** 2
+        across = max(self.one_sided * lever, self.one_sided_floor) ** 2 + self.spread_two_passes ** 2
+        return along * np.outer(u, u) + across * np.outer(n, n)
 
     def _ghost(self, e: str, p: np.ndarray, mine, refs, seen, seen_xy: np.ndarray) -> bool:
         """Whether tag ``e`` placed at ``p`` is a ghost beside the robot (see ``ghost_db``)."""
@@ -585,6 +628,10 @@ class MultiTrack:
         """
         refs = {e: v for e, v in self._references(None).items() if e in set(robot_tags)}
         pos, poses = self.locate(sweeps, list(object_tags) + list(robot_tags), refs)
+        for e in robot_tags:
+            if e in self.from_one_side:  # a robot tag's distances carry no covariance: not from one side
+                self.left_out[e] = self.from_one_side.pop(e)
+                pos.pop(e)
         mine = [e for e in robot_tags if e in pos]
         if len(mine) < 2:
             missing = [e for e in robot_tags if e not in pos]
