@@ -5,7 +5,8 @@ Input line::
     {"id": "s1", "frequency_hz": 920e6, "antenna_xyz": [[x, y, z], ...],
      "tags": [{"epc": "E280...", "iq": [[re, im], ...]}, ...],
      "object_tags": ["E280...", ...], "robot_tags": ["E280...", ...],
-     "robot_layout": [{"epc": "E280...", "xy": [x, y], "z": 0.12}, ...],   (optional)
+     "robot_layout": [{"epc": "E280...", "xy": [x, y], "z": 0.12, "hand": false}, ...],   (optional)
+     "robot_footprint": [length, width],       (optional)
      "method": "multitrack"}                   (optional, default from --method)
 
 or, for a scan of several passes, ``"sweeps": [{"id", "frequency_hz", "antenna_xyz", "tags"}, ...]``
@@ -15,7 +16,11 @@ in place of the one sweep's fields.
 tags' height above the floor): methods that calibrate the passes on the robot's tags
 (``multitrack``, the default) need it — without it they use the shipped catalog's robots when the
 sweep's robot tags are theirs, and otherwise the line gets an error saying what to add. Methods
-that do not need it ignore it.
+that do not need it ignore it. A layout entry with ``"hand": true`` is a tag on the hand, placed
+over a part (next to it a weak tag is not taken for a ghost of the robot's metal, ``multitrack``'s
+``hand_tags``). ``robot_footprint`` is the robot base's rectangle (metres, centred on the robot
+frame, length along x): no object tag is placed under it (``keep_out``); without it, the catalog
+robot's when the robot tags are a catalog robot's, else none.
 
 Output line: ``{"id": "s1", "method": ..., "proximity": [{"object_tag", "robot_tag", "distance"}, ...]}``,
 with ``"covariance": {object_tag: [[xx, xy], [xy, yy]]}`` (m², robot frame) from a method that
@@ -80,7 +85,10 @@ def process_line(line: str, method: str = DEFAULT_METHOD) -> dict:
         if name not in REGISTRY:
             raise InputError(f"unknown method {name!r}; known: {', '.join(REGISTRY)}")
         layout = parse_layout(d["robot_layout"]) if "robot_layout" in d else None
-        pm = proximity_matrix(sweeps, obj, rob, name, **_layout_options(name, layout, rob))
+        options = _layout_options(name, layout, rob)
+        if name in NEEDS_LAYOUT:
+            options.update(_body_options(d, rob))
+        pm = proximity_matrix(sweeps, obj, rob, name, **options)
         # report EPCs as the caller spelt them
         spelt = {normalise_epc(e): e for e in d["object_tags"] + d["robot_tags"]}
         out = pm.to_list(rename=spelt)
@@ -150,6 +158,35 @@ def _layout_options(method: str, layout, robot_tags: list[str]) -> dict:
     heights = [layout[e][2] for e in robot_tags if layout[e][2] is not None]
     if heights:
         options["tag_height"] = float(np.median(heights))
+    return options
+
+
+def _body_options(d: dict, robot_tags: list[str]) -> dict:
+    """``keep_out`` from ``robot_footprint`` (else the catalog robot's) and ``hand_tags`` from the
+    layout's ``"hand": true`` entries (see the module doc)."""
+    options: dict = {}
+    fp = d.get("robot_footprint")
+    if fp is not None:
+        if (not isinstance(fp, list) or len(fp) != 2 or not all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in fp)):
+            raise InputError(f"'robot_footprint' must be [length, width], two positive numbers in metres, got {fp!r}")
+    else:
+        from ..catalog.model import default_catalog
+
+        tags = set(robot_tags)
+        fp = next((r.footprint for r in default_catalog().robots.values() if tags & {t.epc for t in r.tags}), None)
+    if fp is not None:
+        length, width = (float(v) for v in fp)
+        options["keep_out"] = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
+    hands = []
+    for i, t in enumerate(d.get("robot_layout") or []):
+        flag = t.get("hand", False)
+        if not isinstance(flag, bool):
+            raise InputError(f"robot_layout[{i}].hand must be true or false, got {flag!r}")
+        if flag:
+            hands.append(normalise_epc(t["epc"]))
+    if hands:
+        options["hand_tags"] = tuple(hands)
     return options
 
 

@@ -146,3 +146,41 @@ def test_bad_layouts_get_errors_and_the_next_line_still_runs(layout, match):
     rc, out = run(bad + "\n" + line(id="ok") + "\n", "multitrack")
     assert rc == 0 and out[0]["id"] == "bad" and match in out[0]["error"], out[0]
     assert out[1]["id"] == "ok"  # the shipped catalog's robot tags: calibrated without a layout, or a clear error
+
+
+def test_a_line_gives_the_robots_footprint_and_hand_tags_to_multitrack(monkeypatch):
+    """``robot_footprint`` → ``keep_out``; layout entries ``"hand": true`` → ``hand_tags``; bad ones: errors."""
+    from rfcompass.proximity import batch
+
+    body, tags = _world_line(4)
+    seen = {}
+    real = batch.proximity_matrix
+
+    def spy(sweeps, obj, rob, name, **options):
+        seen.update(options)
+        return real(sweeps, obj, rob, name, **options)
+
+    monkeypatch.setattr(batch, "proximity_matrix", spy)
+    for t in body["robot_layout"]:
+        t["hand"] = tags[t["epc"]].body == "hand"
+    body["robot_footprint"] = [0.58, 0.38]
+    _rc, out = run(json.dumps(body) + "\n", "multitrack")
+    assert "error" not in out[0], out[0]
+    assert seen["keep_out"] == (-0.29, 0.29, -0.19, 0.19)
+    assert set(seen["hand_tags"]) == {e for e, t in tags.items() if t.body == "hand"}
+    for bad, match in (({"robot_footprint": [0.5]}, "robot_footprint"), ({"robot_footprint": [0.5, -1]}, "positive"),
+                       ({"robot_layout": [{**body["robot_layout"][0], "hand": "yes"}] + body["robot_layout"][1:]},
+                        "hand must be true or false")):
+        _rc, out = run(json.dumps({**body, **bad}) + "\n", "multitrack")
+        assert match in out[0]["error"], out[0]
+
+
+def test_without_a_layout_the_catalog_robots_footprint_is_kept_out():
+    from rfcompass.catalog.model import default_catalog
+    from rfcompass.proximity.batch import _body_options
+
+    rob = default_catalog().robot("youbot")
+    opts = _body_options({}, [t.epc for t in rob.tags])
+    length, width = rob.footprint
+    assert opts == {"keep_out": (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)}
+    assert _body_options({}, ["3000DEADBEEF"]) == {}
