@@ -169,7 +169,7 @@ def test_a_line_gives_the_robots_footprint_and_hand_tags_to_multitrack(monkeypat
     assert seen["keep_out"] == (-0.29, 0.29, -0.19, 0.19)
     assert set(seen["hand_tags"]) == {e for e, t in tags.items() if t.body == "hand"}
     for bad, match in (({"robot_footprint": [0.5]}, "robot_footprint"), ({"robot_footprint": [0.5, -1]}, "positive"),
-                       ({"robot_layout": [{**body["robot_layout"][0], "hand": "yes"}] + body["robot_layout"][1:]},
+                       ({"robot_layout": [{**body["robot_layout"][0], "hand": "yes"}, *body["robot_layout"][1:]]},
                         "hand must be true or false")):
         _rc, out = run(json.dumps({**body, **bad}) + "\n", "multitrack")
         assert match in out[0]["error"], out[0]
