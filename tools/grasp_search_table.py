@@ -1,11 +1,20 @@
 #!/usr/bin/env python3
 """How often the grasp search after misses holds a part, close by close (docs/mesh.md §6).
 
-True part poses are drawn from the estimate's Gaussian (no bumps); the search
-(:func:`rfcompass.grasp.model.search_hand`) closes where the misses so far leave the part likeliest,
-against closing again and again at the estimate. Prints one table.
+True part poses are drawn from the estimate's Gaussian; each close is decided by the world's contact
+model (:func:`rfcompass.world.contact.grasp`: the pads come down, a pad landing on the part pushes
+it by 0.3–2 cm, the fingers close), as in a fetch. Three ways to choose the next close after a miss,
+the estimate never re-measured:
 
-    python tools/grasp_search_table.py                      # σ 3 cm, 6°, the youBot's 7.5 cm gripper
+- **outcomes**: the search (:func:`rfcompass.grasp.model.search_hand`) with what the robot sensed of
+  each close — the descent stopped on the part (``contact``), the fingers closed fully (``empty``),
+  it slipped out — the default chain (``rfc.grasp.request`` v3 ``outcomes``);
+- **held or not**: the same search knowing only that each close held nothing (v2);
+- **at the estimate**: closing at the estimate every time.
+
+Prints one table.
+
+    python tools/grasp_search_table.py                      # σ 4 cm, 5°, the youBot's 7.5 cm gripper
     python tools/grasp_search_table.py --sigma 0.02 --aperture 0.085 --draws 2000
 """
 
@@ -17,42 +26,62 @@ import math
 import numpy as np
 
 from rfcompass.core.frames import Rigid2
-from rfcompass.grasp.model import GraspModel, search_hand
+from rfcompass.grasp.model import GraspModel, hand_yaw_for, search_hand
+from rfcompass.world import contact
+
+SENSED = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
+
+
+def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2, closes: int, how: str,
+                   rng: np.random.Generator, push: contact.Push) -> int | None:
+    """Closes until the part is held (None: not within ``closes``)."""
+    misses: list[Rigid2] = []
+    outcomes: list[str] = []
+    for k in range(closes):
+        if misses and how != "estimate":
+            hand, _p = search_hand(m, *est, cov, misses, outcomes=outcomes if how == "outcomes" else ())
+        else:
+            hand = Rigid2(est[0], est[1], hand_yaw_for(est[2]))
+        c = contact.grasp(hand, truth, (m.length, m.width), grip, rng, push)
+        if c.held:
+            return k + 1
+        truth = c.part2world  # pushed, or where it was
+        misses.append(hand)
+        outcomes.append(SENSED[c.outcome])
+    return None
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sigma", type=float, default=0.03, help="centre σ per axis, m")
-    ap.add_argument("--yaw-sigma", type=float, default=6.0, help="orientation σ, degrees")
+    ap.add_argument("--sigma", type=float, default=0.04, help="centre σ per axis, m")
+    ap.add_argument("--yaw-sigma", type=float, default=5.0, help="orientation σ, degrees")
     ap.add_argument("--aperture", type=float, default=0.075, help="gripper opening, m")
-    ap.add_argument("--closes", type=int, default=5)
-    ap.add_argument("--draws", type=int, default=1000)
-    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--closes", type=int, default=10)
+    ap.add_argument("--draws", type=int, default=400)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--no-push", action="store_true", help="a pad landing on the part does not move it")
     a = ap.parse_args()
-    m = GraspModel(0.05, 0.4, a.aperture)
+    m = GraspModel(0.05, 0.4, a.aperture, pad=0.02, max_misalign=math.radians(20.0))
+    grip = contact.Gripper(a.aperture)
+    push = contact.Push(0.0, 0.0, 0.0) if a.no_push else contact.Push()
     cov = np.diag([a.sigma ** 2, a.sigma ** 2, math.radians(a.yaw_sigma) ** 2])
-    est = (0.5, 0.0, 0.3)
-    first, _ = search_hand(m, *est, cov, [])
-    rng = np.random.default_rng(a.seed)
-    held_at = np.zeros(a.closes, int)
-    again = 0
-    for _ in range(a.draws):
-        e = rng.multivariate_normal(np.zeros(3), cov)
+    est = (0.55, 0.0, 0.3)
+    hows = ("outcomes", "held_or_not", "estimate")
+    held = {h: np.zeros(a.closes, int) for h in hows}
+    for i in range(a.draws):
+        e = np.random.default_rng([a.seed, i]).multivariate_normal(np.zeros(3), cov)
         truth = Rigid2(est[0] + e[0], est[1] + e[1], est[2] + e[2])
-        misses: list[Rigid2] = []
-        for k in range(a.closes):
-            hand, _p = search_hand(m, *est, cov, misses)
-            if m.succeeds(hand, truth):
-                held_at[k] += 1
-                break
-            misses.append(hand)
-        again += m.succeeds(first, truth)
-    print(f"σ {a.sigma * 100:g} cm, σ_θ {a.yaw_sigma:g}°, gripper {a.aperture * 100:g} cm, "
-          f"{a.draws} draws (seed {a.seed})")
-    print("| closes | search: held within | at the estimate every time |")
-    print("|---|---|---|")
-    for k, c in enumerate(np.cumsum(held_at), 1):
-        print(f"| {k} | {100 * c / a.draws:.0f} % | {100 * again / a.draws:.0f} % |")
+        for h in hows:
+            n = closes_to_hold(m, grip, est, cov, truth, a.closes, h, np.random.default_rng([a.seed, i, 1]), push)
+            if n is not None:
+                held[h][n - 1] += 1
+    print(f"σ {a.sigma * 100:g} cm, σ_θ {a.yaw_sigma:g}°, gripper {a.aperture * 100:g} cm, {a.draws} draws "
+          f"(seed {a.seed}), the world's contact model{' without pushes' if a.no_push else ''}")
+    print("| closes | held within: search, outcomes sensed | search, held or not | at the estimate every time |")
+    print("|---|---|---|---|")
+    cum = {h: np.cumsum(held[h]) for h in hows}
+    for k in range(a.closes):
+        print(f"| {k + 1} | " + " | ".join(f"{100 * cum[h][k] / a.draws:.0f} %" for h in hows) + " |")
     return 0
 
 

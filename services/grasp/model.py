@@ -71,6 +71,7 @@ class GraspModel:
     finger_half_width: float = 0.01
     pad: float = 0.0
     max_misalign: float = math.pi / 2
+    pad_thickness: float = 0.01
 
     def __post_init__(self):
         for name in ("width", "length", "aperture"):
@@ -100,6 +101,43 @@ class GraspModel:
         need = np.abs(lateral) + self.width / (2.0 * c) + 0.5 * self.pad * np.abs(np.tan(d))
         return ((need <= self.aperture / 2.0) & (np.abs(along) <= self.length / 2.0 - self.finger_half_width)
                 & (np.abs(d) <= self.max_misalign))
+
+    def _section(self, dyaw: np.ndarray) -> np.ndarray:
+        """Half the bar's cross-section along the closing axis under the pads, metres."""
+        d = np.asarray(wrap_angle(2.0 * np.asarray(dyaw, float)) / 2.0)
+        c = np.maximum(np.cos(d), self.width / max(self.length, self.width))
+        return self.width / (2.0 * c) + 0.5 * self.pad * np.abs(np.tan(d))
+
+    def lands_on(self, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
+        """Whether a finger pad coming down lands on the part (part centre ``(along, lateral)`` in
+        the hand frame, turn ``dyaw``): the pads' centres are ``aperture / 2 + pad_thickness / 2``
+        either side of the hand across the closing axis."""
+        y = 0.5 * self.aperture + 0.5 * self.pad_thickness
+        near = np.minimum(np.abs(np.asarray(lateral) - y), np.abs(np.asarray(lateral) + y))
+        return (near <= self._section(dyaw) + 0.5 * self.pad_thickness) & \
+            (np.abs(along) <= 0.5 * self.length + 0.5 * max(self.pad, 2.0 * self.finger_half_width))
+
+    def between(self, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
+        """Whether the part reaches into the space between the pads (whatever lands on it)."""
+        return (np.abs(np.asarray(lateral)) - self._section(dyaw) < 0.5 * self.aperture) & \
+            (np.abs(along) <= 0.5 * self.length + 0.5 * max(self.pad, 2.0 * self.finger_half_width))
+
+    def outcome_likelihood(self, outcome: str, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray,
+                           trust: float) -> np.ndarray:
+        """Weight of each part pose given a close that held nothing and what the robot sensed of it
+        (see :func:`search_hand`): ``contact`` — a pad lands on the part there; ``empty`` — the
+        part is neither under a pad nor between them; ``slipped`` — it is between them but not held;
+        ``unknown`` — it is not held. ``1 - trust`` where the pose contradicts the outcome."""
+        held = self.holds(along, lateral, dyaw)
+        if outcome == "contact":
+            fits = self.lands_on(along, lateral, dyaw)
+        elif outcome == "empty":
+            fits = ~(self.lands_on(along, lateral, dyaw) | self.between(along, lateral, dyaw))
+        elif outcome == "slipped":
+            fits = self.between(along, lateral, dyaw) & ~held
+        else:
+            fits = ~held
+        return np.where(fits, 1.0, 1.0 - trust)
 
     @property
     def slack(self) -> float:
@@ -162,11 +200,16 @@ def _pose_samples(x: float, y: float, yaw: float | None, cov: np.ndarray, hand_s
     return x + e[:, 0], y + e[:, 1], (_UNIFORM if yaw is None else yaw + e[:, 2])
 
 
-def _holds_at(model: GraspModel, hand: Rigid2, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray) -> np.ndarray:
-    """Whether closing at ``hand`` holds a part at each sampled pose."""
+def _in_hand(hand: Rigid2, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray):
+    """Sampled part poses in the hand frame: (along, lateral, turn)."""
     ch, sh = math.cos(hand.yaw), math.sin(hand.yaw)
     dx, dy = px - hand.x, py - hand.y
-    return model.holds(ch * dx + sh * dy, -sh * dx + ch * dy, pyaw - hand.yaw)
+    return ch * dx + sh * dy, -sh * dx + ch * dy, pyaw - hand.yaw
+
+
+def _holds_at(model: GraspModel, hand: Rigid2, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray) -> np.ndarray:
+    """Whether closing at ``hand`` holds a part at each sampled pose."""
+    return model.holds(*_in_hand(hand, px, py, pyaw))
 
 
 def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw: float | None,
@@ -183,14 +226,19 @@ def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw
 
 def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
                 misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
-                miss_trust: float = 0.8, steps: int = 4, yaw_step: float = math.radians(4.0),
-                arm_mount: tuple[float, float] | None = None, reach: float = math.inf) -> tuple[Rigid2, float]:
+                miss_trust: float = 0.8, steps: int = 6, yaw_step: float = math.radians(4.0),
+                arm_mount: tuple[float, float] | None = None, reach: float = math.inf,
+                outcomes: Sequence[str] = ()) -> tuple[Rigid2, float]:
     """Where to close next after the gripper closed on nothing at ``misses``, and the chance it holds.
 
     A miss is evidence as well as a cost: the part is not where a close at that hand would have
-    held it. The samples of the part pose about the estimate are weighted by
-    ``prod_m (1 − miss_trust · holds(sample, miss_m))`` (``miss_trust`` < 1: a close that missed
-    may have bumped the part, or missed for another reason), and of the hands over the estimate
+    held it, and what the robot sensed of the close (``outcomes``, one per miss; missing ones
+    ``unknown``) says more — ``contact``: the descent stopped on the part, so it lies under one of
+    the pads; ``empty``: the fingers closed fully, so it is neither between them nor under a pad;
+    ``slipped``: between them but not held (:meth:`GraspModel.outcome_likelihood`). The samples of
+    the part pose about the estimate are weighted by the product of those likelihoods, ``1 −
+    miss_trust`` where a sample contradicts an outcome (``miss_trust`` < 1: a close may have pushed
+    the part, by up to 2 cm in the world's contact model), and of the hands over the estimate
     shifted across the part by up to ``steps`` times the gripper's slack each way, turned by 0 or
     ±``yaw_step`` / ±2 ``yaw_step``, the one whose weighted chance is highest is taken (the nearest
     to the estimate's on a tie; hands beyond ``reach`` of ``arm_mount`` are not candidates, the
@@ -205,8 +253,9 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     base = Rigid2(x, y, hand_yaw_for(yaw))
     px, py, pyaw = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
     weight = np.ones(len(px))
-    for m in misses:
-        weight *= 1.0 - miss_trust * _holds_at(model, m, px, py, pyaw)
+    for i, m in enumerate(misses):
+        outcome = outcomes[i] if i < len(outcomes) else "unknown"
+        weight *= model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
     total = float(weight.sum())
     if not misses or total <= 0.0:
         return base, float(np.mean(_holds_at(model, base, px, py, pyaw)))
@@ -233,7 +282,7 @@ def _offset(hand: Rigid2, x: float, y: float) -> str:
 def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
                k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
                hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0, misses: Sequence[Rigid2] = (),
-               miss_trust: float = 0.8) -> GraspPlan:
+               miss_trust: float = 0.8, outcomes: Sequence[str] = ()) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -251,9 +300,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
         Go when :func:`success_probability` reaches it (the default decision of the grasp service).
     hand_sigma, hand_yaw_sigma : float
         The arm's repeatability (m per axis, rad), added to the estimate's uncertainty.
-    misses, miss_trust :
-        Hands (base frame) where the gripper closed on nothing since; with ``p_go``, the hand and
-        its chance are :func:`search_hand`'s (the misses' evidence taken in).
+    misses, miss_trust, outcomes :
+        Hands (base frame) where the gripper closed on nothing since, and what the robot sensed of
+        each; with ``p_go``, the hand and its chance are :func:`search_hand`'s (their evidence taken in).
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -276,7 +325,7 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     if p_go is not None:
         if misses:
             hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                  arm_mount=arm_mount, reach=reach)
+                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes)
         else:
             p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None

@@ -40,9 +40,10 @@ class Settings(ServiceSettings):
         Standard deviations of estimate error the margin must absorb before ``go`` (``margin``).
     finger_half_width : float
         Half the finger width, metres (the part's ends must stay clear of it).
-    pad, max_misalign : float
-        Finger pad length along the hand's x (m) and the largest turn of the part the closing
-        fingers square up (rad).
+    pad, max_misalign, pad_thickness : float
+        Finger pad length along the hand's x (m), the largest turn of the part the closing
+        fingers square up (rad) and a pad's thickness across the closing axis (m: where a pad
+        coming down lands on the part, the ``contact`` outcome of a request's v3 ``outcomes``).
     miss_trust : float
         How much a request's ``misses`` (v2: where the gripper closed on nothing) say the part is not
         there, in [0, 1): the pose samples a miss would have held weigh ``1 − miss_trust`` (a miss
@@ -58,6 +59,7 @@ class Settings(ServiceSettings):
     finger_half_width: float = 0.01
     pad: float = 0.02
     max_misalign: float = math.radians(20.0)
+    pad_thickness: float = 0.01
     miss_trust: float = 0.8
 
     def check(self) -> None:
@@ -68,7 +70,7 @@ class Settings(ServiceSettings):
             raise ConfigError(f"decision is 'probability' or 'margin', got {self.decision!r}")
         if not 0.0 < self.p_go < 1.0:
             raise ConfigError(f"p_go is a probability in (0, 1), got {self.p_go}")
-        for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad"):
+        for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad", "pad_thickness"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.miss_trust < 1.0:
@@ -100,14 +102,17 @@ class GraspNode:
             code = "unknown_gripper" if "gripper" in text else "unknown_part" if "part" in text else "unknown_robot"
             raise Refused(code, text) from exc
         model = GraspModel(part.width, part.length, gripper.aperture, self.s.finger_half_width, self.s.pad,
-                           self.s.max_misalign)
+                           self.s.max_misalign, self.s.pad_thickness)
         e = b["estimate"]
         cov = np.asarray(e["uncertainty"]["covariance"], dtype=float)
         misses = [Rigid2(m["x"], m["y"], m["yaw"]) for m in b.get("misses") or ()]  # rfc.grasp.request v2
+        outcomes = list(b.get("outcomes") or ())  # v3: what the robot sensed of each
+        if outcomes and len(outcomes) != len(misses):
+            raise Refused("bad_request", f"{len(outcomes)} outcomes for {len(misses)} misses: one per miss, in order")
         plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
                           reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
                           hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma, misses=misses,
-                          miss_trust=self.s.miss_trust)
+                          miss_trust=self.s.miss_trust, outcomes=outcomes)
         self.searched += bool(misses)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {

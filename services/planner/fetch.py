@@ -163,10 +163,12 @@ class MoveHand:
 @dataclass(frozen=True)
 class PlanGrasp:
     """Ask the grasp service about this estimate (and, given, the hands where the gripper closed on
-    nothing since: ``misses``, base frame)."""
+    nothing since: ``misses``, base frame, and what the robot sensed of each: ``outcomes``,
+    ``contact`` / ``empty`` / ``slipped`` / ``unknown``)."""
 
     estimate: Estimate
     misses: tuple = ()
+    outcomes: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -426,7 +428,7 @@ class FetchTask:
             return self._do(Scan())
         raise InputError(f"unknown grasp decision {decision!r}")
 
-    def on_grasp_result(self, success: bool, closed: bool = True) -> Action:
+    def on_grasp_result(self, success: bool, closed: bool = True, outcome: str | None = None) -> Action:
         if success:
             return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
         if self.attempts >= self.s.max_attempts:

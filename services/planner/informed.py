@@ -120,6 +120,9 @@ class InformedSettings:
     max_search: int = 3
 
 
+OUTCOMES = ("contact", "empty", "slipped")  # what a close that held nothing may say (rfc.cmd.state code)
+
+
 def centre_sigma(e: Estimate) -> float:
     """Root of the trace of the estimate's centre covariance, m."""
     return math.sqrt(max(0.0, float(np.trace(np.asarray(e.cov)[:2, :2]))))
@@ -143,6 +146,7 @@ class InformedFetch(FetchTask):
         self.planned_sigma: float | None = None  # centre σ at the attempt's last grasp plan
         self.stalls = 0  # attempts closed because a scan no longer shrank the uncertainty
         self.misses: list[Rigid2] = []  # hands (base frame, carried) where the gripper closed on nothing
+        self.outcomes: list[str] = []  # what the robot sensed of each of them (contact, empty, slipped, unknown)
         self.closing: Rigid2 | None = None  # the hand of the close under way
         self.searching = False  # the grasp plan asked for is the one after a miss
         self.searches = 0  # closes after misses since the last scan
@@ -278,7 +282,7 @@ class InformedFetch(FetchTask):
         return self._plan(e)
 
     def _plan(self, e: Estimate) -> Action:
-        return self._do(PlanGrasp(e, tuple(self.misses)))
+        return self._do(PlanGrasp(e, tuple(self.misses), tuple(self.outcomes)))
 
     def after_base_move(self, executed_odom: Rigid2) -> None:
         super().after_base_move(executed_odom)
@@ -367,11 +371,12 @@ class InformedFetch(FetchTask):
             return self.coarse_scan()
         return super().on_grasp_plan(decision, hand, probability)
 
-    def on_grasp_result(self, success: bool, closed: bool = True) -> Action:
+    def on_grasp_result(self, success: bool, closed: bool = True, outcome: str | None = None) -> Action:
         if success:
             return self._do(Finish(True, f"grasped {self.part.name} after {self.attempts} attempt(s)"))
         if closed and self.closing is not None:
             self.misses = [*self.misses, self.closing][-32:]
+            self.outcomes = [*self.outcomes, outcome if outcome in OUTCOMES else "unknown"][-32:]
         self.closing = None
         if self.attempts >= self.s.max_attempts:
             return self._do(Finish(False, f"{self.attempts} grasp attempts failed"))

@@ -420,6 +420,8 @@ class PlannerNode:
                 "sweep_id": obs["sweep_id"], "estimate": _solution(action.estimate)}
         if action.misses:  # rfc.grasp.request v2: where the gripper closed on nothing since
             body["misses"] = [{"x": m.x, "y": m.y, "yaw": m.yaw} for m in action.misses[-32:]]
+            if len(action.outcomes) == len(action.misses):  # v3: what the robot sensed of each
+                body["outcomes"] = list(action.outcomes[-32:])
         self.svc.request(keys.GRASP.key(self.s.prefix, robot=self.s.robot, part=self.task.part.name),
                          self.on_grasp_reply, schema="rfc.grasp.request", body=body, frame=f"{self.s.robot}/base",
                          expect="rfc.grasp", timeout=self.s.query_timeout)
@@ -546,7 +548,7 @@ class PlannerNode:
         if isinstance(action, CloseGripper):
             success = bool(ok and b["grasped"])
             self.publish_state("grasp_result", "grasped" if success else f"grasp failed: {b['message']}")
-            self.execute(self.task.on_grasp_result(success, closed=ok))
+            self.execute(self.task.on_grasp_result(success, closed=ok, outcome=None if success else b.get("code")))
         else:
             if not ok:
                 self.svc.log.warning("command %s %s: %s", b["action"], b["state"], b["message"])

@@ -903,6 +903,9 @@ class WorldNode:
             c = contact.grasp(self.world.body_pose("hand"), part2world, (part.length, part.width),
                               contact.Gripper(self.gripper.aperture), self.contact_rng)
             ok, why, moved = c.held, c.reason, c.outcome in ("pad_on_part", "slipped")
+            # what the robot senses of a close that held nothing: the descent stopped on the part
+            # (the arm's effort), the fingers closed fully (the gripper's encoder), or it slipped
+            outcome = None if ok else GRASP_OUTCOME[c.outcome]
             if ok:
                 self.held_in_hand = c.part2hand
             elif moved:
@@ -911,6 +914,7 @@ class WorldNode:
             model = GraspModel(part.width, part.length, self.gripper.aperture)
             ok = model.succeeds(rob.hand2base, concat(part2world, rob.base2world.inverse()))
             why, moved = ("grasped" if ok else "the fingers missed the part"), False
+            outcome = None  # the ideal world's model tells no more than held or not
             self.held_in_hand = Rigid2.identity()
         if ok:
             self.holding = part_name
@@ -924,7 +928,11 @@ class WorldNode:
                                                      float(wrap_angle(part2world.yaw + e[2])))
             self.grasps["failed"] += 1
         self.publish_arm()
-        self.cmd_state(b, "done", "grasped" if ok else why, grasped=ok)
+        self.cmd_state(b, "done", "grasped" if ok else why, grasped=ok, code=outcome)
+
+
+# the contact model's outcome of a close that held nothing → the rfc.cmd.state ``code`` of the grasp
+GRASP_OUTCOME = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
 
 
 def main(settings: Settings, zconf) -> int:

@@ -614,6 +614,49 @@ def test_a_miss_moves_the_next_close_across_the_part_and_the_search_finds_it():
     assert found > 0.6 * 200 and found > 2 * again
 
 
+def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
+    """``contact`` (a pad came down on the part): it lies under one of the pads; ``empty``: neither
+    between them nor under one. With the world's contact model deciding (pushes included), the
+    search that uses them holds more parts within six closes than the one told only "not held"."""
+    from rfcompass.grasp.model import hand_yaw_for, search_hand
+    from rfcompass.world import contact
+
+    m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
+    hand = Rigid2(0.5, 0.0, 0.0)
+    lateral = np.array([0.0, 0.0425, -0.0425, 0.1])
+    zero = np.zeros(4)
+    assert m.lands_on(zero, lateral, zero).tolist() == [False, True, True, False]
+    assert m.between(zero, lateral, zero).tolist() == [True, True, True, False]
+    like = m.outcome_likelihood("contact", zero, lateral, zero, 0.8)
+    assert like.tolist() == pytest.approx([0.2, 1.0, 1.0, 0.2])
+    assert m.outcome_likelihood("empty", zero, lateral, zero, 0.8).tolist() == pytest.approx([0.2, 0.2, 0.2, 1.0])
+    # after a contact, the next close goes to one of the pads' sides, about a pad's offset across
+    cov = np.diag([0.03 ** 2, 0.03 ** 2, math.radians(5) ** 2])
+    nxt, p = search_hand(m, 0.5, 0.0, 0.0, cov, [hand], outcomes=["contact"])
+    assert 0.024 <= abs(nxt.y) <= 0.06 and p > 0.3, (nxt, p)
+    grip = contact.Gripper(0.075)
+    cov = np.diag([0.04 ** 2, 0.04 ** 2, math.radians(5) ** 2])
+    sensed = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
+    held = {True: 0, False: 0}
+    for i in range(60):
+        e = np.random.default_rng([7, i]).multivariate_normal(np.zeros(3), cov)
+        for use in (True, False):
+            truth = Rigid2(0.55 + e[0], e[1], 0.3 + e[2])
+            rng = np.random.default_rng([7, i, 1])
+            misses, outcomes = [], []
+            for _k in range(6):
+                h = search_hand(m, 0.55, 0.0, 0.3, cov, misses, outcomes=outcomes if use else ())[0] if misses \
+                    else Rigid2(0.55, 0.0, hand_yaw_for(0.3))
+                c = contact.grasp(h, truth, (0.4, 0.05), grip, rng)
+                if c.held:
+                    held[use] += 1
+                    break
+                truth = c.part2world
+                misses.append(h)
+                outcomes.append(sensed[c.outcome])
+    assert held[True] >= held[False] + 8, held  # measured 48 against 32 of 60
+
+
 def test_the_grasp_service_takes_misses_and_says_the_chance():
     from rfcompass.grasp.service import GraspNode
     from rfcompass.grasp.service import Settings as GraspSettings
@@ -631,6 +674,42 @@ def test_the_grasp_service_takes_misses_and_says_the_chance():
     after = req.replies[0][1]
     assert abs(after["hand"]["y"]) > 0.01 and after["probability"] < first["probability"] + 0.2
     assert node.searched == 1
+    # v3: what the robot sensed of the miss. The fingers closed fully: the part is not within a pad's
+    # reach of that hand (7 cm), which this estimate does not believe (σ 2 cm): the close that missed
+    # is taken as the likeliest again, not the window beside it
+    req = FakeRequest("rfc/youbot/grasp/table_leg_3", {**body, "misses": [first["hand"]], "outcomes": ["empty"]})
+    node.on_request(req)
+    sensed = req.replies[0][1]
+    assert sensed["hand"]["y"] == pytest.approx(0.0) and sensed["probability"] != pytest.approx(after["probability"])
+    with pytest.raises(Exception, match="one per miss"):
+        node.on_request(FakeRequest("rfc/youbot/grasp/table_leg_3",
+                                    {**body, "misses": [first["hand"]], "outcomes": ["contact", "empty"]}))
+
+
+def test_each_miss_keeps_what_the_robot_sensed_of_it_and_the_request_carries_them():
+    from rfcompass.mesh.codec import decode, encode
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+    from rfcompass.planner.service import _solution
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_attempts=9),
+                         InformedSettings(search_p=0.2, max_search=3))
+    task.start()
+    task.phase = "grasping"
+    task.last = Estimate(0.5, 0.0, 0.3, cov=np.diag([4e-4, 4e-4, 1e-2]))
+    for outcome in ("contact", "empty", "made-up", None):
+        task.close(Rigid2(0.5, 0.0, 0.3))
+        ask = task.on_grasp_result(False, outcome=outcome)
+    assert isinstance(ask, PlanGrasp) and ask.outcomes == ("contact", "empty", "unknown", "unknown")
+    assert len(ask.misses) == len(ask.outcomes) == 4
+    task.after_base_move(Rigid2(0.1, 0.0, 0.2))  # carried with their misses, in order
+    assert task.outcomes == ["contact", "empty", "unknown", "unknown"] and len(task.misses) == 4
+    body = {"robot": "youbot", "part": "table_leg_3", "estimate": _solution(task.last),
+            "misses": [{"x": m.x, "y": m.y, "yaw": m.yaw} for m in ask.misses], "outcomes": list(ask.outcomes)}
+    msg = decode(encode("rfc.grasp.request", body, frame="youbot/base"), expect="rfc.grasp.request")
+    assert msg.version == 3 and msg["outcomes"] == ["contact", "empty", "unknown", "unknown"]
+    with pytest.raises(Exception, match="outcomes"):
+        encode("rfc.grasp.request", {**body, "outcomes": ["pushed"] * 4}, frame="youbot/base")
 
 
 def test_the_default_policy_closes_again_across_the_part_after_a_miss_then_scans():

@@ -419,11 +419,17 @@ def test_the_world_decides_a_grasp_by_contact_geometry_not_by_the_grasp_model(st
     exact = {"hand_repeatability": False}
     turned = (0.5, 0.0, math.radians(25))  # fits between the fingers, but turned beyond the 20° they square up
     ok, why, before, node, svc = attempt(exact, turned)
-    assert not ok and "slipped" in why
+    assert not ok and "slipped" in why and svc.last("rfc.cmd.state")["code"] == "slipped"
+    # what the robot senses of the others: a pad came down on it (the descent stopped), or nothing between
+    ok, why, _, _, svc = attempt(exact, (0.5, 0.043, 0.0))
+    assert not ok and "pad came down" in why and svc.last("rfc.cmd.state")["code"] == "contact"
+    ok, why, _, _, svc = attempt(exact, (0.5, 0.12, 0.0))
+    assert not ok and "closed on nothing" in why and svc.last("rfc.cmd.state")["code"] == "empty"
     moved = node.world.parts["table_leg_3"]
     assert 0.003 - 1e-9 <= math.hypot(moved.x - before.x, moved.y - before.y) <= 0.02 + 1e-9
     ok, _, _, node, svc = attempt({**exact, "contact_grasp": False}, turned)
     assert ok  # the grasp service's model (|lat| + w / (2 cos 25°) <= a / 2) would have held it
+    assert svc.last("rfc.cmd.state")["code"] is None
     # held: centred between the fingers, squared up, and carried with the hand
     ok, why, _, node, svc = attempt(exact, (0.5, 0.008, math.radians(8)))  # needs 0.8 + 2.67 < 3.75 cm
     assert ok and why == "grasped" and node.holding == "table_leg_3"

@@ -255,10 +255,11 @@ class MultiTrack:
         ``one_sided_floor`` metres; along it ``one_sided_along · spread_range · d`` (each plus
         ``spread_two_passes``). :attr:`from_one_side` says which and why. Robot tags so placed are
         left out of the distances (they have no covariance on the wire). ``one_sided`` None leaves
-        such tags out (:attr:`left_out`). On 170 cached scans of tuning scenes (docs/sensing.md
-        §5.8), 93 such fixes, 0.81 m off (median; along the track 0.12 m), d² median 1.32
-        (Gaussian 1.39), inside 1σ / 2σ 48 % / 69 % (39 / 86): heavy tails, ghosts of the
-        robot's metal placed next to it.
+        such tags out (:attr:`left_out`), and so is a tag so placed within ``ghost_lever`` of a
+        reference: a ghost of the robot's metal. On 170 cached scans of tuning scenes
+        (docs/sensing.md §5.8), 93 such fixes, 0.81 m off (median; along the track 0.12 m), d²
+        median 1.32 (Gaussian 1.39), inside 1σ / 2σ 48 % / 69 % (39 / 86): heavy tails; the 7 of
+        them within 0.5 m of the robot's tags were all 1–3.6 m off, and are left out.
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -529,6 +530,12 @@ class MultiTrack:
                            "its range is not measured")
                     if not good or self.one_sided is None:
                         self.left_out[e] = why
+                        continue
+                    if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
+                        # from one side, next to the robot's tags: the robot's metal's ghost of a tag
+                        # far away (7 of 7 such fixes of the tuning scans were 1-3.6 m off)
+                        self.left_out[e] = (f"{why}; placed from one side within {self.ghost_lever:g} m of the "
+                                            "robot's tags, where such a fix is a ghost of the robot's metal")
                         continue
                     # placed all the same, for a direction: along the passes as well as ever, across
                     # them (the range) within one_sided x the lever arm
