@@ -190,3 +190,24 @@ def test_a_task_whose_first_command_was_lost_starts_its_sequence_again_once():
     assert again["seq"] == 1 and again["action"] == "move_hand" and node.resyncs == 1  # a new first command
     refuse(again)  # refused again: not a loop of restarts, a failed motion as before
     assert node.resyncs == 1 and [b for _, s, b in svc.published if s == "rfc.cmd"][-1] is again
+
+
+def test_what_the_robot_sensed_of_a_missed_close_reaches_the_task():
+    """The grasp's ``rfc.cmd.state`` ``code`` (``contact``: a pad came down on the part) is kept with
+    the miss; a grasp that held has none; a refused close comes as not closed (its rfc.error code
+    beside it, which the task does not keep as an outcome)."""
+    from rfcompass.planner.fetch import CloseGripper
+
+    svc, node = planner()
+    running_state(svc, node)
+    seen = []
+    node.task.on_grasp_result = lambda success, closed=True, outcome=None: seen.append((success, closed, outcome)) \
+        or Scan()
+    for state, grasped, code in (("done", False, "contact"), ("done", True, None), ("rejected", None, "stale")):
+        node.command(CloseGripper(Rigid2(0.5, 0.0, 0.0)))
+        c = [b for _, s, b in svc.published if s == "rfc.cmd"][-1]
+        node.on_cmd_state(msg("rfc.cmd.state", {
+            "cmd_id": c["cmd_id"], "robot": "youbot", "action": c["action"], "state": state, "message": "m",
+            "hand": {"x": 0.5, "y": 0.0, "yaw": 0.0}, "grasped": grasped, "code": code}, "youbot/base"),
+            "rfc/youbot/cmd/state")
+    assert seen == [(False, True, "contact"), (True, True, None), (False, False, "stale")]

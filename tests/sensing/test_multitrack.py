@@ -265,11 +265,15 @@ def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_placed_with_its_range_unkn
     lever arm, along it as a crossed fix's; with ``one_sided`` None it is left out, saying why."""
     p, q = scan.part
     sweeps = [sw if i == 0 else _keep(sw, {*REFS, q}) for i, sw in enumerate(scan.sweeps)]  # p in pass 0 only
-    # the part lies 25 cm from the robot's tags: from one side that near, a fix is taken for a ghost
+    # from one pass alone, which side of its line the tag is on is not measured either: left out
     mt = MultiTrack()
     pos, _ = mt.locate(sweeps, [p, q], REFS)
-    assert p not in pos and q in pos and "ghost" in mt.left_out[p]
-    mt = MultiTrack(ghost_lever=0.2)
+    assert p not in pos and q in pos and "do not cross" in mt.left_out[p] and "ghost" not in mt.left_out[p]
+    # the part lies 25 cm from the robot's tags: from one side that near, a fix is taken for a ghost
+    mt = MultiTrack(one_sided_passes=1)
+    pos, _ = mt.locate(sweeps, [p, q], REFS)
+    assert p not in pos and "ghost" in mt.left_out[p]
+    mt = MultiTrack(ghost_lever=0.2, one_sided_passes=1)
     pos, poses = mt.locate(sweeps, [p, q], REFS)
     assert p in pos and q in pos and "range is not measured" in mt.from_one_side[p] and p not in mt.left_out
     w, v = np.linalg.eigh(mt.spread[p])
@@ -281,7 +285,8 @@ def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_placed_with_its_range_unkn
     # the long axis is across the pass's track line
     track = np.array([math.cos(poses[0].heading), math.sin(poses[0].heading)])
     assert abs(track @ v[:, 1]) < 0.1
-    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS, ghost_lever=0.2)
+    pm = proximity_matrix(sweeps, [p, q], list(REFS), "multitrack", references=REFS, ghost_lever=0.2,
+                          one_sided_passes=1)
     assert pm.object_tags == (p, q) and np.allclose(pm.covariance[0], mt.spread[p])
     mt = MultiTrack(one_sided=None)
     pos, _ = mt.locate(sweeps, [p, q], REFS)
@@ -291,6 +296,8 @@ def test_a_tag_read_by_one_pass_of_a_crossing_scan_is_placed_with_its_range_unkn
     assert pm.object_tags == (q,) and "range is not measured" in pm.left_out[p]
     with pytest.raises(ValueError, match="one_sided"):
         MultiTrack(one_sided=-1.0)
+    with pytest.raises(ValueError, match="one_sided_passes"):
+        MultiTrack(one_sided_passes=0)
     with pytest.raises(InputError, match="in no calibrated sweep"):
         mt.locate([_keep(sw, set(REFS)) for sw in scan.sweeps], [p], REFS)
 

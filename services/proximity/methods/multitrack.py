@@ -256,10 +256,12 @@ class MultiTrack:
         ``spread_two_passes``). :attr:`from_one_side` says which and why. Robot tags so placed are
         left out of the distances (they have no covariance on the wire). ``one_sided`` None leaves
         such tags out (:attr:`left_out`), and so is a tag so placed within ``ghost_lever`` of a
-        reference: a ghost of the robot's metal. On 170 cached scans of tuning scenes
-        (docs/sensing.md §5.8), 93 such fixes, 0.81 m off (median; along the track 0.12 m), d²
-        median 1.32 (Gaussian 1.39), inside 1σ / 2σ 48 % / 69 % (39 / 86): heavy tails; the 7 of
-        them within 0.5 m of the robot's tags were all 1–3.6 m off, and are left out.
+        reference (a ghost of the robot's metal) or by fewer than ``one_sided_passes`` good
+        passes: one pass alone cannot tell which side of its line a tag is on (a tag beyond the
+        reader robot, read by the antenna's back lobe, focuses as its mirror on the robot's side).
+        On 170 cached scans of tuning scenes (docs/sensing.md §5.8) 86 such fixes beyond 0.5 m of
+        the robot's tags, 85 of them from one pass: 0.53 m off (median), 28 % more than 2 m;
+        the 7 within 0.5 m were all 1–3.6 m off.
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -311,6 +313,7 @@ class MultiTrack:
     one_sided: float | None = 0.5
     one_sided_floor: float = 1.0
     one_sided_along: float = 1.5
+    one_sided_passes: int = 2
     name: str = "multitrack"
     partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
@@ -326,6 +329,8 @@ class MultiTrack:
             object.__setattr__(self, "keep_out", k)
         if self.one_sided is not None and not (math.isfinite(self.one_sided) and self.one_sided >= 0):
             raise ValueError(f"one_sided is a share >= 0 of the lever arm, or None; not {self.one_sided}")
+        if not (isinstance(self.one_sided_passes, int) and self.one_sided_passes >= 1):
+            raise ValueError(f"one_sided_passes is a count >= 1, not {self.one_sided_passes!r}")
         for name in ("one_sided_floor", "one_sided_along"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
@@ -528,7 +533,7 @@ class MultiTrack:
                            f"(coherence {', '.join(f'{x:.2f}' for x in c)}; in the others below "
                            f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
                            "its range is not measured")
-                    if not good or self.one_sided is None:
+                    if len(good) < self.one_sided_passes or self.one_sided is None:
                         self.left_out[e] = why
                         continue
                     if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
