@@ -57,6 +57,8 @@ from .methods.multitrack import robot_references
 
 # methods built per robot with its reference tags (the catalog's positions in its base frame)
 REFERENCED = ("multitrack",)
+# the hand farther than this from its rest pose (m) is placed: over a part, the planner put it there
+PLACED_HAND = 0.05
 
 
 @dataclass
@@ -141,7 +143,7 @@ class ProximityNode:
         # at rest, a part tag is not expected there
         hand = self.hands.get(robot)
         rest = rob.default_hand
-        placed = hand is not None and math.hypot(hand.x - rest.x, hand.y - rest.y) > 0.05
+        placed = hand is not None and math.hypot(hand.x - rest.x, hand.y - rest.y) > PLACED_HAND
         hand_tags = tuple(t.epc for t in rob.tags if t.body == "hand") if placed else ()
         return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, **self.s.options,
                                             "references": refs})
