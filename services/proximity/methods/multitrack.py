@@ -257,8 +257,8 @@ class MultiTrack:
         left out of the distances (they have no covariance on the wire). ``one_sided`` None leaves
         such tags out (:attr:`left_out`), and so is a tag so placed within ``ghost_lever`` of a
         reference (a ghost of the robot's metal) or by fewer than ``one_sided_passes`` good
-        passes: one pass alone cannot tell which side of its line a tag is on (a tag beyond the
-        reader robot, read by the antenna's back lobe, focuses as its mirror on the robot's side).
+        passes: one pass alone hardly tells which side of its line a tag is on (a tag beyond the
+        reader robot can focus on the robot's side of the pass).
         On 170 cached scans of tuning scenes (docs/sensing.md §5.8) 86 such fixes beyond 0.5 m of
         the robot's tags, 85 of them from one pass: 0.53 m off (median), 28 % more than 2 m;
         the 7 within 0.5 m were all 1–3.6 m off.
