@@ -29,8 +29,6 @@ from rfcompass.core.frames import Rigid2
 from rfcompass.grasp.model import GraspModel, hand_yaw_for, search_hand
 from rfcompass.world import contact
 
-SENSED = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
-
 
 def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2, closes: int, how: str,
                    rng: np.random.Generator, push: contact.Push) -> int | None:
@@ -47,7 +45,7 @@ def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2
             return k + 1
         truth = c.part2world  # pushed, or where it was
         misses.append(hand)
-        outcomes.append(SENSED[c.outcome])
+        outcomes.append(contact.SENSED[c.outcome])
     return None
 
 

@@ -49,6 +49,10 @@ import numpy as np
 from ..core.errors import InputError
 from ..core.frames import Rigid2, wrap_angle
 
+# what a robot may sense of a close that held nothing (rfc.cmd.state ``code``, rfc.grasp.request v3
+# ``outcomes``; "unknown" besides): the descent stopped on the part, the fingers closed fully, it slipped
+OUTCOMES = ("contact", "empty", "slipped")
+
 
 def fold_half_turn(angle: float) -> float:
     """Angle folded into [-π/2, π/2) (a bar looks the same turned by π)."""

@@ -56,6 +56,7 @@ import numpy as np
 
 from ..catalog.model import Gripper, Part, Robot
 from ..core.frames import Rigid2, concat
+from ..grasp.model import OUTCOMES
 from .fetch import (
     Action,
     CloseGripper,
@@ -118,9 +119,6 @@ class InformedSettings:
     turn_after_miss: bool = True
     search_p: float = 0.2
     max_search: int = 3
-
-
-OUTCOMES = ("contact", "empty", "slipped")  # what a close that held nothing may say (rfc.cmd.state code)
 
 
 def centre_sigma(e: Estimate) -> float:

@@ -45,6 +45,7 @@ from ..tag_sensing.reads import normalise_epc
 from ..tag_sensing.sweep import Sweep
 from .matrix import proximity_matrix
 from .methods import DEFAULT_METHOD, REGISTRY
+from .methods.multitrack import catalog_keep_out, footprint_keep_out
 
 # methods that calibrate each pass on the robot's own tags (option ``references``)
 NEEDS_LAYOUT = ("multitrack",)
@@ -170,14 +171,11 @@ def _body_options(d: dict, robot_tags: list[str]) -> dict:
         if (not isinstance(fp, list) or len(fp) != 2 or not all(
                 isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in fp)):
             raise InputError(f"'robot_footprint' must be [length, width], two positive numbers in metres, got {fp!r}")
+        keep_out = footprint_keep_out(fp)
     else:
-        from ..catalog.model import default_catalog
-
-        tags = set(robot_tags)
-        fp = next((r.footprint for r in default_catalog().robots.values() if tags & {t.epc for t in r.tags}), None)
-    if fp is not None:
-        length, width = (float(v) for v in fp)
-        options["keep_out"] = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
+        keep_out = catalog_keep_out(robot_tags)
+    if keep_out is not None:
+        options["keep_out"] = keep_out
     hands = []
     for i, t in enumerate(d.get("robot_layout") or []):
         flag = t.get("hand", False)

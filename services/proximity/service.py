@@ -53,7 +53,7 @@ from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
 from ..tag_sensing.convert import sweep_from_body
 from . import REGISTRY, get_method, proximity_matrix
-from .methods.multitrack import robot_references
+from .methods.multitrack import footprint_keep_out, robot_references
 
 # methods built per robot with its reference tags (the catalog's positions in its base frame)
 REFERENCED = ("multitrack",)
@@ -135,9 +135,7 @@ class ProximityNode:
             return self.method
         rob = self.catalog.robot(robot)
         refs = robot_references(rob, self.hands.get(robot))
-        length, width = rob.footprint
-        # a part lies beside the base, never under it (multitrack's keep_out)
-        keep_out = (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
+        keep_out = footprint_keep_out(rob.footprint)  # a part lies beside the base, never under it
         # the hand placed away from its rest pose is over a part (the planner put it there): a weak
         # part tag next to its tags is detuned by the gripper, not a ghost (multitrack's ghost test);
         # at rest, a part tag is not expected there

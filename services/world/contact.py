@@ -80,6 +80,11 @@ class Push:
                       float(wrap_angle(part2world.yaw + rng.normal(0.0, self.turn_sigma))))
 
 
+# what the robot senses of each outcome that held nothing (the grasp model's OUTCOMES): the descent
+# stopped on the part (the arm's effort), the fingers closed fully (the gripper's encoder), it slipped
+SENSED = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
+
+
 @dataclass(frozen=True)
 class Contact:
     """The outcome of one grasp.

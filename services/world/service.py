@@ -903,9 +903,7 @@ class WorldNode:
             c = contact.grasp(self.world.body_pose("hand"), part2world, (part.length, part.width),
                               contact.Gripper(self.gripper.aperture), self.contact_rng)
             ok, why, moved = c.held, c.reason, c.outcome in ("pad_on_part", "slipped")
-            # what the robot senses of a close that held nothing: the descent stopped on the part
-            # (the arm's effort), the fingers closed fully (the gripper's encoder), or it slipped
-            outcome = None if ok else GRASP_OUTCOME[c.outcome]
+            outcome = None if ok else contact.SENSED[c.outcome]  # what the robot senses of it
             if ok:
                 self.held_in_hand = c.part2hand
             elif moved:
@@ -929,10 +927,6 @@ class WorldNode:
             self.grasps["failed"] += 1
         self.publish_arm()
         self.cmd_state(b, "done", "grasped" if ok else why, grasped=ok, code=outcome)
-
-
-# the contact model's outcome of a close that held nothing → the rfc.cmd.state ``code`` of the grasp
-GRASP_OUTCOME = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
 
 
 def main(settings: Settings, zconf) -> int:

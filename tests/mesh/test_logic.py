@@ -636,7 +636,6 @@ def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
     assert 0.024 <= abs(nxt.y) <= 0.06 and p > 0.3, (nxt, p)
     grip = contact.Gripper(0.075)
     cov = np.diag([0.04 ** 2, 0.04 ** 2, math.radians(5) ** 2])
-    sensed = {"pad_on_part": "contact", "missed": "empty", "slipped": "slipped"}
     held = {True: 0, False: 0}
     for i in range(60):
         e = np.random.default_rng([7, i]).multivariate_normal(np.zeros(3), cov)
@@ -653,7 +652,7 @@ def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
                     break
                 truth = c.part2world
                 misses.append(h)
-                outcomes.append(sensed[c.outcome])
+                outcomes.append(contact.SENSED[c.outcome])
     assert held[True] >= held[False] + 8, held  # measured 48 against 32 of 60
 
 
@@ -710,6 +709,16 @@ def test_each_miss_keeps_what_the_robot_sensed_of_it_and_the_request_carries_the
     assert msg.version == 3 and msg["outcomes"] == ["contact", "empty", "unknown", "unknown"]
     with pytest.raises(Exception, match="outcomes"):
         encode("rfc.grasp.request", {**body, "outcomes": ["pushed"] * 4}, frame="youbot/base")
+    # one vocabulary: the grasp model's, the schema's, and what the world's contact outcomes map to
+    import json
+    import pathlib
+
+    from rfcompass.grasp.model import OUTCOMES
+    from rfcompass.world.contact import SENSED
+
+    schema = json.loads((pathlib.Path(__file__).parents[2] / "schemas" / "rfc.grasp.request.v3.json").read_text())
+    assert schema["properties"]["outcomes"]["items"]["enum"] == [*OUTCOMES, "unknown"]
+    assert set(SENSED.values()) == set(OUTCOMES)
 
 
 def test_the_default_policy_closes_again_across_the_part_after_a_miss_then_scans():

@@ -92,6 +92,26 @@ def default_references() -> dict[str, tuple[float, float]]:
     return dict(_default_references())
 
 
+def footprint_keep_out(footprint: Sequence[float]) -> tuple[float, float, float, float]:
+    """``keep_out`` of a robot base's ``(length, width)`` (metres), centred on its frame."""
+    length, width = (float(v) for v in footprint)
+    return (-0.5 * length, 0.5 * length, -0.5 * width, 0.5 * width)
+
+
+@lru_cache(maxsize=1)
+def _catalog_keep_outs() -> tuple[tuple[frozenset, tuple[float, float, float, float]], ...]:
+    from ...catalog.model import default_catalog
+
+    return tuple((frozenset(t.epc for t in r.tags), footprint_keep_out(r.footprint))
+                 for r in default_catalog().robots.values())
+
+
+def catalog_keep_out(robot_tags: Sequence[str]) -> tuple[float, float, float, float] | None:
+    """``keep_out`` of the shipped catalog's robot that carries any of ``robot_tags``; None if none does."""
+    tags = set(robot_tags)
+    return next((k for epcs, k in _catalog_keep_outs() if tags & epcs), None)
+
+
 def robot_references(robot, hand2base=None) -> dict[str, tuple[float, float]]:
     """Reference positions of a catalog robot's tags: EPC → (x, y) in its base frame, metres.
 
@@ -174,6 +194,13 @@ def _lever(points: np.ndarray, refs_xy: np.ndarray) -> np.ndarray:
     if not len(refs_xy):
         return np.zeros(len(points))
     return np.min(np.linalg.norm(points[:, None, :] - refs_xy[None, :, :], axis=2), axis=1)
+
+
+def _mean_line(headings: Sequence[float]) -> float:
+    """Mean direction (radians) of the track lines of ``headings`` (doubled angles: a line and its
+    reverse are one)."""
+    h = np.asarray(headings, float)
+    return 0.5 * math.atan2(np.sin(2 * h).sum(), np.cos(2 * h).sum())
 
 
 def _spread(headings: Sequence[float]) -> float:
@@ -556,8 +583,7 @@ class MultiTrack:
 
     def _one_sided_spread(self, mine, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
         """Covariance (2, 2) of a tag placed by passes that do not cross (see ``one_sided``)."""
-        h = np.array([m[3] for m in mine])
-        line = 0.5 * math.atan2(np.sin(2 * h).sum(), np.cos(2 * h).sum())  # a line and its reverse are one
+        line = _mean_line([m[3] for m in mine])
         u = np.array([math.cos(line), math.sin(line)])
         n = np.array([-u[1], u[0]])
         lever = float(_lever(p[None, :], seen_xy)[0])
@@ -669,8 +695,7 @@ class MultiTrack:
         h = np.array([p.heading for p in poses if p is not None])
         spread = max((abs(math.remainder(a - b, math.pi)) for a in h for b in h), default=0.0)
         if spread < self.min_heading_spread:
-            # mean direction of the track lines (doubled angles: a line and its reverse are one)
-            line = 0.5 * math.atan2(np.sin(2 * h).sum(), np.cos(2 * h).sum())
+            line = _mean_line(h)
             u = np.array([math.cos(line), math.sin(line)])
             along = (po @ u)[:, None] - (pr @ u)[None, :]
             return np.hypot(along, self.range_floor)
