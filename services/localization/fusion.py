@@ -344,7 +344,9 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
     Returns
     -------
     pose (3,), cov (3, 3)
-        With one tag the orientation is unknown: ``pose[2]`` is 0 and ``cov``'s yaw row/column 0.
+        With one tag the orientation is unknown: ``pose[2]`` is 0 and ``cov``'s yaw row/column 0;
+        the centre is the tag's point, its covariance the tag's plus the ring of the tag's offset
+        from the centre (``|q|²/2`` per axis).
     """
     ids = [t for t in layout if t in tags]
     if not ids:
@@ -353,10 +355,14 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
     p = np.array([tags[t][0] for t in ids], float)
     W = [np.linalg.inv((1.0 - tag_share) * tags[t][1]) for t in ids]
     if len(ids) == 1:
-        # the single tag's offset from the part centre cannot be turned without an orientation
+        # without an orientation the centre lies on the circle of the tag's lever |q| round the
+        # tag, at any angle: its mean is the tag itself and its spread |q|²/2 per axis (a ring's
+        # covariance) adds to the tag's own. Subtracting the unturned offset instead put the centre
+        # up to 2|q| off with the tag's few centimetres of σ (ten closes 40 cm beside a table leg).
+        lever = float(q[0] @ q[0])
         cov = np.zeros((3, 3))
-        cov[:2, :2] = tags[ids[0]][1]
-        return np.array([p[0, 0] - q[0, 0], p[0, 1] - q[0, 1], 0.0]), cov
+        cov[:2, :2] = tags[ids[0]][1] + 0.5 * lever * np.eye(2)
+        return np.array([p[0, 0], p[0, 1], 0.0]), cov
     if start_yaw is None:
         i, j = max(((a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))),
                    key=lambda ab: np.linalg.norm(q[ab[0]] - q[ab[1]]))

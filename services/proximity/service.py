@@ -143,7 +143,10 @@ class ProximityNode:
         rest = rob.default_hand
         placed = hand is not None and math.hypot(hand.x - rest.x, hand.y - rest.y) > PLACED_HAND
         hand_tags = tuple(t.epc for t in rob.tags if t.body == "hand") if placed else ()
-        return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, **self.s.options,
+        # the task fusion takes the distances for metres: a scan whose passes do not cross places
+        # its tags as read from one side (a direction, with its covariance) or not at all
+        return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, "parallel": "one_sided",
+                                            **self.s.options,
                                             "references": refs})
 
     def on_sweep(self, msg: Message, key: str) -> None:

@@ -60,6 +60,19 @@ def test_fit_pose_recovers_an_exact_layout_and_one_tag_has_no_orientation():
         fit_pose({}, LAYOUT)
 
 
+def test_one_tag_off_the_centre_leaves_the_centre_anywhere_on_its_lever_circle():
+    """One tag 19 cm from the part's centre and no orientation: the true centre may lie anywhere on
+    the circle of that radius round the tag, so the estimate is the tag's point and its σ covers the
+    circle; the unturned offset put it up to 38 cm off with the tag's own σ."""
+    z, cov = fit_pose({"P2": (np.array([0.7, -0.2]), 1e-4 * np.eye(2))}, LAYOUT)
+    assert z[:2] == pytest.approx([0.7, -0.2]) and cov[2, 2] == 0.0
+    assert cov[:2, :2] == pytest.approx((1e-4 + 0.19**2 / 2) * np.eye(2))
+    for yaw in np.linspace(-math.pi, math.pi, 13):
+        centre = np.array([0.7, -0.2]) - Rigid2(0.0, 0.0, float(yaw)).apply(np.array(LAYOUT["P2"]))
+        d = centre - z[:2]
+        assert float(d @ np.linalg.solve(cov[:2, :2], d)) < 2.0**2  # inside the 2σ ellipse
+
+
 def test_a_share_common_to_every_tag_moves_the_position_not_the_orientation():
     # two tags at 1 cm each; half their variance common to both (one pass's calibration, the metal):
     # the common half does not average out over the tags, and it tells nothing of the orientation

@@ -7,7 +7,8 @@ try their luck before the fetch task runs across the three hosts. Needs root and
 namespaces are removed whatever happens.
 
 The network faults of a deployment on Wi-Fi, each during a whole fetch task across the three
-hosts (the ideal world: these test the wire, not the estimators): the reader host's link down
+hosts, on the world's realistic defaults (the product as a user runs it; the ideal world had
+its own failure on this scene, a part tag left out of every scan): the reader host's link down
 for 5 s, 10 % loss and 50 ± 20 ms delay on the robot's and the reader's links (``tc netem``;
 skipped where the kernel has no netem), the router killed mid-task (its host's supervisor starts
 it again), proximity stopped (SIGSTOP) for 10 s. The link down alone is in the ``full`` tier (``pytest -m
@@ -284,7 +285,7 @@ def fetch_with_fault(hosts, router: str, certs, fault: str) -> tuple[list[str], 
 def run_fault(hosts, tmp_path, fault: str) -> dict:
     """One fetch across the three hosts with ``fault`` during it (``none``: without); the outcome and costs."""
     netem = []
-    with deployment(hosts, tmp_path, ["--set", "world.ideal=true"]) as (router, certs, _launchers):
+    with deployment(hosts, tmp_path) as (router, certs, _launchers):
         if fault == "netem":
             if not has_netem(hosts["rob"][0]):
                 pytest.skip("this kernel has no netem qdisc (tc qdisc add ... netem fails)")

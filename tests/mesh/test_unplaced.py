@@ -217,6 +217,13 @@ def test_the_hand_tags_spare_a_weak_tag_from_the_ghost_test_only_while_the_hand_
     assert set(node.method_for("youbot").hand_tags) == hand_epcs
 
 
+def test_the_service_places_the_tags_of_a_scan_whose_passes_do_not_cross_as_from_one_side():
+    """The task fusion takes the distances for metres: the service's multitrack places a parallel
+    scan's tags as read from one side (or leaves them out), never by the along-track rule."""
+    node, _ = _proximity_node()
+    assert node.method_for("youbot").parallel == "one_sided"
+
+
 def _planner():
     from rfcompass.planner.service import PlannerNode
     from rfcompass.planner.service import Settings as PlannerSettings

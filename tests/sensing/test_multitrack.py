@@ -396,3 +396,39 @@ def test_a_tag_that_answers_like_a_far_one_next_to_the_robot_is_looked_for_beyon
 def test_one_pass_gives_no_covariance(scan):
     pm = proximity_matrix(scan.sweeps[0], scan.part, list(REFS), "multitrack", references=REFS)
     assert pm.covariance is None  # the along-track rule: no location to put a covariance on
+
+
+def test_as_the_service_runs_it_a_scan_whose_passes_do_not_cross_places_no_tag_from_one_pass(scan):
+    """``parallel="one_sided"`` (the proximity service): the task fusion takes distances for metres, so
+    one pass's along-track rule (no covariance, taken as good to 2 cm) is no place to drive to; one
+    pass alone leaves every part tag out, saying why."""
+    mt = MultiTrack(parallel="one_sided")
+    with pytest.raises(InputError, match="could place none"):
+        proximity_matrix(scan.sweeps[0], scan.part, list(REFS), mt)
+    assert set(mt.left_out) == set(scan.part)
+    assert all("do not cross" in why and "from 1 good pass" in why for why in mt.left_out.values()), mt.left_out
+
+
+def test_as_the_service_runs_it_two_parallel_passes_place_a_tag_for_a_direction(scan):
+    """Two passes on opposite sides (parallel track lines): each part tag placed with the one-sided
+    covariance (range σ at least ``one_sided_floor``), the distances Euclidean from that place."""
+    opposite = [i for i in range(1, 4) if abs(math.sin(scan.heading[i] - scan.heading[0])) < 0.1]
+    assert opposite, scan.heading
+    sweeps = [scan.sweeps[0], scan.sweeps[opposite[0]]]
+    mt = MultiTrack(parallel="one_sided")
+    pm = proximity_matrix(sweeps, scan.part, list(REFS), mt)
+    # measured on this scan: the part's first tag placed, the second left out (why: in left_out)
+    assert mt.from_one_side and set(mt.from_one_side) == set(pm.object_tags) and pm.covariance is not None
+    assert set(mt.from_one_side) | set(mt.left_out) == set(scan.part), mt.left_out
+    u = np.array([math.cos(scan.heading[0]), math.sin(scan.heading[0])])
+    n = np.array([-u[1], u[0]])
+    for k, e in enumerate(pm.object_tags):
+        c = pm.covariance[k]
+        assert n @ c @ n >= mt.one_sided_floor**2 > u @ c @ u, c  # the range is what is not known
+        refs = np.array([REFS[r] for r in pm.robot_tags])
+        p = mt.locate(sweeps, scan.part, REFS)[0][e]
+        assert pm.distance[k] == pytest.approx(np.linalg.norm(refs - p[None, :], axis=1)), e
+    # the default keeps the along-track rule (the CLI's proximities for comparisons): no covariance
+    assert proximity_matrix(sweeps, scan.part, list(REFS), MultiTrack()).covariance is None
+    with pytest.raises(ValueError, match="parallel"):
+        MultiTrack(parallel="sideways")

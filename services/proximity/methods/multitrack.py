@@ -294,8 +294,17 @@ class MultiTrack:
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
     min_heading_spread : float
         Passes whose track lines all lie within this angle of each other (radians; parallel or
-        antiparallel passes, or one pass) see only the along-track component: the distances
-        follow the one-pass rule along their mean direction.
+        antiparallel passes, or one pass) see only the along-track component: with ``parallel``
+        ``along`` the distances follow the one-pass rule along their mean direction (a proximity
+        for comparisons, no covariance, no location); with ``one_sided`` each tag is placed as a
+        tag read from one side (``one_sided``: at least ``one_sided_passes`` good passes, not
+        beside the robot's tags, the one-sided covariance; else left out) and the distances are
+        Euclidean — what the proximity service sets, as the localization's task fusion takes the
+        distances for metres and, without a covariance, as good to ``fix_sigma`` (2 cm): one pass
+        of a coarse scan so placed the part's tags 0.2–6.7 m off, and a fetch drove 1.5 m the
+        wrong way on an estimate that claimed 1.7 cm.
+    parallel : {"along", "one_sided"}
+        See ``min_heading_spread``.
     spread_scale, spread_floor, spread_two_passes, spread_range : float
         The covariance of a located tag (:attr:`spread`): ``spread_scale**2`` times the jackknife
         covariance over its passes (the tag located again without each pass in turn, where the
@@ -323,6 +332,7 @@ class MultiTrack:
     calibration_range: float = 5.0
     range_floor: float = 0.1
     min_heading_spread: float = math.radians(20.0)
+    parallel: str = "along"
     reference_floor: float = 0.5
     candidates: int = 3
     pass_floor: float = 0.6
@@ -361,6 +371,8 @@ class MultiTrack:
         for name in ("one_sided_floor", "one_sided_along"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
+        if self.parallel not in ("along", "one_sided"):
+            raise ValueError(f"parallel is 'along' or 'one_sided', not {self.parallel!r}")
         if not 0 <= self.min_heading_spread < 0.5 * math.pi:
             raise ValueError(f"min_heading_spread is an angle in [0, pi/2) radians, not {self.min_heading_spread}")
 
@@ -544,6 +556,8 @@ class MultiTrack:
                         for (ps, _, rw, h), pose in zip(mine, [pz for ps, pz in cal if e in ps.sweep.epcs],
                                                          strict=True)]
                 p = self._focus(mine, p, centre)
+            crossing = scan_spread >= self.min_heading_spread
+            why, n_good = None, len(mine)
             if self.pass_floor > 0:
                 # a pass in which the tag focuses poorly where the others place it saw it through
                 # multipath only (its direct path in the dipole's null or the body's shadow)
@@ -553,28 +567,33 @@ class MultiTrack:
                 if good and len(good) < len(mine):
                     mine = good
                     p = self._focus(mine, p, centre)
-                if scan_spread >= self.min_heading_spread and \
-                        (not good or _spread([m[3] for m in mine]) < self.min_heading_spread):
+                n_good = len(good)
+                if crossing and (not good or _spread([m[3] for m in mine]) < self.min_heading_spread):
                     # the scan crosses bearings but this tag's good passes do not: its range is unknown
                     why = (f"focused in {len(good)} of the {len(c)} passes that read it "
                            f"(coherence {', '.join(f'{x:.2f}' for x in c)}; in the others below "
                            f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
                            "its range is not measured")
-                    if len(good) < self.one_sided_passes or self.one_sided is None:
-                        self.left_out[e] = why
-                        continue
-                    if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
-                        # from one side, next to the robot's tags: the robot's metal's ghost of a tag
-                        # far away (7 of 7 such fixes of the tuning scans were 1-3.6 m off)
-                        self.left_out[e] = (f"{why}; placed from one side within {self.ghost_lever:g} m of the "
-                                            "robot's tags, where such a fix is a ghost of the robot's metal")
-                        continue
-                    # placed all the same, for a direction: along the passes as well as ever, across
-                    # them (the range) within one_sided x the lever arm
-                    out[e] = p
-                    self.from_one_side[e] = why
-                    self.spread[e] = self._one_sided_spread(mine, p, seen_xy)
+            if not crossing and self.parallel == "one_sided":
+                why = (f"the scan's calibrated passes do not cross (all within "
+                       f"{math.degrees(self.min_heading_spread):.0f}° of each other): from {n_good} good "
+                       "pass(es) its range is not measured")
+            if why is not None:
+                if n_good < self.one_sided_passes or self.one_sided is None:
+                    self.left_out[e] = why
                     continue
+                if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
+                    # from one side, next to the robot's tags: the robot's metal's ghost of a tag
+                    # far away (7 of 7 such fixes of the tuning scans were 1-3.6 m off)
+                    self.left_out[e] = (f"{why}; placed from one side within {self.ghost_lever:g} m of the "
+                                        "robot's tags, where such a fix is a ghost of the robot's metal")
+                    continue
+                # placed all the same, for a direction: along the passes as well as ever, across
+                # them (the range) within one_sided x the lever arm
+                out[e] = p
+                self.from_one_side[e] = why
+                self.spread[e] = self._one_sided_spread(mine, p, seen_xy)
+                continue
             out[e] = p
             if scan_spread >= self.min_heading_spread:
                 lever = float(_lever(p[None, :], seen_xy)[0])
@@ -694,7 +713,7 @@ class MultiTrack:
         pr = np.array([positions[e] for e in robot_tags])
         h = np.array([p.heading for p in poses if p is not None])
         spread = max((abs(math.remainder(a - b, math.pi)) for a in h for b in h), default=0.0)
-        if spread < self.min_heading_spread:
+        if spread < self.min_heading_spread and self.parallel == "along":
             line = _mean_line(h)
             u = np.array([math.cos(line), math.sin(line)])
             along = (po @ u)[:, None] - (pr @ u)[None, :]
