@@ -33,7 +33,10 @@ grasping — the grasp service answers ``go`` when the chance that the grasp hol
     it moved by more than ``position_tol``. **A scan that no longer shrinks the uncertainty** (its
     centre's σ by less than ``min_shrink``) says the next one from here would not either: repeats
     from one spot share the robot's multipath, so the gripper closes then rather than after
-    ``max_fine`` scans. **A grasp that missed is evidence**: the part is not where that close would
+    ``max_fine`` scans — unless the estimate has no orientation (one part tag placed): a close would
+    guess the part's turn, so while turns remain the base turns in place instead (as after a miss)
+    and the fine scans start again, from a heading where the other tag may be read. **A grasp that
+    missed is evidence**: the part is not where that close would
     have held it. Every grasp plan carries the task's misses (carried through base moves by the
     odometry) and the grasp service answers with the likeliest close given the estimate *and*
     them (across the part, :func:`rfcompass.grasp.model.search_hand`) and its chance. While that
@@ -143,6 +146,7 @@ class InformedFetch(FetchTask):
         self.fine_round = 0  # fine scans from the current spot (turns the passes)
         self.planned_sigma: float | None = None  # centre σ at the attempt's last grasp plan
         self.stalls = 0  # attempts closed because a scan no longer shrank the uncertainty
+        self.blind_turns = 0  # turns instead of a close with the part's orientation unknown
         self.misses: list[Rigid2] = []  # hands (base frame, carried) where the gripper closed on nothing
         self.outcomes: list[str] = []  # what the robot sensed of each of them (contact, empty, slipped, unknown)
         self.closing: Rigid2 | None = None  # the hand of the close under way
@@ -353,6 +357,14 @@ class InformedFetch(FetchTask):
             if decision == "remeasure":
                 return self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
+        if decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled) \
+                and self.last is not None and self.last.yaw is None and self._may_turn():
+            # one part tag placed: no orientation to close across (a close would be a guess at the
+            # part's turn); from another heading its other tag may be read
+            self.blind_turns += 1
+            self.fine_scans = 0
+            self.planned_sigma = None
+            return self._turn()
         if decision == "go" or (decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)):
             self.stalls += int(stalled and self.fine_scans < self.i.max_fine)
             return self.close(hand)

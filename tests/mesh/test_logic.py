@@ -527,6 +527,32 @@ def test_the_default_policy_closes_when_a_fine_scan_no_longer_shrinks_the_uncert
     assert seen == ["Scan"] * 4 + ["CloseGripper"]
 
 
+def test_the_default_policy_does_not_close_blind_on_an_estimate_without_orientation():
+    """One part tag placed (yaw None): where a known orientation would close after ``max_fine``
+    scans, the base turns to another heading and the fine scans start again, while turns remain;
+    then it closes."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    for yaw, want in ((0.0, ["Scan"] * 4 + ["CloseGripper"]),
+                      (None, ["Scan"] * 4 + ["MoveBase"] + ["Scan"] * 4 + ["MoveBase"] + ["Scan"] * 4 + ["CloseGripper"])):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
+                             PlannerSettings(max_repositions=2), InformedSettings(min_shrink=0.0))
+        task.start()
+        task.phase = "grasping"
+        seen = []
+        while len(seen) < 20:
+            task.last = Estimate(0.5, 0.0, yaw, cov=np.diag([0.02**2, 0.02**2, 0.0 if yaw is None else 1e-3]))
+            act = task.on_grasp_plan("remeasure", rob.default_hand)
+            seen.append(type(act).__name__)
+            if isinstance(act, MoveBase):
+                assert act.target.x == act.target.y == 0.0 and act.target.yaw != 0.0  # a turn in place
+            if isinstance(act, CloseGripper):
+                break
+        assert seen == want, seen
+        assert task.blind_turns == (0 if yaw is not None else 2) and task.attempts == 1
+
+
 def test_the_default_policy_turns_the_base_after_a_missed_grasp_while_turns_remain():
     from rfcompass.planner.informed import InformedFetch, InformedSettings
 

@@ -300,9 +300,10 @@ class MultiTrack:
         tag read from one side (``one_sided``: at least ``one_sided_passes`` good passes, not
         beside the robot's tags, the one-sided covariance; else left out) and the distances are
         Euclidean — what the proximity service sets, as the localization's task fusion takes the
-        distances for metres and, without a covariance, as good to ``fix_sigma`` (2 cm): one pass
-        of a coarse scan so placed the part's tags 0.2–6.7 m off, and a fetch drove 1.5 m the
-        wrong way on an estimate that claimed 1.7 cm.
+        distances for metres and, without a covariance, as good to ``fix_sigma`` (2 cm): each pass
+        of the first coarse scans of tuning scenes alone placed the part's tags 0.97 m off (median
+        of 23; 35 % over 2 m, docs/sensing.md §5.9), and a fetch drove 1.5 m the wrong way on an
+        estimate that claimed 1.7 cm.
     parallel : {"along", "one_sided"}
         See ``min_heading_spread``.
     spread_scale, spread_floor, spread_two_passes, spread_range : float
