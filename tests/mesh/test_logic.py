@@ -534,8 +534,9 @@ def test_the_default_policy_does_not_close_blind_on_an_estimate_without_orientat
     from rfcompass.planner.informed import InformedFetch, InformedSettings
 
     rob = CAT.robot("youbot")
-    for yaw, want in ((0.0, ["Scan"] * 4 + ["CloseGripper"]),
-                      (None, ["Scan"] * 4 + ["MoveBase"] + ["Scan"] * 4 + ["MoveBase"] + ["Scan"] * 4 + ["CloseGripper"])):
+    four = ["Scan"] * 4
+    for yaw, want in ((0.0, [*four, "CloseGripper"]),
+                      (None, [*four, "MoveBase", *four, "MoveBase", *four, "CloseGripper"])):
         task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"),
                              PlannerSettings(max_repositions=2), InformedSettings(min_shrink=0.0))
         task.start()
