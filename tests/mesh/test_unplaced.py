@@ -221,7 +221,9 @@ def test_the_service_places_the_tags_of_a_scan_whose_passes_do_not_cross_as_from
     """The task fusion takes the distances for metres: the service's multitrack places a parallel
     scan's tags as read from one side (or leaves them out), never by the along-track rule."""
     node, _ = _proximity_node()
-    assert node.method_for("youbot").parallel == "one_sided"
+    mt = node.method_for("youbot")
+    assert mt.parallel == "one_sided"
+    assert mt.one_pass_bearing == pytest.approx(math.radians(30.0))  # a scan placing nothing else: bearings
 
 
 def _planner():

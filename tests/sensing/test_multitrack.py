@@ -432,3 +432,29 @@ def test_as_the_service_runs_it_two_parallel_passes_place_a_tag_for_a_direction(
     assert proximity_matrix(sweeps, scan.part, list(REFS), MultiTrack()).covariance is None
     with pytest.raises(ValueError, match="parallel"):
         MultiTrack(parallel="sideways")
+
+
+def test_a_scan_that_places_nothing_else_gives_its_one_pass_fixes_for_a_bearing(scan):
+    """``one_pass_bearing`` (the proximity service: 30°): one pass alone places the part's tags where
+    it focuses them, with a covariance wide across the bearing (``r tan(b)``) and the one-sided range
+    σ along it — a direction to drive in; off (None), they stay out."""
+    b = math.radians(30.0)
+    # the part lies within ghost_lever (0.5 m) of the robot's tags here, where a one-side fix is taken
+    # for a ghost: left out; with the ghost test's lever off, the bearings
+    with pytest.raises(InputError, match="could place none"):
+        proximity_matrix(scan.sweeps[0], scan.part, list(REFS), MultiTrack(parallel="one_sided", one_pass_bearing=b))
+    mt = MultiTrack(parallel="one_sided", one_pass_bearing=b, ghost_lever=0.0)
+    pm = proximity_matrix(scan.sweeps[0], scan.part, list(REFS), mt)
+    assert set(pm.object_tags) == set(mt.from_one_side) and pm.covariance is not None and not mt.left_out
+    for k, e in enumerate(pm.object_tags):
+        p = mt.one_pass[e][0]
+        r = float(np.linalg.norm(p))
+        u, n = p / r, np.array([-p[1], p[0]]) / r
+        c = pm.covariance[k]
+        assert n @ c @ n == pytest.approx((r * math.tan(b)) ** 2) and u @ c @ u >= mt.one_sided_floor ** 2 - 1e-9
+        bearing_error = abs(math.remainder(math.atan2(*p[::-1]) - math.atan2(*scan.truth[e][::-1]), 2 * math.pi))
+        assert bearing_error < b, (e, math.degrees(bearing_error))  # measured: within a few degrees
+    with pytest.raises(InputError, match="could place none"):
+        proximity_matrix(scan.sweeps[0], scan.part, list(REFS), MultiTrack(parallel="one_sided", ghost_lever=0.0))
+    with pytest.raises(ValueError, match="one_pass_bearing"):
+        MultiTrack(one_pass_bearing=2.0)

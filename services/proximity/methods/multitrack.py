@@ -289,6 +289,14 @@ class MultiTrack:
         On 170 cached scans of tuning scenes (docs/sensing.md §5.8) 86 such fixes beyond 0.5 m of
         the robot's tags, 85 of them from one pass: 0.53 m off (median), 28 % more than 2 m;
         the 7 within 0.5 m were all 1–3.6 m off.
+    one_pass_bearing : float, optional
+        When a scan places no object tag otherwise (:meth:`joint`), a tag focused well by one pass
+        only (beyond ``ghost_lever`` of the references) is placed where that pass focuses it, for a
+        bearing to drive by: its covariance σ ``r · tan(one_pass_bearing)`` across the bearing from
+        the robot (``r`` its distance) and the one-sided range σ along it. One pass hardly tells the
+        range (on the cached tuning scans: 0.81 m off, median of 91; 27 % over 2 m) but the bearing
+        from the robot to the focus is 13° off (median; p75 41°, docs/sensing.md §5.9). None (the
+        default) leaves such tags out; the proximity service sets 30°.
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -352,6 +360,7 @@ class MultiTrack:
     one_sided_floor: float = 1.0
     one_sided_along: float = 1.5
     one_sided_passes: int = 2
+    one_pass_bearing: float | None = None
     name: str = "multitrack"
     partial_sweeps = True  # a tag may be missing from some of the sweeps (proximity_matrix)
 
@@ -372,6 +381,8 @@ class MultiTrack:
         for name in ("one_sided_floor", "one_sided_along"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
+        if self.one_pass_bearing is not None and not 0 < self.one_pass_bearing < 0.5 * math.pi:
+            raise ValueError(f"one_pass_bearing is an angle in (0, pi/2) radians or None, not {self.one_pass_bearing}")
         if self.parallel not in ("along", "one_sided"):
             raise ValueError(f"parallel is 'along' or 'one_sided', not {self.parallel!r}")
         if not 0 <= self.min_heading_spread < 0.5 * math.pi:
@@ -506,6 +517,7 @@ class MultiTrack:
         self.spread: dict[str, np.ndarray] = {}
         self.ghosts: dict[str, np.ndarray] = {}
         self.from_one_side: dict[str, str] = {}
+        self.one_pass: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -576,12 +588,16 @@ class MultiTrack:
                            f"{floor:.2f}: pass_floor of the best, or focus_floor), which do not cross: "
                            "its range is not measured")
             if not crossing and self.parallel == "one_sided":
-                why = (f"the scan's calibrated passes do not cross (all within "
+                why = (f"the scan's calibrated passes ({len(cal)} of {len(passes)}) do not cross (all within "
                        f"{math.degrees(self.min_heading_spread):.0f}° of each other): from {n_good} good "
                        "pass(es) its range is not measured")
             if why is not None:
                 if n_good < self.one_sided_passes or self.one_sided is None:
                     self.left_out[e] = why
+                    if n_good == 1 and self.one_pass_bearing is not None and \
+                            _lever(p[None, :], seen_xy)[0] >= self.ghost_lever:
+                        # kept aside: a bearing to drive by if the scan places no object tag else
+                        self.one_pass[e] = (p, self._bearing_spread(p, seen_xy))
                     continue
                 if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
                     # from one side, next to the robot's tags: the robot's metal's ghost of a tag
@@ -600,6 +616,16 @@ class MultiTrack:
                 lever = float(_lever(p[None, :], seen_xy)[0])
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
+
+    def _bearing_spread(self, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
+        """Covariance (2, 2) of a tag placed by one pass, for its bearing (see ``one_pass_bearing``)."""
+        r = max(float(np.linalg.norm(p)), 1e-6)
+        u = p / r
+        n = np.array([-u[1], u[0]])
+        lever = float(_lever(p[None, :], seen_xy)[0])
+        radial = max(self.one_sided * lever if self.one_sided is not None else lever, self.one_sided_floor)
+        across = r * math.tan(self.one_pass_bearing)
+        return radial ** 2 * np.outer(u, u) + across ** 2 * np.outer(n, n)
 
     def _one_sided_spread(self, mine, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
         """Covariance (2, 2) of a tag placed by passes that do not cross (see ``one_sided``)."""
@@ -696,6 +722,14 @@ class MultiTrack:
             raise InputError(f"robot tag(s) {', '.join(missing)} could not be placed: "
                              + "; ".join(self.left_out[e] for e in missing))
         placed = [e for e in object_tags if e in pos]
+        if not placed and any(e in self.one_pass for e in object_tags):
+            # the scan places no object tag otherwise: the one-pass fixes stand, for a bearing
+            for e in object_tags:
+                if e in self.one_pass:
+                    pos[e], self.spread[e] = self.one_pass[e]
+                    self.from_one_side[e] = (self.left_out.pop(e) + "; placed from that one pass for its "
+                                             "bearing (the scan places no other object tag)")
+            placed = [e for e in object_tags if e in pos]
         out = np.full((len(object_tags), len(robot_tags)), np.nan)  # NaN rows: left out (left_out says why)
         if placed:
             # a robot tag that is no reference (the hand's, its pose unknown here) and could not be
