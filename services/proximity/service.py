@@ -59,7 +59,8 @@ from .methods.multitrack import footprint_keep_out, robot_references
 REFERENCED = ("multitrack",)
 # the hand farther than this from its rest pose (m) is placed: over a part, the planner put it there
 PLACED_HAND = 0.05
-# a scan that places no part tag otherwise gives the one-pass fixes' bearing, with this σ (radians)
+# a scan that places no part tag otherwise gives the one-pass fixes' bearing, with this σ (radians),
+# while the hand is at rest (to drive by; with the hand over a part they are no use for the grasp)
 ONE_PASS_BEARING = math.radians(30.0)
 
 
@@ -148,7 +149,7 @@ class ProximityNode:
         # the task fusion takes the distances for metres: a scan whose passes do not cross places
         # its tags as read from one side (a direction, with its covariance) or not at all
         return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, "parallel": "one_sided",
-                                            "one_pass_bearing": ONE_PASS_BEARING,
+                                            "one_pass_bearing": None if placed else ONE_PASS_BEARING,
                                             **self.s.options,
                                             "references": refs})
 

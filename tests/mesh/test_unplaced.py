@@ -221,9 +221,18 @@ def test_the_service_places_the_tags_of_a_scan_whose_passes_do_not_cross_as_from
     """The task fusion takes the distances for metres: the service's multitrack places a parallel
     scan's tags as read from one side (or leaves them out), never by the along-track rule."""
     node, _ = _proximity_node()
+    rob = CAT.robot("youbot")
+
+    def arm(x, y):
+        body = {"robot": "youbot", "hand": {"x": x, "y": y, "yaw": 0.0}, "moving": False}
+        node.on_arm(SimpleNamespace(body=body), "rfc/youbot/arm")
+
     mt = node.method_for("youbot")
     assert mt.parallel == "one_sided"
-    assert mt.one_pass_bearing == pytest.approx(math.radians(30.0))  # a scan placing nothing else: bearings
+    # the hand at rest: a scan placing nothing else gives its one-pass fixes for a bearing to drive by
+    assert mt.one_pass_bearing == pytest.approx(math.radians(30.0))
+    arm(rob.default_hand.x + 0.02, rob.default_hand.y - 0.25)  # placed over a part: no bearings
+    assert node.method_for("youbot").one_pass_bearing is None
 
 
 def _planner():
