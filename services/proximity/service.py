@@ -59,9 +59,6 @@ from .methods.multitrack import footprint_keep_out, robot_references
 REFERENCED = ("multitrack",)
 # the hand farther than this from its rest pose (m) is placed: over a part, the planner put it there
 PLACED_HAND = 0.05
-# a scan that places no part tag otherwise gives the one-pass fixes' bearing, with this σ (radians),
-# while the hand is at rest (to drive by; with the hand over a part they are no use for the grasp)
-ONE_PASS_BEARING = math.radians(30.0)
 
 
 @dataclass
@@ -80,17 +77,27 @@ class Settings(ServiceSettings):
     group_timeout : float
         Seconds to wait, after the latest sweep of a scan came, for its other sweeps before using
         those that came.
+    one_pass_bearing_deg : float
+        ``multitrack``'s ``one_pass_bearing`` while the hand is at rest, degrees (0: off, the
+        default): a scan that places no part tag otherwise gives the tags one pass focused, for a
+        bearing to drive by. Measured on 18 evaluation scenes (docs/sensing.md §5.9): with 30° the
+        large hall grasped 3 of 6 against 1, the other rooms 7 of 12 against 10 and the robot time
+        doubled, so it is off.
     """
 
     method: str = "multitrack"
     options: dict = field(default_factory=dict)
     robots: list[str] = field(default_factory=list)
     group_timeout: float = 20.0
+    one_pass_bearing_deg: float = 0.0
 
     def check(self) -> None:
         from ..core.errors import ConfigError
 
         self.positive("group_timeout")
+        if not 0.0 <= self.one_pass_bearing_deg < 90.0:
+            raise ConfigError(f"one_pass_bearing_deg is 0 (off) or an angle under 90 degrees, "
+                              f"got {self.one_pass_bearing_deg}")
         if self.method not in REGISTRY:
             raise ConfigError(f"unknown proximity method {self.method!r}; known: {', '.join(REGISTRY)}")
         if self.method in REFERENCED and "references" in self.options:
@@ -149,7 +156,8 @@ class ProximityNode:
         # the task fusion takes the distances for metres: a scan whose passes do not cross places
         # its tags as read from one side (a direction, with its covariance) or not at all
         return get_method(self.s.method, **{"keep_out": keep_out, "hand_tags": hand_tags, "parallel": "one_sided",
-                                            "one_pass_bearing": None if placed else ONE_PASS_BEARING,
+                                            "one_pass_bearing": None if placed or not self.s.one_pass_bearing_deg
+                                            else math.radians(self.s.one_pass_bearing_deg),
                                             **self.s.options,
                                             "references": refs})
 

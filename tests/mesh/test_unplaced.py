@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rfcompass.catalog.model import default_catalog
-from rfcompass.core.errors import InputError
+from rfcompass.core.errors import ConfigError, InputError
 from rfcompass.mesh import codec
 from rfcompass.mesh.runtime import Reply
 from rfcompass.tag_sensing.convert import Group, sweep_body
@@ -228,11 +228,14 @@ def test_the_service_places_the_tags_of_a_scan_whose_passes_do_not_cross_as_from
         node.on_arm(SimpleNamespace(body=body), "rfc/youbot/arm")
 
     mt = node.method_for("youbot")
-    assert mt.parallel == "one_sided"
-    # the hand at rest: a scan placing nothing else gives its one-pass fixes for a bearing to drive by
-    assert mt.one_pass_bearing == pytest.approx(math.radians(30.0))
+    assert mt.parallel == "one_sided" and mt.one_pass_bearing is None  # bearings off by default
+    node, _ = _proximity_node(one_pass_bearing_deg=30.0)
+    # on, with the hand at rest: a scan placing nothing else gives its one-pass fixes for a bearing
+    assert node.method_for("youbot").one_pass_bearing == pytest.approx(math.radians(30.0))
     arm(rob.default_hand.x + 0.02, rob.default_hand.y - 0.25)  # placed over a part: no bearings
     assert node.method_for("youbot").one_pass_bearing is None
+    with pytest.raises(ConfigError, match="one_pass_bearing_deg"):
+        _proximity_node(one_pass_bearing_deg=95.0)
 
 
 def _planner():

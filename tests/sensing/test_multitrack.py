@@ -435,9 +435,9 @@ def test_as_the_service_runs_it_two_parallel_passes_place_a_tag_for_a_direction(
 
 
 def test_a_scan_that_places_nothing_else_gives_its_one_pass_fixes_for_a_bearing(scan):
-    """``one_pass_bearing`` (the proximity service: 30°): one pass alone places the part's tags where
-    it focuses them, with a covariance wide across the bearing (``r tan(b)``) and the one-sided range
-    σ along it — a direction to drive in; off (None), they stay out."""
+    """``one_pass_bearing`` (the proximity service's ``one_pass_bearing_deg``): one pass alone places
+    the part's tags where it focuses them, with a covariance wide across the bearing (``r tan(b)``)
+    and the one-sided range σ along it — a direction to drive in; off (None), they stay out."""
     b = math.radians(30.0)
     # the part lies within ghost_lever (0.5 m) of the robot's tags here, where a one-side fix is taken
     # for a ghost: left out; with the ghost test's lever off, the bearings

@@ -296,7 +296,8 @@ class MultiTrack:
         the robot (``r`` its distance) and the one-sided range σ along it. One pass hardly tells the
         range (on the cached tuning scans: 0.81 m off, median of 91; 27 % over 2 m) but the bearing
         from the robot to the focus is 13° off (median; p75 41°, docs/sensing.md §5.9). None (the
-        default) leaves such tags out; the proximity service sets 30°.
+        default) leaves such tags out; the proximity service's ``one_pass_bearing_deg`` sets it
+        while the hand is at rest (off by default: through the services it cost more than it gave).
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
