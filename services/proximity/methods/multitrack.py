@@ -613,7 +613,7 @@ class MultiTrack:
                 self.spread[e] = self._one_sided_spread(mine, p, seen_xy)
                 continue
             out[e] = p
-            if scan_spread >= self.min_heading_spread:
+            if crossing:
                 lever = float(_lever(p[None, :], seen_xy)[0])
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
