@@ -118,13 +118,15 @@ class GraspModel:
         either side of the hand across the closing axis."""
         y = 0.5 * self.aperture + 0.5 * self.pad_thickness
         near = np.minimum(np.abs(np.asarray(lateral) - y), np.abs(np.asarray(lateral) + y))
-        return (near <= self._section(dyaw) + 0.5 * self.pad_thickness) & \
-            (np.abs(along) <= 0.5 * self.length + 0.5 * max(self.pad, 2.0 * self.finger_half_width))
+        return (near <= self._section(dyaw) + 0.5 * self.pad_thickness) & self._under_pads(along)
 
     def between(self, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
         """Whether the part reaches into the space between the pads (whatever lands on it)."""
-        return (np.abs(np.asarray(lateral)) - self._section(dyaw) < 0.5 * self.aperture) & \
-            (np.abs(along) <= 0.5 * self.length + 0.5 * max(self.pad, 2.0 * self.finger_half_width))
+        return (np.abs(np.asarray(lateral)) - self._section(dyaw) < 0.5 * self.aperture) & self._under_pads(along)
+
+    def _under_pads(self, along: np.ndarray) -> np.ndarray:
+        """Whether the part, its centre ``along`` the hand's x, reaches under the pads' length."""
+        return np.abs(along) <= 0.5 * self.length + 0.5 * max(self.pad, 2.0 * self.finger_half_width)
 
     def outcome_likelihood(self, outcome: str, along: np.ndarray, lateral: np.ndarray, dyaw: np.ndarray,
                            trust: float) -> np.ndarray:

@@ -353,7 +353,6 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
         raise InfeasibleError("no tag of the part was located")
     q = np.array([layout[t] for t in ids], float)
     p = np.array([tags[t][0] for t in ids], float)
-    W = [np.linalg.inv((1.0 - tag_share) * tags[t][1]) for t in ids]
     if len(ids) == 1:
         # without an orientation the centre lies on the circle of the tag's lever |q| round the
         # tag, at any angle: its mean is the tag itself and its spread |q|²/2 per axis (a ring's
@@ -363,6 +362,7 @@ def fit_pose(tags: Mapping[str, tuple[np.ndarray, np.ndarray]], layout: Mapping[
         cov = np.zeros((3, 3))
         cov[:2, :2] = tags[ids[0]][1] + 0.5 * lever * np.eye(2)
         return np.array([p[0, 0], p[0, 1], 0.0]), cov
+    W = [np.linalg.inv((1.0 - tag_share) * tags[t][1]) for t in ids]
     if start_yaw is None:
         i, j = max(((a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))),
                    key=lambda ab: np.linalg.norm(q[ab[0]] - q[ab[1]]))

@@ -357,15 +357,15 @@ class InformedFetch(FetchTask):
             if decision == "remeasure":
                 return self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
-        if decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled) \
-                and self.last is not None and self.last.yaw is None and self._may_turn():
+        enough = decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)  # close anyway
+        if enough and self.last is not None and self.last.yaw is None and self._may_turn():
             # one part tag placed: no orientation to close across (a close would be a guess at the
             # part's turn); from another heading its other tag may be read
             self.blind_turns += 1
             self.fine_scans = 0
             self.planned_sigma = None
             return self._turn()
-        if decision == "go" or (decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)):
+        if decision == "go" or enough:
             self.stalls += int(stalled and self.fine_scans < self.i.max_fine)
             return self.close(hand)
         if decision == "remeasure":

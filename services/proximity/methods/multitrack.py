@@ -593,14 +593,14 @@ class MultiTrack:
                        f"{math.degrees(self.min_heading_spread):.0f}° of each other): from {n_good} good "
                        "pass(es) its range is not measured")
             if why is not None:
+                lever = float(_lever(p[None, :], seen_xy)[0])
                 if n_good < self.one_sided_passes or self.one_sided is None:
                     self.left_out[e] = why
-                    if n_good == 1 and self.one_pass_bearing is not None and \
-                            _lever(p[None, :], seen_xy)[0] >= self.ghost_lever:
+                    if n_good == 1 and self.one_pass_bearing is not None and lever >= self.ghost_lever:
                         # kept aside: a bearing to drive by if the scan places no object tag else
-                        self.one_pass[e] = (p, self._bearing_spread(p, seen_xy))
+                        self.one_pass[e] = (p, self._bearing_spread(p, lever))
                     continue
-                if _lever(p[None, :], seen_xy)[0] < self.ghost_lever:
+                if lever < self.ghost_lever:
                     # from one side, next to the robot's tags: the robot's metal's ghost of a tag
                     # far away (7 of 7 such fixes of the tuning scans were 1-3.6 m off)
                     self.left_out[e] = (f"{why}; placed from one side within {self.ghost_lever:g} m of the "
@@ -610,7 +610,7 @@ class MultiTrack:
                 # them (the range) within one_sided x the lever arm
                 out[e] = p
                 self.from_one_side[e] = why
-                self.spread[e] = self._one_sided_spread(mine, p, seen_xy)
+                self.spread[e] = self._one_sided_spread(mine, lever)
                 continue
             out[e] = p
             if crossing:
@@ -618,24 +618,26 @@ class MultiTrack:
                 self.spread[e] = self._spread_of(mine, p, centre) + (self.spread_range * lever) ** 2 * np.eye(2)
         return out, poses
 
-    def _bearing_spread(self, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
+    def _range_sigma(self, lever: float) -> float:
+        """σ of the range of a tag read from one side, ``lever`` m from the nearest reference (see
+        ``one_sided``; with ``one_sided`` None, the lever itself)."""
+        return max((1.0 if self.one_sided is None else self.one_sided) * lever, self.one_sided_floor)
+
+    def _bearing_spread(self, p: np.ndarray, lever: float) -> np.ndarray:
         """Covariance (2, 2) of a tag placed by one pass, for its bearing (see ``one_pass_bearing``)."""
         r = max(float(np.linalg.norm(p)), 1e-6)
         u = p / r
         n = np.array([-u[1], u[0]])
-        lever = float(_lever(p[None, :], seen_xy)[0])
-        radial = max(self.one_sided * lever if self.one_sided is not None else lever, self.one_sided_floor)
         across = r * math.tan(self.one_pass_bearing)
-        return radial ** 2 * np.outer(u, u) + across ** 2 * np.outer(n, n)
+        return self._range_sigma(lever) ** 2 * np.outer(u, u) + across ** 2 * np.outer(n, n)
 
-    def _one_sided_spread(self, mine, p: np.ndarray, seen_xy: np.ndarray) -> np.ndarray:
+    def _one_sided_spread(self, mine, lever: float) -> np.ndarray:
         """Covariance (2, 2) of a tag placed by passes that do not cross (see ``one_sided``)."""
         line = _mean_line([m[3] for m in mine])
         u = np.array([math.cos(line), math.sin(line)])
         n = np.array([-u[1], u[0]])
-        lever = float(_lever(p[None, :], seen_xy)[0])
         along = (self.one_sided_along * self.spread_range * lever) ** 2 + self.spread_two_passes ** 2
-        across = max(self.one_sided * lever, self.one_sided_floor) ** 2 + self.spread_two_passes ** 2
+        across = self._range_sigma(lever) ** 2 + self.spread_two_passes ** 2
         return along * np.outer(u, u) + across * np.outer(n, n)
 
     def _ghost(self, e: str, p: np.ndarray, mine, refs, seen, seen_xy: np.ndarray) -> bool:
