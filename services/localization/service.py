@@ -10,7 +10,8 @@ the hand was), solves it with :func:`~rfcompass.localization.localize` and publi
 ``rfc.estimate`` on ``{prefix}/{robot}/estimate/{part}`` after every new proximity message,
 also when no pose agrees (``status: infeasible``) and when the sweep gives no fix of the part
 (``status: invalid``, the reason in ``message``): a proximity of ``status: unplaced`` (the
-proximity stage read the part's tags but placed none of them), or one the estimator cannot use
+proximity stage read the part's tags but placed none of them; its ``one_pass``, where one pass
+alone read them, is passed on with the estimate), or one the estimator cannot use
 (too few robot tags for a fix). The planner then measures again at once. The same key answers
 queries ("where is table_leg_3?") with the latest estimate, or an ``rfc.error``
 (``no_estimate``, ``unknown_part``).
@@ -262,7 +263,7 @@ class LocalizationNode:
             raise Refused("unknown_part" if "part" in str(exc) else "unknown_robot", str(exc)) from exc
         if b.get("status", "ok") != "ok":  # rfc.proximity v3: the scan placed none of the part's tags
             self.unplaced += 1
-            self.publish_invalid(robot, part, b["sweep_id"], msg.stamp_ns, b["message"])
+            self.publish_invalid(robot, part, b["sweep_id"], msg.stamp_ns, b["message"], b.get("one_pass"))
             return
         d = b["distance"]
         if d.shape != (len(b["object_tags"]), len(b["robot_tags"])):
@@ -363,13 +364,19 @@ class LocalizationNode:
         self.latest[(robot, part)] = (body, frame, newest.stamp_ns)
         self.svc.publish(key, "rfc.estimate", body, frame=frame, stamp_ns=newest.stamp_ns)
 
-    def publish_invalid(self, robot: str, part: str, sweep_id: str, stamp_ns: int, why: str) -> None:
+    def publish_invalid(self, robot: str, part: str, sweep_id: str, stamp_ns: int, why: str,
+                        one_pass: dict | None = None) -> None:
         """An estimate of ``status: invalid`` for a sweep that gives no fix of the part, saying why: the
-        planner acts on it at once (it measures again) instead of waiting for an estimate."""
+        planner acts on it at once (it measures again) instead of waiting for an estimate. The
+        proximity's ``one_pass`` (one pass alone read the part there) is passed on as it came: a
+        direction to search in, not a fix, so it is kept out of the fusion."""
         held = (self.sightings if self.s.fusion == "task" else self.moves).get((robot, part), ())
-        self.svc.publish(keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part), "rfc.estimate",
-                         {"robot": robot, "part": part, "sweep_id": sweep_id, "status": "invalid", "message": why,
-                          "moves": len(held), "window_travel": 0.0}, frame=f"{robot}/base", stamp_ns=stamp_ns)
+        body = {"robot": robot, "part": part, "sweep_id": sweep_id, "status": "invalid", "message": why,
+                "moves": len(held), "window_travel": 0.0}
+        if one_pass is not None:
+            body["one_pass"] = dict(one_pass)
+        self.svc.publish(keys.ESTIMATE.key(self.s.prefix, robot=robot, part=part), "rfc.estimate", body,
+                         frame=f"{robot}/base", stamp_ns=stamp_ns)
 
     def bump(self, part: str) -> None:
         """A grasp of ``part`` missed: its earlier fixes get ``bump_sigma`` more uncertainty."""

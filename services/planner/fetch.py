@@ -218,11 +218,18 @@ class Observation:
         Measured proximity (smaller = closer) of this sweep.
     hand : Rigid2
         Hand pose in the base frame at the scan.
+    one_pass : (x, y), optional
+        With no estimate: where one pass alone read the part's tags (base frame, metres;
+        ``rfc.estimate`` v2 ``one_pass``) — not a fix, a direction to search in.
+    read : bool
+        Whether the scan's sweeps read any of the part's tags at all (False: none of its passes did).
     """
 
     estimate: Estimate | None
     proximity: dict[tuple[str, str], float]
     hand: Rigid2
+    one_pass: tuple[float, float] | None = None
+    read: bool = True
 
 
 def role_proximity(proximity: dict[tuple[str, str], float], robot: Robot, role: str) -> float | None:

@@ -19,7 +19,13 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not.
     A move the base cannot make (halved down to ``min_step``: a wall, the room's edge) says the
     estimate is wrong: the next coarse scan goes round all four sides, as after a coarse scan that
-    placed nothing.
+    placed nothing. **A search**: when a scan round all four sides places nothing but one pass
+    alone read the part (the scan's ``one_pass``, ``rfc.estimate`` v2: where on that pass it was
+    read, a bearing without a range), the part lies beyond where the passes cross; the base drives
+    ``search_step`` towards it and scans round four sides again, at most ``max_searches`` times.
+    **Exploring**: when such a scan read none of the part's tags at all (beyond every pass's
+    reading range, no direction known), the base drives to the next of four points ``explore`` m
+    from where the fetch started and scans from there.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked. Two fine scans in a row that place nothing say the part is not where
@@ -110,6 +116,17 @@ class InformedSettings:
         holds with at least this chance (1 never does: every miss is followed by a scan).
     max_search : int
         Closes in a row after misses without a scan between.
+    max_searches : int
+        Search moves in a fetch: a scan round all four sides that placed nothing, after one pass
+        alone read the part (its ``one_pass``), drives the base towards where it was read (0: never).
+    search_step : float
+        A search move's length, metres: one pass hardly tells the range, and the part it read alone
+        is mostly beyond it.
+    explore : float
+        When a scan round all four sides read none of the part's tags (no pass came within their
+        reading range), the base drives to the next of four points this far from where the fetch
+        started — ahead, left, behind, right of its first heading — and scans again, metres
+        (0: never).
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -122,6 +139,9 @@ class InformedSettings:
     turn_after_miss: bool = True
     search_p: float = 0.2
     max_search: int = 3
+    max_searches: int = 3
+    search_step: float = 1.5
+    explore: float = 2.5
 
 
 def centre_sigma(e: Estimate) -> float:
@@ -154,6 +174,11 @@ class InformedFetch(FetchTask):
         self.searches = 0  # closes after misses since the last scan
         self.all_round: str | None = None  # why the next coarse scan goes round all four sides
         self.parking = False  # the hand goes back to rest before a coarse scan (fine scans placed nothing)
+        self.focus: Rigid2 | None = None  # where one pass alone read the part since the last search (base frame)
+        self.search_moves = 0  # moves towards such a focus
+        self.scanned_round = False  # the last scan asked for went round all four sides
+        self.origin = Rigid2.identity()  # where the fetch started (base frame, carried through moves)
+        self.explored = 0  # points of the exploration visited
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -164,7 +189,9 @@ class InformedFetch(FetchTask):
             why = "the last scan placed no part tag" if self.lost else self.all_round
             self.all_round = None
             plan["passes"] = max(int(plan.get("passes", 2)), 4)
+            self.scanned_round = True
             return self._do(Scan(plan, f"coarse, four sides: {why}"))
+        self.scanned_round = False
         return self._do(Scan(plan, "coarse: where to drive"))
 
     def fine_scan(self) -> Action:
@@ -227,6 +254,18 @@ class InformedFetch(FetchTask):
         self.hand = obs.hand
         if obs.estimate is None:
             self.lost += 1
+            if obs.one_pass is not None:
+                self.focus = Rigid2(obs.one_pass[0], obs.one_pass[1], 0.0)
+            if (self.phase == "navigating" and self.scanned_round and self.focus is not None
+                    and self.search_moves < self.i.max_searches):
+                # all four sides from here placed nothing, but one pass read the part: it is
+                # beyond what these scans cross at; drive towards where that pass read it
+                return self._search()
+            if (self.phase == "navigating" and self.scanned_round and not obs.read and self.i.explore > 0
+                    and self.explored < 4 and self.last is None):
+                # no pass round here read the part at all: it is beyond their reading range, in
+                # no known direction; look from the next point round the start
+                return self._explore()
             if self.lost >= self.s.lost_scans:
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
             if self.phase != "navigating" and self.lost >= 2:
@@ -264,6 +303,35 @@ class InformedFetch(FetchTask):
         self.path += math.hypot(move.x, move.y)
         return self._do(MoveBase(move))
 
+    def _search(self) -> Action:
+        """``search_step`` towards where one pass alone read the part, facing it; the next scan goes
+        round all four sides."""
+        f, self.focus = self.focus, None
+        bearing, r = math.atan2(f.y, f.x), math.hypot(f.x, f.y)
+        d = self.i.search_step
+        self.search_moves += 1
+        self.lost = 0  # a new place to look from
+        self.all_round = (f"searching ({self.search_moves} of {self.i.max_searches}): one pass read the part "
+                          f"{r:.1f} m away at {math.degrees(bearing):.0f}°")
+        self.path += d
+        return self._do(MoveBase(Rigid2(d * math.cos(bearing), d * math.sin(bearing),
+                                        bearing if self.s.face_part else 0.0)))
+
+    def _explore(self) -> Action:
+        """To the next point ``explore`` m from the start (ahead, left, behind, right of the first
+        heading), facing away from the start; the next scan goes round all four sides."""
+        k = self.explored
+        self.explored += 1
+        a = 0.5 * math.pi * k
+        target = concat(Rigid2(self.i.explore * math.cos(a), self.i.explore * math.sin(a), a), self.origin)
+        d = math.hypot(target.x, target.y)
+        self.lost = 0
+        self.all_round = (f"exploring ({self.explored} of 4): no pass read the part; {self.i.explore:g} m "
+                          f"{('ahead', 'left', 'behind', 'right')[k]} of the start")
+        self.path += d
+        heading = target.yaw if self.s.face_part else 0.0
+        return self._do(MoveBase(Rigid2(target.x, target.y, heading)))
+
     def _reached(self, e: Estimate) -> Action:
         """The part is in reach: the ``navigate`` mode ends here (§6.1), a fetch positions the hand."""
         if self.s.mode == "navigate":
@@ -290,6 +358,9 @@ class InformedFetch(FetchTask):
         super().after_base_move(executed_odom)
         inv = executed_odom.inverse()
         self.misses = [concat(m, inv) for m in self.misses]
+        if self.focus is not None:
+            self.focus = concat(self.focus, inv)
+        self.origin = concat(self.origin, inv)
 
     def measure_again(self) -> Action:
         return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()

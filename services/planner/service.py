@@ -497,12 +497,13 @@ class PlannerNode:
         prox = self.proximity.get(sid)
         if sid in self.sweeps_without_part:
             self.sweeps_without_part.discard(sid)
-            obs = Observation(None, {}, self.hand)
+            obs = Observation(None, {}, self.hand, read=False)
             message = f"sweep {sid} did not see the part's tags"
         elif est is None or (est["status"] == "ok" and prox is None):
             return
         elif est["status"] != "ok":
-            obs = Observation(None, {}, self.hand)
+            op = est.body.get("one_pass")  # rfc.estimate v2: one pass alone read the part there
+            obs = Observation(None, {}, self.hand, None if op is None else (float(op["x"]), float(op["y"])))
             message = f"{est['status']}: {est['message']}"
         else:
             proximity = {}

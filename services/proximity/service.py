@@ -83,6 +83,11 @@ class Settings(ServiceSettings):
         bearing to drive by. Measured on 18 evaluation scenes (docs/sensing.md §5.9): with 30° the
         large hall grasped 3 of 6 against 1, the other rooms 7 of 12 against 10 and the robot time
         doubled, so it is off.
+    one_pass_sigma_deg : float
+        The ``bearing_sigma`` sent with a scan's ``one_pass`` (``rfc.proximity`` v4: a scan that
+        placed none of the part's tags, one pass alone focused them: where that pass came nearest
+        the focus), degrees. On 34 such tags of tuning scenes the bearing from the robot to that
+        place was 11° off the part's (median), 33–37° (p75).
     """
 
     method: str = "multitrack"
@@ -90,11 +95,14 @@ class Settings(ServiceSettings):
     robots: list[str] = field(default_factory=list)
     group_timeout: float = 20.0
     one_pass_bearing_deg: float = 0.0
+    one_pass_sigma_deg: float = 30.0
 
     def check(self) -> None:
         from ..core.errors import ConfigError
 
         self.positive("group_timeout")
+        if not 0.0 < self.one_pass_sigma_deg <= 180.0:
+            raise ConfigError(f"one_pass_sigma_deg is an angle in (0, 180] degrees, got {self.one_pass_sigma_deg}")
         if not 0.0 <= self.one_pass_bearing_deg < 90.0:
             raise ConfigError(f"one_pass_bearing_deg is 0 (off) or an angle under 90 degrees, "
                               f"got {self.one_pass_bearing_deg}")
@@ -125,6 +133,7 @@ class ProximityNode:
         self.last_uncalibrated = ""
         self.unplaced_count = 0
         self.last_unplaced = ""
+        self.one_pass_sent = 0  # unplaced messages that carried a one-pass focus
 
     def set_catalog(self, catalog: Catalog) -> None:
         self.catalog = catalog
@@ -243,14 +252,18 @@ class ProximityNode:
                         unplaced += self.publish_unplaced(gid, g, robot, names, why)
                     continue
                 object_epcs = [e for _, ptags in group_parts for e, _ in ptags]
+                method = self.method_for(robot)
                 try:
-                    pm = proximity_matrix(subset, object_epcs, [e for e, _ in rin], method=self.method_for(robot))
+                    pm = proximity_matrix(subset, object_epcs, [e for e, _ in rin], method=method)
                 except InputError as exc:
-                    # e.g. multitrack: a pass read fewer than 3 of the robot's reference tags
+                    # e.g. multitrack: a pass read fewer than 3 of the robot's reference tags, or
+                    # none of the part tags placed
                     self.uncalibrated += 1
                     self.last_uncalibrated = f"scan {gid}, robot {robot}, parts {names}: {exc}"
                     self.svc.log.warning("%s", self.last_uncalibrated)
-                    unplaced += self.publish_unplaced(gid, g, robot, names, f"method {self.s.method}: {exc}")
+                    for part, ptags in group_parts:
+                        unplaced += self.publish_unplaced(gid, g, robot, [part], f"method {self.s.method}: {exc}",
+                                                          self.one_pass(method, ptags))
                     continue
                 if pm.left_out:
                     self.svc.log.warning("scan %s, robot %s: tags left out: %s", gid, robot, pm.left_out)
@@ -264,7 +277,7 @@ class ProximityNode:
                     if not placed:
                         why = "; ".join(f"{t}: {pm.left_out.get(e, 'not placed')}" for e, t in ptags)
                         why = f"method {self.s.method} placed none of the part's tags ({why})"
-                        unplaced += self.publish_unplaced(gid, g, robot, [part], why)
+                        unplaced += self.publish_unplaced(gid, g, robot, [part], why, self.one_pass(method, ptags))
                         continue
                     rows = [row_of[e] for e, _ in placed]
                     body = {"sweep_id": gid, "robot": robot, "part": part, "status": "ok", "message": "",
@@ -280,14 +293,30 @@ class ProximityNode:
             raise Refused("unknown_tag", f"scan {gid} has no robot with two tags and part with one tag in view "
                           f"(robots {sorted(robots)}, parts {sorted(parts)})")
 
-    def publish_unplaced(self, gid: str, g: dict, robot: str, parts: list[str], why: str) -> list[str]:
+    def one_pass(self, method, ptags: list[tuple[str, str]]) -> dict | None:
+        """Where one pass alone focused the part's tags ``[(epc, tag id)]`` (the method's
+        ``one_pass_focus``, robot frame), for ``rfc.proximity`` v4's ``one_pass``; None if it kept none."""
+        seen = getattr(method, "one_pass_focus", None) or {}
+        pts = [np.asarray(seen[e], float) for e, _ in ptags if e in seen]
+        if not pts:
+            return None
+        x, y = np.mean(pts, axis=0)
+        return {"x": float(x), "y": float(y), "bearing_sigma": math.radians(self.s.one_pass_sigma_deg),
+                "tags": len(pts)}
+
+    def publish_unplaced(self, gid: str, g: dict, robot: str, parts: list[str], why: str,
+                         one_pass: dict | None = None) -> list[str]:
         """Say on the wire that this scan gives ``robot`` no proximity of ``parts``, and why
-        (``rfc.proximity`` status ``unplaced``): its consumers act on it at once. Returns the parts."""
+        (``rfc.proximity`` status ``unplaced``, with ``one_pass`` if one pass alone read
+        them): its consumers act on it at once. Returns the parts."""
         for part in parts:
             message = f"scan {gid}: no proximity of {part} to {robot}: {why}"
-            self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", {
-                "sweep_id": gid, "robot": robot, "part": part, "status": "unplaced", "message": message,
-            }, frame=g["frame"], stamp_ns=g["stamp"])
+            body = {"sweep_id": gid, "robot": robot, "part": part, "status": "unplaced", "message": message}
+            if one_pass is not None:
+                body["one_pass"] = one_pass
+                self.one_pass_sent += 1
+            self.svc.publish(keys.PROXIMITY.key(self.s.prefix, robot=robot, part=part), "rfc.proximity", body,
+                             frame=g["frame"], stamp_ns=g["stamp"])
             self.unplaced_count += 1
             self.last_unplaced = message
         return list(parts)
@@ -307,6 +336,7 @@ def main(settings: Settings, zconf) -> int:
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20],
                                  "uncalibrated": n.uncalibrated, "last_uncalibrated": n.last_uncalibrated[:300],
                                  "unplaced": n.unplaced_count, "last_unplaced": n.last_unplaced[:300],
+                                 "one_pass_sent": n.one_pass_sent,
                                  "late_sweeps": n.late_sweeps,
                                  "hands_known": sorted(n.hands)}
             svc.ready()

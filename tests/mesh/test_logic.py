@@ -327,6 +327,92 @@ def test_a_coarse_scan_without_an_estimate_is_followed_by_one_on_all_four_sides(
     assert isinstance(again, Scan) and again.plan["passes"] == 4
 
 
+def test_a_four_sided_scan_without_an_estimate_drives_towards_where_one_pass_read_the_part():
+    """A search: one pass alone read the part (its focus, no range); once a scan round all four
+    sides from here places nothing either, the base drives search_step towards where that pass read
+    it and scans round four sides again — at most max_searches times, then the lost scans end the
+    task as before."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3),
+                         InformedSettings(max_searches=2))
+    assert task.start().plan["passes"] == 2
+    # the two-pass coarse scan: one pass read the part 3 m away, 60° left: first all four sides from here
+    again = task.on_observation(Observation(None, {}, hand, (1.5, 1.5 * math.sqrt(3))))
+    assert isinstance(again, Scan) and again.plan["passes"] == 4 and task.search_moves == 0
+    move = task.on_observation(Observation(None, {}, hand))  # four sides, nothing: search
+    assert isinstance(move, MoveBase) and task.search_moves == 1 and task.lost == 0
+    assert math.hypot(move.target.x, move.target.y) == pytest.approx(1.5)  # search_step
+    assert math.atan2(move.target.y, move.target.x) == pytest.approx(math.radians(60))
+    assert move.target.yaw == pytest.approx(math.radians(60))  # facing it
+    task.after_base_move(move.target)
+    scan = task.on_motion_done(True)
+    assert isinstance(scan, Scan) and scan.plan["passes"] == 4 and "searching" in scan.why
+    # from there a pass reads it ahead: another search_step
+    move = task.on_observation(Observation(None, {}, hand, (0.7, 0.0)))
+    assert isinstance(move, MoveBase) and move.target.x == pytest.approx(1.5) and task.search_moves == 2
+    task.after_base_move(move.target)
+    task.on_motion_done(True)
+    # the searches spent: lost scans end the task, however often a pass reads it
+    assert isinstance(task.on_observation(Observation(None, {}, hand, (2.0, 0.0))), Scan)
+    assert isinstance(task.on_observation(Observation(None, {}, hand, (2.0, 0.0))), Scan)
+    end = task.on_observation(Observation(None, {}, hand, (2.0, 0.0)))
+    assert isinstance(end, Finish) and not end.success and task.search_moves == 2
+
+
+def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
+    """No pass read the part at all: the base visits the points ``explore`` m ahead, left, behind and
+    right of where the fetch started (carried through the moves), a four-sided scan at each; a scan
+    that read the part but placed nothing does not explore."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=2),
+                         InformedSettings(explore=2.0))
+    task.start()
+    assert task.on_observation(Observation(None, {}, hand, read=False)).plan["passes"] == 4
+    at = Rigid2.identity()  # the base in the start's frame
+    for k, (x, y) in enumerate([(2, 0), (0, 2), (-2, 0), (0, -2)]):
+        move = task.on_observation(Observation(None, {}, hand, read=False))
+        assert isinstance(move, MoveBase) and task.explored == k + 1
+        at = concat(move.target, at)
+        assert (at.x, at.y) == pytest.approx((x, y), abs=1e-9)
+        assert math.remainder(at.yaw - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-9)  # facing out
+        task.after_base_move(move.target)
+        assert "exploring" in task.on_motion_done(True).why
+    # four points visited: the lost scans end it
+    assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Scan)
+    assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Finish)
+    read = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
+    read.start()
+    acts = [read.on_observation(Observation(None, {}, hand)) for _ in range(3)]  # read, not placed, no focus
+    assert [type(a) for a in acts] == [Scan, Scan, Finish] and read.explored == 0
+
+
+def test_without_a_one_pass_focus_the_planner_does_not_search():
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
+    task.start()
+    acts = [task.on_observation(Observation(None, {}, rob.default_hand)) for _ in range(3)]
+    assert [type(a) for a in acts] == [Scan, Scan, Finish] and task.search_moves == 0
+
+
+def test_a_one_pass_focus_is_carried_through_a_base_move():
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    task.on_observation(Observation(None, {}, rob.default_hand, (2.0, 0.0)))
+    task.after_base_move(Rigid2(0.0, 0.0, 0.5 * math.pi))  # turned left: the focus is now on the right
+    assert (task.focus.x, task.focus.y) == pytest.approx((0.0, -2.0))
+
+
 def test_nav_move_is_half_the_distance_capped_and_faces_the_part():
     task = FetchTask(CAT.robot("youbot"), CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_step=1.5))
     m = task.nav_move(Estimate(2.0, 0.0, None))

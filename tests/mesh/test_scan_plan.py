@@ -215,7 +215,7 @@ def _proximity_of_scan(sweeps, world):
     from rfcompass.mesh import codec
 
     back = codec.decode(codec.encode("rfc.proximity", body, frame=out[0][3]))  # valid on the wire, v3
-    assert back.version == 3 and back["status"] == "ok" and np.array_equal(back.body["covariance"], cov)
+    assert back.version == 4 and back["status"] == "ok" and np.array_equal(back.body["covariance"], cov)
     return node, body, _true_distances(world, body)
 
 

@@ -94,7 +94,7 @@ def test_a_scan_that_places_no_part_tag_is_published_as_unplaced_and_the_next_sc
     for m in _sweep_messages(uncalibrated, "bad"):
         node.on_sweep(m, "rfc/reader/sweep")  # no Refused: the sweeps were valid
     (key, msg), = svc.of("rfc.proximity")
-    assert key == "rfc/youbot/proximity/table_leg_3" and msg.version == 3
+    assert key == "rfc/youbot/proximity/table_leg_3" and msg.version == 4
     assert (msg["sweep_id"], msg["status"]) == ("bad", "unplaced")
     assert "at least 3" in msg["message"] and "distance" not in msg.body
     assert node.uncalibrated == 1 and node.unplaced_count == 1 and "robot youbot" in node.last_uncalibrated
@@ -291,6 +291,76 @@ def test_an_unplaced_scan_makes_the_planner_measure_again_without_waiting_for_it
     retry = [m.body for _, m in plan_svc.of("rfc.task.state") if m["event"] == "retry"]
     assert retry and "invalid" in retry[-1]["message"] and "at least 3" in retry[-1]["message"]
     assert planner.task.lost == 1 and planner.retries == 0
+
+
+def test_where_one_pass_alone_read_the_part_goes_with_the_unplaced_scan_to_the_planner(demo_scan):
+    """multitrack leaves out a tag focused by one pass alone but keeps its focus: the proximity sends
+    it as the unplaced scan's ``one_pass`` (v4), the localization passes it on with the invalid
+    estimate (v2) and keeps it out of the fusion, the planner gets it with the observation."""
+    from rfcompass.localization.service import LocalizationNode
+    from rfcompass.localization.service import Settings as LocSettings
+
+    p1, p2 = (next(t.epc for t in PART.tags if t.id == i) for i in ("P1", "P2"))
+
+    class OnePass:
+        name = "stub"
+        partial_sweeps = True
+
+        def __init__(self, focus):
+            self.focus = focus
+
+        def joint(self, sweeps, object_tags, robot_tags):
+            self.left_out = {e: "focused in 1 of the 2 passes that read it" for e in object_tags}
+            self.one_pass_focus = dict(self.focus)
+            return np.full((len(object_tags), len(robot_tags)), np.nan)
+
+    node, svc = _proximity_node(one_pass_sigma_deg=20.0)
+    node.method_for = lambda robot: OnePass({p1: (2.0, 1.0), p2: (2.2, 1.4), "not-a-part-tag": (9.0, 9.0)})
+    for m in _sweep_messages(demo_scan[0], "far"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    (pkey, pmsg), = svc.of("rfc.proximity")
+    assert pmsg.version == 4 and pmsg["status"] == "unplaced" and "1 of the 2 passes" in pmsg["message"]
+    assert pmsg["one_pass"] == pytest.approx({"x": 2.1, "y": 1.2, "bearing_sigma": math.radians(20.0), "tags": 2})
+    assert node.one_pass_sent == 1
+    loc_svc = WireService()
+    loc = LocalizationNode(loc_svc, LocSettings(), CAT)
+    loc.on_proximity(pmsg, pkey)
+    (ekey, est), = loc_svc.of("rfc.estimate")
+    assert est.version == 2 and est["status"] == "invalid" and est["one_pass"] == pmsg["one_pass"]
+    assert not loc.sightings.get(("youbot", PART.name))  # not a fix: nothing fused
+    planner, plan_svc = _planner()
+    (_, first, _), = plan_svc.requests
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "far", "accepted"))
+    seen = []
+    planner.task.on_observation = lambda obs, f=planner.task.on_observation: (seen.append(obs), f(obs))[1]
+    planner.on_proximity(pmsg, pkey)
+    planner.on_estimate(est, ekey)
+    assert seen and seen[0].estimate is None and seen[0].one_pass == pytest.approx((2.1, 1.2))
+    # without a focus the unplaced message carries none
+    node, svc = _proximity_node()
+    node.method_for = lambda robot: OnePass({})
+    for m in _sweep_messages(demo_scan[0], "none"):
+        node.on_sweep(m, "rfc/reader/sweep")
+    (_, pmsg), = svc.of("rfc.proximity")
+    assert pmsg["status"] == "unplaced" and "one_pass" not in pmsg.body
+    with pytest.raises(ConfigError, match="one_pass_sigma_deg"):
+        _proximity_node(one_pass_sigma_deg=0.0)
+
+
+def test_multitrack_keeps_the_focus_of_a_tag_one_pass_alone_read(demo_scan):
+    """The demo's scan with one pass only: its part tags are left out (the passes do not cross) and
+    their one-pass focuses kept, beside the robot's tags' reach."""
+    from rfcompass.proximity import proximity_matrix
+
+    sweeps, _, _ = demo_scan
+    node, _ = _proximity_node()
+    mt = node.method_for("youbot")
+    part = [t.epc for t in PART.tags]
+    base = [t.epc for t in ROBOT.tags if t.body == "base"]
+    with pytest.raises(InputError, match="none of the object tags"):
+        proximity_matrix(sweeps[:1], part, base, method=mt)
+    assert mt.one_pass_focus and set(mt.one_pass_focus) <= set(part)
+    assert all(np.hypot(*p) > 0.5 for p in mt.one_pass_focus.values())
 
 
 # -- scans whose sweeps come slowly -----------------------------------------------------------------

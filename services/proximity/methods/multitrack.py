@@ -298,6 +298,14 @@ class MultiTrack:
         from the robot to the focus is 13° off (median; p75 41°, docs/sensing.md §5.9). None (the
         default) leaves such tags out; the proximity service's ``one_pass_bearing_deg`` sets it
         while the hand is at rest (off by default: through the services it cost more than it gave).
+        Whatever this setting, :attr:`one_pass_focus` keeps for each such tag the antenna's place
+        on that pass nearest its focus (robot frame): the proximity service sends a part's as the
+        ``one_pass`` of a scan that placed none of its tags, a direction for the planner to search
+        in, never a fix. On 34 such tags of two- and four-pass coarse scans of tuning scenes
+        (small_lab and large_hall seeds 101–117) the bearing from the robot to that place was 11°
+        off the part's (median; p75 33° in the large hall, 37° in small_lab), to the focus itself 78° in
+        the large hall and 24° in small_lab (a part beyond the pass, behind the antenna that looks
+        at the robot, can focus on the robot's side of it).
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
@@ -519,6 +527,7 @@ class MultiTrack:
         self.ghosts: dict[str, np.ndarray] = {}
         self.from_one_side: dict[str, str] = {}
         self.one_pass: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self.one_pass_focus: dict[str, np.ndarray] = {}
         refs = self._references(references)
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
@@ -596,9 +605,15 @@ class MultiTrack:
                 lever = float(_lever(p[None, :], seen_xy)[0])
                 if n_good < self.one_sided_passes or self.one_sided is None:
                     self.left_out[e] = why
-                    if n_good == 1 and self.one_pass_bearing is not None and lever >= self.ghost_lever:
-                        # kept aside: a bearing to drive by if the scan places no object tag else
-                        self.one_pass[e] = (p, self._bearing_spread(p, lever))
+                    if n_good == 1 and lever >= self.ghost_lever:
+                        # a direction to search in: where the one pass came nearest its focus (the
+                        # focus's along-track place is measured, its side and range hardly), or with
+                        # one_pass_bearing the focus as a fix for its bearing if the scan places no
+                        # object tag else
+                        ant = mine[0][1]
+                        self.one_pass_focus[e] = ant[int(np.argmin(np.linalg.norm(ant - p[None, :], axis=1)))]
+                        if self.one_pass_bearing is not None:
+                            self.one_pass[e] = (p, self._bearing_spread(p, lever))
                     continue
                 if lever < self.ghost_lever:
                     # from one side, next to the robot's tags: the robot's metal's ghost of a tag
