@@ -24,8 +24,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     read, a bearing without a range), the part lies beyond where the passes cross; the base drives
     ``search_step`` towards it and scans round four sides again, at most ``max_searches`` times.
     **Exploring**: when such a scan read none of the part's tags at all (beyond every pass's
-    reading range, no direction known), the base drives to the next of four points ``explore`` m
-    from where the fetch started and scans from there.
+    reading range, no direction known), the base drives to the next point of rings round where the
+    fetch started (four ``explore`` m out, eight twice as far, ... at most ``max_explores``) and
+    scans from there.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked. Two fine scans in a row that place nothing say the part is not where
@@ -124,9 +125,11 @@ class InformedSettings:
         is mostly beyond it.
     explore : float
         When a scan round all four sides read none of the part's tags (no pass came within their
-        reading range), the base drives to the next of four points this far from where the fetch
-        started — ahead, left, behind, right of its first heading — and scans again, metres
-        (0: never).
+        reading range), the base drives to the next point of rings round where the fetch started
+        and scans again (:func:`explore_points`): four points this far out (ahead, left, behind,
+        right of its first heading), then eight twice as far, and so on, metres (0: never).
+    max_explores : int
+        Points of the exploration in a fetch (12: the first two rings).
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -142,6 +145,25 @@ class InformedSettings:
     max_searches: int = 3
     search_step: float = 1.5
     explore: float = 2.5
+    max_explores: int = 12
+
+
+def explore_points(spacing: float, count: int) -> list[tuple[float, float]]:
+    """The first ``count`` points of the exploration round a start, as (distance, bearing): ring
+    ``n`` (1, 2, ...) holds ``4 n`` points ``n · spacing`` out, evenly round, visited
+    counter-clockwise; ring 1 starts straight ahead, each later ring half a step on from the last
+    point of the one before (points of one ring then lie between those of the next)."""
+    out: list[tuple[float, float]] = []
+    n, a = 1, 0.0
+    while len(out) < count:
+        step = 2 * math.pi / (4 * n)
+        for j in range(4 * n):
+            if len(out) == count:
+                break
+            out.append((n * spacing, math.remainder(a + j * step, 2 * math.pi)))
+        a += (4 * n - 1) * step + 0.5 * 2 * math.pi / (4 * (n + 1))
+        n += 1
+    return out
 
 
 def centre_sigma(e: Estimate) -> float:
@@ -262,7 +284,7 @@ class InformedFetch(FetchTask):
                 # beyond what these scans cross at; drive towards where that pass read it
                 return self._search()
             if (self.phase == "navigating" and self.scanned_round and not obs.read and self.i.explore > 0
-                    and self.explored < 4 and self.last is None):
+                    and self.explored < self.i.max_explores and self.last is None):
                 # no pass round here read the part at all: it is beyond their reading range, in
                 # no known direction; look from the next point round the start
                 return self._explore()
@@ -318,16 +340,15 @@ class InformedFetch(FetchTask):
                                         bearing if self.s.face_part else 0.0)))
 
     def _explore(self) -> Action:
-        """To the next point ``explore`` m from the start (ahead, left, behind, right of the first
-        heading), facing away from the start; the next scan goes round all four sides."""
-        k = self.explored
+        """To the next point of the rings round the start (``explore``), facing away from the start;
+        the next scan goes round all four sides."""
+        r, a = explore_points(self.i.explore, self.explored + 1)[-1]
         self.explored += 1
-        a = 0.5 * math.pi * k
-        target = concat(Rigid2(self.i.explore * math.cos(a), self.i.explore * math.sin(a), a), self.origin)
+        target = concat(Rigid2(r * math.cos(a), r * math.sin(a), a), self.origin)
         d = math.hypot(target.x, target.y)
         self.lost = 0
-        self.all_round = (f"exploring ({self.explored} of 4): no pass read the part; {self.i.explore:g} m "
-                          f"{('ahead', 'left', 'behind', 'right')[k]} of the start")
+        self.all_round = (f"exploring ({self.explored} of {self.i.max_explores}): no pass read the part; "
+                          f"{r:g} m from the start at {math.degrees(a):.0f}° of its heading")
         self.path += d
         heading = target.yaw if self.s.face_part else 0.0
         return self._do(MoveBase(Rigid2(target.x, target.y, heading)))

@@ -86,8 +86,8 @@ class Settings(ServiceSettings):
     one_pass_sigma_deg : float
         The ``bearing_sigma`` sent with a scan's ``one_pass`` (``rfc.proximity`` v4: a scan that
         placed none of the part's tags, one pass alone focused them: where that pass came nearest
-        the focus), degrees. On 34 such tags of tuning scenes the bearing from the robot to that
-        place was 11° off the part's (median), 33–37° (p75).
+        the focus), degrees. On 55 such tags of tuning scenes the bearing from the robot to that
+        place was 12° off the part's (median), 36° (p75; docs/sensing.md §5.10).
     """
 
     method: str = "multitrack"

@@ -364,18 +364,19 @@ def test_a_four_sided_scan_without_an_estimate_drives_towards_where_one_pass_rea
 
 def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
     """No pass read the part at all: the base visits the points ``explore`` m ahead, left, behind and
-    right of where the fetch started (carried through the moves), a four-sided scan at each; a scan
-    that read the part but placed nothing does not explore."""
+    right of where the fetch started (carried through the moves), then twice as far between them, a
+    four-sided scan at each; a scan that read the part but placed nothing does not explore."""
     from rfcompass.planner.informed import InformedFetch, InformedSettings
 
     rob = CAT.robot("youbot")
     hand = rob.default_hand
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=2),
-                         InformedSettings(explore=2.0))
+                         InformedSettings(explore=2.0, max_explores=5))
     task.start()
     assert task.on_observation(Observation(None, {}, hand, read=False)).plan["passes"] == 4
     at = Rigid2.identity()  # the base in the start's frame
-    for k, (x, y) in enumerate([(2, 0), (0, 2), (-2, 0), (0, -2)]):
+    a = math.radians(270 + 22.5)  # the second ring: twice as far, half its step on from the first's last
+    for k, (x, y) in enumerate([(2, 0), (0, 2), (-2, 0), (0, -2), (4 * math.cos(a), 4 * math.sin(a))]):
         move = task.on_observation(Observation(None, {}, hand, read=False))
         assert isinstance(move, MoveBase) and task.explored == k + 1
         at = concat(move.target, at)
@@ -383,13 +384,30 @@ def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
         assert math.remainder(at.yaw - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-9)  # facing out
         task.after_base_move(move.target)
         assert "exploring" in task.on_motion_done(True).why
-    # four points visited: the lost scans end it
+    # max_explores points visited: the lost scans end it
     assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Scan)
     assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Finish)
     read = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
     read.start()
     acts = [read.on_observation(Observation(None, {}, hand)) for _ in range(3)]  # read, not placed, no focus
     assert [type(a) for a in acts] == [Scan, Scan, Finish] and read.explored == 0
+
+
+def test_the_exploration_rings_cover_the_room_round_the_start_evenly():
+    from rfcompass.planner.informed import explore_points
+
+    pts = explore_points(2.5, 12)
+    assert [r for r, _ in pts] == [2.5] * 4 + [5.0] * 8
+    assert [round(math.degrees(a)) % 360 for _, a in pts[:4]] == [0, 90, 180, 270]
+    ring2 = sorted(round(math.degrees(a) % 360, 1) for _, a in pts[4:])
+    assert ring2 == [22.5 + 45 * j for j in range(8)]
+    # every place 2-6 m from the start lies within 2.4 m of a point (a four-sided scan's passes read
+    # the part's tags to about 3 m from the robot, docs/sensing.md section 5.10)
+    xy = np.array([(r * math.cos(a), r * math.sin(a)) for r, a in pts])
+    g = np.array([(d * math.cos(t), d * math.sin(t)) for d in np.linspace(2, 6, 17)
+                  for t in np.linspace(-math.pi, math.pi, 73)])
+    assert np.max(np.min(np.linalg.norm(g[:, None] - xy[None], axis=2), axis=1)) < 2.4
+    assert len(explore_points(1.0, 30)) == 30 and explore_points(1.0, 0) == []
 
 
 def test_without_a_one_pass_focus_the_planner_does_not_search():

@@ -301,11 +301,11 @@ class MultiTrack:
         Whatever this setting, :attr:`one_pass_focus` keeps for each such tag the antenna's place
         on that pass nearest its focus (robot frame): the proximity service sends a part's as the
         ``one_pass`` of a scan that placed none of its tags, a direction for the planner to search
-        in, never a fix. On 34 such tags of two- and four-pass coarse scans of tuning scenes
-        (small_lab and large_hall seeds 101–117) the bearing from the robot to that place was 11°
-        off the part's (median; p75 33° in the large hall, 37° in small_lab), to the focus itself 78° in
-        the large hall and 24° in small_lab (a part beyond the pass, behind the antenna that looks
-        at the robot, can focus on the robot's side of it).
+        in, never a fix. On 55 such tags of two- and four-pass coarse scans of tuning scenes
+        of the three rooms (``tools/one_pass_bearing.py``, docs/sensing.md §5.10) the bearing from
+        the robot to that place was 12° off the part's (median; p75 36°), to the focus itself 32°
+        (p75 83°; 81° median in the large hall: a part beyond the pass, behind the antenna that
+        looks at the robot, can focus on the robot's side of it).
     local_length : float
         Given (metres, > 0), each unknown tag is located again with every pass's pose refined
         on its references weighted by ``exp(-(distance to the tag / local_length)**2 / 2)``.
