@@ -200,6 +200,7 @@ class InformedFetch(FetchTask):
         self.search_moves = 0  # moves towards such a focus
         self.scanned_round = False  # the last scan asked for went round all four sides
         self.origin = Rigid2.identity()  # where the fetch started (base frame, carried through moves)
+        self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
 
     # -- scans -----------------------------------------------------------------------------
@@ -330,7 +331,7 @@ class InformedFetch(FetchTask):
         round all four sides."""
         f, self.focus = self.focus, None
         bearing, r = math.atan2(f.y, f.x), math.hypot(f.x, f.y)
-        d = self.i.search_step
+        d = min(self.i.search_step, self.s.max_step)
         self.search_moves += 1
         self.lost = 0  # a new place to look from
         self.all_round = (f"searching ({self.search_moves} of {self.i.max_searches}): one pass read the part "
@@ -344,14 +345,23 @@ class InformedFetch(FetchTask):
         the next scan goes round all four sides."""
         r, a = explore_points(self.i.explore, self.explored + 1)[-1]
         self.explored += 1
-        target = concat(Rigid2(r * math.cos(a), r * math.sin(a), a), self.origin)
-        d = math.hypot(target.x, target.y)
+        self.goal = concat(Rigid2(r * math.cos(a), r * math.sin(a), a), self.origin)
         self.lost = 0
         self.all_round = (f"exploring ({self.explored} of {self.i.max_explores}): no pass read the part; "
                           f"{r:g} m from the start at {math.degrees(a):.0f}° of its heading")
-        self.path += d
-        heading = target.yaw if self.s.face_part else 0.0
-        return self._do(MoveBase(Rigid2(target.x, target.y, heading)))
+        return self._leg()
+
+    def _leg(self) -> Action:
+        """The next straight leg towards :attr:`goal`, ``max_step`` at most (the robot's guard refuses
+        longer steps), facing along it; the last one ends the goal."""
+        g = self.goal
+        d = math.hypot(g.x, g.y)
+        step = min(d, self.s.max_step)
+        if step >= d - 1e-9:
+            self.goal = None
+        b = math.atan2(g.y, g.x)
+        self.path += step
+        return self._do(MoveBase(Rigid2(step * math.cos(b), step * math.sin(b), b if self.s.face_part else 0.0)))
 
     def _reached(self, e: Estimate) -> Action:
         """The part is in reach: the ``navigate`` mode ends here (§6.1), a fetch positions the hand."""
@@ -381,6 +391,8 @@ class InformedFetch(FetchTask):
         self.misses = [concat(m, inv) for m in self.misses]
         if self.focus is not None:
             self.focus = concat(self.focus, inv)
+        if self.goal is not None:
+            self.goal = concat(self.goal, inv)
         self.origin = concat(self.origin, inv)
 
     def measure_again(self) -> Action:
@@ -389,6 +401,9 @@ class InformedFetch(FetchTask):
     def on_motion_done(self, ok: bool, message: str = "") -> Action:
         last = self.pending
         if isinstance(last, MoveBase):
+            if ok and self.goal is not None:
+                return self._leg()  # on towards the exploration's point
+            self.goal = None
             if not ok:
                 t = last.target
                 if math.hypot(t.x, t.y) / 2 >= self.s.min_step:

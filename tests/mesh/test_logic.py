@@ -377,13 +377,15 @@ def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
     at = Rigid2.identity()  # the base in the start's frame
     a = math.radians(270 + 22.5)  # the second ring: twice as far, half its step on from the first's last
     for k, (x, y) in enumerate([(2, 0), (0, 2), (-2, 0), (0, -2), (4 * math.cos(a), 4 * math.sin(a))]):
-        move = task.on_observation(Observation(None, {}, hand, read=False))
-        assert isinstance(move, MoveBase) and task.explored == k + 1
-        at = concat(move.target, at)
+        act = task.on_observation(Observation(None, {}, hand, read=False))
+        assert task.explored == k + 1
+        while isinstance(act, MoveBase):  # in legs of max_step at most (the guard refuses longer steps)
+            assert math.hypot(act.target.x, act.target.y) <= task.s.max_step + 1e-9
+            at = concat(act.target, at)
+            task.after_base_move(act.target)
+            act = task.on_motion_done(True)
         assert (at.x, at.y) == pytest.approx((x, y), abs=1e-9)
-        assert math.remainder(at.yaw - math.atan2(y, x), 2 * math.pi) == pytest.approx(0.0, abs=1e-9)  # facing out
-        task.after_base_move(move.target)
-        assert "exploring" in task.on_motion_done(True).why
+        assert isinstance(act, Scan) and act.plan["passes"] == 4 and "exploring" in act.why
     # max_explores points visited: the lost scans end it
     assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Scan)
     assert isinstance(task.on_observation(Observation(None, {}, hand, read=False)), Finish)
