@@ -148,9 +148,11 @@ class Scan:
 
 @dataclass(frozen=True)
 class MoveBase:
-    """Move the base by ``target`` (displacement in the current base frame)."""
+    """Move the base by ``target`` (displacement in the current base frame); ``why``, when the move
+    is not the estimate's (a search, the exploration)."""
 
     target: Rigid2
+    why: str = ""
 
 
 @dataclass(frozen=True)

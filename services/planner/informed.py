@@ -338,7 +338,7 @@ class InformedFetch(FetchTask):
                           f"{r:.1f} m away at {math.degrees(bearing):.0f}°")
         self.path += d
         return self._do(MoveBase(Rigid2(d * math.cos(bearing), d * math.sin(bearing),
-                                        bearing if self.s.face_part else 0.0)))
+                                        bearing if self.s.face_part else 0.0), self.all_round))
 
     def _explore(self) -> Action:
         """To the next point of the rings round the start (``explore``), facing away from the start;
@@ -361,7 +361,8 @@ class InformedFetch(FetchTask):
             self.goal = None
         b = math.atan2(g.y, g.x)
         self.path += step
-        return self._do(MoveBase(Rigid2(step * math.cos(b), step * math.sin(b), b if self.s.face_part else 0.0)))
+        return self._do(MoveBase(Rigid2(step * math.cos(b), step * math.sin(b), b if self.s.face_part else 0.0),
+                                 self.all_round or ""))
 
     def _reached(self, e: Estimate) -> Action:
         """The part is in reach: the ``navigate`` mode ends here (§6.1), a fetch positions the hand."""

@@ -522,7 +522,7 @@ class PlannerNode:
         if obs.estimate is not None:
             self.publish_state("observation", message or _describe(action))
         else:
-            self.publish_state("retry", message)
+            self.publish_state("retry", f"{message}; next: {_describe(action)}")
         self.execute(action)
 
     def on_cmd_state(self, msg: Message, key: str) -> None:
@@ -680,14 +680,15 @@ def robot_guard(svc: Service, driver: str = "world", cell: str = "", timeout: fl
 def _describe(action: Action) -> str:
     if isinstance(action, MoveBase):
         t = action.target
-        return f"move base ({t.x:+.2f}, {t.y:+.2f}) m, turn {np.degrees(t.yaw):+.0f}°"
+        why = f" ({action.why})" if action.why else ""
+        return f"move base ({t.x:+.2f}, {t.y:+.2f}) m, turn {np.degrees(t.yaw):+.0f}°{why}"
     if isinstance(action, MoveHand):
         t = action.target
         return f"hand to ({t.x:.3f}, {t.y:.3f}) m, {np.degrees(t.yaw):+.0f}°"
     if isinstance(action, PlanGrasp):
         return "ask for a grasp"
     if isinstance(action, Scan):
-        return "measure again"
+        return f"scan ({action.why})" if action.why else "measure again"
     return type(action).__name__
 
 
