@@ -147,6 +147,18 @@ class InformedSettings:
     explore: float = 2.5
     max_explores: int = 12
 
+    def __post_init__(self):
+        from ..core.errors import ConfigError
+
+        for name in ("max_searches", "max_explores", "max_fine", "max_search"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"informed.{name} is a count (an integer >= 0), got {v!r}")
+        if not (isinstance(self.search_step, int | float) and math.isfinite(self.search_step) and self.search_step > 0):
+            raise ConfigError(f"informed.search_step is a length in metres > 0, got {self.search_step!r}")
+        if not (isinstance(self.explore, int | float) and math.isfinite(self.explore) and self.explore >= 0):
+            raise ConfigError(f"informed.explore is a length in metres >= 0 (0: no exploration), got {self.explore!r}")
+
 
 def explore_points(spacing: float, count: int) -> list[tuple[float, float]]:
     """The first ``count`` points of the exploration round a start, as (distance, bearing): ring

@@ -412,6 +412,16 @@ def test_the_exploration_rings_cover_the_room_round_the_start_evenly():
     assert len(explore_points(1.0, 30)) == 30 and explore_points(1.0, 0) == []
 
 
+@pytest.mark.parametrize("bad", [{"max_searches": -1}, {"max_explores": 2.5}, {"search_step": 0.0},
+                                 {"explore": float("nan")}, {"explore": "far"}, {"max_fine": True}])
+def test_the_search_settings_are_checked_with_a_clear_error(bad):
+    from rfcompass.core.errors import ConfigError
+    from rfcompass.planner.service import Settings as PlannerServiceSettings
+
+    with pytest.raises(ConfigError, match=f"informed.{next(iter(bad))}"):
+        PlannerServiceSettings(informed=bad).check()
+
+
 def test_without_a_one_pass_focus_the_planner_does_not_search():
     from rfcompass.planner.informed import InformedFetch
 
