@@ -23,10 +23,10 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     alone read the part (the scan's ``one_pass``, ``rfc.estimate`` v2: where on that pass it was
     read, a bearing without a range), the part lies beyond where the passes cross; the base drives
     ``search_step`` towards it and scans round four sides again, at most ``max_searches`` times.
-    **Exploring**: when such a scan read none of the part's tags at all (beyond every pass's
-    reading range, no direction known), the base drives to the next point of rings round where the
-    fetch started (four ``explore`` m out, eight twice as far, ... at most ``max_explores``) and
-    scans from there.
+    **Exploring**: when such a scan read none of the part's tags at all and no scan has placed it
+    yet (beyond every pass's reading range, no direction known), the base drives to the next point
+    of rings round where the fetch started (four ``explore`` m out, eight twice as far, ... at most
+    ``max_explores``) and scans from there.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked. Two fine scans in a row that place nothing say the part is not where
@@ -210,7 +210,6 @@ class InformedFetch(FetchTask):
         self.parking = False  # the hand goes back to rest before a coarse scan (fine scans placed nothing)
         self.focus: Rigid2 | None = None  # where one pass alone read the part since the last search (base frame)
         self.search_moves = 0  # moves towards such a focus
-        self.scanned_round = False  # the last scan asked for went round all four sides
         self.origin = Rigid2.identity()  # where the fetch started (base frame, carried through moves)
         self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
@@ -224,10 +223,14 @@ class InformedFetch(FetchTask):
             why = "the last scan placed no part tag" if self.lost else self.all_round
             self.all_round = None
             plan["passes"] = max(int(plan.get("passes", 2)), 4)
-            self.scanned_round = True
             return self._do(Scan(plan, f"coarse, four sides: {why}"))
-        self.scanned_round = False
         return self._do(Scan(plan, "coarse: where to drive"))
+
+    def went_round(self) -> bool:
+        """Whether the scan just observed was a coarse one round all four sides (so is every coarse
+        scan of a ``coarse`` plan with four passes)."""
+        return (self.phase == "navigating" and isinstance(self.pending, Scan)
+                and int((self.pending.plan or {}).get("passes", 0)) >= 4)
 
     def fine_scan(self) -> Action:
         plan = dict(self.i.fine)
@@ -291,16 +294,16 @@ class InformedFetch(FetchTask):
             self.lost += 1
             if obs.one_pass is not None:
                 self.focus = Rigid2(obs.one_pass[0], obs.one_pass[1], 0.0)
-            if (self.phase == "navigating" and self.scanned_round and self.focus is not None
-                    and self.search_moves < self.i.max_searches):
-                # all four sides from here placed nothing, but one pass read the part: it is
-                # beyond what these scans cross at; drive towards where that pass read it
-                return self._search()
-            if (self.phase == "navigating" and self.scanned_round and not obs.read and self.i.explore > 0
-                    and self.explored < self.i.max_explores and self.last is None):
-                # no pass round here read the part at all: it is beyond their reading range, in
-                # no known direction; look from the next point round the start
-                return self._explore()
+            if self.went_round():
+                if self.focus is not None and self.search_moves < self.i.max_searches:
+                    # all four sides from here placed nothing, but one pass read the part: it is
+                    # beyond what these scans cross at; drive towards where that pass read it
+                    return self._search()
+                if not obs.read and self.i.explore > 0 and self.explored < self.i.max_explores and self.last is None:
+                    # no pass round here read the part at all, nor has any scan placed it: it is
+                    # beyond their reading range, in no known direction; look from the next point
+                    # round the start
+                    return self._explore()
             if self.lost >= self.s.lost_scans:
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
             if self.phase != "navigating" and self.lost >= 2:

@@ -422,6 +422,17 @@ def test_the_search_settings_are_checked_with_a_clear_error(bad):
         PlannerServiceSettings(informed=bad).check()
 
 
+def test_a_coarse_plan_of_four_passes_goes_round_already_and_searches_after_its_first_scan():
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    coarse = {"passes": 4, "length": 2.0, "stand": 1.2, "speed": 0.5}
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), informed=InformedSettings(coarse=coarse))
+    assert task.start().plan["passes"] == 4 and task.went_round()
+    move = task.on_observation(Observation(None, {}, rob.default_hand, (0.0, 2.0)))
+    assert isinstance(move, MoveBase) and task.search_moves == 1 and "searching" in move.why
+
+
 def test_without_a_one_pass_focus_the_planner_does_not_search():
     from rfcompass.planner.informed import InformedFetch
 
