@@ -357,6 +357,8 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
         "messages": rec.count, "invalid": rec.invalid[:50], "keys": rec.seen,
         "rejected": {k: v["counters"]["rejected"] for k, v in stats.items()},
         "errors": {k: v["counters"]["errors"] for k, v in stats.items()},
+        # messages of recovered keys lost and no longer in the publisher's cache (rfc.status v3)
+        "missed": {k: v["counters"].get("missed", 0) for k, v in stats.items()},
         "exit_codes": codes,
         "restarts": supervision["restarts"],
         "faults": fault_summary(supervision, rec.states, task_id, stats),
@@ -388,6 +390,9 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
     bad = {k: v for k, v in summary["rejected"].items() if v}
     if bad:
         print(f"  rejected inputs: {bad}")
+    lost = {k: v for k, v in summary["missed"].items() if v}
+    if lost:
+        print(f"  messages lost and no longer cached: {lost}")
     again = {k: v for k, v in summary["restarts"].items() if v}
     if again or supervision["given_up"]:
         print(f"  restarts: {again or 'none'}" + (f"; given up: {sorted(supervision['given_up'])}"

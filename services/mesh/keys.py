@@ -76,6 +76,13 @@ class QoS:
         Send at once instead of batching (small messages where latency matters).
     reliable : bool
         Reliable transport (retransmitted by the link) rather than best effort.
+    recover : int
+        Samples the publisher keeps for subscribers that missed them (0: none). A reliable link
+        loses nothing while it lasts, but what is sent while a router restarts or a link is down is
+        gone; with ``recover`` the key is published by a Zenoh advanced publisher (``zenoh.ext``:
+        this many samples cached, a sporadic heartbeat of its sequence number) and read by an
+        advanced subscriber that detects a gap and queries the publisher's cache for it. What is
+        no longer cached is counted as ``missed`` in the subscriber's status, never silently lost.
     why : str
         The reason for these choices, in words (the key table and ``docs/wire.md`` print it).
     """
@@ -84,6 +91,7 @@ class QoS:
     priority: str = "data"
     express: bool = False
     reliable: bool = True
+    recover: int = 0
     why: str = ""
 
     def __post_init__(self):
@@ -91,10 +99,13 @@ class QoS:
             raise ValueError(f"congestion is 'block' or 'drop', not {self.congestion!r}")
         if self.priority not in PRIORITIES:
             raise ValueError(f"priority is one of {PRIORITIES}, not {self.priority!r}")
+        if isinstance(self.recover, bool) or not isinstance(self.recover, int) or self.recover < 0:
+            raise ValueError(f"recover is a number of samples >= 0, not {self.recover!r}")
 
     def describe(self) -> str:
         return (f"{'reliable' if self.reliable else 'best effort'}, {self.congestion}, {self.priority}"
-                + (", express" if self.express else ""))
+                + (", express" if self.express else "")
+                + (f", recovered (last {self.recover} cached)" if self.recover else ""))
 
     def zenoh_options(self) -> dict:
         """Keyword arguments for ``Session.declare_publisher`` / ``put``."""
@@ -234,12 +245,14 @@ SCAN = KeySpec("scan", "{prefix}/{reader}/scan", "queryable", "rfc.scan.request"
                frame="", reply_frame="{reader}/odom")
 READS = KeySpec("reads", "{prefix}/{reader}/reads", "publication", "rfc.reads", None,
                 "reader (world, LLRP)", "tag_sensing", put=("world",), sub=("tag_sensing", MONITOR),
-                qos=QoS(why="a lost batch costs its pass; large and many: batched, below commands and state"),
+                qos=QoS(recover=64, why="a lost batch costs its pass; large and many: batched, below commands and "
+                        "state; recovered from the reader's cache (ten passes of batches)"),
                 frame="{reader}/odom")
 WHEEL = KeySpec("wheel", "{prefix}/{robot}/wheel", "publication", "rfc.wheel", None,
                 "robot base (world)", "odometry", put=("world",), sub=("odometry", MONITOR),
-                qos=QoS(priority="data_high", why="increments: a lost one is an odometry error for good; small, "
-                                                  "ahead of the reads"),
+                qos=QoS(priority="data_high", recover=256,
+                        why="increments: a lost one is an odometry error for good, so recovered (12 s of them); "
+                            "small, ahead of the reads"),
                 frame="{robot}/base")
 ODOM = KeySpec("odom", "{prefix}/{robot}/odom", "publication + queryable", "rfc.odom", "rfc.odom",
                "odometry; the router keeps the latest", "localization, planner, ros2; a restarted odometry asks",
@@ -254,22 +267,24 @@ ARM = KeySpec("arm", "{prefix}/{robot}/arm", "publication + queryable", "rfc.arm
               put=("world",),
               sub=("localization", "planner", "proximity", "ros2", MONITOR, ROUTER), serve=(ROUTER,),
               get=("planner", "localization", MONITOR),
-              qos=QoS(priority="data_high", why="sent only when the arm moves: a lost one leaves a wrong hand pose"),
+              qos=QoS(priority="data_high", recover=8,
+                      why="sent only when the arm moves: a lost one leaves a wrong hand pose, so recovered"),
               frame="{robot}/base", reply_frame="{robot}/base")
 SWEEP = KeySpec("sweep", "{prefix}/{reader}/sweep", "publication", "rfc.sweep", None,
                 "tag_sensing", "proximity", put=("tag_sensing",), sub=("proximity", "planner", MONITOR),
-                qos=QoS(why="one per pass: a lost one costs the pass"),
+                qos=QoS(recover=32, why="one per pass: a lost one costs the pass, so recovered"),
                 frame="{reader}/odom")
 PROXIMITY = KeySpec("proximity", "{prefix}/{robot}/proximity/{part}", "publication", "rfc.proximity", None,
                     "proximity", "localization, planner", put=("proximity",),
                     sub=("localization", "planner", "mocap", MONITOR),
-                    qos=QoS(why="one per scan: a lost one costs the scan"),
+                    qos=QoS(recover=16, why="one per scan: a lost one costs the scan, so recovered"),
                     frame="{reader}/odom")
 ESTIMATE = KeySpec("estimate", "{prefix}/{robot}/estimate/{part}", "publication + queryable", "rfc.estimate",
                    "rfc.estimate", "localization", "planner, ros2, anyone", put=("localization", "mocap"),
                    sub=("planner", "ros2", MONITOR, EVALUATION), serve=("localization", "mocap"),
                    get=("planner", OPERATOR, MONITOR, EVALUATION),
-                   qos=QoS(why="one per scan, the step's input: a lost one costs the scan (and the planner's wait)"),
+                   qos=QoS(recover=16, why="one per scan, the step's input: a lost one costs the scan (and the "
+                                         "planner's wait), so recovered"),
                    frame="{robot}/base", reply_frame="{robot}/base")
 GRASP = KeySpec("grasp", "{prefix}/{robot}/grasp/{part}", "queryable", "rfc.grasp.request", "rfc.grasp",
                 "grasp", "planner", serve=("grasp",), get=("planner", OPERATOR),
@@ -281,8 +296,8 @@ CMD = KeySpec("cmd", "{prefix}/{robot}/cmd", "publication", "rfc.cmd", None,
               frame="{robot}/base")
 CMD_STATE = KeySpec("cmd_state", "{prefix}/{robot}/cmd/state", "publication", "rfc.cmd.state", None,
                     "robot (world)", "planner", put=("world",), sub=("planner", MONITOR, EVALUATION),
-                    qos=QoS(priority="interactive_high", express=True,
-                            why="the planner waits on it: never dropped, ahead of data, sent at once"),
+                    qos=QoS(priority="interactive_high", express=True, recover=16,
+                            why="the planner waits on it: never dropped, recovered, ahead of data, sent at once"),
                     frame="{robot}/base")
 TASK = KeySpec("task", "{prefix}/{robot}/task", "queryable", "rfc.task", "rfc.task.state", "planner", "user",
                serve=("planner",), get=(OPERATOR, EVALUATION),

@@ -144,7 +144,7 @@ def render(snapshot: dict, services: dict, status: dict, seen: dict[str, int] | 
         lines.append("(nothing received yet)")
     lines.append("")
     lines.append(f"{'service/instance':<26} {'state':<34} {'up s':>7} {'rst':>5} {'in':>7} {'out':>7} {'rej':>5} "
-                 f"{'err':>4}  last error")
+                 f"{'err':>4} {'miss':>4}  last error")
     seen = seen or {}
     for name in sorted(services):
         for inst in sorted(services[name]):
@@ -156,7 +156,7 @@ def render(snapshot: dict, services: dict, status: dict, seen: dict[str, int] | 
             back = seen.get(keys.SVC_TOKEN.key(prefix, service=name, instance=inst), 0)
             rst = f"{st.get('restarts', 0)}" + (f"+{back}" if back else "")
             lines.append(f"{name + '/' + inst:<26} {st['state'][:34]:<34} {st['uptime_s']:>7.1f} {rst:>5} "
-                         f"{c['in']:>7} {c['out']:>7} {c['rejected']:>5} {c['errors']:>4}  "
+                         f"{c['in']:>7} {c['out']:>7} {c['rejected']:>5} {c['errors']:>4} {c.get('missed', 0):>4}  "
                          f"{(st['last_error'] or '')[:60]}")
     if not services:
         lines.append("(no service token seen)")

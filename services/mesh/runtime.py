@@ -54,6 +54,7 @@ log = logging.getLogger("rfcompass.mesh")
 
 # How often the loop looks at the stop flag when idle, seconds (signals only set a flag).
 _POLL = 0.1
+HEARTBEAT_S = 0.5  # an advanced publisher tells its last sequence number this often (when it changed)
 
 
 def _encoding(schema: str):
@@ -225,8 +226,9 @@ class Service:
         self.session = None
         self.started_ns = time.time_ns()
         self._t0 = time.monotonic()
-        self.counters = {"in": 0, "out": 0, "rejected": 0, "errors": 0, "dropped": 0, "queries": 0}
-        self.key_counters: dict[str, dict[str, int]] = defaultdict(lambda: {"in": 0, "out": 0, "rejected": 0})
+        self.counters = {"in": 0, "out": 0, "rejected": 0, "errors": 0, "dropped": 0, "queries": 0, "missed": 0}
+        self.key_counters: dict[str, dict[str, int]] = defaultdict(lambda: {"in": 0, "out": 0, "rejected": 0,
+                                                                            "missed": 0})
         self.last_error: str | None = None
         self.last_error_ns: int | None = None
         self.state = "starting"
@@ -280,9 +282,25 @@ class Service:
         ``expect`` names the schema(s) accepted here; ``None`` accepts any known schema.
         """
         route = _Route("sub", keyexpr, handler, expect)
-        sub = self.session.declare_subscriber(keyexpr, lambda sample: self._put(("sample", route, sample)))
+        sub = self._declare_subscriber(keyexpr, lambda sample: self._put(("sample", route, sample)))
         self._stack.callback(sub.undeclare)
         self.key_counters[keyexpr]
+
+    def _declare_subscriber(self, keyexpr: str, cb):
+        """A plain subscriber, or an advanced one where the key table asks for recovery.
+
+        The advanced subscriber (``zenoh.ext``) follows each advanced publisher's heartbeat, detects
+        a gap in its sequence and queries its cache for the missing samples, which then arrive in
+        order through ``cb``; samples no longer cached are counted ``missed`` on ``keyexpr``.
+        """
+        if not keys.qos_of(keyexpr, self.prefix).recover:
+            return self.session.declare_subscriber(keyexpr, cb)
+        import zenoh.ext as zx
+
+        sub = zx.declare_advanced_subscriber(self.session, keyexpr, cb, recovery=zx.RecoveryConfig(heartbeat=True))
+        listener = sub.sample_miss_listener(lambda miss: self._put(("miss", keyexpr, int(miss.nb))))
+        self._stack.callback(listener.undeclare)
+        return sub
 
     def subscribe_raw(self, keyexpr: str, handler: Callable[[Any], Any]) -> None:
         """Call ``handler(sample)`` in the loop with the undecoded Zenoh sample (monitors, recorders)."""
@@ -325,8 +343,17 @@ class Service:
         if key not in self._publishers:
             # the key table's QoS: BLOCK where a lost message costs a pass or a command (Zenoh's
             # default DROP lost reads batches, and so whole passes, under load), priorities, express
-            pub = self.session.declare_publisher(key, encoding=_encoding(schema),
-                                                 **keys.qos_of(key, self.prefix).zenoh_options())
+            qos = keys.qos_of(key, self.prefix)
+            if qos.recover:
+                # kept for subscribers that miss some (a router restart, a link down): they ask
+                import zenoh.ext as zx
+
+                pub = zx.declare_advanced_publisher(
+                    self.session, key, encoding=_encoding(schema), **qos.zenoh_options(),
+                    cache=zx.CacheConfig(qos.recover),
+                    sample_miss_detection=zx.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_S))
+            else:
+                pub = self.session.declare_publisher(key, encoding=_encoding(schema), **qos.zenoh_options())
             self._stack.callback(pub.undeclare)
             self._publishers[key] = Publisher(self, key, schema, pub)
         return self._publishers[key]
@@ -532,6 +559,11 @@ class Service:
             self._guard(f"liveliness {key}", handler, key, alive)
         elif kind == "call" and event[1] is not None:
             self._guard("call", event[1])
+        elif kind == "miss":
+            _, keyexpr, n = event
+            self._count(keyexpr, "missed", n)
+            self._remember(f"{n} message(s) on {keyexpr} missed: no longer in the publisher's cache")
+            self.log.warning("%d message(s) on %s missed and no longer in the publisher's cache", n, keyexpr)
 
     def _on_sample(self, route: _Route, sample) -> None:
         keyexpr, handler, expect = route.keyexpr, route.handler, route.expect

@@ -377,6 +377,8 @@ class ZenohOptions:
                 conf.insert_json5("connect/retry", json.dumps(CONNECT_RETRY))
                 conf.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1,
                                                                     "client": self.client_timeout_ms}))
+            # the advanced publishers of the recovered keys (the key table's QoS) stamp what they cache
+            conf.insert_json5("timestamping/enabled", "true")
             for item in self.cfg:
                 key, sep, value = item.partition(":")  # values such as tcp/1.2.3.4:7447 have colons
                 if not sep:

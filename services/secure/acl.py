@@ -18,6 +18,10 @@ role on a key               allowed
                             ``liveliness_token`` egress
 ==========================  ==========================================================================
 
+A key the table recovers (its QoS ``recover``) also gets ``{key}/@adv/**``, where Zenoh's
+advanced publisher and subscriber exchange heartbeats and the samples a subscriber missed
+(:func:`recovery_grants`).
+
 Who holds which roles: a host identity holds the roles of every service its launch profile
 runs (:mod:`rfcompass.secure.deployment`); a monitor the table's ``monitor`` roles (read
 only); an operator those and the ``operator`` roles (tasks, the e-stop); an evaluation identity
@@ -47,6 +51,7 @@ ACTORS: dict[str, tuple[str, ...]] = {
 
 FLOWS = ("ingress", "egress")
 PER_SERVICE = (keys.SVC_TOKEN, keys.SVC_STATUS)  # keys that name the service that serves them
+ADV = "@adv"  # Zenoh's namespace of an advanced publisher's heartbeat and cache under its key (zenoh.ext)
 
 
 def actors_of(name: str, role: str, hosts: Mapping[str, Host]) -> tuple[str, ...]:
@@ -112,6 +117,30 @@ def grants(actors: Iterable[str], host: Host) -> set[tuple[str, str, str]]:
                          ("liveliness_query", "ingress", generic), ("liveliness_token", "egress", generic)}
                         if token else {("query", "ingress", generic), ("reply", "egress", generic),
                                        ("declare_queryable", "egress", generic)})
+            if spec.qos.recover and "publication" in spec.kind:
+                out |= recovery_grants(who, spec, generic)
+    return out
+
+
+def recovery_grants(who: str, spec: keys.KeySpec, generic: str) -> set[tuple[str, str, str]]:
+    """What a recovered key's publishers and subscribers exchange under ``{key}/@adv/**``.
+
+    Zenoh's advanced publisher (``zenoh.ext``) publishes its heartbeat and answers from its cache on
+    ``{key}/@adv/pub/{zid}/{eid}/_``; the advanced subscriber subscribes to the heartbeats and asks
+    ``{key}/@adv/*/{zid}/{eid}/**`` for what it missed, and the cache replies with the samples as
+    they were published, on the key itself. The publisher's side is the mirror of a publication's
+    and a queryable's; the subscriber's of a subscription's and a query's.
+    """
+    adv = f"{generic}/{ADV}/**"
+    out: set[tuple[str, str, str]] = set()
+    if who in spec.put:
+        out |= {("put", "ingress", adv), ("declare_subscriber", "egress", adv),
+                ("declare_queryable", "ingress", adv), ("reply", "ingress", adv), ("query", "egress", adv),
+                ("reply", "ingress", generic)}
+    if who in spec.sub:
+        out |= {("declare_subscriber", "ingress", adv), ("put", "egress", adv),
+                ("query", "ingress", adv), ("reply", "egress", adv), ("declare_queryable", "egress", adv),
+                ("reply", "egress", generic)}
     return out
 
 

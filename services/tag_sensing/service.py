@@ -10,11 +10,16 @@ Nothing is lost silently. Batches carry their ``seq`` within the pass and the la
 a batch missing before a later one (a gap), a pass whose last batch has not come
 ``stall_timeout`` seconds after the one before (stalled: longer than Zenoh's 10 s lease, after
 which a silent session is closed and what it held is gone), a batch that comes twice or after
-its pass are noted. An incomplete pass is completed from the batches that arrived — the sweep is
-assembled when they still cover enough of the track (``min_coverage``, ``min_reads``), the same
-test as for any pass — or else counted lost; the reader keeps no passes to send again, so
-nothing is re-requested (the planner scans again when no estimate comes). The status counts it
-all (``gaps``, ``stalls``, ``late``, ``passes_incomplete``, ``passes_recovered``, ``passes_lost``).
+its pass are noted. Batches lost on the way (a router restarting, a link down) are asked for
+again before any of that: ``reads`` is a recovered key of the key table, so the reader publishes
+it through a Zenoh advanced publisher that keeps its last 64 batches and this service reads it
+through an advanced subscriber, which finds the gap in the publisher's sequence (or, for the last
+batches, in its heartbeat), queries the cache and delivers them in order; what the cache no longer
+holds is counted ``missed`` in the status (``keys``). An incomplete pass is completed from the
+batches that arrived — the sweep is assembled when they still cover enough of the track
+(``min_coverage``, ``min_reads``), the same test as for any pass — or else counted lost (the
+planner scans again when no estimate comes). The status counts it all (``gaps``, ``stalls``,
+``late``, ``passes_incomplete``, ``passes_recovered``, ``passes_lost``).
 """
 
 from __future__ import annotations

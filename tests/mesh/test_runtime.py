@@ -49,7 +49,7 @@ def test_token_status_and_counters(threaded, session, live):
         st = statuses(session)["odometry/main"]
         assert st["ready"] and st["service"] == "odometry" and st["software"]
         assert st["counters"]["in"] == 4 and st["counters"]["rejected"] == 2
-        assert st["keys"]["rfc/youbot/wheel"] == {"in": 4, "out": 0, "rejected": 2}
+        assert st["keys"]["rfc/youbot/wheel"] == {"in": 4, "out": 0, "rejected": 2, "missed": 0}
         assert "expected rfc.wheel, got rfc.odom" in st["last_error"] or "msgpack" in st["last_error"]
         pub.undeclare()
     assert live.wait_gone("odometry", 10), "the token must go with the service"

@@ -35,10 +35,29 @@ ROLE_MESSAGES = {
 ALL = {m for ms in ROLE_MESSAGES.values() for m in ms}
 
 
+# the role → what it needs under a recovered key's {key}/@adv/** (Zenoh's advanced pub/sub)
+RECOVERY_MESSAGES = {
+    "put": {("put", "ingress"), ("declare_subscriber", "egress"), ("declare_queryable", "ingress"),
+            ("reply", "ingress"), ("query", "egress")},
+    "sub": {("declare_subscriber", "ingress"), ("put", "egress"), ("query", "ingress"), ("reply", "egress"),
+            ("declare_queryable", "egress")},
+}
+
+
 def includes(rule: str, key: str) -> bool:
-    """Zenoh inclusion for the expressions used here (``*`` is one chunk; no ``**`` anywhere)."""
+    """Zenoh inclusion for the expressions used here (``*`` is one chunk, ``**`` only at the end of a rule)."""
     r, k = rule.split("/"), key.split("/")
+    if r[-1] == "**":
+        return len(k) >= len(r) - 1 and includes("/".join(r[:-1]), "/".join(k[:len(r) - 1]))
     return len(r) == len(k) and all(a == "*" or a == b for a, b in zip(r, k, strict=True))
+
+
+def adv_examples(spec: keys.KeySpec) -> dict[str, str]:
+    """The keys of a recovered row's advanced pub/sub traffic: heartbeat and cache, recovery query."""
+    if not (spec.qos.recover and "publication" in spec.kind):
+        return {}
+    (key,) = examples(spec).values()
+    return {"heartbeat": f"{key}/@adv/pub/0123abcd/7/_", "query": f"{key}/@adv/*/0123abcd/7/**"}
 
 
 def examples(spec: keys.KeySpec) -> dict[str, str]:
@@ -61,6 +80,12 @@ def expected(actors: set[str], spec: keys.KeySpec, owner: str) -> set[tuple[str,
             who &= {owner}  # but it declares and answers its own service's key only
         if actors & who:
             out |= ROLE_MESSAGES[role + ("_token" if token and role in ("serve", "get") else "")]
+    if spec.qos.recover and "publication" in spec.kind:
+        # a publisher's cache replies to a recovery query with the samples on the key itself
+        if actors & set(spec.put):
+            out.add(("reply", "ingress"))
+        if actors & set(spec.sub):
+            out.add(("reply", "egress"))
     return out
 
 
@@ -98,7 +123,18 @@ def test_each_identity_may_do_exactly_what_the_key_table_says(block, identity):
             for message, flow in ALL:
                 if allowed(block, identity, message, flow, key) != ((message, flow) in want):
                     wrong.append(f"{message} {flow} {key}: {'allowed' if (message, flow) not in want else 'refused'}")
+        want = set().union(*(RECOVERY_MESSAGES[r] for r in ("put", "sub") if actors & set(getattr(spec, r))))
+        for key in adv_examples(spec).values():
+            for message, flow in ALL:
+                if allowed(block, identity, message, flow, key) != ((message, flow) in want):
+                    wrong.append(f"{message} {flow} {key}: {'allowed' if (message, flow) not in want else 'refused'}")
     assert not wrong, "\n".join(wrong)
+
+
+def test_recovered_keys_are_the_data_a_lost_message_would_cost_a_pass_of_and_never_commands():
+    recovered = {k.name for k in acl.governed() if k.qos.recover}
+    assert {"reads", "sweep", "proximity", "estimate", "wheel"} <= recovered
+    assert not recovered & {"cmd", "estop", "task"}  # a late command or stop is no longer the robot's to execute
 
 
 def test_every_key_is_covered_and_nothing_outside_the_table(block):
@@ -106,12 +142,16 @@ def test_every_key_is_covered_and_nothing_outside_the_table(block):
     assert outside == {k.name for k in keys.KEYS if not k.template.startswith("{prefix}/")}  # ROS 2's rows
     patterns = {}
     for spec in acl.governed():
-        for key in examples(spec).values():
+        for key in (*examples(spec).values(), *adv_examples(spec).values()):
             patterns.setdefault(spec.name, []).append(key)
+    recovered = {next(iter(examples(k).values())) for k in acl.governed() if adv_examples(k)}
     used = set()
     for rule in block["rules"]:
         for ke in rule["key_exprs"]:
-            assert "**" not in ke and ke.startswith("rfc/"), ke
+            assert ke.startswith("rfc/"), ke
+            # '**' only as Zenoh's advanced pub/sub namespace under a recovered key
+            assert "**" not in ke or (ke.endswith("/@adv/**") and
+                                      any(includes(ke[:-len("/@adv/**")], k) for k in recovered)), ke
             hits = [name for name, ks in patterns.items() if any(includes(ke, k) for k in ks)]
             assert len(hits) == 1, f"{ke} matches {hits or 'no key of the table'}"
             used |= set(hits)
