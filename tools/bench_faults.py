@@ -22,7 +22,7 @@ import subprocess
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CASES = ("none", "link_down", "netem", "router_restart", "sigstop")
+CASES = ("none", "link_down", "netem", "lossy", "router_restart", "sigstop")
 
 
 def run(cases, runs: int, log: pathlib.Path) -> None:

@@ -64,7 +64,8 @@ def main(settings: Settings, zconf) -> int:
     # Zenoh's default is a table per mode (all interfaces); a list means endpoints were given.
     listen = json.loads(zconf.get_json("listen/endpoints"))
     if not isinstance(listen, list) or not listen:
-        tls_only = json.loads(zconf.get_json("transport/link/protocols")) == ["tls"]
+        protocols = json.loads(zconf.get_json("transport/link/protocols"))
+        tls_only = isinstance(protocols, list) and "tcp" not in protocols and "tls" in protocols
         zconf.insert_json5("listen/endpoints", json.dumps([DEFAULT_LISTEN.replace("tcp/", "tls/") if tls_only
                                                            else DEFAULT_LISTEN]))
     endpoints = json.loads(zconf.get_json("listen/endpoints"))

@@ -393,7 +393,9 @@ def apply_tls(conf, certs: str | None, identity: str | None) -> None:
     """Mutual TLS with ``identity``'s key and certificate of the folder ``certs`` (Zenoh's
     ``transport/link/tls``): the CA of the folder is the only one trusted, a client certificate is
     required and sent, a server's name is checked against the address connected to, and only
-    ``tls`` links are opened or accepted. Raises :class:`ConfigError` when a file is missing."""
+    links under that TLS are opened or accepted: ``tls`` (over TCP) and ``quic`` (over UDP, the
+    same certificates and checks; for links that lose packets, where one lost segment would stall
+    a TCP stream). Raises :class:`ConfigError` when a file is missing."""
     from ..secure.certs import paths
 
     if not certs or not identity:
@@ -404,7 +406,7 @@ def apply_tls(conf, certs: str | None, identity: str | None) -> None:
            "connect_certificate": files["cert"], "connect_private_key": files["key"]}
     for key, value in tls.items():
         conf.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
-    conf.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+    conf.insert_json5("transport/link/protocols", json.dumps(["tls", "quic"]))
 
 
 def zenoh_config(args: argparse.Namespace):

@@ -75,7 +75,7 @@ def status(endpoint: str, certs: str, identity: str, wait: str = "") -> dict:
     with zenoh.open(client_config(endpoint, certs=certs, identity=identity)) as s, LivenessWatch(s) as live:
         if wait:
             live.wait_for(wait.split(","), 90)
-        return {name: {"restarts": st["restarts"], "extra": st["extra"]}
+        return {name: {"restarts": st["restarts"], "extra": st["extra"], "counters": st["counters"]}
                 for name, st in statuses(s, timeout=5.0).items()}
 
 

@@ -111,12 +111,20 @@ def probe(ns: str, *args: str) -> dict:
 CLI = [sys.executable, "-m", "rfcompass.cli"]
 
 
+LOSSY = ("--loss", "0.1", "--delay", "0.05", "--jitter", "0.02")  # netem's loss 10% delay 50ms 20ms
+
+
 @contextlib.contextmanager
-def deployment(hosts, tmp_path, extra=()):
+def deployment(hosts, tmp_path, extra=(), lossy=False):
     """Certificates and the access control for the three hosts, and each host's launcher; yields
-    ``(router endpoint, certs folder, launchers)``. The launchers are stopped whatever happens."""
+    ``(router endpoint, certs folder, launchers)``. The launchers are stopped whatever happens.
+
+    ``lossy``: the robot's and the reader's hosts reach the router through ``tools/lossy_link.py``
+    in the workstation's namespace (``quic`` to the relay, which drops 10 % of the datagrams each
+    way and delays the rest 50 ± 20 ms; the router listens on ``quic`` beside ``tls``)."""
     ws_ip = hosts["ws"][1]
     router = f"tls/{ws_ip}:7447"
+    remote = f"quic/{ws_ip}:7449" if lossy else router  # where the robot and the reader connect
     certs, acl = tmp_path / "certs", tmp_path / "acl.json"
     subprocess.run([*CLI, "certs", "init", "--out", str(certs), "--hosts", "workstation,robot,reader",
                     "--operators", "operator", "--monitors", "monitor", "--san", f"workstation={ws_ip}"],
@@ -124,13 +132,19 @@ def deployment(hosts, tmp_path, extra=()):
     subprocess.run([*CLI, "acl", "--certs", str(certs), "-o", str(acl)], check=True, capture_output=True, timeout=60)
     launchers, logs = {}, {}
     try:
+        if lossy:
+            logs["relay"] = open(tmp_path / "relay.log", "w")  # noqa: SIM115 - closed in finally
+            launchers["relay"] = subprocess.Popen(
+                ["ip", "netns", "exec", hosts["ws"][0], sys.executable, str(ROOT / "tools" / "lossy_link.py"),
+                 "--listen", f"{ws_ip}:7449", "--to", f"{ws_ip}:7448", *LOSSY, "--seconds", "1500"],
+                stdout=logs["relay"], stderr=subprocess.STDOUT, start_new_session=True)
         for h, (ns, _ip) in hosts.items():
             profile = ROOT / "deploy" / "profiles" / f"{HOSTS[h][0]}.toml"
             cmd = ["ip", "netns", "exec", ns, sys.executable, str(ROOT / "deploy" / "launch.py"), str(profile),
-                   "--connect", router, "--certs", str(certs), "--set", f"router.acl={acl}",
+                   "--connect", router if h == "ws" else remote, "--certs", str(certs), "--set", f"router.acl={acl}",
                    *PLANNER, "--set", "planner.scan_timeout=90", *extra]
             if h == "ws":
-                cmd += ["--router-listen", router]
+                cmd += ["--router-listen", router] + (["--router-listen", f"quic/{ws_ip}:7448"] if lossy else [])
             logs[h] = open(tmp_path / f"{h}.log", "w")  # noqa: SIM115 - closed in finally
             launchers[h] = subprocess.Popen(cmd, stdout=logs[h], stderr=subprocess.STDOUT, start_new_session=True)
         yield router, certs, launchers
@@ -285,7 +299,7 @@ def fetch_with_fault(hosts, router: str, certs, fault: str) -> tuple[list[str], 
 def run_fault(hosts, tmp_path, fault: str) -> dict:
     """One fetch across the three hosts with ``fault`` during it (``none``: without); the outcome and costs."""
     netem = []
-    with deployment(hosts, tmp_path) as (router, certs, _launchers):
+    with deployment(hosts, tmp_path, lossy=fault == "lossy") as (router, certs, _launchers):
         if fault == "netem":
             if not has_netem(hosts["rob"][0]):
                 pytest.skip("this kernel has no netem qdisc (tc qdisc add ... netem fails)")
@@ -307,7 +321,8 @@ def run_fault(hosts, tmp_path, fault: str) -> dict:
     sensing = stats.get("tag_sensing/main", {}).get("extra", {})
     result = lines[-1] if lines else ""
     return {
-        "fault": fault, "did": did[0] if did else ("netem " + " ".join(NETEM) if netem else "none"),
+        "fault": fault, "did": did[0] if did else ("netem " + " ".join(NETEM) if netem else
+                                                   "lossy_link " + " ".join(LOSSY) if fault == "lossy" else "none"),
         "grasped": result.startswith("result: done"), "result": result, "wall_s": round(wall, 1),
         **{k: round(v, 1) if isinstance(v, float) else v for k, v in robot_costs(world0, world).items()},
         "retries": sum(" retry " in ln for ln in lines), "waits": sum(" waiting " in ln for ln in lines),
@@ -315,8 +330,17 @@ def run_fault(hosts, tmp_path, fault: str) -> dict:
         "sensing": {k: sensing.get(k) for k in ("gaps", "stalls", "late", "passes_incomplete", "passes_recovered",
                                                 "passes_lost", "abandoned_passes")},
         "restarts": {name.split("/")[0]: st["restarts"] for name, st in stats.items() if st["restarts"]},
+        "missed": {name.split("/")[0]: st["counters"].get("missed", 0) for name, st in stats.items()
+                   if st["counters"].get("missed")},
+        "relay": relay_report(tmp_path) if fault == "lossy" else None,
         "lines": lines[-60:],
     }
+
+
+def relay_report(tmp_path) -> dict | None:
+    """What the lossy link did (its last line: datagrams forwarded and dropped each way)."""
+    lines = (tmp_path / "relay.log").read_text().splitlines() if (tmp_path / "relay.log").exists() else []
+    return json.loads(lines[-1]) if lines and lines[-1].startswith("{\"clients\"") else None
 
 
 def _record(row: dict) -> None:
@@ -340,7 +364,7 @@ def test_reader_link_down_for_5_s_mid_task_and_the_task_grasps(hosts, tmp_path):
 
 
 @pytest.mark.faults
-@pytest.mark.parametrize("fault", ["none", "link_down", "netem", "router_restart", "sigstop"])
+@pytest.mark.parametrize("fault", ["none", "link_down", "netem", "lossy", "router_restart", "sigstop"])
 def test_fault_matrix(hosts, tmp_path, fault):
     row = run_fault(hosts, tmp_path, fault)
     _check(row)
