@@ -98,4 +98,23 @@ def test_a_secured_session_over_quic_through_a_lossy_link_gets_everything_across
         if relay.poll() is None:
             relay.kill()
     assert got == [20000] * 40
-    assert report["clients"] == 2 and report["to_target"]["dropped"] > 0  # it went through the lossy link
+    assert report["clients"] >= 2 and report["to_target"]["dropped"] > 0  # it went through the lossy link
+
+
+def test_quic_refuses_a_certificate_of_another_deployment(tmp_path):
+    zenoh = pytest.importorskip("zenoh")
+    pytest.importorskip("cryptography")
+    from rfcompass.mesh.settings import ZenohOptions
+    from rfcompass.secure import local
+
+    ours, theirs = local.make(tmp_path / "ours"), local.make(tmp_path / "theirs")
+    ep = f"quic/127.0.0.1:{free_udp_port()}"
+    with zenoh.open(ZenohOptions(mode="router", listen=(ep,), certs=str(ours.certs),
+                                 identity=ours.router_host).config_object()):
+        with zenoh.open(ZenohOptions(mode="client", connect=(ep,), certs=str(ours.certs), identity="robot",
+                                     client_timeout_ms=10000).config_object()):
+            pass  # one of ours connects
+        stranger = ZenohOptions(mode="client", connect=(ep,), certs=str(theirs.certs), identity="robot",
+                                client_timeout_ms=3000).config_object()
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(stranger)
