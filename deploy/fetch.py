@@ -50,14 +50,18 @@ def main(argv=None) -> int:
 
         sub = session.declare_subscriber(keys.TASK_STATE.key(args.prefix, robot=args.robot),
                                          zenoh.handlers.FifoChannel(1000))
-        threading.Thread(target=lambda: [on_state(s) for s in sub], daemon=True).start()
+        reader = threading.Thread(target=lambda: [on_state(s) for s in sub], daemon=True)
+        reader.start()
         r = query(session, keys.TASK.key(args.prefix, robot=args.robot), schema="rfc.task",
                   body={"task_id": args.task_id, "action": "fetch", "part": args.part}, timeout=10)
         if not r or not r[0].ok:
             print(f"fetch: refused: {r[0].describe() if r else 'no reply'}", file=sys.stderr)
             return 1
         done.wait(args.timeout)
-        sub.undeclare()
+        sub.undeclare()  # ends the channel: the reader's loop returns
+        # a thread still inside Zenoh's receive when the interpreter exits aborts the process
+        # ("FATAL: exception not rethrown", seen once in 15 runs of the fault matrix): wait for it
+        reader.join(5.0)
     print(f"result: {final.get('state', 'timeout')}: {final.get('message', '')}")
     return 0 if final.get("state") == "done" else 1
 

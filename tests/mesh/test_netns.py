@@ -311,7 +311,7 @@ def run_fault(hosts, tmp_path, fault: str) -> dict:
             before = probe(hosts["rdr"][0], "status", router, str(certs), "monitor",
                            ",".join(["router", "catalog", "world", "tag_sensing", "odometry", "proximity",
                                      "localization", "grasp", "planner"]))
-            lines, _code, did, wall = fetch_with_fault(hosts, router, certs, fault)
+            lines, code, did, wall = fetch_with_fault(hosts, router, certs, fault)
             stats = probe(hosts["rdr"][0], "status", router, str(certs), "monitor")
         finally:
             for ns in netem:
@@ -319,11 +319,11 @@ def run_fault(hosts, tmp_path, fault: str) -> dict:
     world = stats.get("world/main", {}).get("extra", {})
     world0 = before.get("world/main", {}).get("extra", {})
     sensing = stats.get("tag_sensing/main", {}).get("extra", {})
-    result = lines[-1] if lines else ""
+    result = next((ln for ln in reversed(lines) if ln.startswith("result:")), lines[-1] if lines else "")
     return {
         "fault": fault, "did": did[0] if did else ("netem " + " ".join(NETEM) if netem else
                                                    "lossy_link " + " ".join(LOSSY) if fault == "lossy" else "none"),
-        "grasped": result.startswith("result: done"), "result": result, "wall_s": round(wall, 1),
+        "grasped": result.startswith("result: done"), "result": result, "exit_code": code, "wall_s": round(wall, 1),
         **{k: round(v, 1) if isinstance(v, float) else v for k, v in robot_costs(world0, world).items()},
         "retries": sum(" retry " in ln for ln in lines), "waits": sum(" waiting " in ln for ln in lines),
         "recovered": sum(" recovered " in ln for ln in lines),
@@ -354,6 +354,7 @@ def _check(row: dict) -> None:
     _record(row)
     log = "\n".join(row["lines"])
     assert row["grasped"], f"{row['fault']}: the task did not grasp ({row['result']}):\n{log}"
+    assert row["exit_code"] == 0, f"{row['fault']}: the fetch tool exited {row['exit_code']}:\n{log}"
     assert row["fault"] not in FAULTS or row["did"] != "none", "the fault never happened"
 
 
