@@ -191,8 +191,10 @@ def access_control(identities: Mapping[str, str], hosts: Mapping[str, Host]) -> 
 
 def readable(actors: Iterable[str], host: Host) -> list[str]:
     """Key expressions ``actors`` may subscribe to (a monitor subscribes to these, not to ``rfc/**``,
-    which the access control would refuse)."""
-    return sorted({ke for m, f, ke in grants(actors, host) if (m, f) == ("declare_subscriber", "ingress")})
+    which the access control would refuse). The recovery traffic under ``{key}/@adv/**`` is left
+    out: it is Zenoh's own (heartbeats of sequence numbers), not our messages."""
+    return sorted({ke for m, f, ke in grants(actors, host)
+                   if (m, f) == ("declare_subscriber", "ingress") and f"/{ADV}/" not in ke})
 
 
 def readable_for(certs_dir, identity: str, profiles=None) -> list[str]:

@@ -131,6 +131,12 @@ def test_each_identity_may_do_exactly_what_the_key_table_says(block, identity):
     assert not wrong, "\n".join(wrong)
 
 
+def test_what_a_monitor_subscribes_to_is_our_messages_not_zenohs_recovery_traffic():
+    readable = acl.readable(acl.actors_of("wall", "monitor", HOSTS), next(iter(HOSTS.values())))
+    assert keys.READS.key(reader="reader") in readable and "rfc/youbot/estimate/*" in readable
+    assert not [ke for ke in readable if "@adv" in ke], readable
+
+
 def test_recovered_keys_are_the_data_a_lost_message_would_cost_a_pass_of_and_never_commands():
     recovered = {k.name for k in acl.governed() if k.qos.recover}
     assert {"reads", "sweep", "proximity", "estimate", "wheel"} <= recovered
