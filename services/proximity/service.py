@@ -330,7 +330,11 @@ def main(settings: Settings, zconf) -> int:
             n = ProximityNode(svc, settings, catalog)
             svc.subscribe(keys.SWEEP.key(settings.prefix, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
             if settings.method in REFERENCED:
-                svc.subscribe(keys.ARM.pattern(settings.prefix), n.on_arm, expect="rfc.arm")
+                # each robot's own key, not rfc/*/arm: the access control names the deployment's
+                # robot, and a subscription to the pattern would be refused whole (no hand pose
+                # ever, the hand tags then located as unknowns)
+                for robot in sorted({settings.robot, *catalog.robots}):
+                    svc.subscribe(keys.ARM.key(settings.prefix, robot=robot), n.on_arm, expect="rfc.arm")
             svc.call_every(0.5, n.flush)
             svc.extra = lambda: {"method": settings.method, "sweeps": n.sweeps,
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20],

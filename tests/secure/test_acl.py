@@ -203,3 +203,51 @@ def test_hosts_without_a_certificate_or_profile_are_refused():
         acl.access_control({"workstation": "host", "robot": "host"}, HOSTS)
     with pytest.raises(ConfigError, match="no launch profile"):
         acl.access_control({**{h: "host" for h in HOSTS}, "toaster": "host"}, HOSTS)
+
+
+class _Recorder:
+    """What a service's ``main`` declares, without a session (for the checks below)."""
+
+    def __init__(self, *args, **kwargs):
+        self.subscribed: list[str] = []
+        self.log = __import__("logging").getLogger("test")
+        self.extra = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def subscribe(self, keyexpr, handler, *, expect=None):
+        self.subscribed.append(keyexpr)
+
+    def call_every(self, *args):
+        pass
+
+    def ready(self, *args):
+        pass
+
+
+def test_proximity_subscribes_only_to_what_its_hosts_certificate_may_read(block, monkeypatch):
+    """Under the access control a subscription the rules do not include is refused whole: the
+    proximity service once subscribed to ``rfc/*/arm`` and so never had the hand's pose in a
+    secured deployment (the hand tags then located as unknowns, the secure demo's estimates off)."""
+    from rfcompass.catalog import client
+    from rfcompass.catalog.model import default_catalog
+    from rfcompass.proximity import service as proximity
+
+    made = []
+
+    def recorder(*args, **kwargs):
+        made.append(_Recorder())
+        return made[-1]
+
+    monkeypatch.setattr(proximity, "Service", recorder)
+    monkeypatch.setattr(client, "run_with_catalog", lambda svc, start: start(default_catalog()))
+    proximity.main(proximity.Settings(method="multitrack"), None)
+    (svc,) = made
+    assert keys.ARM.key(robot="youbot") in svc.subscribed
+    host = next(h for h, hs in HOSTS.items() if "proximity" in hs.services)
+    refused = [ke for ke in svc.subscribed if not allowed(block, host, "declare_subscriber", "ingress", ke)]
+    assert not refused, f"{host} may not subscribe to {refused}"
