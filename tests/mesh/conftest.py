@@ -52,8 +52,10 @@ def live(session):
 class ThreadedService:
     """A :class:`Service` whose loop runs in a thread; ``setup(svc)`` declares what it does."""
 
-    def __init__(self, name, endpoint, setup, settings=None):
-        self.svc = Service(name, settings or ServiceSettings(), client_config(endpoint), handle_signals=False)
+    def __init__(self, name, endpoint, setup, settings=None, zconf=None):
+        """``zconf``: the session's configuration, when not a peer of the router at ``endpoint``."""
+        self.svc = Service(name, settings or ServiceSettings(), zconf or client_config(endpoint),
+                           handle_signals=False)
         self.setup = setup
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.error = None

@@ -9,7 +9,6 @@ plain Zenoh publication sent meanwhile is gone; the recovered keys of the key ta
 from __future__ import annotations
 
 import dataclasses
-import threading
 import time
 
 import pytest
@@ -17,10 +16,10 @@ import pytest
 from rfcompass.mesh import codec, keys
 from rfcompass.mesh.procs import free_port
 from rfcompass.mesh.router import load_acl
-from rfcompass.mesh.runtime import Service
-from rfcompass.mesh.settings import ServiceSettings, ZenohOptions
+from rfcompass.mesh.settings import ZenohOptions
 from rfcompass.tag_sensing.convert import pass_batches
 
+from .conftest import ThreadedService
 from .test_reads_loss import make_pass
 from .test_supervise import wait as wait_for
 
@@ -52,33 +51,12 @@ class Router:
         self.session = None
 
 
-class Client:
+def client(name, router, setup) -> ThreadedService:
     """A service as a Zenoh client of the router (no peer links around it), its loop in a thread."""
-
-    def __init__(self, name, router, setup):
-        secured = router.secured
-        conf = ZenohOptions(mode="client", connect=(router.endpoint,),
-                            certs=str(secured.certs) if secured else None,
-                            identity=secured.identities[name] if secured else None).config_object()
-        self.svc = Service(name, ServiceSettings(), conf, handle_signals=False)
-        self.setup = setup
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.started = threading.Event()
-
-    def _run(self):
-        with self.svc:
-            self.setup(self.svc)
-            self.started.set()
-            self.svc.run()
-
-    def __enter__(self):
-        self.thread.start()
-        assert self.started.wait(10), "service did not start"
-        return self.svc
-
-    def __exit__(self, *exc):
-        self.svc.stop()
-        self.thread.join(10)
+    secured = router.secured
+    conf = ZenohOptions(mode="client", connect=(router.endpoint,), certs=str(secured.certs) if secured else None,
+                        identity=secured.identities[name] if secured else None).config_object()
+    return ThreadedService(name, router.endpoint, setup, zconf=conf)
 
 
 def run_outage(monkeypatch, recover: int, batches: int = 30, lost: range = range(10, 20), secured=None):
@@ -93,9 +71,9 @@ def run_outage(monkeypatch, recover: int, batches: int = 30, lost: range = range
     router.open()
     got: list[int] = []
     try:
-        with Client("tag_sensing", router,
+        with client("tag_sensing", router,
                     lambda s: s.subscribe(READS, lambda m, k: got.append(m.body["seq"]), expect="rfc.reads")) as sub, \
-                Client("world", router, lambda s: None) as pub:
+                client("world", router, lambda s: None) as pub:
             pub.publish(READS, "rfc.reads", bodies[0], frame="reader/odom")
             assert wait_for(lambda: got, 10), "nothing arrived with the router up"
             for i, body in enumerate(bodies[1:], start=1):
