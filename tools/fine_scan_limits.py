@@ -116,7 +116,12 @@ def ablate(args) -> int:
     # near_metal is two effects: the gain a tag on metal loses, and its phase centre's shift
     variants += [("near_metal without its detuning", dataclasses.replace(Realism(), detune_contact_db=0.0)),
                  ("near_metal without its centre shift",
-                  dataclasses.replace(Realism(), centre_shift_min=0.0, centre_shift_max=0.0))]
+                  dataclasses.replace(Realism(), centre_shift_min=0.0, centre_shift_max=0.0)),
+                 ("the robot's tags inlays", dataclasses.replace(Realism(), robot_tags="inlay"))]
+    variants += [(f"the robot's tags on-metal tags, {loss:g} dB less than an inlay",
+                  dataclasses.replace(Realism(), robot_tags="on_metal", on_metal_loss_db=loss)) for loss in (0, 3, 6)]
+    if args.variants:
+        variants = [(n, r) for n, r in variants if any(v in n for v in args.variants)]
     for name, realism in variants:
         err, head = [], []
         for room in args.rooms:
@@ -141,6 +146,8 @@ def main(argv=None) -> int:
     scene_seeds.add_arguments(ap, "tuning", 4, first=1000)
     ap.add_argument("--hand-offset", type=float, default=0.05, help="hand from the part centre, metres")
     ap.add_argument("--ablate", action="store_true", help="each effect of the world off in turn")
+    ap.add_argument("--variants", nargs="+", metavar="TEXT",
+                    help="with --ablate: only the worlds whose name contains one of these")
     args = ap.parse_args(argv)
     if args.ablate:
         return ablate(args)

@@ -32,6 +32,9 @@ STREAM_BODY = 109
 STREAM_HAND = 111
 STREAM_CONTACT = 113
 
+# the entries that name one of a few choices, and those choices
+CHOICES = {"robot_tags": ("on_metal", "inlay")}
+
 
 @dataclass(frozen=True)
 class Realism:
@@ -87,6 +90,13 @@ class Realism:
         Gain loss ``detune_contact_db * exp(-standoff / detune_length)`` (dB, metres).
     centre_shift_min, centre_shift_max : float
         Range of the per-tag phase-centre shift at its mounting (uniform), metres.
+    robot_tags : str
+        What the robot's own tags (base and hand) are: ``on_metal``, tags made to be mounted on metal
+        (their ground plane built in: they do not detune, but are ``on_metal_loss_db`` less sensitive
+        than an inlay in free air; their phase centre shifts as an inlay's does), or ``inlay``, the
+        same dipole inlays as the parts', detuned by the metal under them. Part tags are inlays.
+    on_metal_loss_db : float
+        Gain an on-metal tag lacks against a free-air inlay, dB.
     hand_repeatability : bool
         The hand lands off every commanded pose (``hand_sigma`` per axis, ``hand_yaw_sigma``); the
         arm state the world reports is the command (what the joint encoders say).
@@ -120,6 +130,8 @@ class Realism:
     detune_length: float = 0.025
     centre_shift_min: float = 0.005
     centre_shift_max: float = 0.02
+    robot_tags: str = "inlay"
+    on_metal_loss_db: float = 6.0
     hand_repeatability: bool = True
     hand_sigma: float = 0.002
     hand_yaw_sigma: float = math.radians(0.2)
@@ -148,9 +160,12 @@ class Realism:
             if k not in fields:
                 raise InputError(f"realism: unknown entry {k!r}; known: {', '.join(fields)}")
             want_bool = fields[k].type in ("bool", bool)
-            if want_bool and not isinstance(v, bool):
+            if k in CHOICES:
+                if v not in CHOICES[k]:
+                    raise InputError(f"realism.{k} is one of {', '.join(CHOICES[k])}, got {v!r}")
+            elif want_bool and not isinstance(v, bool):
                 raise InputError(f"realism.{k} is true or false, got {v!r}")
-            if not want_bool:
+            elif not want_bool:
                 if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
                     raise InputError(f"realism.{k} is a number >= 0, got {v!r}")
                 v = float(v)

@@ -374,7 +374,8 @@ class World:
         gain = np.array([self.tag_gain_db[e] for e in epcs])
         if r.near_metal:
             s, w = self.near_metal(truth)
-            gain = gain - detuning_db(s, r.detune_contact_db, r.detune_length)
+            on_metal = np.array([r.robot_tags == "on_metal" and self.mounts[e][1] in ("base", "hand") for e in epcs])
+            gain = gain - np.where(on_metal, r.on_metal_loss_db, detuning_db(s, r.detune_contact_db, r.detune_length))
             for i, t in enumerate(truth):
                 xyz[i, :2] += w[i] * self.body_pose(t.body).rotation @ self.centre_shift[t.epc]
         return TagRadio(

@@ -30,6 +30,9 @@ def test_realism_round_trips_and_ideal_turns_every_switch_off():
         Realism.from_dict({"pi_ambiguty": False})
     with pytest.raises(InputError, match="true or false"):
         Realism.from_dict({"pi_ambiguity": 1})
+    assert Realism.from_dict({"robot_tags": "inlay"}).robot_tags == "inlay" and r.robot_tags == "inlay"
+    with pytest.raises(InputError, match="robot_tags is one of on_metal, inlay, got 'paper'"):
+        Realism.from_dict({"robot_tags": "paper"})
 
 
 def test_runner_settings_ideal_and_single_overrides():
@@ -315,21 +318,27 @@ def test_body_scatterers_cover_chassis_arm_and_gripper_and_follow_the_hand():
                 if s.name.startswith(("chassis", "arm", "palm", "finger", "base_corner"))]
 
 
-def test_tags_near_metal_are_detuned_and_their_phase_centre_moves():
+@pytest.mark.parametrize("robot_tags", ["inlay", "on_metal"])
+def test_tags_near_metal_are_detuned_and_their_phase_centre_moves(robot_tags):
     from rfcompass.world.body import detuning_db
 
-    w = World(preset("small_lab", seed=6, part="table_leg_6"))
+    w = World(preset("small_lab", seed=6, part="table_leg_6", realism=Realism(robot_tags=robot_tags)))
     off = World(preset("small_lab", seed=6, part="table_leg_6", realism=Realism(near_metal=False)))
     on_r, off_r = w.radio(), off.radio()
     loss = off_r.gain_db - on_r.gain_db
     shift = np.linalg.norm(on_r.xyz - off_r.xyz, axis=1)
     body = [w.mounts[e][1] for e in on_r.epc]
+    robot = [i for i, b in enumerate(body) if b in ("base", "hand")]
+    if robot_tags == "on_metal":  # made for metal: no detuning, 6 dB less than an inlay in free air, shifted
+        assert robot and all(loss[i] == pytest.approx(6.0) and 0.005 <= shift[i] <= 0.02 for i in robot)
     for i, b in enumerate(body):
-        if b == "base":
+        if robot_tags == "on_metal":
+            pass
+        elif b == "base":
             assert 2.0 < loss[i] < 9.0 and 0.005 <= shift[i] <= 0.02  # 3 cm over the top plate: a few dB
         elif b == "hand":
             assert 4.0 < loss[i] < 12.0 and 0.005 <= shift[i] <= 0.02  # on the fingers: more
-    assert np.mean([loss[i] for i, b in enumerate(body) if b == "hand"]) > \
+    assert robot_tags == "on_metal" or np.mean([loss[i] for i, b in enumerate(body) if b == "hand"]) > \
         np.mean([loss[i] for i, b in enumerate(body) if b == "base"])
     # a part tag far from the gripper keeps its gain and its phase centre
     part = [i for i, b in enumerate(body) if b == "table_leg_6"]
