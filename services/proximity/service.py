@@ -122,6 +122,7 @@ class ProximityNode:
         self.svc = svc
         self.s = s
         self.method = get_method(s.method, **s.options)
+        self.arms_watched: set[str] | None = None  # robots whose arm key is subscribed (main: watch_arms)
         self.set_catalog(catalog)
         self.unknown_epcs: set[str] = set()
         self.sweeps = 0
@@ -138,6 +139,20 @@ class ProximityNode:
     def set_catalog(self, catalog: Catalog) -> None:
         self.catalog = catalog
         self.index = catalog.epc_index()
+        if self.arms_watched is not None:
+            self.watch_arms()
+
+    def watch_arms(self) -> None:
+        """Subscribe to the arm state of every robot of the catalog not watched yet (a robot added
+        later gets its hand pose too). Each robot's own key, not ``rfc/*/arm``: the access control
+        names the deployment's robots, and a subscription to the pattern would be refused whole (no
+        hand pose ever, the hand tags then located as unknowns)."""
+        if self.s.method not in REFERENCED:
+            return
+        self.arms_watched = self.arms_watched or set()
+        for robot in sorted({self.s.robot, *self.catalog.robots} - self.arms_watched):
+            self.svc.subscribe(keys.ARM.key(self.s.prefix, robot=robot), self.on_arm, expect="rfc.arm")
+            self.arms_watched.add(robot)
 
     def on_arm(self, msg: Message, key: str) -> None:
         """Keep the hand pose of a robot at rest (the references of ``multitrack``)."""
@@ -329,12 +344,7 @@ def main(settings: Settings, zconf) -> int:
         def start(catalog: Catalog):
             n = ProximityNode(svc, settings, catalog)
             svc.subscribe(keys.SWEEP.key(settings.prefix, reader=settings.reader), n.on_sweep, expect="rfc.sweep")
-            if settings.method in REFERENCED:
-                # each robot's own key, not rfc/*/arm: the access control names the deployment's
-                # robot, and a subscription to the pattern would be refused whole (no hand pose
-                # ever, the hand tags then located as unknowns)
-                for robot in sorted({settings.robot, *catalog.robots}):
-                    svc.subscribe(keys.ARM.key(settings.prefix, robot=robot), n.on_arm, expect="rfc.arm")
+            n.watch_arms()
             svc.call_every(0.5, n.flush)
             svc.extra = lambda: {"method": settings.method, "sweeps": n.sweeps,
                                  "unknown_epcs": sorted(n.unknown_epcs)[:20],

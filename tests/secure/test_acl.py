@@ -251,3 +251,34 @@ def test_proximity_subscribes_only_to_what_its_hosts_certificate_may_read(block,
     host = next(h for h, hs in HOSTS.items() if "proximity" in hs.services)
     refused = [ke for ke in svc.subscribed if not allowed(block, host, "declare_subscriber", "ingress", ke)]
     assert not refused, f"{host} may not subscribe to {refused}"
+
+
+def test_proximity_watches_the_arm_of_a_robot_added_to_the_catalog_later(monkeypatch):
+    """A robot added to the catalog after the proximity service started gets its hand pose too:
+    the new robot's own arm key is subscribed once the changed catalog arrives, nothing twice."""
+    import dataclasses
+
+    from rfcompass.catalog import client
+    from rfcompass.catalog.model import Catalog, default_catalog
+    from rfcompass.proximity import service as proximity
+
+    made, nodes = [], []
+
+    def recorder(*args, **kwargs):
+        made.append(_Recorder())
+        return made[-1]
+
+    monkeypatch.setattr(proximity, "Service", recorder)
+    monkeypatch.setattr(client, "run_with_catalog", lambda svc, start: nodes.append(start(default_catalog())))
+    proximity.main(proximity.Settings(method="multitrack"), None)
+    (svc,), (node,) = made, nodes
+    arm = [k for k in svc.subscribed if k.endswith("/arm")]
+    assert arm == [keys.ARM.key(robot="youbot")]
+    cat = default_catalog()
+    yb = cat.robot("youbot")
+    second = dataclasses.replace(yb, name="youbot2", tags=tuple(
+        dataclasses.replace(t, epc=f"{int(t.epc, 16) + 0x1000:024X}") for t in yb.tags))
+    node.set_catalog(Catalog({**cat.robots, "youbot2": second}, cat.parts, cat.grippers))
+    node.set_catalog(Catalog({**cat.robots, "youbot2": second}, cat.parts, cat.grippers))  # again: nothing new
+    arm = [k for k in svc.subscribed if k.endswith("/arm")]
+    assert arm == [keys.ARM.key(robot="youbot"), keys.ARM.key(robot="youbot2")]
