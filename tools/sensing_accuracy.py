@@ -26,6 +26,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from rfcompass.core.errors import InputError
 from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.proximity import proximity_matrix
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
@@ -34,6 +35,7 @@ from rfcompass.world import World, preset
 GAPS = (0.05, 0.10, 0.20)
 SHUFFLED = "shuffled"  # the chance row of every table
 SHUFFLES = 200
+FAILED = "failed"  # key of the count of scenes a method could not measure
 METHODS = ("sar_dtw", "sar_l1", "coherence", "nearfield", "phase_diff", "phase_along")
 
 
@@ -66,11 +68,27 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
         for tr in range(n_tracks):
             p, _ = world.sar_pass(tr)
             sweeps.append(assemble_sweep(p, SweepConfig(stitch=stitch)))
-    dt = np.linalg.norm(np.array([t.xyz for t in obj])[:, None, :2] - np.array([t.xyz for t in rob])[None, :, :2],
-                        axis=2)
+    # a tag read too rarely in a sweep is not in it (the realistic world's dipole pattern, shadow and
+    # collisions): its comparisons are left out of this scene, as the service leaves them out
+    seen = set.intersection(*(set(sw.epcs) for sw in sweeps))
+    obj, rob = [t for t in obj if t.epc in seen], [t for t in rob if t.epc in seen]
+    dt = np.linalg.norm(np.array([t.xyz for t in obj]).reshape(-1, 3)[:, None, :2]
+                        - np.array([t.xyz for t in rob]).reshape(-1, 3)[None, :, :2], axis=2)
     out = {}
     for m in methods:
-        pm = proximity_matrix(sweeps, [t.epc for t in obj], [t.epc for t in rob], m)
+        try:
+            if not obj or len(rob) < 2:
+                raise InputError("the part's tags or the robot's were not read in every pass")
+            pm = proximity_matrix(sweeps, [t.epc for t in obj], [t.epc for t in rob], m)
+        except InputError:  # the method cannot measure this scene (a pair never read together, say)
+            out[(m, FAILED)] = (1, 1)
+            for g in GAPS:
+                out[(m, g)] = (0, 0)
+            if m == methods[0]:
+                for g in GAPS:
+                    out[(SHUFFLED, g)] = (0, 0)
+            continue
+        out[(m, FAILED)] = (0, 1)
         for g in GAPS:
             out[(m, g)] = comparisons(dt, pm.distance, g)
         if m == methods[0]:
@@ -135,6 +153,10 @@ def main(argv=None) -> int:
                 n = sum(totals[(room, nlos, m, g)][1] for room, nlos in settings if nlos == nl)
                 cells.append(f"{r / n:.1%}" if n else "–")
             print(f"| {m} | " + " | ".join(cells) + " |")
+    print("\nscenes a method could not measure (a pair of tags never read together, or no part tag in "
+          "every pass): " + ", ".join(
+              f"{m} {sum(totals[(room, nlos, m, FAILED)][0] for room, nlos in settings)}"
+              f"/{sum(totals[(room, nlos, m, FAILED)][1] for room, nlos in settings)}" for m in args.methods))
     return 0
 
 

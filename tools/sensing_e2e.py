@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from rfcompass.catalog.model import default_catalog
-from rfcompass.core.errors import InfeasibleError, ProblemError
+from rfcompass.core.errors import InfeasibleError, InputError, ProblemError
 from rfcompass.core.frames import wrap_angle
 from rfcompass.experiments import seeds as scene_seeds
 from rfcompass.localization import Problem, localize
@@ -82,7 +82,10 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
                 prox = [{"object_tag": ids[o], "robot_tag": ids[r],
                          "distance": float(np.linalg.norm(truth[o] - truth[r]))} for o in obj_epc for r in rob_epc]
             else:
-                prox = proximity_matrix(sw, obj, rob, m, **method_options(m, world, references)).to_list(rename=ids)
+                try:
+                    prox = proximity_matrix(sw, obj, rob, m, **method_options(m, world, references)).to_list(rename=ids)
+                except InputError:  # the method cannot measure this move (a pair never read together, say)
+                    continue
             moves[m].append({"pose": [0.0, 0.0, 0.0], "robot_tags": rt, "proximity": prox})
     # truth in the base frame (the base did not move)
     b2w = world.robot.base2world
@@ -95,6 +98,9 @@ def trial(room: str, nlos: bool, seed: int, part: str, methods, n_moves: int, ca
     if not moves[methods[0]]:
         return {m: "no move had the part's tags read often enough" for m in methods}
     for m in methods:
+        if not moves[m]:
+            out[m] = "no move this method could measure"
+            continue
         line = {"id": f"{room}-{nlos}-{seed}-{part}", "robot_tags": moves[m][0]["robot_tags"],
                 "object_tags": [{"id": t["id"], "xy": t["xy"]} for t in cat_part["tags"]],
                 "bounds": {"frame": "last", "x": [hand.x - 0.35, hand.x + 0.35], "y": [hand.y - 0.35, hand.y + 0.35]},

@@ -179,6 +179,8 @@ class PlannerNode:
         self.hand = catalog.robot(r).default_hand
         self.finished = 0
         self.estopped = False
+        self.estop_polling = False  # a query of the router's kept e-stop is under way
+        self.estops_inferred = 0  # e-stops learnt from the robot's refusals or the kept state, not the message
         self.cmd_seq = 0
         self.recovered = 0
         self.cmd_interrupted = False
@@ -537,6 +539,11 @@ class PlannerNode:
                 and not self.resyncing and not self.estopped):
             self.resync(self.wait[2])
             return
+        if b["state"] in ("rejected", "stopped") and b.get("code") == "estop" and not self.estopped:
+            # the robot stopped or refused it for an e-stop whose message this planner did not get
+            self.estops_inferred += 1
+            self.svc.log.warning("e-stop learnt from the robot: command %s %s", b["cmd_id"], b["state"])
+            self.engage_estop(f"the robot's e-stop ({b.get('message') or 'no message'})")
         if self.estopped:
             # cut short (or refused) by the e-stop: the release measures again before anything moves
             self._cancel_timer()
@@ -568,15 +575,24 @@ class PlannerNode:
         if b["robot"] != self.s.robot:
             raise Refused("unknown_robot", f"e-stop for robot {b['robot']!r}; this planner drives {self.s.robot!r}")
         why = b["reason"] or "no reason given"
+        self.svc.log.warning("e-stop %s %s (%s)%s", b["estop_id"], "engaged" if b["action"] == "stop" else "released",
+                             why, "" if self.task is None else f", task {self.task_id}")
         if b["action"] == "stop":
-            if self.estopped:
-                return
-            self.estopped = True
-            self._cancel_timer()
-            if self.task is not None:
-                self.publish_state("estop", f"e-stop {b['estop_id']} ({why}): task paused until an explicit release")
-                self.svc.set_state(f"task {self.task_id} paused by the e-stop")
+            self.engage_estop(f"e-stop {b['estop_id']} ({why})")
+        else:
+            self.release_estop(why)
+
+    def engage_estop(self, what: str) -> None:
+        """Pause the task until an explicit release: nothing is sent while the e-stop holds."""
+        if self.estopped:
             return
+        self.estopped = True
+        self._cancel_timer()
+        if self.task is not None:
+            self.publish_state("estop", f"{what}: task paused until an explicit release")
+            self.svc.set_state(f"task {self.task_id} paused by the e-stop")
+
+    def release_estop(self, why: str) -> None:
         if not self.estopped:
             return
         self.estopped = False
@@ -586,6 +602,30 @@ class PlannerNode:
         self.svc.set_state(f"running task {self.task_id}")
         self.wait = None
         self.execute(self.task.measure_again())
+
+    def poll_estop(self) -> None:
+        """While the e-stop holds, ask the router's kept e-stop every second whether it was released.
+
+        The e-stop is not recovered (a late stop is no longer the robot's to execute), so its
+        message can be lost on the way to this planner — a lossy link, or a route not yet set up —
+        while the robot got it: the planner would then wait for a release that never comes. The
+        router keeps the latest e-stop (it is the first hop of every publisher), so its answer
+        decides; a stop learnt only from the robot's refusals (:meth:`on_cmd_state`) is released
+        the same way."""
+        if not self.estopped or self.estop_polling:
+            return
+        self.estop_polling = True
+
+        def on_reply(r: Reply) -> None:
+            if r.msg is None or r.msg.body["robot"] != self.s.robot or not self.estopped:
+                return
+            if r.msg.body["action"] == "release":
+                self.estops_inferred += 1
+                self.svc.log.warning("e-stop released (the router's kept state; its message did not arrive)")
+                self.release_estop(r.msg.body["reason"] or "no reason given")
+
+        self.svc.request(keys.ESTOP.key(self.s.prefix, robot=self.s.robot), on_reply, expect="rfc.estop", timeout=2.0,
+                         on_done=lambda: setattr(self, "estop_polling", False))
 
 
     def resync(self, action: Action) -> None:
@@ -711,7 +751,9 @@ def main(settings: Settings, zconf) -> int:
             svc.subscribe(keys.ARM.key(p, robot=r), n.on_arm, expect="rfc.arm")
             svc.subscribe(keys.ESTOP.key(p, robot=r), n.on_estop, expect="rfc.estop")
             svc.serve(keys.TASK.key(p, robot=r), n.on_task, expect="rfc.task")
+            svc.call_every(1.0, n.poll_estop)
             svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused, "estop": n.estopped,
+                                 "estops_inferred": n.estops_inferred,
                                  "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered,
                                  "resyncs": n.resyncs}
             svc.ready("idle")

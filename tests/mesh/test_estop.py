@@ -99,7 +99,14 @@ def _estop(ep, *extra):
                            *extra], capture_output=True, text=True, timeout=60)
 
 
+# what is under test is that the task resumes whole after the release (measures first, then
+# fetches and grasps), not the sensing's centimetres: on the realistic world a fetch misses within
+# its attempts 3 times in 18 whatever the e-stop does (issue 11), and on the ideal world's one
+# fixed channel this scene's part has a tag the passes do not place (2 of 13 runs missed 4 times);
+# the ideal world with the reader hopping, as an FCC reader must, grasps this scene at once
 @pytest.mark.full
+@pytest.mark.parametrize("paced_mesh", [[*PACED, "ideal=true", 'realism={"hopping": true}']], indirect=True,
+                         ids=["ideal world, hopping"])
 def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_mesh):
     _m, ep, session, _live, watch = paced_mesh
     _start(session, "stop-me")
@@ -129,7 +136,8 @@ def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_me
     events = [b["event"] if s == "rfc.task.state" else "cmd" for s, b in planner[since:]]
     assert "cmd" in events, events
     assert "observation" in events[:events.index("cmd")], f"the task moved again before it measured: {events}"
-    assert done["state"] == "done", f"the resumed fetch did not grasp: {done['message']}"
+    trail = [f"{b['event']}: {b.get('message', '')[:160]}" for s, b in planner[since:] if s == "rfc.task.state"]
+    assert done["state"] == "done", f"the resumed fetch did not grasp: {done['message']}\n" + "\n".join(trail)
 
 
 # the ideal world: the first motion comes after one scan of it, cheaper to simulate and to sense

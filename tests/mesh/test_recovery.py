@@ -211,3 +211,39 @@ def test_what_the_robot_sensed_of_a_missed_close_reaches_the_task():
             "hand": {"x": 0.5, "y": 0.0, "yaw": 0.0}, "grasped": grasped, "code": code}, "youbot/base"),
             "rfc/youbot/cmd/state")
     assert seen == [(False, True, "contact"), (True, True, None), (False, False, "stale")]
+
+
+def test_a_planner_that_missed_the_estop_learns_it_from_the_robot_and_the_release_from_the_router():
+    """The e-stop is not recovered: its message may not reach the planner while the robot got it.
+    The robot's refusal (code ``estop``) pauses the task; while it holds the planner asks the
+    router's kept e-stop, and a kept release resumes it (measuring first). Nothing moves meanwhile."""
+    svc, n = planner()
+    running_state(svc, n)
+    n.execute(MoveHand(Rigid2(0.5, 0.0, 0.0)))
+    cmd_id = n.wait[1]
+    sent = len(svc.published)
+    hand = {"x": 0.5, "y": 0.0, "yaw": 0.0}
+    n.on_cmd_state(msg("rfc.cmd.state", {"robot": "youbot", "cmd_id": cmd_id, "action": "move_hand",
+                                         "state": "rejected", "code": "estop", "message": "the e-stop is engaged: test",
+                                         "hand": hand, "grasped": False},
+                       frame="youbot/base"), "rfc/youbot/cmd/state")
+    assert n.estopped and n.estops_inferred == 1 and n.wait is None
+    assert [b["event"] for b in svc.states()][-1] == "estop" and svc.states()[-1]["state"] == "paused"
+    assert not [p for p in svc.published[sent:] if p[1] == "rfc.cmd"]  # nothing sent
+    # while it holds, the kept e-stop is asked; a kept stop changes nothing, a kept release resumes
+    asked = []
+    svc.request = lambda selector, on_reply, **kw: asked.append((selector, on_reply, kw))
+    n.poll_estop()
+    n.poll_estop()  # one query at a time
+    assert [a[0] for a in asked] == [keys.ESTOP.key(robot="youbot")]
+    stop = msg("rfc.estop", {"robot": "youbot", "estop_id": "e1", "action": "stop", "reason": "test"})
+    asked[0][1](SimpleNamespace(msg=stop))
+    asked[0][2]["on_done"]()
+    assert n.estopped
+    n.poll_estop()
+    release = msg("rfc.estop", {"robot": "youbot", "estop_id": "e2", "action": "release", "reason": "test"})
+    asked[1][1](SimpleNamespace(msg=release))
+    assert not n.estopped and n.estops_inferred == 2 and "released" in [b["event"] for b in svc.states()]
+    assert asked[-1][0] == "rfc/reader/scan"  # it measures again before anything moves
+    n.poll_estop()  # not stopped: nothing asked
+    assert [a[0] for a in asked if a[0].endswith("/estop")] == [keys.ESTOP.key(robot="youbot")] * 2
