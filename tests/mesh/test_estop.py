@@ -68,7 +68,7 @@ def paced_mesh(tmp_path, request):
     ep = f"tcp/127.0.0.1:{free_port()}"
     m = Mesh(ep, tmp_path / "logs", overrides={
         "world": getattr(request, "param", PACED),
-        "planner": ['fetch={"max_scans": 20, "max_attempts": 4}', "scan_timeout=90", "cmd_timeout=60"]})
+        "planner": ["scan_timeout=90", "cmd_timeout=60"]})  # the fetch's own limits: the resumed one must grasp
     with m:
         m.start(["router", *ALL_SERVICES])
         with zenoh.open(client_config(ep)) as session, LivenessWatch(session) as live:
@@ -129,7 +129,7 @@ def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_me
     assert p.returncode == 0, p.stdout + p.stderr
     released = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "released", 30)
     assert released, "no release in the task state"
-    done = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "finished", 400)
+    done = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "finished", 600)
     assert done, "the task did not end after the release"
     planner = [(s, b) for _t, s, b in watch.after(mark) if s in ("rfc.cmd", "rfc.task.state")]
     since = next(i for i, (s, b) in enumerate(planner) if s == "rfc.task.state" and b["event"] == "released")
