@@ -74,7 +74,7 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
     obj, rob = [t for t in obj if t.epc in seen], [t for t in rob if t.epc in seen]
     dt = np.linalg.norm(np.array([t.xyz for t in obj]).reshape(-1, 3)[:, None, :2]
                         - np.array([t.xyz for t in rob]).reshape(-1, 3)[None, :, :2], axis=2)
-    out = {}
+    out = {(SHUFFLED, g): (0, 0) for g in GAPS}
     for m in methods:
         try:
             if not obj or len(rob) < 2:
@@ -82,17 +82,13 @@ def evaluate(room: str, nlos: bool, seed: int, methods, part: str, passes: int, 
             pm = proximity_matrix(sweeps, [t.epc for t in obj], [t.epc for t in rob], m)
         except InputError:  # the method cannot measure this scene (a pair never read together, say)
             out[(m, FAILED)] = (1, 1)
-            for g in GAPS:
-                out[(m, g)] = (0, 0)
-            if m == methods[0]:
-                for g in GAPS:
-                    out[(SHUFFLED, g)] = (0, 0)
+            out.update({(m, g): (0, 0) for g in GAPS})
             continue
         out[(m, FAILED)] = (0, 1)
         for g in GAPS:
             out[(m, g)] = comparisons(dt, pm.distance, g)
-        if m == methods[0]:
-            # chance on the same comparisons: the first method's distances of each part tag shuffled
+        if not out[(SHUFFLED, GAPS[0])][1]:
+            # chance on the same comparisons: the first measuring method's distances of each part tag shuffled
             # over the robot tags (what a method that carries no information would score), averaged
             # over SHUFFLES shuffles so that the row is chance itself, not one lucky or unlucky draw
             rng = np.random.default_rng([seed, 17])

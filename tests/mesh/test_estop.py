@@ -101,8 +101,8 @@ def _estop(ep, *extra):
 
 # what is under test is that the task resumes whole after the release (measures first, then
 # fetches and grasps), not the sensing's centimetres: on the realistic world a fetch misses within
-# its attempts 3 times in 18 whatever the e-stop does (issue 11), and on the ideal world's one
-# fixed channel this scene's part has a tag the passes do not place (2 of 13 runs missed 4 times);
+# its attempts 3 times in 18 whatever the e-stop does (issue 11); on the ideal world's one fixed
+# channel a tag of this scene's part went unplaced for six steps of its demo (2 of 13 runs failed);
 # the ideal world with the reader hopping, as an FCC reader must, grasps this scene at once
 @pytest.mark.full
 @pytest.mark.parametrize("paced_mesh", [[*PACED, "ideal=true", 'realism={"hopping": true}']], indirect=True,

@@ -331,15 +331,14 @@ def test_tags_near_metal_are_detuned_and_their_phase_centre_moves(robot_tags):
     robot = [i for i, b in enumerate(body) if b in ("base", "hand")]
     if robot_tags == "on_metal":  # made for metal: no detuning, 6 dB less than an inlay in free air, shifted
         assert robot and all(loss[i] == pytest.approx(6.0) and 0.005 <= shift[i] <= 0.02 for i in robot)
-    for i, b in enumerate(body):
-        if robot_tags == "on_metal":
-            pass
-        elif b == "base":
-            assert 2.0 < loss[i] < 9.0 and 0.005 <= shift[i] <= 0.02  # 3 cm over the top plate: a few dB
-        elif b == "hand":
-            assert 4.0 < loss[i] < 12.0 and 0.005 <= shift[i] <= 0.02  # on the fingers: more
-    assert robot_tags == "on_metal" or np.mean([loss[i] for i, b in enumerate(body) if b == "hand"]) > \
-        np.mean([loss[i] for i, b in enumerate(body) if b == "base"])
+    else:
+        for i, b in enumerate(body):
+            if b == "base":
+                assert 2.0 < loss[i] < 9.0 and 0.005 <= shift[i] <= 0.02  # 3 cm over the top plate: a few dB
+            elif b == "hand":
+                assert 4.0 < loss[i] < 12.0 and 0.005 <= shift[i] <= 0.02  # on the fingers: more
+        assert np.mean([loss[i] for i, b in enumerate(body) if b == "hand"]) > \
+            np.mean([loss[i] for i, b in enumerate(body) if b == "base"])
     # a part tag far from the gripper keeps its gain and its phase centre
     part = [i for i, b in enumerate(body) if b == "table_leg_6"]
     s, _ = w.near_metal()
