@@ -18,17 +18,33 @@ free-space path is the Friis field ratio ``lambda/(4 pi L) * exp(-1j k L)``:
 No far-field shortcut: every path length is the exact distance from the antenna position to
 the (image of the) tag. The backscatter (monostatic) round trip is ``h_fwd * h_rev = h**2``,
 see :func:`round_trip`.
+
+:func:`one_way` runs the compiled kernel (``_channel.pyx``, the same arithmetic pair by pair, the
+rows split over threads); :func:`one_way_reference` is the numpy formulation it is tested against,
+and what a tag pattern other than :class:`rfcompass.world.tags.TagPattern` goes through.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import cache
 from itertools import product
 
 import numpy as np
 
-from .room import Box, Panel, Room, Scatterer
+from .materials import permittivity
+from .room import WALL_NAMES, Box, Panel, Room, Scatterer
+from .tags import TagPattern
+
+try:
+    from . import _channel
+except ImportError as exc:  # a source tree, or a build older than its sources
+    raise ImportError("rfcompass.world's compiled channel kernel is missing or stale: reinstall the package "
+                      "(pip install . or pip install -e .), which builds it; it needs a C compiler and the "
+                      "Python headers") from exc
 
 C = 299_792_458.0
 
@@ -96,7 +112,7 @@ def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq:
         den = d @ n
         with np.errstate(divide="ignore", invalid="ignore"):
             t = ((c - p0) @ n) / den
-        hit = (np.abs(den) > 1e-12) & (t > 0.0) & (t < 1.0)
+        hit = (np.abs(den) > 1e-12) & (t > PANEL_T_EPS) & (t < 1.0 - PANEL_T_EPS)
         if not hit.any():
             continue
         q = p0[hit] + t[hit, None] * d[hit] - c
@@ -108,6 +124,17 @@ def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq:
         _, trans = pan.surface.coefficients(cos_i, freq[idx], te=abs(n[2]) < 0.5)
         out[idx] *= trans
     return out
+
+
+# a segment that starts or ends on a panel's plane (the NLOS board's posts stand on it) does not
+# cross it: without this the rounding of its dot products would decide, path by path
+PANEL_T_EPS = 1e-9
+THREAD_ROWS = 2048  # rows per thread below which one thread computes them all
+
+
+@cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 4)), thread_name_prefix="channel")
 
 
 def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz,
@@ -122,12 +149,69 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     frequency_hz : float or ndarray, shape (R,)
     tag_pattern : callable, optional
         Unit directions (R, ..., 3) in which paths leave the tag of pair ``r`` (row ``r``; one
-        row for all pairs with one tag) → complex field factors (R, ...).
+        row for all pairs with one tag) → complex field factors (R, ...). A
+        :class:`~rfcompass.world.tags.TagPattern` runs in the compiled kernel; any other callable
+        in :func:`one_way_reference`.
 
     Returns
     -------
     ndarray of complex, shape (R,)
     """
+    if tag_pattern is not None and not isinstance(tag_pattern, TagPattern):
+        return one_way_reference(geometry, antenna, tag, frequency_hz, tag_pattern)
+    antenna = np.atleast_2d(np.asarray(antenna, float))
+    tag = np.atleast_2d(np.asarray(tag, float))
+    n = max(len(antenna), len(tag))
+    antenna = np.ascontiguousarray(np.broadcast_to(antenna, (n, 3)))
+    tag = np.ascontiguousarray(np.broadcast_to(tag, (n, 3)))
+    freq = np.ascontiguousarray(np.broadcast_to(np.asarray(frequency_hz, float), (n,)))
+    room = geometry.room
+    walls_eta = np.ascontiguousarray([np.broadcast_to(permittivity(room.walls[w].material, freq), (n,))
+                                      for w in WALL_NAMES], complex).reshape(6, n)
+    walls_thick = np.array([room.walls[w].thickness for w in WALL_NAMES], float)
+    panels = np.zeros((len(geometry.panels), 14))
+    for i, pan in enumerate(geometry.panels):
+        nrm, e1, e2 = pan.axes()
+        panels[i] = [*pan.centre, *nrm, *e1, *e2, pan.width, pan.height]
+    panels_eta = np.ascontiguousarray([np.broadcast_to(permittivity(p.surface.material, freq), (n,))
+                                       for p in geometry.panels], complex).reshape(len(geometry.panels), n)
+    panels_thick = np.array([p.surface.thickness for p in geometry.panels], float)
+    panels_te = np.array([abs(panels[i, 5]) < 0.5 for i in range(len(geometry.panels))], np.intc)
+    boxes = np.zeros((len(geometry.boxes), 9))
+    for i, b in enumerate(geometry.boxes):
+        half = np.maximum(0.5 * np.asarray(b.size, float) - 0.005, 0.0)  # Box.crossed's margin
+        boxes[i] = [*b.centre, np.cos(b.yaw), np.sin(b.yaw), *half, 10.0 ** (-b.loss_db / 20.0)]
+    scat = np.array([[*c.position, c.rcs, c.phase] for c in geometry.scatterers], float).reshape(-1, 5)
+    mode, floor = 0, 0.0  # no pattern: the per-row arrays are placeholders
+    yaw_c, yaw_s, turn, coeffs = np.zeros(1), np.zeros(1), np.zeros(1, complex), np.zeros((1, 1, 2))
+    if tag_pattern is not None:
+        yaw = np.broadcast_to(tag_pattern.yaw, (n,))
+        yaw_c, yaw_s = np.ascontiguousarray(np.cos(yaw)), np.ascontiguousarray(np.sin(yaw))
+        turn = np.ascontiguousarray(np.exp(-1j * yaw))
+        mode = (1 if tag_pattern.dipole else 0) | (0 if tag_pattern.coeffs is None else 2)
+        if tag_pattern.coeffs is not None:
+            c = np.asarray(tag_pattern.coeffs, float)
+            coeffs = np.ascontiguousarray(np.broadcast_to(c, (n, *c.shape[-2:])))
+        floor = float(tag_pattern.floor)
+    images = np.array(image_indices(room.max_order), np.intc).reshape(-1, 3)
+    size = np.asarray(room.size, float)
+    out = np.empty(n, complex)
+    args = (antenna, tag, freq, size, images, walls_eta, walls_thick, panels, panels_eta, panels_thick, panels_te,
+            boxes, scat, mode, yaw_c, yaw_s, turn, coeffs, floor, PANEL_T_EPS, out)
+    pool = _pool()
+    parts = min(pool._max_workers, n // THREAD_ROWS)
+    if parts <= 1:
+        _channel.one_way_rows(0, n, *args)
+    else:
+        cuts = np.linspace(0, n, parts + 1).astype(int)
+        list(pool.map(lambda i: _channel.one_way_rows(int(cuts[i]), int(cuts[i + 1]), *args), range(parts)))
+    return out
+
+
+def one_way_reference(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz,
+                      tag_pattern: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+    """One-way channel for pairs ``antenna[r]`` ↔ ``tag[r]``, in numpy: :func:`one_way`'s reference, the
+    same parameters and result, for any ``tag_pattern`` callable."""
     antenna = np.atleast_2d(np.asarray(antenna, float))
     tag = np.atleast_2d(np.asarray(tag, float))
     one_tag = len(tag) == 1

@@ -31,6 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:
+    from . import _gen2
+except ImportError as exc:  # a source tree, or a build older than its sources
+    raise ImportError("rfcompass.world's compiled inventory loop is missing or stale: reinstall the package "
+                      "(pip install . or pip install -e .), which builds it") from exc
+
 DELIMITER_S = 12.5e-6
 EPC_REPLY_BITS = 16 + 96 + 16 + 1  # PC, EPC-96, CRC-16, dummy bit
 RN16_BITS = 16 + 1
@@ -89,6 +95,27 @@ def inventory(powered: np.ndarray, strength_dbm: np.ndarray, dt: float, duration
     t, who : ndarray, shape (R,)
         Time of each read (end of its slot, seconds) and the tag read.
     """
+    powered = np.ascontiguousarray(powered, dtype=np.uint8)
+    if not powered.size:
+        return np.zeros(0), np.zeros(0, int)
+    p_lin = np.ascontiguousarray(10.0 ** (np.asarray(strength_dbm, float) / 10.0))
+    capture = 10.0 ** (capture_db / 10.0) if math.isfinite(capture_db) else math.inf
+    t_all, who_all = _gen2.rounds(powered, p_lin, float(dt), float(duration), times.empty, times.collision,
+                                  times.read, times.query_extra, rng, float(q_start), float(c), capture)
+    return _in_slot_order(t_all, who_all.astype(int), duration)
+
+
+def _in_slot_order(t_all: np.ndarray, who_all: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(t_all, kind="stable")  # reads in the order of their slots
+    t_all, who_all = t_all[order], who_all[order]
+    keep = t_all <= duration
+    return t_all[keep], who_all[keep]
+
+
+def inventory_reference(powered: np.ndarray, strength_dbm: np.ndarray, dt: float, duration: float,
+                        times: SlotTimes, rng: np.random.Generator, q_start: float = 4.0, c: float = 0.3,
+                        capture_db: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`inventory` in numpy, round by round (the compiled loop's reference; same draws, same reads)."""
     n_grid = powered.shape[1]
     anyone = np.flatnonzero(powered.any(axis=0))
     # grid cells where the set of powered tags changes (a lone tag at Q = 0 is read until then)
@@ -142,8 +169,4 @@ def inventory(powered: np.ndarray, strength_dbm: np.ndarray, dt: float, duration
         t = float(ends[-1])
     if not out_t:
         return np.zeros(0), np.zeros(0, int)
-    t_all, who_all = np.concatenate(out_t), np.concatenate(out_who).astype(int)
-    order = np.argsort(t_all, kind="stable")  # reads in the order of their slots
-    t_all, who_all = t_all[order], who_all[order]
-    keep = t_all <= duration
-    return t_all[keep], who_all[keep]
+    return _in_slot_order(np.concatenate(out_t), np.concatenate(out_who).astype(int), duration)

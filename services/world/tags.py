@@ -17,7 +17,7 @@ Magnitudes and sources: ``docs/sensing.md`` §1.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,7 +126,7 @@ class TagRadio:
             out = out + self.channel_phase[who, channel]
         return out
 
-    def pattern_of(self, i: int) -> Callable[[np.ndarray], np.ndarray] | None:
+    def pattern_of(self, i: int) -> TagPattern | None:
         """Tag ``i``'s one-way complex factor for unit directions (..., 3) leaving it, or ``None``.
 
         ``|factor|`` is the dipole field pattern; its phase is ``-a(psi) / 2`` so that the round
@@ -136,7 +136,7 @@ class TagRadio:
             return None
         return self._pattern(np.asarray(float(self.axis_yaw[i])), None if self.aspect is None else self.aspect[i])
 
-    def pattern_rows(self, who: np.ndarray) -> Callable[[np.ndarray], np.ndarray] | None:
+    def pattern_rows(self, who: np.ndarray) -> TagPattern | None:
         """As :meth:`pattern_of`, for many tags at once: directions (R, ..., 3) whose row ``r``
         leaves tag ``who[r]`` (each row the factor ``pattern_of(who[r])`` gives), or ``None``."""
         if self.axis_yaw is None or not (self.pattern or self.aspect is not None):
@@ -144,19 +144,42 @@ class TagRadio:
         who = np.asarray(who, int)
         return self._pattern(self.axis_yaw[who].astype(float), None if self.aspect is None else self.aspect[who])
 
-    def _pattern(self, yaw: np.ndarray, coeffs: np.ndarray | None) -> Callable[[np.ndarray], np.ndarray]:
+    def _pattern(self, yaw: np.ndarray, coeffs: np.ndarray | None) -> TagPattern:
         """The factor of tags whose axes are at ``yaw`` (scalar, or one per row) with aspect
         ``coeffs`` ((K, 2), or (R, K, 2) one per row)."""
-        c, s, turn = np.cos(yaw), np.sin(yaw), np.exp(-1j * yaw)
+        return TagPattern(np.asarray(yaw, float), coeffs, self.pattern, self.null_floor)
 
-        def factor(d: np.ndarray) -> np.ndarray:
-            n = d.ndim - 1
-            out = (dipole_field(d[..., 0] * _per_row(c, n) + d[..., 1] * _per_row(s, n), self.null_floor)
-                   if self.pattern else np.ones(d.shape[:-1]))
-            if coeffs is None:
-                return out.astype(complex)
-            z = (d[..., 0] + 1j * d[..., 1]) * _per_row(turn, n)  # azimuth in the tag's frame, as exp(1j psi)
-            z = z / np.maximum(np.abs(z), 1e-12)
-            return out * np.exp(-0.5j * _aspect(coeffs, z))
 
-        return factor
+@dataclass(frozen=True)
+class TagPattern:
+    """A tag pattern as :func:`rfcompass.world.channel.one_way` takes it: called with unit directions
+    (R, ..., 3) leaving the tags, it gives their complex field factors (R, ...); its fields let the
+    compiled channel evaluate the same factor path by path.
+
+    Parameters
+    ----------
+    yaw : ndarray, shape () or (R,)
+        Azimuth of the dipole axis, one for all rows or one per row.
+    coeffs : ndarray, shape (K, 2) or (R, K, 2), or None
+        Aspect coefficients (:func:`aspect_phase`); ``None``: no aspect term.
+    dipole : bool
+        Apply the dipole field pattern.
+    floor : float
+        Floor of the field pattern, linear.
+    """
+
+    yaw: np.ndarray
+    coeffs: np.ndarray | None
+    dipole: bool
+    floor: float
+
+    def __call__(self, d: np.ndarray) -> np.ndarray:
+        n = d.ndim - 1
+        yaw = self.yaw
+        out = (dipole_field(d[..., 0] * _per_row(np.cos(yaw), n) + d[..., 1] * _per_row(np.sin(yaw), n), self.floor)
+               if self.dipole else np.ones(d.shape[:-1]))
+        if self.coeffs is None:
+            return out.astype(complex)
+        z = (d[..., 0] + 1j * d[..., 1]) * _per_row(np.exp(-1j * yaw), n)  # azimuth in the tag's frame, exp(1j psi)
+        z = z / np.maximum(np.abs(z), 1e-12)
+        return out * np.exp(-0.5j * _aspect(self.coeffs, z))

@@ -89,3 +89,113 @@ def test_phase_and_rssi_quantisation_steps():
     assert np.max(np.abs(np.angle(np.exp(1j * (phase_to_rad(quantise_phase(np.linspace(0, 6.2, 999)))
                                                 - np.linspace(0, 6.2, 999)))))) <= step / 2 + 1e-12
     assert quantise_rssi([-52.26, -52.24, -60.75]).tolist() == [-52.5, -52.0, -61.0]
+
+
+def _random_geometry(rng: np.random.Generator) -> Geometry:
+    from rfcompass.world.materials import ITU_P2040
+    from rfcompass.world.room import WALL_NAMES, Box, Scatterer
+
+    mats = [m for m in ITU_P2040 if m != "metal"]
+    size = (rng.uniform(4, 9), rng.uniform(4, 9), rng.uniform(2.5, 4))
+    walls = {w: Surface(str(rng.choice(mats)), float(rng.uniform(0.05, 0.3))) for w in WALL_NAMES}
+    panels = tuple(Panel((rng.uniform(1, size[0] - 1), rng.uniform(1, size[1] - 1), rng.uniform(0.2, 1.5)),
+                         tuple(rng.normal(size=3)) if k else (0.0, 0.0, 1.0), (0, 0, 1) if k else (1, 0, 0),
+                         rng.uniform(0.3, 2), rng.uniform(0.3, 2), Surface(str(rng.choice(mats)), 0.04))
+                   for k in range(int(rng.integers(0, 4))))
+    boxes = tuple(Box((rng.uniform(1, size[0] - 1), rng.uniform(1, size[1] - 1), 0.3),
+                      (rng.uniform(0.2, 0.8), rng.uniform(0.2, 0.8), 0.4), rng.uniform(-3, 3), rng.uniform(6, 20))
+                  for _ in range(int(rng.integers(0, 3))))
+    scat = tuple(Scatterer((rng.uniform(0.2, size[0] - 0.2), rng.uniform(0.2, size[1] - 0.2), rng.uniform(0, 2)),
+                           rng.uniform(0.01, 0.5), rng.uniform(0, 2 * np.pi)) for _ in range(int(rng.integers(0, 12))))
+    return Geometry(Room(size, walls, int(rng.integers(0, 4))), panels, scat, boxes)
+
+
+def test_the_compiled_channel_is_the_numpy_formulation_path_for_path():
+    """one_way (the compiled kernel, rows split over threads) against one_way_reference (numpy):
+    random rooms, walls, panels at any angle (the horizontal ones in TM), turned boxes, scatterers,
+    tag patterns per row or one for all, with and without the dipole and the aspect term."""
+    from rfcompass.world.channel import THREAD_ROWS, one_way_reference
+    from rfcompass.world.tags import TagPattern
+
+    rng = np.random.default_rng(7)
+    for case in range(12):
+        g = _random_geometry(rng)
+        size = g.room.size
+        r = 2 * THREAD_ROWS + 37 if case == 0 else int(rng.integers(1, 300))
+        ant = np.column_stack([rng.uniform(0.1, size[0] - 0.1, r), rng.uniform(0.1, size[1] - 0.1, r),
+                               rng.uniform(0.1, 1.5, r)])
+        tag = (np.column_stack([rng.uniform(0.1, size[0] - 0.1, r), rng.uniform(0.1, size[1] - 0.1, r),
+                                rng.uniform(0.0, 1.5, r)]) if case % 2 else rng.uniform(0.5, 2.5, (1, 3)))
+        freq = rng.choice(np.linspace(902.75e6, 927.25e6, 50), r)
+        per_row = case % 3 != 2
+        pattern = [None, TagPattern(rng.uniform(-3, 3, r) if per_row else np.asarray(0.4), None, True, 0.1),
+                   TagPattern(rng.uniform(-3, 3, r) if per_row else np.asarray(-1.0),
+                              rng.normal(0, 0.3, (r, 2, 2)) if per_row else rng.normal(0, 0.3, (2, 2)),
+                              case % 4 != 3, 0.05)][case % 3]
+        fast = one_way(g, ant, tag, freq, tag_pattern=pattern)
+        ref = one_way_reference(g, ant, tag, freq, tag_pattern=pattern)
+        np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-20, err_msg=f"case {case}")
+
+
+def test_a_leg_that_ends_on_a_panel_does_not_cross_it():
+    """The NLOS board's posts stand on its plane: their legs are not attenuated by the board (both
+    formulations; before, the rounding of a dot product decided, path by path)."""
+    from rfcompass.world.channel import one_way_reference
+    from rfcompass.world.room import Scatterer
+
+    board = Panel((3.0, 2.5, 1.0), (0.9107036080223856, -0.4130604536081965, 0.0), (0, 0, 1), 1.5, 2.2,
+                  Surface("wood", 0.04))
+    n, e1, _ = board.axes()
+    post = np.asarray(board.centre) + 0.75 * e1
+    post[2] = 0.6
+    room = Room(size=(6, 5, 3), max_order=0)
+    alone = Geometry(room, scatterers=(Scatterer(tuple(post), 0.3, 1.0),))
+    with_board = Geometry(room, panels=(board,), scatterers=alone.scatterers)
+    rng = np.random.default_rng(3)
+    ant = np.asarray(board.centre) + 1.5 * n + rng.normal(0, 0.3, (40, 3)) * [1, 1, 0]
+    ant[:, 2] = 0.3
+    tag = (np.asarray(board.centre) - 1.5 * n)[None, :] * [1, 1, 0] + [0, 0, 0.6]  # behind the board
+    direct = Geometry(room, panels=(board,))
+    for f in (one_way, one_way_reference):
+        scattered = f(with_board, ant, tag, F) - f(direct, ant, tag, F)
+        np.testing.assert_allclose(scattered, f(alone, ant, tag, F) - f(Geometry(room), ant, tag, F), rtol=1e-12)
+
+
+def test_a_custom_tag_pattern_takes_the_numpy_formulation():
+    from rfcompass.world.channel import one_way_reference
+
+    g = Geometry(Room(max_order=1))
+    ant = np.array([[1.0, 1.0, 0.3], [2.0, 1.5, 0.3]])
+    tag = np.array([[3.0, 2.0, 0.5]])
+
+    def half(d):
+        return 0.5 * np.ones(d.shape[:-1], complex)
+
+    np.testing.assert_allclose(one_way(g, ant, tag, F, tag_pattern=half), 0.5 * one_way(g, ant, tag, F), rtol=1e-12)
+    np.testing.assert_allclose(one_way(g, ant, tag, F, tag_pattern=half),
+                               one_way_reference(g, ant, tag, F, tag_pattern=half), rtol=1e-12)
+
+
+def test_the_compiled_inventory_makes_the_reference_reads_draw_for_draw():
+    import math
+
+    from rfcompass.world.gen2 import SlotTimes, inventory, inventory_reference
+
+    times = SlotTimes.of(12.5e-6, 320e3, 2)
+    for seed in range(60):
+        r = np.random.default_rng(seed)
+        n, grid = int(r.integers(1, 14)), int(r.integers(1, 400))
+        powered = np.zeros((n, grid), bool)
+        for i in range(n):
+            a, b = sorted(r.integers(0, grid, 2))
+            powered[i, a:b + 1] = r.random() < 0.8
+            if r.random() < 0.3:
+                powered[i, r.integers(0, grid, 5)] ^= True
+        strength = r.normal(-60, 10, (n, grid))
+        capture = (math.inf, 6.0, 0.0)[seed % 3]
+        dur = grid * 0.05 * r.uniform(0.8, 1.0)
+        fast = inventory(powered, strength, 0.05, dur, times, np.random.default_rng([seed, 1]), 4.0, 0.3, capture)
+        ref = inventory_reference(powered, strength, 0.05, dur, times, np.random.default_rng([seed, 1]), 4.0, 0.3,
+                                  capture)
+        np.testing.assert_array_equal(fast[0], ref[0], err_msg=f"seed {seed}")
+        np.testing.assert_array_equal(fast[1], ref[1], err_msg=f"seed {seed}")
