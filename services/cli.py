@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from . import __version__
@@ -44,8 +45,23 @@ def build_parser(argv_command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+# Every service is one of several processes sharing the host's cores, and its matrix products are
+# small (13 x 200 by 200 x 91): a BLAS that starts a thread per core in every process only makes the
+# processes wait for each other (multitrack's scan 3.6x slower with another mesh running). One
+# thread each, unless the environment already says how many.
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """Set one BLAS thread for this process and its children, before numpy loads, unless one of
+    :data:`BLAS_THREADS` is set already."""
+    if "numpy" not in sys.modules and not any(v in os.environ for v in BLAS_THREADS):
+        os.environ.update(dict.fromkeys(BLAS_THREADS, "1"))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    one_blas_thread()
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in COMMANDS else None)
     args = parser.parse_args(argv)

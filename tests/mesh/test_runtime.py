@@ -152,3 +152,17 @@ def test_sigterm_stops_a_service_cleanly(endpoint, live):
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_the_commands_use_one_blas_thread_unless_the_environment_says_otherwise():
+    import os
+
+    code = ("import os; from rfcompass import cli; cli.one_blas_thread(); import numpy; "
+            "print([os.environ.get(v) for v in cli.BLAS_THREADS])")
+    blas = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in blas}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "['1', '1', '1']"
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "OMP_NUM_THREADS": "4"}, capture_output=True,
+                         text=True, timeout=60, check=True)
+    assert out.stdout.strip() == "[None, '4', None]"  # the user's choice, left alone

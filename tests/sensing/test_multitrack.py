@@ -458,3 +458,16 @@ def test_a_scan_that_places_nothing_else_gives_its_one_pass_fixes_for_a_bearing(
         proximity_matrix(scan.sweeps[0], scan.part, list(REFS), MultiTrack(parallel="one_sided", ghost_lever=0.0))
     with pytest.raises(ValueError, match="one_pass_bearing"):
         MultiTrack(one_pass_bearing=2.0)
+
+
+def test_the_compiled_focus_is_the_numpy_one(real):
+    from rfcompass.proximity.methods.multitrack import _Pass
+
+    rng = np.random.default_rng(4)
+    for sweep in real.sweeps:
+        ps = _Pass(sweep, 0.1)
+        rows = rng.permutation(len(sweep.epcs))[: min(7, len(sweep.epcs))]
+        pts = rng.uniform(-3, 3, (len(rows), 2))
+        ant = np.column_stack([ps.s, rng.normal(0, 0.01, len(ps.s))])
+        np.testing.assert_allclose(ps.coherence_at(ant, pts, rows), ps.coherence_at_reference(ant, pts, rows),
+                                   rtol=1e-10, atol=1e-14)

@@ -49,6 +49,7 @@ from scipy.optimize import minimize
 
 from ...core.errors import InputError
 from ...tag_sensing.sweep import Sweep
+from .. import _focus
 from ..profiles import SPEED_OF_LIGHT, along_track, cmatmul
 
 
@@ -142,6 +143,7 @@ class _Pass:
         self.k2 = 2.0 * 2.0 * np.pi * sweep.frequency_hz / SPEED_OF_LIGHT  # round trip
         self.z = sweep.iq
         self.norm = np.maximum(np.abs(self.z).sum(axis=1), 1e-300)
+        self._rows_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self.coarse = None
         wavelength = SPEED_OF_LIGHT / sweep.frequency_hz
         if coarse and len(self.s) >= 8 and np.ptp(self.s) / (len(self.s) - 1) <= wavelength / 16:
@@ -149,7 +151,7 @@ class _Pass:
             # by <= pi/4 between them, so averaging pairs keeps > 0.9 of the coherence up to endfire
             m = len(self.s) // 2 * 2
             c = _Pass.__new__(_Pass)
-            c.sweep, c.dz2, c.k2, c.coarse = sweep, self.dz2, self.k2, None
+            c.sweep, c.dz2, c.k2, c.coarse, c._rows_cache = sweep, self.dz2, self.k2, None, {}
             c.s = 0.5 * (self.s[0:m:2] + self.s[1:m:2])
             c.z = (0.5 * (self.z[:, 0:m:2] + self.z[:, 1:m:2])).astype(np.complex64)
             c.norm = np.maximum(np.abs(c.z).sum(axis=1), 1e-30).astype(np.float64)
@@ -172,7 +174,19 @@ class _Pass:
         return out / self.norm[rows][None, :]
 
     def coherence_at(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """Coherence of tag ``rows[i]`` at ``points[i]`` only → (R,)."""
+        """Coherence of tag ``rows[i]`` at ``points[i]`` only → (R,) (compiled: ``_focus.pyx``)."""
+        key = rows.tobytes()
+        got = self._rows_cache.get(key)
+        if got is None:  # the refinements ask for the same rows hundreds of times
+            got = self._rows_cache[key] = (np.ascontiguousarray(self.z[rows], complex),
+                                           np.ascontiguousarray(self.norm[rows], float))
+        out = np.empty(len(rows))
+        _focus.coherence_at(np.ascontiguousarray(ant_xy, float), np.ascontiguousarray(points, float), got[0], got[1],
+                            float(self.k2), float(self.dz2), out)
+        return out
+
+    def coherence_at_reference(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """:meth:`coherence_at` in numpy (its reference)."""
         d = np.sqrt(((points[:, None, :] - ant_xy[None, :, :]) ** 2).sum(axis=2) + self.dz2)  # (R, M)
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
 
