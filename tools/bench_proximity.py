@@ -10,15 +10,23 @@ Times, in-process and on the same profiles in the same run:
   the 2 tags of table_leg_1 and the robot's 9 tags, references the base tags (the hand tags are
   located like the part's) or base and hand tags (the arm's state known).
 
-    python tools/bench_proximity.py [--repeat 200]
+- ``rfcompass proximity`` as a command, the default method, on single-pass sweeps with the
+  robot's layout (``robot_layout``, the hand tags at the arm's pose): one file of ``--cli``
+  sweeps (four passes of each of several small_lab scenes), start-up included, per sweep; and
+  the start-up alone (empty input).
+
+    python tools/bench_proximity.py [--repeat 200] [--cli 40]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -44,9 +52,53 @@ def timed(fn, repeat: int) -> tuple[float, float]:
     return 1e3 * float(np.median(ts)), 1e3 * float(np.min(ts))
 
 
+def cli_lines(n: int) -> list[str]:
+    """``n`` single-pass sweep lines with the robot's layout (four passes per small_lab scene)."""
+    lines = []
+    seed = 100
+    while len(lines) < n:
+        seed += 1
+        w = World(preset("small_lab", seed=seed, part="table_leg_3", n_tracks=4))
+        hand = {t.epc for t in w.tags() if t.body == "hand"}
+        refs = robot_references(default_catalog().robot(w.scene.robot), w.robot.hand_commanded)
+        layout = [{"epc": e, "xy": list(xy), "hand": e in hand} for e, xy in refs.items()]
+        obj = [t.epc for t in w.tags() if t.body == "table_leg_3"]
+        for i in range(4):
+            sweep = assemble_sweep(w.sar_pass(i)[0], SweepConfig(n_positions=200))
+            read = set(sweep.epcs)  # a user lists the tags the pass read
+            if not read & set(obj):
+                continue
+            lines.append(json.dumps({**sweep.to_dict(), "id": f"s{seed}-{i}", "object_tags": sorted(read & set(obj)),
+                                     "robot_tags": sorted(read & set(refs)), "robot_layout": layout}))
+    return lines[:n]
+
+
+def bench_cli(n: int) -> tuple[float, float, int]:
+    """(ms per sweep of the whole command over a file, start-up included; start-up alone ms; answered)."""
+    lines = cli_lines(n)
+    cmd = [sys.executable, "-m", "rfcompass.cli", "proximity"]
+    with tempfile.NamedTemporaryFile("w", suffix=".jsonl", delete=False) as f:
+        f.write("\n".join(lines) + "\n")
+        path = f.name
+    try:
+        starts = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, input="", capture_output=True, text=True, check=True)
+            starts.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        res = subprocess.run([*cmd, "--input", path], capture_output=True, text=True, check=True)
+        wall = time.perf_counter() - t0
+    finally:
+        os.unlink(path)
+    answered = sum(1 for line in res.stdout.splitlines() if "error" not in json.loads(line))
+    return 1e3 * wall / len(lines), 1e3 * float(np.median(starts)), answered
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
+    ap.add_argument("--cli", type=int, default=40, help="single-pass sweeps through the command (0: skip)")
     args = ap.parse_args(argv)
     world = World(preset("small_lab", seed=0, part="table_leg_6"))
     p, _ = world.sar_pass()
@@ -101,9 +153,20 @@ def main(argv=None) -> int:
     print("|---|---|---|")
     for name, (med, low) in results:
         print(f"| {name} | {med:.3f} | {low:.3f} |")
+    if args.cli:
+        per, start, answered = bench_cli(args.cli)
+        print(f"| rfcompass proximity (default method), {args.cli} single-pass sweeps with robot_layout, "
+              f"start-up included, per sweep ({answered} answered) | {per:.1f} | |")
+        print(f"| rfcompass proximity, start-up alone | {start:.1f} | |")
     med, low = results[0][1]
     print(f"\ntarget <= 5 ms for the sar_dtw matrix: {'met' if med <= 5 else 'NOT met'} "
           f"(median {med:.2f} ms, min {low:.2f} ms)")
+    if args.cli:
+        print(f"target <= 50 ms per single-pass sweep at the command, start-up included: "
+              f"{'met' if per <= 50 else 'NOT met'} ({per:.1f} ms)")
+    mt_ms = results[-1][1][0]
+    print(f"target <= 150 ms for a four-pass scan -> estimate (multitrack joint): "
+          f"{'met' if mt_ms <= 150 else 'NOT met'} ({mt_ms:.0f} ms)")
     return 0
 
 

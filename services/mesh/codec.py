@@ -59,6 +59,12 @@ class Message:
         return f"{self.schema}.v{self.version}"
 
 
+# A stamp this much older than the last one on the same key is not a message that came late (Zenoh
+# reorders by milliseconds) but a publisher whose clock started over: a restarted robot or simulated
+# world (the simulated world's clock runs ahead of the wall clock while it acts), a clock stepped back.
+CLOCK_RESTART_NS = 5_000_000_000
+
+
 def now_ns() -> int:
     """Wall-clock time stamp, ns since the Unix epoch."""
     return time.time_ns()

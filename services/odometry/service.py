@@ -10,6 +10,11 @@ An odometry that restarts continues from the last pose it published, as the rout
 (:meth:`OdometryNode.take_up`). Wheel increments published while it was down are lost to it
 (``rfc.wheel`` carries increments, not absolute encoder counts); the pose is off by what the base
 moved meanwhile, which the guard's dead man keeps to the motion under way.
+
+Wheel samples older than the pose by more than :data:`rfcompass.mesh.codec.CLOCK_RESTART_NS` come
+from a robot whose clock started over (a restarted robot or simulated world, a clock stepped back):
+the odometry starts over too, from the robot's pose at identity, logs it and counts it
+(``restarted`` in the status); a sample older by less is refused (it came late).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import numpy as np
 
 from ..core.frames import Rigid2
 from ..mesh import keys
-from ..mesh.codec import Message
+from ..mesh.codec import CLOCK_RESTART_NS, Message
 from ..mesh.keeper import recover
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
@@ -62,6 +67,7 @@ class OdometryNode:
         self.key = keys.ODOM.key(settings.prefix, robot=settings.robot)
         self.started = False
         self.moving = False
+        self.restarted = 0
 
     def on_wheel(self, msg: Message, key: str) -> None:
         if msg["robot"] != self.s.robot:
@@ -72,6 +78,13 @@ class OdometryNode:
             raise Refused("shape", f"t_ns has {t.shape[0]} samples but delta has {d.shape[0]}")
         if t.shape[0] == 0:
             raise Refused("shape", "wheel message without samples")
+        if self.started and t[0] < self.odo.stamp_ns - CLOCK_RESTART_NS and not np.any(np.diff(t) < 0):
+            self.svc.log.warning("wheel samples %.1f s older than the pose: the robot's clock started over (a "
+                                 "restarted robot or simulated world); the odometry starts over from identity",
+                                 (self.odo.stamp_ns - int(t[0])) / 1e9)
+            self.odo = Odometry(self.odo.sigma, seq=self.odo.seq)
+            self.started = False
+            self.restarted += 1
         if np.any(np.diff(t) < 0) or (self.started and t[0] < self.odo.stamp_ns):
             raise Refused("geometry", "wheel samples go back in time")
         steps = np.hypot(d[:, 0], d[:, 1])
@@ -114,7 +127,8 @@ def main(settings: Settings, zconf) -> int:
         taken_up = node.take_up(recover(svc, keys.ODOM, robot=settings.robot))
         svc.subscribe(keys.WHEEL.key(settings.prefix, robot=settings.robot), node.on_wheel, expect="rfc.wheel")
         svc.call_every(settings.republish_period, node.publish)
-        svc.extra = lambda: {"seq": node.odo.seq, "travel": round(node.odo.travel, 4), "taken_up": taken_up}
+        svc.extra = lambda: {"seq": node.odo.seq, "travel": round(node.odo.travel, 4), "taken_up": taken_up,
+                             "restarted": node.restarted}
         svc.ready()
         svc.run()
     return 0

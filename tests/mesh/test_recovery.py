@@ -88,6 +88,25 @@ def test_keeper_keeps_the_latest_per_key_and_answers_wildcards():
     assert {s.name for s in keys.KEPT} == {"task_state", "odom", "arm", "estop"}
 
 
+def test_keeper_takes_the_state_of_a_publisher_whose_clock_started_over_but_not_a_late_stop():
+    # a simulated world restarted in the same cell: its clock starts behind the last world's, which ran
+    # ahead of the wall clock while it acted; a kept state must not hold the old world for minutes
+    k = Keeper(keys.KEPT)
+    arm = {"robot": "youbot", "hand": {"x": 0.4, "y": 0.0, "yaw": 0.0}, **ARM}
+    minute = 60_000_000_000
+    k.on_msg(msg("rfc.arm", arm, "youbot/base", 10 * minute), "rfc/youbot/arm")
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.2, "y": 0.0, "yaw": 0.0}}, "youbot/base", 10 * minute - 10**9),
+             "rfc/youbot/arm")
+    assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.4  # a second older: came late
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, "youbot/base", 2 * minute),
+             "rfc/youbot/arm")
+    assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.1  # minutes older: the world started over
+    release = {"robot": "youbot", "estop_id": "e1", "action": "release", "reason": "test"}
+    k.on_msg(msg("rfc.estop", release, "", 10 * minute), "rfc/youbot/estop")
+    k.on_msg(msg("rfc.estop", {**release, "action": "stop"}, "", 2 * minute), "rfc/youbot/estop")
+    assert k.latest["rfc/youbot/estop"]["action"] == "release"  # a late stop never undoes a release
+
+
 def test_restarted_planner_takes_the_task_up_and_continues_the_guards_sequence():
     svc, old = planner()
     kept = running_state(svc, old)
@@ -140,6 +159,30 @@ def test_odometry_continues_from_the_kept_pose():
     assert b["seq"] == 42 and b["travel"] == pytest.approx(2.1) and b["pose"]["x"] > 1.5
     other = OdometryNode(FakeService(), OdometrySettings(robot="r2"))
     assert not other.take_up(kept)  # another robot's pose is not its own
+
+
+def test_odometry_starts_over_when_the_robots_clock_did():
+    # the kept pose is a previous world's, whose clock ran minutes ahead: the new world's wheel samples
+    # are older; refusing them froze the odometry for the whole next fetch
+    svc = FakeService()
+    node = OdometryNode(svc, OdometrySettings())
+    minute = 60_000_000_000
+    kept = msg("rfc.odom", {"robot": "youbot", "seq": 41, "pose": {"x": 1.5, "y": -0.2, "yaw": 0.3},
+                            "covariance": np.diag([1e-3, 1e-3, 1e-4]), "travel": 2.0, "moving": False},
+               "youbot/odom", 10 * minute)
+
+    def wheel(t_ns, dx):
+        return msg("rfc.wheel", {"robot": "youbot", "seq": 0, "t_ns": np.array([t_ns]),
+                                 "delta": np.array([[dx, 0.0, 0.0]])}, "youbot/base")
+
+    assert node.take_up(kept)
+    from rfcompass.mesh.runtime import Refused
+    with pytest.raises(Refused, match="back in time"):
+        node.on_wheel(wheel(10 * minute - 10**9, 0.1), "rfc/youbot/wheel")  # a second older: came late
+    node.on_wheel(wheel(2 * minute, 0.1), "rfc/youbot/wheel")
+    _, _, b = svc.published[-1]
+    assert b["pose"] == {"x": pytest.approx(0.1), "y": 0.0, "yaw": 0.0} and b["travel"] == pytest.approx(0.1)
+    assert b["seq"] == 42 and node.restarted == 1  # its own sequence goes on
 
 
 def test_a_command_whose_outcome_was_lost_in_a_pause_is_followed_by_a_measurement():
