@@ -174,6 +174,9 @@ def test_service_publishes_on_rmw_zenoh_keys_with_tokens_and_attachments(threade
                         if cond.wait_for(complete, 0.2):
                             break
                     assert complete(), sorted(got)
+                    # a publisher's liveliness token may reach us a moment after its first samples
+                    wanted = {"%rfcompass%youbot%estimate%table_leg_3", "%rfcompass%youbot%odom", "%tf"}
+                    cond.wait_for(lambda: wanted <= {t.split("/")[9] for t in tokens if "/MP/" in t}, 10)
                     snapshot = {k: list(v) for k, v in got.items()}
                     token_set = set(tokens)
             finally:
