@@ -757,12 +757,20 @@ def focus_groups(s: np.ndarray, z: np.ndarray, group: np.ndarray, k2: float, bin
     gs = np.arange(s.min() - margin, s.max() + margin + 1e-9, step)
     gr = np.arange(rho[0], rho[1] + 1e-9, step)
     S_, R_ = np.meshgrid(gs, gr, indexing="ij")
-    d = np.sqrt((pos[used][None, :] - S_.reshape(-1, 1)) ** 2 + R_.reshape(-1, 1) ** 2)  # (P, B)
-    steer = np.exp(1j * k2 * d)
-    images = np.zeros((n_g, len(d)), complex)
-    for gi in range(n_g):
-        mine = used // n_bins == gi
-        images[gi] = steer[:, mine] @ sums[used][mine]
+    # the steering in single precision (phases to ~3e-5 rad; numpy's float32 sin and cos are vectorised,
+    # an order of magnitude faster than complex128's exp): the images only choose signs and compare
+    # peaks against min_focus_gain
+    f32 = np.float32
+    d = np.sqrt((pos[used].astype(f32)[None, :] - S_.reshape(-1, 1).astype(f32)) ** 2
+                + R_.reshape(-1, 1).astype(f32) ** 2)  # (P, B)
+    ph = f32(k2) * d
+    steer = np.empty(d.shape, np.complex64)
+    np.cos(ph, out=steer.real)
+    np.sin(ph, out=steer.imag)
+    # every group's image in one product: its bins' sums in its own column
+    weights = np.zeros((len(used), n_g), np.complex64)
+    weights[np.arange(len(used)), used // n_bins] = sums[used]
+    images = (steer @ weights).T
     energy = np.bincount(group, weights=np.abs(z) ** 2, minlength=n_g)
     ref = int(np.argmax(energy))
     others = [gi for gi in range(n_g) if gi != ref]

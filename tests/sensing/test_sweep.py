@@ -307,3 +307,28 @@ def test_a_tag_read_over_part_of_the_track_keeps_its_samples_there_and_zeros_els
     # below min_coverage the tag is dropped, saying why
     strict = assemble_sweep(part, SweepConfig(n_positions=120, min_coverage=0.5))
     assert e2 not in strict.epcs and "min_coverage" in strict.dropped[e2]
+
+
+def test_focusing_recovers_the_groups_signs_of_a_point_source():
+    """Reads of a point tag 1.2 m from the track, cut into groups each flipped by π or not: the
+    focusing gives every group its sign relative to the strongest, with a clear gain; a group of
+    noise only gets a gain near 1 (left for dropping)."""
+    from rfcompass.tag_sensing.sweep import focus_groups
+
+    rng = np.random.default_rng(3)
+    k2 = 4 * np.pi * 915e6 / 299_792_458.0
+    s = np.sort(rng.uniform(0.0, 2.0, 3000))
+    z = np.exp(-1j * k2 * np.hypot(s - 0.8, 1.2))  # the channel's round-trip phase
+    group = np.minimum((s / 0.4).astype(int), 4)  # five groups along the pass
+    flips = np.array([1.0, -1.0, -1.0, 1.0, -1.0])
+    z = z * flips[group]
+    z[group == 0] *= 1.5  # the reference group: the strongest
+    bins = np.minimum((s / 0.01).astype(int), 199)
+    sign, gain = focus_groups(s, z, group, k2, bins, 200)
+    np.testing.assert_array_equal(sign * flips, np.ones(5))  # the signs undo the flips
+    assert np.isinf(gain[0]) and np.all(gain[1:] > 1.2)  # kept: above min_focus_gain (1.1)
+    noisy = rng.normal(size=3000) + 1j * rng.normal(size=3000)
+    g2 = np.where(group == 4, 1, 0)
+    z2 = np.where(g2 == 1, 0.05 * noisy, z)
+    _, gain2 = focus_groups(s, z2, g2, k2, bins, 200)
+    assert gain2[1] < 1.1
