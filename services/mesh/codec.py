@@ -59,10 +59,19 @@ class Message:
         return f"{self.schema}.v{self.version}"
 
 
-# A stamp this much older than the last one on the same key is not a message that came late (Zenoh
-# reorders by milliseconds) but a publisher whose clock started over: a restarted robot or simulated
-# world (the simulated world's clock runs ahead of the wall clock while it acts), a clock stepped back.
+# A publisher's clock started over (a restarted robot or simulated world, a clock stepped back) when a
+# state comes stamped this much older than the last one *and* that last one is stamped this much in
+# the future of our own clock: the simulated world's clock runs ahead of the wall clock while it acts,
+# so the next world starts behind it. A message that merely came late (recovered after a link was
+# down) is older than the last one but the last one is not in the future.
 CLOCK_RESTART_NS = 5_000_000_000
+
+
+def clock_restarted(last_ns: int, new_ns: int, now: int | None = None) -> bool:
+    """Whether a state stamped ``new_ns`` after one stamped ``last_ns`` comes from a clock that started
+    over (see :data:`CLOCK_RESTART_NS`); ``now``: our clock (default the wall clock)."""
+    now = time.time_ns() if now is None else now
+    return last_ns - new_ns > CLOCK_RESTART_NS and last_ns - now > CLOCK_RESTART_NS
 
 
 def now_ns() -> int:

@@ -10,10 +10,11 @@ service. In Zenoh's own router (``zenohd``) a memory storage on the same keys do
 
 What it keeps is what was published, decoded and checked (a message that does not validate is
 refused, as by any subscriber), one per concrete key; a query with a wildcard gets every kept key
-it matches. A message with an older stamp than the kept one came late and is ignored — unless it is
-older by more than :data:`rfcompass.mesh.codec.CLOCK_RESTART_NS`: then its publisher's clock started
-over (a restarted robot or simulated world) and it is the state now. The e-stop is the exception:
-the operators' clocks do not start over with the robot, and a late stop must not undo a release.
+it matches. A message with an older stamp than the kept one came late and is ignored — unless its
+publisher's clock started over (:func:`rfcompass.mesh.codec.clock_restarted`: older by more than 5 s
+while the kept one is stamped more than 5 s in the future, as a restarted simulated world's are):
+then it is the state now. The e-stop is the exception: the operators' clocks do not start over with
+the robot, and a late stop must not undo a release.
 A router that restarts starts empty: the publishers' next messages fill it again
 (the odometry republishes every half second, the planner at every step).
 """
@@ -23,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from . import keys
-from .codec import CLOCK_RESTART_NS, Message
+from .codec import Message, clock_restarted
 from .runtime import Request, Service
 
 
@@ -46,10 +47,10 @@ class Keeper:
 
     def on_msg(self, msg: Message, key: str) -> None:
         """Keep ``msg`` as the latest on ``key`` (an older stamp than the kept one is ignored: reordering;
-        one older by more than ``CLOCK_RESTART_NS`` is a publisher whose clock started over)."""
+        unless its publisher's clock started over, :func:`~rfcompass.mesh.codec.clock_restarted`)."""
         kept = self.latest.get(key)
         if (kept is None or msg.stamp_ns >= kept.stamp_ns
-                or (kept.stamp_ns - msg.stamp_ns > CLOCK_RESTART_NS and not keys.ESTOP.match(key, self.prefix))):
+                or (clock_restarted(kept.stamp_ns, msg.stamp_ns) and not keys.ESTOP.match(key, self.prefix))):
             self.latest[key] = msg
 
     def matching(self, selector: str) -> list[tuple[str, Message]]:

@@ -11,10 +11,11 @@ An odometry that restarts continues from the last pose it published, as the rout
 (``rfc.wheel`` carries increments, not absolute encoder counts); the pose is off by what the base
 moved meanwhile, which the guard's dead man keeps to the motion under way.
 
-Wheel samples older than the pose by more than :data:`rfcompass.mesh.codec.CLOCK_RESTART_NS` come
-from a robot whose clock started over (a restarted robot or simulated world, a clock stepped back):
-the odometry starts over too, from the robot's pose at identity, logs it and counts it
-(``restarted`` in the status); a sample older by less is refused (it came late).
+Wheel samples from a robot whose clock started over (a restarted robot or simulated world, a clock
+stepped back: :func:`rfcompass.mesh.codec.clock_restarted`, older than the pose by more than 5 s
+while the pose is stamped more than 5 s in the future) start the odometry over too, from the
+robot's pose at identity; it logs it and counts it (``restarted`` in the status). Any other sample
+older than the pose is refused (it came late).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..core.frames import Rigid2
 from ..mesh import keys
-from ..mesh.codec import CLOCK_RESTART_NS, Message
+from ..mesh.codec import Message, clock_restarted
 from ..mesh.keeper import recover
 from ..mesh.runtime import Refused, Service
 from ..mesh.settings import ServiceSettings
@@ -78,7 +79,7 @@ class OdometryNode:
             raise Refused("shape", f"t_ns has {t.shape[0]} samples but delta has {d.shape[0]}")
         if t.shape[0] == 0:
             raise Refused("shape", "wheel message without samples")
-        if self.started and t[0] < self.odo.stamp_ns - CLOCK_RESTART_NS and not np.any(np.diff(t) < 0):
+        if self.started and clock_restarted(self.odo.stamp_ns, int(t[0])) and not np.any(np.diff(t) < 0):
             self.svc.log.warning("wheel samples %.1f s older than the pose: the robot's clock started over (a "
                                  "restarted robot or simulated world); the odometry starts over from identity",
                                  (self.odo.stamp_ns - int(t[0])) / 1e9)

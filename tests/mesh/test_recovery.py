@@ -93,17 +93,22 @@ def test_keeper_takes_the_state_of_a_publisher_whose_clock_started_over_but_not_
     # ahead of the wall clock while it acted; a kept state must not hold the old world for minutes
     k = Keeper(keys.KEPT)
     arm = {"robot": "youbot", "hand": {"x": 0.4, "y": 0.0, "yaw": 0.0}, **ARM}
-    minute = 60_000_000_000
-    k.on_msg(msg("rfc.arm", arm, "youbot/base", 10 * minute), "rfc/youbot/arm")
-    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.2, "y": 0.0, "yaw": 0.0}}, "youbot/base", 10 * minute - 10**9),
+    minute, now = 60_000_000_000, time.time_ns()
+    ahead = now + 10 * minute  # the last world's clock, minutes ahead of ours when it stopped
+    k.on_msg(msg("rfc.arm", arm, "youbot/base", ahead), "rfc/youbot/arm")
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.2, "y": 0.0, "yaw": 0.0}}, "youbot/base", ahead - 10**9),
              "rfc/youbot/arm")
     assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.4  # a second older: came late
-    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, "youbot/base", 2 * minute),
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.1, "y": 0.0, "yaw": 0.0}}, "youbot/base", now),
              "rfc/youbot/arm")
     assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.1  # minutes older: the world started over
+    # a message recovered minutes late, while the kept one is not in the future: still ignored
+    k.on_msg(msg("rfc.arm", {**arm, "hand": {"x": 0.7, "y": 0.0, "yaw": 0.0}}, "youbot/base", now - 3 * minute),
+             "rfc/youbot/arm")
+    assert k.latest["rfc/youbot/arm"]["hand"]["x"] == 0.1
     release = {"robot": "youbot", "estop_id": "e1", "action": "release", "reason": "test"}
-    k.on_msg(msg("rfc.estop", release, "", 10 * minute), "rfc/youbot/estop")
-    k.on_msg(msg("rfc.estop", {**release, "action": "stop"}, "", 2 * minute), "rfc/youbot/estop")
+    k.on_msg(msg("rfc.estop", release, "", ahead), "rfc/youbot/estop")
+    k.on_msg(msg("rfc.estop", {**release, "action": "stop"}, "", now), "rfc/youbot/estop")
     assert k.latest["rfc/youbot/estop"]["action"] == "release"  # a late stop never undoes a release
 
 
@@ -166,10 +171,10 @@ def test_odometry_starts_over_when_the_robots_clock_did():
     # are older; refusing them froze the odometry for the whole next fetch
     svc = FakeService()
     node = OdometryNode(svc, OdometrySettings())
-    minute = 60_000_000_000
+    minute, now = 60_000_000_000, time.time_ns()
     kept = msg("rfc.odom", {"robot": "youbot", "seq": 41, "pose": {"x": 1.5, "y": -0.2, "yaw": 0.3},
                             "covariance": np.diag([1e-3, 1e-3, 1e-4]), "travel": 2.0, "moving": False},
-               "youbot/odom", 10 * minute)
+               "youbot/odom", now + 10 * minute)
 
     def wheel(t_ns, dx):
         return msg("rfc.wheel", {"robot": "youbot", "seq": 0, "t_ns": np.array([t_ns]),
@@ -178,11 +183,13 @@ def test_odometry_starts_over_when_the_robots_clock_did():
     assert node.take_up(kept)
     from rfcompass.mesh.runtime import Refused
     with pytest.raises(Refused, match="back in time"):
-        node.on_wheel(wheel(10 * minute - 10**9, 0.1), "rfc/youbot/wheel")  # a second older: came late
-    node.on_wheel(wheel(2 * minute, 0.1), "rfc/youbot/wheel")
+        node.on_wheel(wheel(now + 10 * minute - 10**9, 0.1), "rfc/youbot/wheel")  # a second older: came late
+    node.on_wheel(wheel(now, 0.1), "rfc/youbot/wheel")
     _, _, b = svc.published[-1]
     assert b["pose"] == {"x": pytest.approx(0.1), "y": 0.0, "yaw": 0.0} and b["travel"] == pytest.approx(0.1)
     assert b["seq"] == 42 and node.restarted == 1  # its own sequence goes on
+    with pytest.raises(Refused, match="back in time"):  # the pose is not in the future: a late sample
+        node.on_wheel(wheel(now - 3 * minute, 0.1), "rfc/youbot/wheel")
 
 
 def test_a_command_whose_outcome_was_lost_in_a_pause_is_followed_by_a_measurement():
