@@ -40,7 +40,7 @@ from ..core.errors import InfeasibleError, InputError, ProblemError
 from ..core.frames import Rigid2, concat
 from ..core.uncertainty import gaussian_uncertainty
 from ..mesh import keys
-from ..mesh.codec import Message
+from ..mesh.codec import Message, clock_restarted
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
 from . import LocalizeSettings, Problem, localize
@@ -116,13 +116,23 @@ class Settings(ServiceSettings):
 
 
 class History:
-    """Time-stamped samples; :meth:`at` gives the latest one not after a time."""
+    """Time-stamped samples; :meth:`at` gives the latest one not after a time.
+
+    A sample from a clock that started over (:func:`rfcompass.mesh.codec.clock_restarted`: minutes
+    older than the newest, which is stamped minutes in our future — a restarted simulated world after
+    the last one, whose state the router kept) clears the samples of the old clock: they would
+    otherwise pass for the latest once the new clock reaches their stamps."""
 
     def __init__(self, size: int):
         self.t: deque[int] = deque(maxlen=size)
         self.v: deque = deque(maxlen=size)
+        self.restarts = 0
 
     def add(self, stamp_ns: int, value) -> None:
+        if self.t and clock_restarted(self.t[-1], stamp_ns):
+            self.t.clear()
+            self.v.clear()
+            self.restarts += 1
         if self.t and stamp_ns < self.t[-1]:
             i = bisect.bisect_right(list(self.t), stamp_ns)
             self.t.insert(i, stamp_ns)
@@ -469,6 +479,7 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"fusion": settings.fusion, "solved": n.solved, "infeasible": n.infeasible,
                                  "unplaced": n.unplaced,
                                  "moves_dropped": n.trimmed, "bumps": n.bumps,
+                                 "clock_restarts": n.odom.restarts + n.arm.restarts,
                                  "sightings": {f"{a}/{b}": len(v) for (a, b), v in n.sightings.items()},
                                  "in_reach": sorted(n.in_reach),
                                  "windows": {f"{a}/{b}": len(w) for (a, b), w in n.moves.items()}}

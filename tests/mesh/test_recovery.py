@@ -297,3 +297,20 @@ def test_a_planner_that_missed_the_estop_learns_it_from_the_robot_and_the_releas
     assert asked[-1][0] == "rfc/reader/scan"  # it measures again before anything moves
     n.poll_estop()  # not stopped: nothing asked
     assert [a[0] for a in asked if a[0].endswith("/estop")] == [keys.ESTOP.key(robot="youbot")] * 2
+
+
+def test_the_localizations_history_forgets_a_clock_that_started_over():
+    # the router's kept arm of the last world, stamped minutes ahead: once the new world's clock reached
+    # that stamp it passed for the latest hand pose, and the hand tags were placed where the last fetch
+    # ended (cluttered_office 2004 after 2003: five attempts, where alone it made ten)
+    from rfcompass.localization.service import History
+
+    minute, now = 60_000_000_000, time.time_ns()
+    h = History(16)
+    h.add(now + 5 * minute, "last world's hand")
+    h.add(now, "this world's hand")
+    assert h.at(now + 6 * minute) == "this world's hand" and h.restarts == 1
+    late = History(16)  # a sample that merely came late is kept in its place
+    late.add(now, "b")
+    late.add(now - minute, "a")
+    assert late.at(now - 1) == "a" and late.at(now) == "b" and late.restarts == 0
