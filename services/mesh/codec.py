@@ -70,7 +70,7 @@ CLOCK_RESTART_NS = 5_000_000_000
 def clock_restarted(last_ns: int, new_ns: int, now: int | None = None) -> bool:
     """Whether a state stamped ``new_ns`` after one stamped ``last_ns`` comes from a clock that started
     over (see :data:`CLOCK_RESTART_NS`); ``now``: our clock (default the wall clock)."""
-    now = time.time_ns() if now is None else now
+    now = now_ns() if now is None else now
     return last_ns - new_ns > CLOCK_RESTART_NS and last_ns - now > CLOCK_RESTART_NS
 
 

@@ -209,7 +209,7 @@ def one_way_rows(Py_ssize_t start, Py_ssize_t stop,
     """Fill ``out[start:stop]`` with the one-way channel of rows ``start..stop-1``."""
     cdef Py_ssize_t r, m, a, s, j, jj, n_t
     cdef int u, lo, hi, ua, cnt, w
-    cdef double f, k, lam, length, cos_i, sgn, x, tt, d1, d2, sz, m1, m2, pre
+    cdef double f, k, lam, length, cos_i, x, tt, d1, d2, sz, m1, m2, pre
     cdef double ant[3]
     cdef double tg[3]
     cdef double img[3]
@@ -220,7 +220,6 @@ def one_way_rows(Py_ssize_t start, Py_ssize_t stop,
     cdef double pos[3]
     cdef double complex amp, h, hs, refl, pw, fold
     cdef bint legs = panels.shape[0] > 0 or boxes.shape[0] > 0
-    cdef int wall_lo, wall_hi
     with nogil:
         for r in range(start, stop):
             f = freq[r]

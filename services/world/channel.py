@@ -36,7 +36,7 @@ from itertools import product
 import numpy as np
 
 from .materials import permittivity
-from .room import WALL_NAMES, Box, Panel, Room, Scatterer
+from .room import BOX_MARGIN, WALL_NAMES, Box, Panel, Room, Scatterer
 from .tags import TagPattern
 
 try:
@@ -130,11 +130,12 @@ def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq:
 # cross it: without this the rounding of its dot products would decide, path by path
 PANEL_T_EPS = 1e-9
 THREAD_ROWS = 2048  # rows per thread below which one thread computes them all
+THREADS = max(1, min(os.cpu_count() or 1, 4))
 
 
 @cache
 def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, 4)), thread_name_prefix="channel")
+    return ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="channel")
 
 
 def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz,
@@ -179,7 +180,7 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     panels_te = np.array([abs(panels[i, 5]) < 0.5 for i in range(len(geometry.panels))], np.intc)
     boxes = np.zeros((len(geometry.boxes), 9))
     for i, b in enumerate(geometry.boxes):
-        half = np.maximum(0.5 * np.asarray(b.size, float) - 0.005, 0.0)  # Box.crossed's margin
+        half = np.maximum(0.5 * np.asarray(b.size, float) - BOX_MARGIN, 0.0)  # as Box.crossed shrinks it
         boxes[i] = [*b.centre, np.cos(b.yaw), np.sin(b.yaw), *half, 10.0 ** (-b.loss_db / 20.0)]
     scat = np.array([[*c.position, c.rcs, c.phase] for c in geometry.scatterers], float).reshape(-1, 5)
     mode, floor = 0, 0.0  # no pattern: the per-row arrays are placeholders
@@ -198,13 +199,12 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     out = np.empty(n, complex)
     args = (antenna, tag, freq, size, images, walls_eta, walls_thick, panels, panels_eta, panels_thick, panels_te,
             boxes, scat, mode, yaw_c, yaw_s, turn, coeffs, floor, PANEL_T_EPS, out)
-    pool = _pool()
-    parts = min(pool._max_workers, n // THREAD_ROWS)
+    parts = min(THREADS, n // THREAD_ROWS)
     if parts <= 1:
         _channel.one_way_rows(0, n, *args)
     else:
         cuts = np.linspace(0, n, parts + 1).astype(int)
-        list(pool.map(lambda i: _channel.one_way_rows(int(cuts[i]), int(cuts[i + 1]), *args), range(parts)))
+        list(_pool().map(lambda i: _channel.one_way_rows(int(cuts[i]), int(cuts[i + 1]), *args), range(parts)))
     return out
 
 

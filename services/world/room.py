@@ -11,6 +11,7 @@ from ..core.errors import InputError
 from .materials import Surface
 
 WALL_NAMES = ("x0", "x1", "y0", "y1", "floor", "ceiling")
+BOX_MARGIN = 0.005  # a box is shrunk by this for crossings: a segment ending on its surface does not cross it
 
 
 @dataclass(frozen=True)
@@ -169,7 +170,7 @@ class Box:
     loss_db: float = 18.0
     name: str = "box"
 
-    def crossed(self, p0: np.ndarray, p1: np.ndarray, margin: float = 0.005) -> np.ndarray:
+    def crossed(self, p0: np.ndarray, p1: np.ndarray, margin: float = BOX_MARGIN) -> np.ndarray:
         """Whether each segment ``p0[r] -> p1[r]`` (R, 3) passes through the box shrunk by ``margin``
         (so that a segment that starts or ends on its surface, as a tag or a scatterer on it, does not count)."""
         p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
