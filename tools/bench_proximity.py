@@ -8,16 +8,20 @@ Times, in-process and on the same profiles in the same run:
 - the other methods' full matrices, for scale;
 - ``multitrack``'s ``joint`` for one scan: 4 passes round the robot (``preset(..., n_tracks=4)``),
   the 2 tags of table_leg_1 and the robot's 9 tags, references the base tags (the hand tags are
-  located like the part's) or base and hand tags (the arm's state known).
+  located like the part's) or base and hand tags (the arm's state known); with the passes
+  calibrated one after another (1 thread) and side by side (``multitrack.THREADS``).
 
 - ``rfcompass proximity`` as a command, the default method, on single-pass sweeps with the
   robot's layout (``robot_layout``, the hand tags at the arm's pose): one file of ``--cli``
-  sweeps (four passes of each of several small_lab scenes), start-up included, per sweep; and
-  the start-up alone (empty input).
+  sweeps (four passes of each of several small_lab scenes), start-up included, per sweep, with
+  the default ``--jobs`` and with ``--jobs 1``; and the start-up alone (empty input).
+
+One BLAS thread, as the services run (``rfcompass.cli.one_blas_thread``).
 
     python tools/bench_proximity.py [--repeat 200] [--cli 40]
 """
 
+# ruff: noqa: E402 - numpy and what imports it load after one_blas_thread()
 from __future__ import annotations
 
 import argparse
@@ -29,12 +33,17 @@ import sys
 import tempfile
 import time
 
+from rfcompass.cli import one_blas_thread
+
+one_blas_thread()  # before numpy loads: one BLAS thread, as every service runs (rfcompass.cli)
+
 import numpy as np
 
 from rfcompass.catalog.model import default_catalog
 from rfcompass.experiments.tables import cpu_model
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.dtw import dtw_matrix
+from rfcompass.proximity.methods import multitrack
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.proximity.methods.sar_dtw import SarDtw
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
@@ -73,10 +82,11 @@ def cli_lines(n: int) -> list[str]:
     return lines[:n]
 
 
-def bench_cli(n: int) -> tuple[float, float, int]:
-    """(ms per sweep of the whole command over a file, start-up included; start-up alone ms; answered)."""
+def bench_cli(n: int, jobs: int | None = None) -> tuple[float, float, int]:
+    """(ms per sweep of the whole command over a file, start-up included; start-up alone ms; answered);
+    ``jobs`` its ``--jobs`` (default the command's: the cores, at most 4)."""
     lines = cli_lines(n)
-    cmd = [sys.executable, "-m", "rfcompass.cli", "proximity"]
+    cmd = [sys.executable, "-m", "rfcompass.cli", "proximity", *([] if jobs is None else ["--jobs", str(jobs)])]
     with tempfile.NamedTemporaryFile("w", suffix=".jsonl", delete=False) as f:
         f.write("\n".join(lines) + "\n")
         path = f.name
@@ -141,11 +151,15 @@ def main(argv=None) -> int:
     s_rob = [t.epc for t in scan.tags() if t.body in ("hand", "base")]
     youbot = default_catalog().robot(scan.scene.robot)
     rep = max(3, args.repeat // 40)
-    for label, refs in (("base tags", robot_references(youbot)),
-                        ("base + hand tags", robot_references(youbot, scan.robot.hand_commanded))):
-        mt = MultiTrack(references=refs)
-        results.append((f"multitrack joint, 4 passes x {len(s_obj)} part + {len(s_rob)} robot tags, references "
-                        f"{label}", timed(lambda m=mt: m.joint(sweeps, s_obj, s_rob), rep)))
+    threads = multitrack.THREADS
+    for n_threads in sorted({1, threads}):
+        multitrack.THREADS = n_threads  # the passes calibrated side by side, or one after another
+        for label, refs in (("base tags", robot_references(youbot)),
+                            ("base + hand tags", robot_references(youbot, scan.robot.hand_commanded))):
+            mt = MultiTrack(references=refs)
+            results.append((f"multitrack joint, 4 passes x {len(s_obj)} part + {len(s_rob)} robot tags, references "
+                            f"{label}, {n_threads} thread(s)", timed(lambda m=mt: m.joint(sweeps, s_obj, s_rob), rep)))
+    multitrack.THREADS = threads
     print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; {args.repeat} runs")
     print(f"# {cpu_model()}, nproc {os.cpu_count()}, python {platform.python_version()}, numpy {np.__version__}")
     print(f"# load average before the run: {os.getloadavg()[0]:.2f}")
@@ -154,9 +168,11 @@ def main(argv=None) -> int:
     for name, (med, low) in results:
         print(f"| {name} | {med:.3f} | {low:.3f} |")
     if args.cli:
+        one, _, _ = bench_cli(args.cli, jobs=1)
         per, start, answered = bench_cli(args.cli)
         print(f"| rfcompass proximity (default method), {args.cli} single-pass sweeps with robot_layout, "
               f"start-up included, per sweep ({answered} answered) | {per:.1f} | |")
+        print(f"| the same with --jobs 1 (one line at a time) | {one:.1f} | |")
         print(f"| rfcompass proximity, start-up alone | {start:.1f} | |")
     med, low = results[0][1]
     print(f"\ntarget <= 5 ms for the sar_dtw matrix: {'met' if med <= 5 else 'NOT met'} "
@@ -164,7 +180,8 @@ def main(argv=None) -> int:
     if args.cli:
         print(f"target <= 50 ms per single-pass sweep at the command, start-up included: "
               f"{'met' if per <= 50 else 'NOT met'} ({per:.1f} ms)")
-    mt_ms = results[-1][1][0]
+    mt_ms = next(t[0] for name, t in results if name.startswith("multitrack") and "hand" in name
+                 and f"{threads} thread" in name)
     print(f"target <= 150 ms for a four-pass scan -> estimate (multitrack joint): "
           f"{'met' if mt_ms <= 150 else 'NOT met'} ({mt_ms:.0f} ms)")
     return 0

@@ -27,6 +27,10 @@ with ``"covariance": {object_tag: [[xx, xy], [xy, yy]]}`` (m², robot frame) fro
 locates the object tags (``multitrack`` over crossing passes); or ``{"id": "s1", "error": "what is
 wrong"}``; the next line is processed either way.
 Exit status 0 once the input was read, 2 for usage errors (e.g. an unreadable --input).
+
+``--jobs N`` processes N lines side by side (threads: the focusing kernels release the GIL), the
+output still in the input's order; default: the machine's cores (at most 4) with ``--input``, one
+when reading standard input, so that each line is answered as soon as it is processed.
 """
 
 from __future__ import annotations
@@ -34,8 +38,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
+from collections import deque
 from collections.abc import Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from typing import IO
 
 import numpy as np
@@ -49,12 +56,16 @@ from .methods.multitrack import catalog_keep_out, footprint_keep_out
 
 # methods that calibrate each pass on the robot's own tags (option ``references``)
 NEEDS_LAYOUT = ("multitrack",)
+MAX_JOBS = 4
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", metavar="FILE", help="JSON lines to read (default: standard input)")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=REGISTRY,
                         help=f"proximity method (default {DEFAULT_METHOD}); a line's 'method' overrides it")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help="lines processed side by side, the output in the input's order (default: the "
+                             f"cores, at most {MAX_JOBS}, with --input; 1 on standard input)")
 
 
 def _reject_constant(token: str):
@@ -101,6 +112,8 @@ def process_line(line: str, method: str = DEFAULT_METHOD) -> dict:
         return res
     except InputError as exc:
         return {"id": ident, "error": str(exc)}
+    except Exception as exc:  # a line the checks above let through: said, and the next line still runs
+        return {"id": ident, "error": f"could not process the line ({type(exc).__name__}: {exc})"}
 
 
 def _sweeps(d: dict) -> list[Sweep]:
@@ -188,20 +201,36 @@ def _body_options(d: dict, robot_tags: list[str]) -> dict:
     return options
 
 
-def process(lines: Iterable[str], method: str = DEFAULT_METHOD) -> Iterator[dict]:
-    for line in lines:
-        if line.strip():
+def process(lines: Iterable[str], method: str = DEFAULT_METHOD, jobs: int = 1) -> Iterator[dict]:
+    """:func:`process_line` of every non-blank line, in order; ``jobs`` > 1 processes that many at once
+    (at most ``2 jobs`` lines read ahead)."""
+    todo = (line for line in lines if line.strip())
+    if jobs <= 1:
+        for line in todo:
             yield process_line(line, method)
+        return
+    with ThreadPoolExecutor(max_workers=jobs, thread_name_prefix="proximity-line") as pool:
+        ahead: deque = deque()
+        for line in todo:
+            ahead.append(pool.submit(process_line, line, method))
+            while ahead and (len(ahead) >= 2 * jobs or ahead[0].done()):
+                yield ahead.popleft().result()
+        while ahead:
+            yield ahead.popleft().result()
 
 
 def run(args: argparse.Namespace, stdin: IO[str] | None = None, stdout: IO[str] | None = None) -> int:
     out = stdout or sys.stdout
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        print(f"rfcompass proximity: --jobs must be at least 1, not {jobs}", file=sys.stderr)
+        return 2
     if not args.input:
-        _emit(process(stdin or sys.stdin, args.method), out)
+        _emit(process(stdin or sys.stdin, args.method, jobs or 1), out)
         return 0
     try:
         with open(args.input, encoding="utf-8") as src:
-            _emit(process(src, args.method), out)
+            _emit(process(src, args.method, jobs or max(1, min(os.cpu_count() or 1, MAX_JOBS))), out)
     except OSError as exc:
         print(f"rfcompass proximity: cannot read {args.input}: {exc}", file=sys.stderr)
         return 2

@@ -68,6 +68,33 @@ def test_bad_lines_get_error_lines_and_the_rest_is_processed():
     assert "unknown method" in out[6]["error"]
 
 
+def test_jobs_answer_in_the_inputs_order_and_the_same(tmp_path, monkeypatch):
+    """``--jobs``: lines processed side by side come out in the input's order, the same answers as
+    one at a time, an error line where it was; a line that fails unexpectedly is an error line too."""
+    lines = [line(id=f"ok{i}", antenna_xyz=None) if i == 3 else line(id=f"ok{i}") for i in range(7)]
+    path = tmp_path / "in.jsonl"
+    path.write_text("\n".join(lines) + "\n\n")
+    parser = argparse.ArgumentParser()
+    batch.configure(parser)
+    outs = []
+    for jobs in ("1", "3"):
+        out = io.StringIO()
+        assert batch.run(parser.parse_args(["--input", str(path), "--jobs", jobs, "--method", "sar_dtw"]),
+                         stdout=out) == 0
+        outs.append([json.loads(x) for x in out.getvalue().splitlines()])
+    assert outs[0] == outs[1] and [o["id"] for o in outs[1]] == [f"ok{i}" for i in range(7)]
+    assert "error" in outs[1][3] and all("proximity" in o for k, o in enumerate(outs[1]) if k != 3)
+    assert batch.run(parser.parse_args(["--input", str(path), "--jobs", "0"]), stdout=io.StringIO()) == 2
+
+    def broken(*_a, **_k):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(batch, "proximity_matrix", broken)
+    rc, out = run(line(id="x") + "\n" + line(id="y") + "\n")
+    assert rc == 0 and [o["id"] for o in out] == ["x", "y"]
+    assert all("ZeroDivisionError: a bug" in o["error"] for o in out)
+
+
 def test_unreadable_input_file_is_a_usage_error(tmp_path):
     parser = argparse.ArgumentParser()
     batch.configure(parser)

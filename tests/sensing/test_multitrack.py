@@ -471,3 +471,46 @@ def test_the_compiled_focus_is_the_numpy_one(real):
         ant = np.column_stack([ps.s, rng.normal(0, 0.01, len(ps.s))])
         np.testing.assert_allclose(ps.coherence_at(ant, pts, rows), ps.coherence_at_reference(ant, pts, rows),
                                    rtol=1e-10, atol=1e-14)
+
+
+def test_the_compiled_calibration_is_scipys_and_numpys(real):
+    """The calibration's compiled pieces against their plain formulations: the pose objective
+    against the antenna array built in numpy, the Nelder–Mead searches (the pose, a tag's position)
+    against scipy's on the same problems, the image against numpy's, and the heading search's best
+    shifts against numpy's summed slices."""
+    from rfcompass.proximity import _focus
+    from rfcompass.proximity.methods.multitrack import _Pass
+
+    rng = np.random.default_rng(5)
+    mt = MultiTrack()
+    for sweep in real.sweeps:
+        ps = _Pass(sweep, 0.1)
+        rows = rng.permutation(len(sweep.epcs))[: min(6, len(sweep.epcs))]
+        q = rng.uniform(-0.4, 0.4, (len(rows), 2))
+        x = np.array([rng.uniform(-math.pi, math.pi), *rng.uniform(-1.5, 1.5, 2)])
+        ant = TrackPose(x[0], (x[1], x[2]), 0.0, 0).antenna_xy(ps.s)
+        np.testing.assert_allclose(ps.pose_coherence(x, q, rows), ps.coherence_at_reference(ant, q, rows),
+                                   rtol=1e-10, atol=1e-14)
+        ours = mt._refine_pose(ps, rows, q, x)
+        theirs = mt._refine_pose(ps, rows, q, x, reference=True)
+        assert ours.score == pytest.approx(theirs.score, abs=1e-12)
+        np.testing.assert_allclose([ours.heading, *ours.origin], [theirs.heading, *theirs.origin], atol=1e-9)
+        # a tag's position over two passes (the second as seen from another pose)
+        other = TrackPose(x[0] + 1.2, (x[1] - 0.3, x[2] + 0.8), 0.0, 0).antenna_xy(ps.s)
+        mine = [(ps, ant, rows[:1], 0.0), (ps, other, rows[1:2], 0.0)]
+        p0 = rng.uniform(-1, 1, 2)
+        np.testing.assert_allclose(mt._focus(mine, p0, np.zeros(2)), mt._focus(mine, p0, np.zeros(2), reference=True),
+                                   atol=1e-9)
+        assert ps.coarse is not None  # the demo's passes: 200 samples over 2 m
+        grid = rng.uniform(-3, 3, (300, 2))
+        np.testing.assert_allclose(ps.coarse.coherence(ant[::2], grid, rows),
+                                   ps.coarse.coherence_reference(ant[::2], grid, rows), atol=2e-6)
+    img = rng.random((5, 40, 30)).astype(np.float32)
+    a, b = rng.integers(-3, 4, (7, 5)), rng.integers(-3, 4, (7, 5))
+    best, top = np.empty(7, np.int64), np.empty(7, np.float32)
+    _focus.best_shifts(img, a, b, 4, 30, 20, best, top)
+    for h in range(7):
+        score = sum(img[j, 4 + a[h, j]: 4 + a[h, j] + 30, 4 + b[h, j]: 4 + b[h, j] + 20] for j in range(5))
+        assert best[h] == int(np.argmax(score)) and top[h] == score.flat[best[h]]
+    with pytest.raises(ValueError, match="leaves the padded image"):
+        _focus.best_shifts(img, a + 5, b, 4, 30, 20, best, top)

@@ -40,17 +40,18 @@ Memory is bounded: the grids are at most a few 10^4 points and are focused in ch
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ...core.errors import InputError
 from ...tag_sensing.sweep import Sweep
 from .. import _focus
-from ..profiles import SPEED_OF_LIGHT, along_track, cmatmul
+from ..profiles import SPEED_OF_LIGHT, along_track
 
 
 @dataclass(frozen=True)
@@ -160,35 +161,86 @@ class _Pass:
     def rows(self, epcs: Sequence[str]) -> np.ndarray:
         return np.array([self.sweep.index(e) for e in epcs], dtype=int)
 
-    def coherence(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray, chunk: int = 4096) -> np.ndarray:
-        """Coherence of tags ``rows`` focused at ``points`` (P, 2), antenna at ``ant_xy`` (M, 2) → (P, R)."""
+    def coherence(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Coherence of tags ``rows`` focused at ``points`` (P, 2), antenna at ``ant_xy`` (M, 2) → (P, R).
+
+        A coarse pass (single precision) is focused by the compiled ``_focus.coherence_grid``; a
+        pass in double precision, and :meth:`coherence_reference`, in numpy."""
+        if self.z.dtype != np.complex64:
+            return self.coherence_reference(ant_xy, points, rows)
+        z = self.z[rows]
+        out = np.empty((len(points), len(rows)), np.float32)
+        _focus.coherence_grid(np.ascontiguousarray(ant_xy, np.float32), np.ascontiguousarray(points, np.float32),
+                              np.ascontiguousarray(z.real), np.ascontiguousarray(z.imag), np.float32(self.k2),
+                              np.float32(self.dz2), out)
+        return out / self.norm[rows][None, :]
+
+    def coherence_reference(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray,
+                            chunk: int = 4096) -> np.ndarray:
+        """:meth:`coherence` in numpy, in the pass's precision."""
         real = np.float32 if self.z.dtype == np.complex64 else np.float64
         zt = self.z[rows].T
+        zr, zi = np.ascontiguousarray(zt.real), np.ascontiguousarray(zt.imag)
         ax, ay = ant_xy[None, :, 0].astype(real), ant_xy[None, :, 1].astype(real)
         out = np.empty((len(points), len(rows)))
         for lo in range(0, len(points), chunk):  # bounded memory: chunk x M steering terms at a time
             p = points[lo:lo + chunk].astype(real)
             d = np.sqrt((p[:, None, 0] - ax) ** 2 + (p[:, None, 1] - ay) ** 2 + real(self.dz2))
             ph = real(self.k2) * d
-            out[lo:lo + chunk] = np.abs(cmatmul(np.cos(ph) + 1j * np.sin(ph), zt))
+            c, s = np.cos(ph), np.sin(ph)  # cmatmul(cos + 1j sin, zt), the steering never made complex
+            out[lo:lo + chunk] = np.abs((c @ zr - s @ zi) + 1j * (c @ zi + s @ zr))
         return out / self.norm[rows][None, :]
 
     def coherence_at(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Coherence of tag ``rows[i]`` at ``points[i]`` only → (R,) (compiled: ``_focus.pyx``)."""
-        key = rows.tobytes()
-        got = self._rows_cache.get(key)
-        if got is None:  # the refinements ask for the same rows hundreds of times
-            got = self._rows_cache[key] = (np.ascontiguousarray(self.z[rows], complex),
-                                           np.ascontiguousarray(self.norm[rows], float))
+        got = self._rows(rows)
         out = np.empty(len(rows))
         _focus.coherence_at(np.ascontiguousarray(ant_xy, float), np.ascontiguousarray(points, float), got[0], got[1],
                             float(self.k2), float(self.dz2), out)
         return out
 
+    def pose_coherence(self, x: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """:meth:`coherence_at` with the antenna along this pass at the track pose ``x`` (heading,
+        origin x, origin y): ``origin + s (cos, sin)(heading)``, as :meth:`TrackPose.antenna_xy`."""
+        got = self._rows(rows)
+        out = np.empty(len(rows))
+        _focus.pose_coherence(float(x[0]), float(x[1]), float(x[2]), np.ascontiguousarray(self.s, float),
+                              np.ascontiguousarray(points, float), got[0], got[1], float(self.k2), float(self.dz2), out)
+        return out
+
+    def _rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = rows.tobytes()
+        got = self._rows_cache.get(key)
+        if got is None:  # the refinements ask for the same rows hundreds of times
+            got = self._rows_cache[key] = (np.ascontiguousarray(self.z[rows], complex),
+                                           np.ascontiguousarray(self.norm[rows], float))
+        return got
+
     def coherence_at_reference(self, ant_xy: np.ndarray, points: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """:meth:`coherence_at` in numpy (its reference)."""
         d = np.sqrt(((points[:, None, :] - ant_xy[None, :, :]) ** 2).sum(axis=2) + self.dz2)  # (R, M)
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
+
+
+THREADS = max(1, min(os.cpu_count() or 1, 4))  # passes calibrated side by side (the kernels release the GIL)
+
+
+@cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="multitrack")
+
+
+def _each(fn, items: Sequence) -> list:
+    """``[fn(x) for x in items]``, over :data:`THREADS` threads when there are several items; an
+    exception is returned in its item's place, not raised."""
+    def safe(x):
+        try:
+            return fn(x)
+        except Exception as exc:  # handed back to the caller, which decides
+            return exc
+    if THREADS > 1 and len(items) > 1:
+        return list(_pool().map(safe, items))
+    return [safe(x) for x in items]
 
 
 def _amplitudes(sweep: Sweep, epcs: Sequence[str]) -> dict[str, float]:
@@ -258,6 +310,11 @@ class MultiTrack:
         One pass only: the unseen range separation taken as this (see ``phase_along``), metres.
     candidates : int
         Best poses of the coarse calibration search (10° of heading apart) refined.
+    coarse_candidates : bool
+        Refine the candidates on the pass's coarse samples (pairs averaged, where the pass has
+        them) to a millimetre, then the best of them on every sample to 0.1 mm; False: every
+        candidate on every sample to 0.1 mm (about twice the work; the same pose to within
+        millimetres, docs/benchmarks.md).
     reference_floor : float
         After the calibration, references whose coherence at the pose found is below this
         (0–1) are left out and the pose is refined again on the others (at least 3 kept).
@@ -367,6 +424,7 @@ class MultiTrack:
     parallel: str = "along"
     reference_floor: float = 0.5
     candidates: int = 3
+    coarse_candidates: bool = True
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
@@ -443,20 +501,21 @@ class MultiTrack:
         ant = np.column_stack([cp.s, np.zeros_like(cp.s)])
         img = cp.coherence(ant, np.column_stack([S.ravel(), R.ravel()]), rows).T.reshape(len(rows), len(gs), len(gr))
         pad = math.ceil(span / g) + 1
-        img = np.pad(img, ((0, 0), (pad, pad), (pad, pad)))
+        img = np.ascontiguousarray(np.pad(img, ((0, 0), (pad, pad), (pad, pad))), np.float32)
         sides = {"left": (1.0,), "right": (-1.0,), "either": (1.0, -1.0)}[self.side]
         cands = []
+        thetas = np.arange(-math.pi, math.pi, self.heading_step)
+        cos, sin = np.cos(thetas), np.sin(thetas)
+        along = np.column_stack([cos, sin]) @ q0.T  # (heading, reference): the layout along the track
+        across = np.column_stack([-sin, cos]) @ q0.T  # and to its left
         for side in sides:
-            for theta in np.arange(-math.pi, math.pi, self.heading_step):
-                u = np.array([math.cos(theta), math.sin(theta)])
-                n = np.array([-u[1], u[0]])
-                a = np.rint((q0 @ u) / g).astype(int)
-                b = np.rint(side * (q0 @ n) / g).astype(int)
-                score = np.zeros((len(gs), len(gr)))
-                for j in range(len(rows)):
-                    score += img[j, pad + a[j]: pad + a[j] + len(gs), pad + b[j]: pad + b[j] + len(gr)]
-                i = int(np.argmax(score))
-                cands.append((score.flat[i] / len(rows), theta, gs[i // len(gr)], gr[i % len(gr)], side))
+            # the layout's cells summed at every shift, the best kept, every heading (compiled)
+            a = np.ascontiguousarray(np.rint(along / g), np.int64)
+            b = np.ascontiguousarray(np.rint(side * across / g), np.int64)
+            best_i, top = np.empty(len(thetas), np.int64), np.empty(len(thetas), np.float32)
+            _focus.best_shifts(img, a, b, pad, len(gs), len(gr), best_i, top)
+            for theta, i, t in zip(thetas, best_i.tolist(), top.tolist(), strict=True):
+                cands.append((t / len(rows), float(theta), gs[i // len(gr)], gr[i % len(gr)], side))
         cands.sort(key=lambda c: -c[0])
         best = None
         tried: list[tuple[float, float]] = []
@@ -466,11 +525,16 @@ class MultiTrack:
             tried.append((theta, side))
             # the grid found the layout centre at (sigma, r); the pose is of the robot frame
             o = _pose_xy(theta, sigma, r, side) + q_c
-            pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
+            if self.coarse_candidates:  # on the pass's coarse samples, to a millimetre
+                pose = self._refine_pose(cp, rows, q, np.array([theta, o[0], o[1]]), xatol=1e-3)
+            else:
+                pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
             if best is None or pose.score > best.score:
                 best = pose
             if len(tried) >= self.candidates:
                 break
+        if self.coarse_candidates:  # the best on every sample, to 0.1 mm, from a smaller simplex
+            best = self._refine_pose(ps, rows, q, np.array([best.heading, *best.origin]), step=0.25 * self.step)
         if self.reference_floor > 0:
             # references that focus poorly at the best pose (a garbled sweep: the dipole's null,
             # the body's shadow, multipath off the chassis) pull it: refine again without them
@@ -484,19 +548,33 @@ class MultiTrack:
         return best
 
     def _refine_pose(self, ps: _Pass, rows: np.ndarray, q: np.ndarray, x0: np.ndarray,
-                     weights: np.ndarray | None = None) -> TrackPose:
+                     weights: np.ndarray | None = None, step: float | None = None, xatol: float = 1e-4,
+                     reference: bool = False) -> TrackPose:
+        """The track pose (heading, origin) that focuses the references ``q`` (rows ``rows``) best,
+        weighted: Nelder–Mead from the simplex ``x0``, ``x0 + step e_k`` (``step`` default the grid
+        step), to ``xatol``, ``fatol`` 1e-6, at most 600 iterations. Compiled (``_focus.refine_pose``:
+        scipy's method step for step); ``reference`` runs it through ``scipy.optimize.minimize``."""
         w = np.full(len(rows), 1.0 / len(rows)) if weights is None else np.asarray(weights) / np.sum(weights)
+        w = np.ascontiguousarray(w, float)
+        q = np.ascontiguousarray(q, float)
+        d = self.step if step is None else step
 
         def neg(x):
-            u = np.array([math.cos(x[0]), math.sin(x[0])])
-            ant = x[1:][None, :] + ps.s[:, None] * u[None, :]
-            return -float(ps.coherence_at(ant, q, rows) @ w)
+            return -float(ps.pose_coherence(x, q, rows) @ w)
 
-        d = self.step
-        res = minimize(neg, x0, method="Nelder-Mead",
-                       options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600,
-                                "initial_simplex": x0 + np.vstack([np.zeros(3), d * np.eye(3)])})
-        x = res.x if res.fun <= neg(x0) else x0
+        if reference:
+            from scipy.optimize import minimize  # the reference only: scipy costs 0.4 s of start-up
+
+            res = minimize(neg, x0, method="Nelder-Mead",
+                           options={"xatol": xatol, "fatol": 1e-6, "maxiter": 600,
+                                    "initial_simplex": x0 + np.vstack([np.zeros(3), d * np.eye(3)])})
+            xr = res.x
+        else:
+            z, norm = ps._rows(rows)
+            xr = np.empty(3)
+            _focus.refine_pose(np.ascontiguousarray(x0, float), float(d), np.ascontiguousarray(ps.s, float),
+                               q, z, norm, w, float(ps.k2), float(ps.dz2), float(xatol), 1e-6, 600, xr)
+        x = xr if neg(xr) <= neg(x0) else x0
         return TrackPose(float(math.remainder(x[0], 2 * math.pi)), (float(x[1]), float(x[2])), -float(neg(x)),
                          len(rows))
 
@@ -546,12 +624,14 @@ class MultiTrack:
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
         why = []
-        for ps in passes:
-            try:
-                poses.append(self._calibrate(ps, refs))
-            except InputError as exc:
+        for got in _each(lambda ps: self._calibrate(ps, refs), passes):
+            if isinstance(got, InputError):
                 poses.append(None)
-                why.append(str(exc))
+                why.append(str(got))
+            elif isinstance(got, Exception):
+                raise got
+            else:
+                poses.append(got)
         if all(p is None for p in poses):
             raise InputError("; ".join(why))
         out = {e: np.asarray(refs[e], float) for e in epcs if e in refs}
@@ -568,10 +648,17 @@ class MultiTrack:
         seen_xy = np.array([refs[e] for e in seen], float).reshape(-1, 2)
         grid = self.search_grid(centre)
         total = np.zeros((len(grid), len(unknown)))
-        for ps, pose in cal:
+
+        def image(item):
+            ps, pose = item
             cols = [i for i, e in enumerate(unknown) if e in ps.sweep.epcs]
             cp = ps.coarse or ps
-            total[:, cols] += cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
+            return cols, cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
+
+        for got in _each(image, cal):  # summed in the passes' order, however many threads
+            if isinstance(got, Exception):
+                raise got
+            total[:, got[0]] += got[1]
         total[self._kept_out(grid)] = -np.inf
         scan_spread = _spread([pose.heading for _, pose in cal])
         for i, e in enumerate(unknown):
@@ -707,17 +794,33 @@ class MultiTrack:
         w = np.exp(-0.5 * (np.linalg.norm(q[keep] - p[None, :], axis=1) / self.local_length) ** 2) + 1e-3
         return self._refine_pose(ps, rows[keep], q[keep], np.array([pose.heading, *pose.origin]), w)
 
-    def _focus(self, mine, p0: np.ndarray, centre: np.ndarray) -> np.ndarray:
-        """Refine a tag's position from ``p0`` on the sum of its coherences over the passes ``mine``."""
-        def neg(p):
-            return -sum(float(ps.coherence_at(ant, p[None, :], rw)[0]) for ps, ant, rw, _ in mine)
-
+    def _focus(self, mine, p0: np.ndarray, centre: np.ndarray, reference: bool = False) -> np.ndarray:
+        """Refine a tag's position from ``p0`` on the sum of its coherences over the passes ``mine``:
+        Nelder–Mead (xatol 1e-4, fatol 1e-7, 400 iterations) from a simplex half a grid cell wide,
+        compiled (``_focus.refine_focus``; ``reference``: through ``scipy.optimize.minimize``)."""
         h = 0.5 * max(self.step, self.far_step_ratio * float(np.linalg.norm(p0 - centre)))
-        res = minimize(neg, p0, method="Nelder-Mead",
-                       options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
-                                "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
-        inside = np.linalg.norm(res.x - centre) <= self.search_radius and not self._kept_out(res.x[None, :])[0]
-        return res.x if res.fun <= neg(p0) and inside else p0  # one pass: the ridge runs off
+        p0 = np.asarray(p0, float)
+        if reference:
+            from scipy.optimize import minimize  # the reference only: scipy costs 0.4 s of start-up
+
+            def neg(p):
+                return -sum(float(ps.coherence_at(ant, p[None, :], rw)[0]) for ps, ant, rw, _ in mine)
+
+            res = minimize(neg, p0, method="Nelder-Mead",
+                           options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 400,
+                                    "initial_simplex": p0 + np.vstack([np.zeros(2), h * np.eye(2)])})
+            x, fx, f0 = res.x, res.fun, neg(p0)
+        else:
+            args = (np.ascontiguousarray(np.vstack([ant for _, ant, _, _ in mine]), float),
+                    np.concatenate([ps._rows(rw)[0][0] for ps, _, rw, _ in mine]),
+                    np.array([ps._rows(rw)[1][0] for ps, _, rw, _ in mine], float),
+                    np.concatenate([[0], np.cumsum([len(ant) for _, ant, _, _ in mine])]).astype(np.intp),
+                    np.array([ps.k2 for ps, _, _, _ in mine], float), np.array([ps.dz2 for ps, _, _, _ in mine], float))
+            x = np.empty(2)
+            _focus.refine_focus(p0.copy(), float(h), *args, 1e-4, 1e-7, 400, x)
+            fx, f0 = _focus.neg_focus(x, *args), _focus.neg_focus(p0.copy(), *args)
+        inside = np.linalg.norm(x - centre) <= self.search_radius and not self._kept_out(x[None, :])[0]
+        return x if fx <= f0 and inside else p0  # one pass: the ridge runs off
 
     def _kept_out(self, pts: np.ndarray) -> np.ndarray:
         """Which of ``pts`` (P, 2) lie in :attr:`keep_out` (all False without one)."""
