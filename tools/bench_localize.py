@@ -6,7 +6,8 @@
    - per problem: one process is started and fed one line at a time; the time from writing a
      problem to reading its answer, median and p99 (the process's start-up not included);
    - start-up alone: the command on empty input, median of 5 runs;
-   - the whole command over all the problems from a file, start-up included, per problem.
+   - the whole command over all the problems from a file, start-up included, per problem: with
+     the default ``--jobs`` (worker processes on the cores) and with ``--jobs 1``.
 2. In process, measured proximity: 3 moves × 4 part tags × 9 robot tags (432 comparisons) with
    log-normal noise σ = 0.05, so the ε loop of outlier rejection runs (ε mostly 0.05–0.15); the
    same instances through the generic formulation (the lifted Chebyshev centre as a linear
@@ -103,14 +104,16 @@ def cli_startup(runs: int = 5) -> float:
     return float(np.median(ms))
 
 
-def cli_whole(lines: list[str]) -> tuple[float, int]:
-    """Wall time of the command over a file of the lines, start-up included (s), and answers."""
+def cli_whole(lines: list[str], jobs: int | None = None) -> tuple[float, int]:
+    """Wall time of the command over a file of the lines, start-up included (s), and answers;
+    ``jobs`` its ``--jobs`` (default the command's: worker processes on the cores)."""
     with tempfile.NamedTemporaryFile("w", suffix=".jsonl", delete=False) as f:
         f.write("\n".join(lines) + "\n")
         path = f.name
     try:
         t0 = time.perf_counter()
-        res = subprocess.run([*CLI, "--input", path], capture_output=True, text=True, check=True)
+        res = subprocess.run([*CLI, "--input", path, *([] if jobs is None else ["--jobs", str(jobs)])],
+                             capture_output=True, text=True, check=True)
         wall = time.perf_counter() - t0
     finally:
         os.unlink(path)
@@ -124,13 +127,15 @@ def bench_cli(n: int, seed: int) -> str:
         lines = bare_lines(n, robot_tags, part_tags, seed)
         per, answered = cli_per_problem(lines)
         wall, answered_whole = cli_whole(lines)
+        one, _ = cli_whole(lines, jobs=1)
         rows.append([f"{robot_tags} / {part_tags}", n, f"{answered}/{answered_whole}", float(np.median(per)),
-                     float(np.percentile(per, 99)), float(per.max()), startup, wall * 1e3 / n])
+                     float(np.percentile(per, 99)), float(per.max()), startup, wall * 1e3 / n, one * 1e3 / n])
     load = os.getloadavg()[0]
     head = (f"`rfcompass localize`, bare comparisons, 10 % flipped, 3 moves, {n} problems per row, seed {seed}; "
             f"{machine()}; load average {load:.2f}\n")
     table = markdown_table(["robot / part tags", "problems", "answered (per line / file)", "per problem median ms",
-                            "p99 ms", "max ms", "start-up alone ms", "file, start-up included, ms per problem"],
+                            "p99 ms", "max ms", "start-up alone ms", "file, start-up included, ms per problem",
+                            "the same, --jobs 1"],
                            rows)
     return (head + "\n" + table + f"\n\ntargets: ≤ {TARGET_CLI_MS} ms per problem start-up included, "
             f"p99 ≤ {TARGET_CLI_P99_MS} ms\n")

@@ -3,14 +3,23 @@
 A line that cannot be used (not JSON, unknown tag, NaN, no moves, ...) is answered with
 ``{"id": ..., "error": "what is wrong"}`` and the next line is processed. The exit status is 0
 once the input was read, 2 for usage errors (bad options, unreadable input file).
+
+``--jobs N`` answers a file's problems in N worker processes (the solvers hold the GIL, so threads
+would not help), the answers in the input's order; default: the cores (at most 4) for an
+``--input`` file of more than a few hundred lines, else one. Standard input is answered line by
+line as it comes.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
+import multiprocessing
+import os
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from typing import TextIO
 
 from ..core.errors import ConfigError, InfeasibleError, InputError, RFCompassError
@@ -29,6 +38,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epsilon-step", type=float, default=0.05, help="outlier rejection step (default 0.05)")
     parser.add_argument("--max-range", type=float, default=10.0,
                         help="reach bound on the part centre without 'bounds', m (default 10)")
+    parser.add_argument("--jobs", type=int, default=None, metavar="N",
+                        help=f"worker processes for an --input file, the answers in its order (default: the cores, "
+                             f"at most {MAX_JOBS}, for a file of more than {PARALLEL_LINES} lines; else 1)")
+
+
+MAX_JOBS = 4
+PARALLEL_LINES = 256  # a smaller file is answered before worker processes would have started
+CHUNK = 16  # problems handed to a worker at a time
 
 
 def settings_from(args: argparse.Namespace) -> LocalizeSettings:
@@ -51,13 +68,31 @@ def answer(line: str, settings: LocalizeSettings) -> dict | None:
         return {"id": pid, "error": str(exc)}
     except RFCompassError as exc:
         return {"id": pid, "error": f"{type(exc).__name__}: {exc}"}
+    except Exception as exc:  # a problem the checks let through: said, and the next line still runs
+        return {"id": pid, "error": f"could not solve the problem ({type(exc).__name__}: {exc})"}
 
 
-def process(src: TextIO, dst: TextIO, settings: LocalizeSettings) -> int:
-    """Answer every line of ``src`` on ``dst``; returns the number of error lines."""
+def _answers(src: TextIO, settings: LocalizeSettings, jobs: int | None):
+    if jobs == 1 or src is sys.stdin:
+        yield from (answer(line, settings) for line in src)
+        return
+    lines = src.readlines()  # a file: its length decides
+    n = jobs or (max(1, min(os.cpu_count() or 1, MAX_JOBS)) if len(lines) > PARALLEL_LINES else 1)
+    if n == 1:
+        yield from (answer(line, settings) for line in lines)
+        return
+    # fork where there is one: the workers start with the modules loaded (the command has no
+    # threads yet); elsewhere each worker imports them
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(n, mp_context=multiprocessing.get_context(method)) as pool:
+        yield from pool.map(functools.partial(answer, settings=settings), lines, chunksize=CHUNK)
+
+
+def process(src: TextIO, dst: TextIO, settings: LocalizeSettings, jobs: int | None = 1) -> int:
+    """Answer every line of ``src`` on ``dst`` (``jobs``: see the module doc; None: the default);
+    returns the number of error lines."""
     errors = 0
-    for line in src:
-        out = answer(line, settings)
+    for out in _answers(src, settings, jobs):
         if out is None:
             continue
         errors += "error" in out
@@ -71,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"rfcompass localize: {exc}", file=sys.stderr)
         return 2
+    jobs = getattr(args, "jobs", None)
+    if jobs is not None and jobs < 1:
+        print(f"rfcompass localize: --jobs must be at least 1, not {jobs}", file=sys.stderr)
+        return 2
     with contextlib.ExitStack() as stack:
         try:
             src = stack.enter_context(open(args.input, encoding="utf-8")) if args.input else sys.stdin
@@ -78,5 +117,5 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"rfcompass localize: {exc.filename}: {exc.strerror}", file=sys.stderr)
             return 2
-        process(src, dst, settings)
+        process(src, dst, settings, jobs)
     return 0

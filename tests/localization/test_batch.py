@@ -61,3 +61,24 @@ def test_usage_errors_exit_2(tmp_path):
     res = _run(["--solver", "cvx"], "")
     assert res.returncode == 2 and "unknown solver" in res.stderr
     assert _run(["--max-moves", "many"], "").returncode == 2
+
+
+def test_jobs_answer_a_file_in_its_order_and_the_same(tmp_path):
+    """``--jobs``: worker processes answer a file's problems, the answers (but for their solve
+    times) the same as one process's and in the file's order, error lines where they were."""
+    src = tmp_path / "in.jsonl"
+    rows = []
+    for n in range(40):
+        d = make_trial(np.random.default_rng(n), moves=2, measured_noise=0.02).problem.to_json()
+        d["id"] = f"p{n}"
+        rows.append("not json" if n == 7 else json.dumps(d))
+    src.write_text("\n".join(rows) + "\n")
+    outs = []
+    for jobs in ("1", "3"):
+        res = _run(["--input", str(src), "--jobs", jobs], "")
+        assert res.returncode == 0, res.stderr
+        outs.append([{k: v for k, v in json.loads(x).items() if k != "solve_ms"} for x in res.stdout.splitlines()])
+    assert outs[0] == outs[1] and len(outs[1]) == 40
+    assert [o["id"] for o in outs[1]] == [None if n == 7 else f"p{n}" for n in range(40)]
+    assert "not JSON" in outs[1][7]["error"]
+    assert _run(["--input", str(src), "--jobs", "0"], "").returncode == 2
