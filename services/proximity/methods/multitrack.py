@@ -312,9 +312,10 @@ class MultiTrack:
         Best poses of the coarse calibration search (10° of heading apart) refined.
     coarse_candidates : bool
         Refine the candidates on the pass's coarse samples (pairs averaged, where the pass has
-        them) to a millimetre, then the best of them on every sample to 0.1 mm; False: every
-        candidate on every sample to 0.1 mm (about twice the work; the same pose to within
-        millimetres, docs/benchmarks.md).
+        them) to a millimetre, then only the best of them on every sample to 0.1 mm: a third less
+        work, but off by default — the best candidate by the coarse samples is not always the best
+        by all of them, and behind the board the fetches it gave grasped 5 of 12 evaluation scenes
+        against 10 of 12 (docs/benchmarks.md, 2026-12-18).
     reference_floor : float
         After the calibration, references whose coherence at the pose found is below this
         (0–1) are left out and the pose is refined again on the others (at least 3 kept).
@@ -424,7 +425,7 @@ class MultiTrack:
     parallel: str = "along"
     reference_floor: float = 0.5
     candidates: int = 3
-    coarse_candidates: bool = True
+    coarse_candidates: bool = False
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
