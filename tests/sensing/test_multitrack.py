@@ -514,3 +514,18 @@ def test_the_compiled_calibration_is_scipys_and_numpys(real):
         assert best[h] == int(np.argmax(score)) and top[h] == score.flat[best[h]]
     with pytest.raises(ValueError, match="leaves the padded image"):
         _focus.best_shifts(img, a + 5, b, 4, 30, 20, best, top)
+
+
+def test_coarse_candidates_place_the_part_where_every_sample_does(real, demo_scan):
+    """``coarse_candidates`` (off by default) refines the candidates on the coarse samples and the
+    best on every sample: on the demo's scan the same calibration to a millimetre."""
+    refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
+    full = MultiTrack().locate(real.sweeps, real.part, refs)
+    coarse = MultiTrack(coarse_candidates=True).locate(real.sweeps, real.part, refs)
+    assert set(full[0]) == set(coarse[0])
+    for e in full[0]:
+        assert np.linalg.norm(full[0][e] - coarse[0][e]) < 1e-3
+    for a, b in zip(full[1], coarse[1], strict=True):
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert angle_diff(a.heading, b.heading) < 1e-3 and np.allclose(a.origin, b.origin, atol=1e-3)
