@@ -110,14 +110,22 @@ def _estop(ep, *extra):
 def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_mesh):
     _m, ep, session, _live, watch = paced_mesh
     _start(session, "stop-me")
-    moving = watch.wait(_moving, 240)
-    assert moving, "no base motion started"
-    p = _estop(ep)
-    assert p.returncode == 0, p.stdout + p.stderr
-    stopped = watch.wait(lambda s, b: s == "rfc.cmd.state" and b["cmd_id"] == moving["cmd_id"]
-                         and b["state"] in ("stopped", "done"), 30)
-    assert stopped and stopped["state"] == "stopped" and stopped["code"] == "estop", stopped
-    paused = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "estop", 30)
+    since = 0
+    for _attempt in range(4):  # a short move may end before the stop's command has started: the next one
+        moving = watch.wait(_moving, 240, since=since)
+        assert moving, "no base motion started"
+        p = _estop(ep)
+        assert p.returncode == 0, p.stdout + p.stderr
+        stopped = watch.wait(lambda s, b, m=moving: s == "rfc.cmd.state" and b["cmd_id"] == m["cmd_id"]
+                             and b["state"] in ("stopped", "done"), 30)
+        assert stopped, "the moving command neither stopped nor ended"
+        if stopped["state"] == "stopped":
+            break
+        since = len(watch)
+        p = _estop(ep, "--release")
+        assert p.returncode == 0, p.stdout + p.stderr
+    assert stopped["state"] == "stopped" and stopped["code"] == "estop", stopped
+    paused = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "estop", 30, since=since)
     assert paused and paused["state"] == "paused", paused
     world = statuses(session, service="world")["world/main"]["extra"]
     assert world["last_estop"]["cut_motion"] and world["last_estop"]["sim_latency_s"] <= 0.1, world["last_estop"]
@@ -127,7 +135,7 @@ def test_estop_mid_motion_pauses_the_task_and_only_a_release_resumes_it(paced_me
     assert watch.wait(lambda s, b: s == "rfc.cmd", 3, since=mark) is None, "a command was sent during the e-stop"
     p = _estop(ep, "--release")
     assert p.returncode == 0, p.stdout + p.stderr
-    released = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "released", 30)
+    released = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "released", 30, since=mark)
     assert released, "no release in the task state"
     done = watch.wait(lambda s, b: s == "rfc.task.state" and b["event"] == "finished", 600)
     assert done, "the task did not end after the release"
