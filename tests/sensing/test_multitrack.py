@@ -529,3 +529,21 @@ def test_coarse_candidates_place_the_part_where_every_sample_does(real, demo_sca
         assert (a is None) == (b is None)
         if a is not None:
             assert angle_diff(a.heading, b.heading) < 1e-3 and np.allclose(a.origin, b.origin, atol=1e-3)
+
+
+def test_passes_calibrated_side_by_side_give_the_same_answer(real, demo_scan, monkeypatch):
+    """``multitrack.THREADS``: the passes calibrated and focused over threads or one after another,
+    the same positions and poses to the bit (each pass is its own work; the images are summed in
+    the passes' order)."""
+    from rfcompass.proximity.methods import multitrack
+
+    refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
+    got = []
+    for threads in (1, 3):
+        monkeypatch.setattr(multitrack, "THREADS", threads)
+        multitrack._pool.cache_clear()
+        got.append(MultiTrack().locate(real.sweeps, real.part, refs))
+    multitrack._pool.cache_clear()
+    (pos1, poses1), (pos3, poses3) = got
+    assert pos1.keys() == pos3.keys() and all(np.array_equal(pos1[e], pos3[e]) for e in pos1)
+    assert poses1 == poses3
