@@ -9,7 +9,7 @@ Times, in-process and on the same profiles in the same run:
 - ``multitrack``'s ``joint`` for one scan: 4 passes round the robot (``preset(..., n_tracks=4)``),
   the 2 tags of table_leg_1 and the robot's 9 tags, references the base tags (the hand tags are
   located like the part's) or base and hand tags (the arm's state known); with the passes
-  calibrated one after another (1 thread) and side by side (``multitrack.THREADS``).
+  calibrated one after another (1 thread) and side by side (``rfcompass.core.parallel.THREADS``).
 
 - ``rfcompass proximity`` as a command, the default method, on single-pass sweeps with the
   robot's layout (``robot_layout``, the hand tags at the arm's pose): one file of ``--cli``
@@ -40,10 +40,10 @@ one_blas_thread()  # before numpy loads: one BLAS thread, as every service runs 
 import numpy as np
 
 from rfcompass.catalog.model import default_catalog
+from rfcompass.core import parallel
 from rfcompass.experiments.tables import cpu_model
 from rfcompass.proximity import proximity_matrix
 from rfcompass.proximity.dtw import dtw_matrix
-from rfcompass.proximity.methods import multitrack
 from rfcompass.proximity.methods.multitrack import MultiTrack, robot_references
 from rfcompass.proximity.methods.sar_dtw import SarDtw
 from rfcompass.tag_sensing import SweepConfig, assemble_sweep
@@ -151,15 +151,15 @@ def main(argv=None) -> int:
     s_rob = [t.epc for t in scan.tags() if t.body in ("hand", "base")]
     youbot = default_catalog().robot(scan.scene.robot)
     rep = max(3, args.repeat // 40)
-    threads = multitrack.THREADS
+    threads = parallel.THREADS
     for n_threads in sorted({1, threads}):
-        multitrack.THREADS = n_threads  # the passes calibrated side by side, or one after another
+        parallel.THREADS = n_threads  # the passes calibrated side by side, or one after another
         for label, refs in (("base tags", robot_references(youbot)),
                             ("base + hand tags", robot_references(youbot, scan.robot.hand_commanded))):
             mt = MultiTrack(references=refs)
             results.append((f"multitrack joint, 4 passes x {len(s_obj)} part + {len(s_rob)} robot tags, references "
                             f"{label}, {n_threads} thread(s)", timed(lambda m=mt: m.joint(sweeps, s_obj, s_rob), rep)))
-    multitrack.THREADS = threads
+    parallel.THREADS = threads
     print(f"# 13 tags x 200 positions, profiles of {m.n_angles} angles, band {band}; {args.repeat} runs")
     print(f"# {cpu_model()}, nproc {os.cpu_count()}, python {platform.python_version()}, numpy {np.__version__}")
     print(f"# load average before the run: {os.getloadavg()[0]:.2f}")

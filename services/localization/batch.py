@@ -17,11 +17,11 @@ import contextlib
 import functools
 import json
 import multiprocessing
-import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from typing import TextIO
 
+from ..core import parallel
 from ..core.errors import ConfigError, InfeasibleError, InputError, RFCompassError
 from .engine import localize
 from .problem import Problem
@@ -40,10 +40,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="reach bound on the part centre without 'bounds', m (default 10)")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help=f"worker processes for an --input file, the answers in its order (default: the cores, "
-                             f"at most {MAX_JOBS}, for a file of more than {PARALLEL_LINES} lines; else 1)")
+                             f"at most {parallel.MAX}, for a file of more than {PARALLEL_LINES} lines; else 1)")
 
 
-MAX_JOBS = 4
 PARALLEL_LINES = 256  # a smaller file is answered before worker processes would have started
 CHUNK = 16  # problems handed to a worker at a time
 
@@ -73,11 +72,11 @@ def answer(line: str, settings: LocalizeSettings) -> dict | None:
 
 
 def _answers(src: TextIO, settings: LocalizeSettings, jobs: int | None):
-    if jobs == 1 or src is sys.stdin:
+    if jobs == 1:
         yield from (answer(line, settings) for line in src)
         return
     lines = src.readlines()  # a file: its length decides
-    n = jobs or (max(1, min(os.cpu_count() or 1, MAX_JOBS)) if len(lines) > PARALLEL_LINES else 1)
+    n = jobs or (parallel.cores() if len(lines) > PARALLEL_LINES else 1)
     if n == 1:
         yield from (answer(line, settings) for line in lines)
         return
@@ -89,8 +88,9 @@ def _answers(src: TextIO, settings: LocalizeSettings, jobs: int | None):
 
 
 def process(src: TextIO, dst: TextIO, settings: LocalizeSettings, jobs: int | None = 1) -> int:
-    """Answer every line of ``src`` on ``dst`` (``jobs``: see the module doc; None: the default);
-    returns the number of error lines."""
+    """Answer every line of ``src`` on ``dst``; returns the number of error lines. ``jobs`` 1 answers
+    each line as it is read; more, or None (the default for a file, see the module doc), read ``src``
+    to its end first."""
     errors = 0
     for out in _answers(src, settings, jobs):
         if out is None:
@@ -117,5 +117,5 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             print(f"rfcompass localize: {exc.filename}: {exc.strerror}", file=sys.stderr)
             return 2
-        process(src, dst, settings, jobs)
+        process(src, dst, settings, jobs if args.input else 1)  # standard input: each line as it comes
     return 0

@@ -79,14 +79,15 @@ class OdometryNode:
             raise Refused("shape", f"t_ns has {t.shape[0]} samples but delta has {d.shape[0]}")
         if t.shape[0] == 0:
             raise Refused("shape", "wheel message without samples")
-        if self.started and clock_restarted(self.odo.stamp_ns, int(t[0])) and not np.any(np.diff(t) < 0):
+        backwards = bool(np.any(np.diff(t) < 0))
+        if self.started and not backwards and clock_restarted(self.odo.stamp_ns, int(t[0])):
             self.svc.log.warning("wheel samples %.1f s older than the pose: the robot's clock started over (a "
                                  "restarted robot or simulated world); the odometry starts over from identity",
                                  (self.odo.stamp_ns - int(t[0])) / 1e9)
             self.odo = Odometry(self.odo.sigma, seq=self.odo.seq)
             self.started = False
             self.restarted += 1
-        if np.any(np.diff(t) < 0) or (self.started and t[0] < self.odo.stamp_ns):
+        if backwards or (self.started and t[0] < self.odo.stamp_ns):
             raise Refused("geometry", "wheel samples go back in time")
         steps = np.hypot(d[:, 0], d[:, 1])
         if np.any(steps > self.s.max_step) or np.any(np.abs(d[:, 2]) > math.pi):

@@ -4,8 +4,10 @@ point ``r`` with the antenna along a pass,
 
     c_r = |sum_m z[r, m] exp(1j k2 d_rm)| / norm_r,   d_rm = sqrt(|p_r - a_m|² + dz2),
 
-the objective the Nelder–Mead refinements evaluate a few hundred times per pass. numpy built the
-(R, M) distance, phase and product arrays on every call; this loops over them once.
+in double precision one point at a time (:func:`_focused`: the objectives of the Nelder–Mead
+refinements of a pass's pose and of a tag's position, and those searches themselves), and in
+single precision over a grid (:func:`coherence_grid`); and the calibration's heading search
+(:func:`best_shifts`).
 """
 
 import numpy as np
@@ -13,30 +15,37 @@ import numpy as np
 from libc.math cimport cos, fabs, sin, sqrt, sqrtf
 
 
+cdef inline double _focused(double px, double py, const double* ant, const double complex* z, Py_ssize_t n_m,
+                            double k2, double dz2) noexcept nogil:
+    """``|sum_m z[m] exp(1j k2 d_m)|``, ``d_m = sqrt(|p - ant[m]|² + dz2)``, ``ant`` (M, 2) row-major:
+    the one loop every focusing here runs."""
+    cdef Py_ssize_t m
+    cdef double dx, dy, d, ph, re = 0.0, im = 0.0, c, sn
+    cdef double complex zz
+    for m in range(n_m):
+        dx = px - ant[2 * m]
+        dy = py - ant[2 * m + 1]
+        d = sqrt(dx * dx + dy * dy + dz2)
+        ph = k2 * d
+        c = cos(ph)
+        sn = sin(ph)
+        zz = z[m]
+        re = re + (c * zz.real - sn * zz.imag)
+        im = im + (c * zz.imag + sn * zz.real)
+    return sqrt(re * re + im * im)
+
+
 def coherence_at(const double[:, ::1] ant, const double[:, ::1] points, const double complex[:, ::1] z,
                  const double[::1] norm, double k2, double dz2, double[::1] out):
     """Fill ``out[r]`` with the coherence of row ``r`` of ``z`` (R, M) focused at ``points[r]``,
     antenna at ``ant`` (M, 2)."""
-    cdef Py_ssize_t r, m, n_m = ant.shape[0]
-    cdef double px, py, dx, dy, d, ph, re, im, zr, zi, c, s
+    cdef Py_ssize_t r, n_m = ant.shape[0]
+    if not (ant.shape[1] == 2 and points.shape[1] == 2 and z.shape[0] == points.shape[0] == norm.shape[0]
+            == out.shape[0] and z.shape[1] == n_m and n_m > 0):
+        raise ValueError("ant (M, 2), points (R, 2), z (R, M), norm and out (R,), M >= 1")
     with nogil:
         for r in range(points.shape[0]):
-            px = points[r, 0]
-            py = points[r, 1]
-            re = 0.0
-            im = 0.0
-            for m in range(n_m):
-                dx = px - ant[m, 0]
-                dy = py - ant[m, 1]
-                d = sqrt(dx * dx + dy * dy + dz2)
-                ph = k2 * d
-                c = cos(ph)
-                s = sin(ph)
-                zr = z[r, m].real
-                zi = z[r, m].imag
-                re = re + (c * zr - s * zi)
-                im = im + (c * zi + s * zr)
-            out[r] = sqrt(re * re + im * im) / norm[r]
+            out[r] = _focused(points[r, 0], points[r, 1], &ant[0, 0], &z[r, 0], n_m, k2, dz2) / norm[r]
 
 
 ctypedef double (*objective)(const double* x, void* ctx) noexcept nogil
@@ -48,7 +57,8 @@ cdef struct PoseProblem:
     const double complex* z
     const double* norm
     const double* w
-    double* buf
+    double* buf  # per reference
+    double* ant  # the antenna at the pose being evaluated (M, 2)
     Py_ssize_t n_m
     Py_ssize_t n_r
     double k2
@@ -60,24 +70,12 @@ cdef void _pose_fill(const double* x, PoseProblem* p) noexcept nogil:
     pose ``x`` (heading, origin x, origin y): ``origin + s_m (cos, sin)(heading)``."""
     cdef Py_ssize_t r, m
     cdef double c0 = cos(x[0]), s0 = sin(x[0])
-    cdef double px, py, dx, dy, d, ph, re, im, c, sn
-    cdef double complex zz
+    for m in range(p.n_m):
+        p.ant[2 * m] = x[1] + p.s[m] * c0
+        p.ant[2 * m + 1] = x[2] + p.s[m] * s0
     for r in range(p.n_r):
-        px = p.points[2 * r]
-        py = p.points[2 * r + 1]
-        re = 0.0
-        im = 0.0
-        for m in range(p.n_m):
-            dx = px - (x[1] + p.s[m] * c0)
-            dy = py - (x[2] + p.s[m] * s0)
-            d = sqrt(dx * dx + dy * dy + p.dz2)
-            ph = p.k2 * d
-            c = cos(ph)
-            sn = sin(ph)
-            zz = p.z[r * p.n_m + m]
-            re = re + (c * zz.real - sn * zz.imag)
-            im = im + (c * zz.imag + sn * zz.real)
-        p.buf[r] = sqrt(re * re + im * im) / p.norm[r]
+        p.buf[r] = _focused(p.points[2 * r], p.points[2 * r + 1], p.ant, p.z + r * p.n_m, p.n_m, p.k2,
+                            p.dz2) / p.norm[r]
 
 
 cdef double _neg_pose(const double* x, void* ctx) noexcept nogil:
@@ -93,15 +91,17 @@ cdef double _neg_pose(const double* x, void* ctx) noexcept nogil:
 
 cdef int _pose_problem(PoseProblem* p, const double[::1] s, const double[:, ::1] points,
                        const double complex[:, ::1] z, const double[::1] norm, double k2, double dz2,
-                       double[::1] buf) except -1:
+                       double[::1] buf, double[::1] ant) except -1:
     if not (points.shape[1] == 2 and z.shape[0] == points.shape[0] == norm.shape[0] == buf.shape[0]
-            and z.shape[1] == s.shape[0] and points.shape[0] > 0):
-        raise ValueError("points (R, 2), z (R, M), norm (R,) and the output (R,) for s (M,), R >= 1")
+            and z.shape[1] == s.shape[0] and ant.shape[0] == 2 * s.shape[0] and points.shape[0] > 0
+            and s.shape[0] > 0):
+        raise ValueError("points (R, 2), z (R, M), norm and the output (R,) for s (M,), R, M >= 1")
     p.s = &s[0]
     p.points = &points[0, 0]
     p.z = &z[0, 0]
     p.norm = &norm[0]
     p.buf = &buf[0]
+    p.ant = &ant[0]
     p.n_m = s.shape[0]
     p.n_r = points.shape[0]
     p.k2 = k2
@@ -113,11 +113,12 @@ def pose_coherence(double theta, double ox, double oy, const double[::1] s, cons
                    const double complex[:, ::1] z, const double[::1] norm, double k2, double dz2, double[::1] out):
     """:func:`coherence_at` with the antenna along a straight pass of heading ``theta`` from
     ``(ox, oy)``: ``a_m = (ox + s_m cos theta, oy + s_m sin theta)`` — the calibration's
-    objective, without building the antenna array on every evaluation."""
+    objective, without building the antenna array in numpy on every evaluation."""
     cdef PoseProblem p
     cdef double x[3]
+    cdef double[::1] ant = np.empty(2 * s.shape[0])
     x[0], x[1], x[2] = theta, ox, oy
-    _pose_problem(&p, s, points, z, norm, k2, dz2, out)
+    _pose_problem(&p, s, points, z, norm, k2, dz2, out, ant)
     with nogil:
         _pose_fill(x, &p)
 
@@ -135,23 +136,12 @@ cdef struct FocusProblem:
 cdef double _neg_focus(const double* x, void* ctx) noexcept nogil:
     """Minus the tag's coherence at ``x`` summed over its passes, in order."""
     cdef FocusProblem* p = <FocusProblem*> ctx
-    cdef Py_ssize_t i, m
-    cdef double dx, dy, d, ph, re, im, c, sn, acc = 0.0
-    cdef double complex zz
+    cdef Py_ssize_t i, lo
+    cdef double acc = 0.0
     for i in range(p.n_pass):
-        re = 0.0
-        im = 0.0
-        for m in range(p.start[i], p.start[i + 1]):
-            dx = x[0] - p.ant[2 * m]
-            dy = x[1] - p.ant[2 * m + 1]
-            d = sqrt(dx * dx + dy * dy + p.dz2[i])
-            ph = p.k2[i] * d
-            c = cos(ph)
-            sn = sin(ph)
-            zz = p.z[m]
-            re = re + (c * zz.real - sn * zz.imag)
-            im = im + (c * zz.imag + sn * zz.real)
-        acc = acc + sqrt(re * re + im * im) / p.norm[i]
+        lo = p.start[i]
+        acc = acc + _focused(x[0], x[1], p.ant + 2 * lo, p.z + lo, p.start[i + 1] - lo, p.k2[i],
+                             p.dz2[i]) / p.norm[i]
     return -acc
 
 
@@ -280,10 +270,11 @@ def refine_pose(double[::1] x0, double step, const double[::1] s, const double[:
     → evaluations."""
     cdef PoseProblem p
     cdef double[::1] buf = np.empty(points.shape[0])
+    cdef double[::1] ant = np.empty(2 * s.shape[0])
     cdef int evals
     if w.shape[0] != points.shape[0] or x0.shape[0] != 3 or x_out.shape[0] != 3:
         raise ValueError("w has one weight a reference; x0 and x_out are poses (3,)")
-    _pose_problem(&p, s, points, z, norm, k2, dz2, buf)
+    _pose_problem(&p, s, points, z, norm, k2, dz2, buf, ant)
     p.w = &w[0]
     with nogil:
         evals = _nelder_mead(_neg_pose, &p, 3, &x0[0], step, xatol, fatol, maxiter, &x_out[0])

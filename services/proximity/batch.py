@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from collections import deque
 from collections.abc import Iterable, Iterator
@@ -47,6 +46,7 @@ from typing import IO
 
 import numpy as np
 
+from ..core import parallel
 from ..core.errors import InputError
 from ..tag_sensing.reads import normalise_epc
 from ..tag_sensing.sweep import Sweep
@@ -56,7 +56,6 @@ from .methods.multitrack import catalog_keep_out, footprint_keep_out
 
 # methods that calibrate each pass on the robot's own tags (option ``references``)
 NEEDS_LAYOUT = ("multitrack",)
-MAX_JOBS = 4
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -65,7 +64,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help=f"proximity method (default {DEFAULT_METHOD}); a line's 'method' overrides it")
     parser.add_argument("--jobs", type=int, default=None, metavar="N",
                         help="lines processed side by side, the output in the input's order (default: the "
-                             f"cores, at most {MAX_JOBS}, with --input; 1 on standard input)")
+                             f"cores, at most {parallel.MAX}, with --input; 1 on standard input)")
 
 
 def _reject_constant(token: str):
@@ -230,7 +229,7 @@ def run(args: argparse.Namespace, stdin: IO[str] | None = None, stdout: IO[str] 
         return 0
     try:
         with open(args.input, encoding="utf-8") as src:
-            _emit(process(src, args.method, jobs or max(1, min(os.cpu_count() or 1, MAX_JOBS))), out)
+            _emit(process(src, args.method, jobs or parallel.cores()), out)
     except OSError as exc:
         print(f"rfcompass proximity: cannot read {args.input}: {exc}", file=sys.stderr)
         return 2

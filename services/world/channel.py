@@ -26,15 +26,13 @@ and what a tag pattern other than :class:`rfcompass.world.tags.TagPattern` goes 
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import cache
 from itertools import product
 
 import numpy as np
 
+from ..core import parallel
 from .materials import permittivity
 from .room import BOX_MARGIN, WALL_NAMES, Box, Panel, Room, Scatterer
 from .tags import TagPattern
@@ -130,12 +128,6 @@ def _panel_factor(p0: np.ndarray, p1: np.ndarray, panels: Sequence[Panel], freq:
 # cross it: without this the rounding of its dot products would decide, path by path
 PANEL_T_EPS = 1e-9
 THREAD_ROWS = 2048  # rows per thread below which one thread computes them all
-THREADS = max(1, min(os.cpu_count() or 1, 4))
-
-
-@cache
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="channel")
 
 
 def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_hz,
@@ -199,12 +191,9 @@ def one_way(geometry: Geometry, antenna: np.ndarray, tag: np.ndarray, frequency_
     out = np.empty(n, complex)
     args = (antenna, tag, freq, size, images, walls_eta, walls_thick, panels, panels_eta, panels_thick, panels_te,
             boxes, scat, mode, yaw_c, yaw_s, turn, coeffs, floor, PANEL_T_EPS, out)
-    parts = min(THREADS, n // THREAD_ROWS)
-    if parts <= 1:
-        _channel.one_way_rows(0, n, *args)
-    else:
-        cuts = np.linspace(0, n, parts + 1).astype(int)
-        list(_pool().map(lambda i: _channel.one_way_rows(int(cuts[i]), int(cuts[i + 1]), *args), range(parts)))
+    parts = max(1, min(parallel.THREADS, n // THREAD_ROWS))
+    cuts = np.linspace(0, n, parts + 1).astype(int)
+    parallel.each(lambda i: _channel.one_way_rows(int(cuts[i]), int(cuts[i + 1]), *args), range(parts))
     return out
 
 

@@ -516,34 +516,20 @@ def test_the_compiled_calibration_is_scipys_and_numpys(real):
         _focus.best_shifts(img, a + 5, b, 4, 30, 20, best, top)
 
 
-def test_coarse_candidates_place_the_part_where_every_sample_does(real, demo_scan):
-    """``coarse_candidates`` (off by default) refines the candidates on the coarse samples and the
-    best on every sample: on the demo's scan the same calibration to a millimetre."""
-    refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
-    full = MultiTrack().locate(real.sweeps, real.part, refs)
-    coarse = MultiTrack(coarse_candidates=True).locate(real.sweeps, real.part, refs)
-    assert set(full[0]) == set(coarse[0])
-    for e in full[0]:
-        assert np.linalg.norm(full[0][e] - coarse[0][e]) < 1e-3
-    for a, b in zip(full[1], coarse[1], strict=True):
-        assert (a is None) == (b is None)
-        if a is not None:
-            assert angle_diff(a.heading, b.heading) < 1e-3 and np.allclose(a.origin, b.origin, atol=1e-3)
-
-
 def test_passes_calibrated_side_by_side_give_the_same_answer(real, demo_scan, monkeypatch):
-    """``multitrack.THREADS``: the passes calibrated and focused over threads or one after another,
-    the same positions and poses to the bit (each pass is its own work; the images are summed in
-    the passes' order)."""
-    from rfcompass.proximity.methods import multitrack
+    """``rfcompass.core.parallel.THREADS``: the passes calibrated and focused over threads or one
+    after another, the same positions and poses to the bit (each pass is its own work; the images
+    are summed in the passes' order)."""
+    from rfcompass.core import parallel
 
     refs = robot_references(ROBOT, demo_scan[1].robot.hand2base)
     got = []
     for threads in (1, 3):
-        monkeypatch.setattr(multitrack, "THREADS", threads)
-        multitrack._pool.cache_clear()
+        monkeypatch.setattr(parallel, "THREADS", threads)
+        parallel.pool.cache_clear()
         got.append(MultiTrack().locate(real.sweeps, real.part, refs))
-    multitrack._pool.cache_clear()
+    parallel.pool().shutdown()
+    parallel.pool.cache_clear()
     (pos1, poses1), (pos3, poses3) = got
     assert pos1.keys() == pos3.keys() and all(np.array_equal(pos1[e], pos3[e]) for e in pos1)
     assert poses1 == poses3

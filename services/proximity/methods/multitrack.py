@@ -40,14 +40,13 @@ Memory is bounded: the grids are at most a few 10^4 points and are focused in ch
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import cache, lru_cache
+from functools import lru_cache
 
 import numpy as np
 
+from ...core import parallel
 from ...core.errors import InputError
 from ...tag_sensing.sweep import Sweep
 from .. import _focus
@@ -222,27 +221,6 @@ class _Pass:
         return np.abs((np.exp(1j * self.k2 * d) * self.z[rows]).sum(axis=1)) / self.norm[rows]
 
 
-THREADS = max(1, min(os.cpu_count() or 1, 4))  # passes calibrated side by side (the kernels release the GIL)
-
-
-@cache
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="multitrack")
-
-
-def _each(fn, items: Sequence) -> list:
-    """``[fn(x) for x in items]``, over :data:`THREADS` threads when there are several items; an
-    exception is returned in its item's place, not raised."""
-    def safe(x):
-        try:
-            return fn(x)
-        except Exception as exc:  # handed back to the caller, which decides
-            return exc
-    if THREADS > 1 and len(items) > 1:
-        return list(_pool().map(safe, items))
-    return [safe(x) for x in items]
-
-
 def _amplitudes(sweep: Sweep, epcs: Sequence[str]) -> dict[str, float]:
     """The median read amplitude over a sweep of each of ``epcs`` it read (unread positions left out)."""
     out = {}
@@ -310,12 +288,6 @@ class MultiTrack:
         One pass only: the unseen range separation taken as this (see ``phase_along``), metres.
     candidates : int
         Best poses of the coarse calibration search (10° of heading apart) refined.
-    coarse_candidates : bool
-        Refine the candidates on the pass's coarse samples (pairs averaged, where the pass has
-        them) to a millimetre, then only the best of them on every sample to 0.1 mm: a third less
-        work, but off by default — the best candidate by the coarse samples is not always the best
-        by all of them, and behind the board the fetches it gave grasped 5 of 12 evaluation scenes
-        against 10 of 12 (docs/benchmarks.md, 2026-12-18).
     reference_floor : float
         After the calibration, references whose coherence at the pose found is below this
         (0–1) are left out and the pose is refined again on the others (at least 3 kept).
@@ -425,7 +397,6 @@ class MultiTrack:
     parallel: str = "along"
     reference_floor: float = 0.5
     candidates: int = 3
-    coarse_candidates: bool = False
     pass_floor: float = 0.6
     focus_floor: float = 0.5
     local_length: float = 0.0
@@ -526,16 +497,11 @@ class MultiTrack:
             tried.append((theta, side))
             # the grid found the layout centre at (sigma, r); the pose is of the robot frame
             o = _pose_xy(theta, sigma, r, side) + q_c
-            if self.coarse_candidates:  # on the pass's coarse samples, to a millimetre
-                pose = self._refine_pose(cp, rows, q, np.array([theta, o[0], o[1]]), xatol=1e-3)
-            else:
-                pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
+            pose = self._refine_pose(ps, rows, q, np.array([theta, o[0], o[1]]))
             if best is None or pose.score > best.score:
                 best = pose
             if len(tried) >= self.candidates:
                 break
-        if self.coarse_candidates:  # the best on every sample, to 0.1 mm, from a smaller simplex
-            best = self._refine_pose(ps, rows, q, np.array([best.heading, *best.origin]), step=0.25 * self.step)
         if self.reference_floor > 0:
             # references that focus poorly at the best pose (a garbled sweep: the dipole's null,
             # the body's shadow, multipath off the chassis) pull it: refine again without them
@@ -549,16 +515,14 @@ class MultiTrack:
         return best
 
     def _refine_pose(self, ps: _Pass, rows: np.ndarray, q: np.ndarray, x0: np.ndarray,
-                     weights: np.ndarray | None = None, step: float | None = None, xatol: float = 1e-4,
-                     reference: bool = False) -> TrackPose:
+                     weights: np.ndarray | None = None, reference: bool = False) -> TrackPose:
         """The track pose (heading, origin) that focuses the references ``q`` (rows ``rows``) best,
-        weighted: Nelder–Mead from the simplex ``x0``, ``x0 + step e_k`` (``step`` default the grid
-        step), to ``xatol``, ``fatol`` 1e-6, at most 600 iterations. Compiled (``_focus.refine_pose``:
-        scipy's method step for step); ``reference`` runs it through ``scipy.optimize.minimize``."""
+        weighted: Nelder–Mead from the simplex ``x0``, ``x0 + step e_k``, xatol 1e-4, fatol 1e-6, at
+        most 600 iterations. Compiled (``_focus.refine_pose``: scipy's method step for step);
+        ``reference`` runs it through ``scipy.optimize.minimize``."""
         w = np.full(len(rows), 1.0 / len(rows)) if weights is None else np.asarray(weights) / np.sum(weights)
         w = np.ascontiguousarray(w, float)
         q = np.ascontiguousarray(q, float)
-        d = self.step if step is None else step
 
         def neg(x):
             return -float(ps.pose_coherence(x, q, rows) @ w)
@@ -567,17 +531,17 @@ class MultiTrack:
             from scipy.optimize import minimize  # the reference only: scipy costs 0.4 s of start-up
 
             res = minimize(neg, x0, method="Nelder-Mead",
-                           options={"xatol": xatol, "fatol": 1e-6, "maxiter": 600,
-                                    "initial_simplex": x0 + np.vstack([np.zeros(3), d * np.eye(3)])})
+                           options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 600,
+                                    "initial_simplex": x0 + np.vstack([np.zeros(3), self.step * np.eye(3)])})
             xr = res.x
         else:
             z, norm = ps._rows(rows)
             xr = np.empty(3)
-            _focus.refine_pose(np.ascontiguousarray(x0, float), float(d), np.ascontiguousarray(ps.s, float),
-                               q, z, norm, w, float(ps.k2), float(ps.dz2), float(xatol), 1e-6, 600, xr)
-        x = xr if neg(xr) <= neg(x0) else x0
-        return TrackPose(float(math.remainder(x[0], 2 * math.pi)), (float(x[1]), float(x[2])), -float(neg(x)),
-                         len(rows))
+            _focus.refine_pose(np.ascontiguousarray(x0, float), float(self.step), np.ascontiguousarray(ps.s, float),
+                               q, z, norm, w, float(ps.k2), float(ps.dz2), 1e-4, 1e-6, 600, xr)
+        f0, fr = neg(x0), neg(xr)
+        x, fx = (xr, fr) if fr <= f0 else (x0, f0)
+        return TrackPose(float(math.remainder(x[0], 2 * math.pi)), (float(x[1]), float(x[2])), -fx, len(rows))
 
     # -- location --------------------------------------------------------------------------
     def search_grid(self, centre: np.ndarray) -> np.ndarray:
@@ -625,14 +589,16 @@ class MultiTrack:
         passes = [_Pass(sw, self.tag_height) for sw in sweeps]
         poses: list[TrackPose | None] = []
         why = []
-        for got in _each(lambda ps: self._calibrate(ps, refs), passes):
+        def calibrated(ps):
+            try:
+                return self._calibrate(ps, refs)
+            except InputError as exc:  # this pass has no pose; the others may
+                return exc
+
+        for got in parallel.each(calibrated, passes):  # side by side: the kernels release the GIL
+            poses.append(None if isinstance(got, InputError) else got)
             if isinstance(got, InputError):
-                poses.append(None)
                 why.append(str(got))
-            elif isinstance(got, Exception):
-                raise got
-            else:
-                poses.append(got)
         if all(p is None for p in poses):
             raise InputError("; ".join(why))
         out = {e: np.asarray(refs[e], float) for e in epcs if e in refs}
@@ -656,10 +622,8 @@ class MultiTrack:
             cp = ps.coarse or ps
             return cols, cp.coherence(pose.antenna_xy(cp.s), grid, ps.rows([unknown[i] for i in cols]))
 
-        for got in _each(image, cal):  # summed in the passes' order, however many threads
-            if isinstance(got, Exception):
-                raise got
-            total[:, got[0]] += got[1]
+        for cols, img in parallel.each(image, cal):  # summed in the passes' order, however many threads
+            total[:, cols] += img
         total[self._kept_out(grid)] = -np.inf
         scan_spread = _spread([pose.heading for _, pose in cal])
         for i, e in enumerate(unknown):
