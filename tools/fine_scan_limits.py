@@ -71,7 +71,7 @@ def true_track(sweep: Sweep, pas, truth, w2b: Rigid2) -> tuple[Sweep, TrackPose]
 
 
 def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism | None = None,
-          ways=WAYS) -> dict:
+          ways=WAYS, ghost_test: bool = True) -> dict:
     world = World(preset(room, seed=seed, part=PART, realism=realism), catalog)
     rng = np.random.default_rng([seed, 99])
     b2w = world.robot.base2world
@@ -90,7 +90,7 @@ def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism 
     oracle = {sw.sweep_id: true_track(sw, p, tru, w2b) for sw, (p, tru) in zip(sweeps, passes, strict=True)}
     out = {}
     for way in ways:
-        mt = MultiTrack()
+        mt = MultiTrack() if ghost_test else MultiTrack(ghost_db=None)
         use = sweeps
         if way == "true poses":
             mt._calibrate = lambda ps, refs: oracle[ps.sweep.sweep_id][1]
@@ -127,7 +127,8 @@ def ablate(args) -> int:
         for room in args.rooms:
             for seed in range(args.first_seed, args.first_seed + args.seeds):
                 try:
-                    r = trial(room, seed, args.hand_offset, catalog, robot, realism, ways=("service",))
+                    r = trial(room, seed, args.hand_offset, catalog, robot, realism, ways=("service",),
+                              ghost_test=not args.no_ghost_test)
                 except Exception as exc:  # a scene whose scan cannot be located: said, left out
                     print(f"  {name}, {room} seed {seed}: left out: {exc}", file=sys.stderr)
                     continue
@@ -148,6 +149,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ablate", action="store_true", help="each effect of the world off in turn")
     ap.add_argument("--variants", nargs="+", metavar="TEXT",
                     help="with --ablate: only the worlds whose name contains one of these")
+    ap.add_argument("--no-ghost-test", action="store_true",
+                    help="multitrack without its ghost test (ghost_db None; docs/sensing.md §5.6)")
     args = ap.parse_args(argv)
     if args.ablate:
         return ablate(args)
@@ -158,7 +161,7 @@ def main(argv=None) -> int:
     for room in args.rooms:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             try:
-                r = trial(room, seed, args.hand_offset, catalog, robot)
+                r = trial(room, seed, args.hand_offset, catalog, robot, ghost_test=not args.no_ghost_test)
             except Exception as exc:  # a scene whose scan cannot be located: said, left out
                 print(f"  {room} seed {seed}: left out: {exc}", file=sys.stderr)
                 continue
