@@ -408,3 +408,279 @@ cdef Py_ssize_t _lowest(list p) except -1:
         if (p[i][1], p[i][0]) < (p[k][1], p[k][0]):
             k = i
     return k
+
+
+def fused_rows(const double[:, :, ::1] pR, const double[:, ::1] pP, const double[::1] c, const double[::1] s,
+               const double[:, ::1] move2ref):
+    """Rows of Eq. 6 for every (move t, part tag k, closer i, farther j), carried into the reference
+    frame by Eq. 12: ``A`` (T, K, N, N, 4) and ``b`` (T, K, N, N).
+
+    The arithmetic of :func:`rfcompass.localization.rows.eq6_rows` and ``eq12_fuse``, operation for
+    operation (the same floats); ``c``, ``s`` are the cosine and sine of each move's θ (computed by
+    the caller, so that they are numpy's).
+    """
+    cdef Py_ssize_t T = pR.shape[0], N = pR.shape[1], K = pP.shape[0], t, k, i, j
+    A_arr = np.empty((T, K, N, N, 4))
+    b_arr = np.empty((T, K, N, N))
+    cdef double[:, :, :, :, ::1] A = A_arr
+    cdef double[:, :, :, ::1] b = b_arr
+    cdef double xi, yi, xj, yj, alpha, beta, u, v, a0, a1, a2, a3, bb, ct, st, mx, my, r0, r1
+    for t in range(T):
+        ct = c[t]
+        st = s[t]
+        mx = move2ref[t, 0]
+        my = move2ref[t, 1]
+        for k in range(K):
+            u = pP[k, 0]
+            v = pP[k, 1]
+            for i in range(N):
+                xi = pR[t, i, 0]
+                yi = pR[t, i, 1]
+                for j in range(N):
+                    xj = pR[t, j, 0]
+                    yj = pR[t, j, 1]
+                    alpha = 2.0 * (xj - xi)
+                    beta = 2.0 * (yj - yi)
+                    a2 = alpha * u + beta * v
+                    a3 = beta * u - alpha * v
+                    bb = (xj * xj + yj * yj) - (xi * xi + yi * yi)
+                    r0 = ct * alpha - st * beta
+                    r1 = st * alpha + ct * beta
+                    A[t, k, i, j, 0] = r0
+                    A[t, k, i, j, 1] = r1
+                    A[t, k, i, j, 2] = ct * a2 - st * a3
+                    A[t, k, i, j, 3] = st * a2 + ct * a3
+                    b[t, k, i, j] = bb + r0 * mx + r1 * my
+    return A_arr, b_arr
+
+
+def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::1] A, const double[:, :, :, ::1] b,
+                   list start, thresholds, double min_area):
+    """The first threshold at which every part tag's polygon is left non-empty, or -1.
+
+    At threshold ``thr`` part tag k at move t is taken as closer to robot tag i than to j where
+    ``ratio[t, k, i, j] <= thr``, leaving out the comparisons implied through a third robot tag
+    (as :meth:`rfcompass.localization.rows.Layout.rows_of` does for measured proximity). Tag k's
+    polygon is ``start[k]`` clipped by those rows in (t, i, j) order, as
+    :func:`rfcompass.localization.region.tag_polygons` clips them; it counts as empty when its area
+    is at most ``min_area``. So the answer is the first threshold at which ``tag_polygons`` would
+    not return None, without building the rows of the thresholds before it.
+    """
+    cdef double[::1] thr = np.ascontiguousarray(thresholds, dtype=np.float64)
+    cdef Py_ssize_t T = ratio.shape[0], K = ratio.shape[1], N = ratio.shape[2], n_thr = thr.shape[0]
+    cdef Py_ssize_t q, k, t, i, j, l, n, m, cap, most = 0
+    for k in range(K):
+        most = max(most, len(start[k]))
+    cap = 2 * (most + T * N * N) + 8
+    cdef double* buf = <double*>malloc((4 * cap + 3) * sizeof(double))
+    cdef char* E = <char*>malloc(N * N * sizeof(char))
+    cdef double* px
+    cdef double* py
+    cdef double mo[6]
+    cdef double plane[3]
+    cdef double th
+    cdef bint implied, empty
+    if buf == NULL or E == NULL:
+        free(buf)
+        free(E)
+        raise MemoryError()
+    px = buf
+    py = buf + cap
+    try:
+        for q in range(n_thr):
+            th = thr[q]
+            empty = False
+            for k in range(K):
+                poly = start[k]
+                n = len(poly)
+                for i in range(n):
+                    px[i], py[i] = poly[i]
+                for t in range(T):
+                    for i in range(N):
+                        for j in range(N):
+                            E[i * N + j] = ratio[t, k, i, j] <= th
+                    for i in range(N):
+                        for j in range(N):
+                            if not E[i * N + j]:
+                                continue
+                            implied = False
+                            for l in range(N):
+                                if E[i * N + l] and E[l * N + j]:
+                                    implied = True
+                                    break
+                            if implied or n == 0:
+                                continue
+                            plane[0] = A[t, k, i, j, 0]
+                            plane[1] = A[t, k, i, j, 1]
+                            plane[2] = b[t, k, i, j]
+                            n = _clip_chain(px, py, n, plane, 1, 0.0, 0.0, buf + 2 * cap, buf + 3 * cap, cap)
+                            if n == -2:
+                                raise RuntimeError("first_feasible: a clip outgrew its buffer")
+                if n <= 0:
+                    empty = True
+                else:
+                    _moments(px, py, n, mo)
+                    empty = mo[0] <= min_area
+                if empty:
+                    break
+            if not empty:
+                return q
+        return -1
+    finally:
+        free(buf)
+        free(E)
+
+
+def proximity_ratios(const double[:, :, ::1] measure):
+    """``m(k, i) / m(k, j)`` where both are measured and m(k, i) < m(k, j), +inf elsewhere,
+    (T, K, N, N); and the number of measured pairs (as ``Layout._ratios`` in numpy)."""
+    cdef Py_ssize_t T = measure.shape[0], K = measure.shape[1], N = measure.shape[2], t, k, i, j, pairs = 0
+    out = np.empty((T, K, N, N))
+    cdef double[:, :, :, ::1] r = out
+    cdef double mi, mj, inf = float("inf")
+    cdef Py_ssize_t valid
+    for t in range(T):
+        for k in range(K):
+            valid = 0
+            for i in range(N):
+                valid += measure[t, k, i] == measure[t, k, i]
+            pairs += valid * (valid - 1) // 2
+            for i in range(N):
+                mi = measure[t, k, i]
+                for j in range(N):
+                    mj = measure[t, k, j]
+                    # NaN compares false: only measured pairs with mi < mj get a ratio
+                    r[t, k, i, j] = mi / mj if mi < mj else inf
+    return out, pairs
+
+
+def clip_tags(list start, const double[:, ::1] planes, const long[::1] tag, double min_area):
+    """Each part tag's polygon: ``start[k]`` clipped by the rows ``planes`` (nx, ny, h) of that tag
+    (``tag``), in their order; None as soon as one has area at most ``min_area`` (as
+    :func:`rfcompass.localization.region.tag_polygons`)."""
+    cdef Py_ssize_t K = len(start), R = planes.shape[0], k, r, n, i, most = 0
+    for k in range(K):
+        most = max(most, len(start[k]))
+    cdef Py_ssize_t cap = 2 * (most + R) + 8
+    cdef double* buf = <double*>malloc(4 * cap * sizeof(double))
+    cdef double* px
+    cdef double* py
+    cdef double mo[6]
+    if buf == NULL:
+        raise MemoryError()
+    px = buf
+    py = buf + cap
+    out = []
+    try:
+        for k in range(K):
+            poly = start[k]
+            n = len(poly)
+            for i in range(n):
+                px[i], py[i] = poly[i]
+            for r in range(R):
+                if tag[r] != k:
+                    continue
+                n = _clip_chain(px, py, n, &planes[r, 0], 1, 0.0, 0.0, buf + 2 * cap, buf + 3 * cap, cap)
+                if n <= 0:
+                    break
+            if n == -2:
+                raise RuntimeError("clip_tags: a clip outgrew its buffer")
+            if n <= 0:
+                return None
+            _moments(px, py, n, mo)
+            if mo[0] <= min_area:
+                return None
+            out.append([(px[i], py[i]) for i in range(n)])
+        return out
+    finally:
+        free(buf)
+
+
+def region_summary(const double[:, ::1] mo, const double[:, ::1] bb, const double[::1] w, const double[::1] th,
+                   const long[::1] piece, bint single, double min_total):
+    """The region's summary from its θ slices (:func:`slice_moments`), as
+    :func:`rfcompass.localization.region.solve_region` describes it.
+
+    Slice t has weight ``w[t]`` (its θ step), orientation ``th[t]`` and belongs to the orientation
+    range ``piece[t]``; the heaviest range is described. Returns None when the whole volume is at
+    most ``min_total``, else (centre (2,), yaw or None, cov (3, 3), extent, volume, total).
+    """
+    cdef Py_ssize_t T = mo.shape[0], t, n_piece = 0, best = 0
+    for t in range(T):
+        n_piece = max(n_piece, piece[t] + 1)
+    cdef double* buf = <double*>malloc((T + n_piece + 1) * sizeof(double))
+    if buf == NULL:
+        raise MemoryError()
+    cdef double* mass = buf
+    cdef double* per = buf + T
+    cdef double total = 0, volume = 0, area, cx = 0, cy = 0, sxx = 0, syy = 0, sxy = 0, ss = 0, sc = 0
+    cdef double yaw = 0, d, vth = 0, crx = 0, cry = 0, half = 0, dmin = 0, dmax = 0
+    cdef double xlo = 0, xhi = 0, ylo = 0, yhi = 0
+    cdef bint seen = False
+    try:
+        for t in range(n_piece):
+            per[t] = 0.0
+        for t in range(T):
+            area = mo[t, 0] if mo[t, 0] > 0.0 else 0.0
+            mass[t] = w[t] * area
+            total += mass[t]
+            per[piece[t]] += mass[t]
+        if total <= min_total:
+            return None
+        for t in range(1, n_piece):
+            if per[t] > per[best]:
+                best = t
+        for t in range(T):
+            if piece[t] != best or mo[t, 0] <= 0.0:
+                mass[t] = 0.0
+                continue
+            volume += mass[t]
+            cx += w[t] * mo[t, 1]
+            cy += w[t] * mo[t, 2]
+            sxx += w[t] * mo[t, 3]
+            syy += w[t] * mo[t, 4]
+            sxy += w[t] * mo[t, 5]
+            ss += mass[t] * sin(th[t])
+            sc += mass[t] * cos(th[t])
+            if not seen:
+                xlo, xhi, ylo, yhi = bb[t, 0], bb[t, 1], bb[t, 2], bb[t, 3]
+                seen = True
+            else:
+                xlo = min(xlo, bb[t, 0])
+                xhi = max(xhi, bb[t, 1])
+                ylo = min(ylo, bb[t, 2])
+                yhi = max(yhi, bb[t, 3])
+        cx /= volume
+        cy /= volume
+        cov = np.zeros((3, 3))
+        cov[0, 0] = sxx / volume - cx * cx
+        cov[1, 1] = syy / volume - cy * cy
+        cov[0, 1] = cov[1, 0] = sxy / volume - cx * cy
+        extent = [(xlo, xhi), (ylo, yhi), None]
+        if single:
+            return np.array([cx, cy]), None, cov, tuple(extent), volume, total
+        yaw = atan2(ss, sc)
+        seen = False
+        for t in range(T):
+            if piece[t] != best or mo[t, 0] <= 0.0:
+                continue
+            d = _pymod(th[t] - yaw + PI, TAU) - PI
+            vth += mass[t] * d * d
+            crx += mass[t] * d * (mo[t, 1] / mo[t, 0] - cx)
+            cry += mass[t] * d * (mo[t, 2] / mo[t, 0] - cy)
+            if not seen:
+                dmin = dmax = d
+                half = w[t]
+                seen = True
+            else:
+                dmin = min(dmin, d)
+                dmax = max(dmax, d)
+                half = max(half, w[t])
+        half /= 2.0
+        cov[2, 2] = vth / volume
+        cov[0, 2] = cov[2, 0] = crx / volume
+        cov[1, 2] = cov[2, 1] = cry / volume
+        extent[2] = (yaw + dmin - half, yaw + dmax + half)
+        return np.array([cx, cy]), yaw, cov, tuple(extent), volume, total
+    finally:
+        free(buf)

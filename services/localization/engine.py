@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ from ..core.frames import Rigid2, concat
 from .consensus import max_consensus
 from .problem import Problem
 from .ranges import fit_ranges, inside
-from .region import Region
+from .region import MIN_TAG_AREA, Region, tag_bounds
 from .rows import Layout, RowSet
 from .settings import LocalizeSettings
 from .solvers import SOLVERS
@@ -198,6 +199,12 @@ def _refine_ranges(window: Problem, box_n, box_h, settings: LocalizeSettings, es
                                used=n, method="ranges", solve_ms=(time.perf_counter() - t0) * 1e3)
 
 
+@functools.lru_cache(maxsize=16)
+def _epsilons(step: float, steps: int) -> list[float]:
+    """The ε of outlier rejection in order: 0, step, 2·step, … (steps + 1 of them)."""
+    return [round(n * step, 10) for n in range(steps + 1)]
+
+
 def _localize_comparisons(problem: Problem, window: Problem, box_n, box_h, settings: LocalizeSettings,
                           t0: float) -> Estimate:
     solve = SOLVERS[settings.solver]
@@ -207,13 +214,24 @@ def _localize_comparisons(problem: Problem, window: Problem, box_n, box_h, setti
 
     if layout.has_measure:
         steps = math.floor(settings.epsilon_max / settings.epsilon_step + 1e-9)
-        for n in range(steps + 1):
-            eps = round(n * settings.epsilon_step, 10)
+        epsilons = _epsilons(settings.epsilon_step, steps)
+        # The exact solver's region is empty wherever a tag's polygon is: those ε are skipped
+        # without building their rows (the same ε is found, faster).
+        start = tag_bounds(pP, box_n, box_h) if settings.solver == "slices" and not len(layout.bare) else None
+        n = 0
+        while n < len(epsilons):
+            if start is not None:
+                skip = layout.first_feasible(epsilons[n:], start, MIN_TAG_AREA)
+                if skip < 0:
+                    break
+                n += skip
+            eps = epsilons[n]
             rows = layout.rows(eps)
             region = None if rows.cyclic else solve(rows, pP, box_n, box_h, settings)
             if region is not None:
                 return _estimate(region, eps=eps, rows=rows, used=rows.pairs_kept,
                                  dropped=rows.pairs_total - rows.pairs_kept, method="epsilon", **common)
+            n += 1
         # Not even the most confident comparisons agree: fall back to the region consistent with
         # the most of all of them (every measured pair at ε = 0, and the bare comparisons).
         rows = layout.rows(0.0, reduce=False)

@@ -21,14 +21,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import polygon as pg
-from ._kernels import slice_moments
+from ._kernels import clip_tags, region_summary, slice_moments
 from .rows import RowSet
 
 # Regions thinner than this are coincidences of rounding, not room for a part: a tag's region
 # must exceed (10 µm)², the pose region (10 µm)² × 1 mrad, or the problem counts as infeasible.
 MIN_TAG_AREA = 1e-10
 MIN_VOLUME = 1e-13
-_AXES = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])  # an axis-aligned box, as the engine makes it
+_AXES = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]  # an axis-aligned box, as the engine makes it
 
 
 @dataclass(frozen=True)
@@ -61,36 +61,41 @@ class Region:
     share: float = 1.0
 
 
+def tag_bounds(pP: np.ndarray, box_n: np.ndarray, box_h: np.ndarray) -> list:
+    """For each part tag, the polygon the centre bounds alone leave its position (before any row).
+
+    The centre bounds C (half-planes ``box_n·c ≤ box_h``) give each tag the bound
+    ``box_n·p_k ≤ box_h + |box_n|·|u_k|``, which keeps the tag's polygon bounded.
+    """
+    out = []
+    if box_n.tolist() == _AXES:
+        hx, lx, hy, ly = box_h.tolist()
+        for x, y in pP.tolist():
+            reach = math.hypot(x, y)
+            out.append(pg.box(-lx - reach, hx + reach, -ly - reach, hy + reach))
+        return out
+    norms = np.hypot(box_n[:, 0], box_n[:, 1])
+    far = float(np.abs(box_h).max() / norms.min()) * 4.0 + 10.0
+    for x, y in pP.tolist():
+        reach = math.hypot(x, y)
+        poly = pg.box(-far, far, -far, far)
+        for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
+            poly = pg.clip(poly, nx, ny, h + nn * reach)
+        out.append(poly)
+    return out
+
+
 def tag_polygons(rows: RowSet, pP: np.ndarray, box_n: np.ndarray, box_h: np.ndarray) -> list | None:
     """Q_k: for each part tag, the polygon its position is confined to (θ-independent).
 
-    The centre bounds C (half-planes ``box_n·c ≤ box_h``) give each tag the bound
-    ``box_n·p_k ≤ box_h + |box_n|·|u_k|``, which keeps Q_k bounded. Returns None as soon as
-    one Q_k is empty.
+    Each tag's polygon of :func:`tag_bounds` clipped by the tag's rows, in their order. Returns
+    None as soon as one Q_k is empty (area at most ``MIN_TAG_AREA``).
     """
-    K = len(pP)
-    planes = np.column_stack([rows.A[:, :2], rows.b])
-    per_tag = [planes[rows.tag == k] for k in range(K)]
-    norms = np.hypot(box_n[:, 0], box_n[:, 1])
-    far = float(np.abs(box_h).max() / norms.min()) * 4.0 + 10.0
-    axis_box = box_n.shape == (4, 2) and np.array_equal(box_n, _AXES)
-    out: list = [None] * K
-    # The tag with the most rows is the likeliest to be empty: try it first, so an infeasible ε
-    # step costs as little as possible.
-    for k in sorted(range(K), key=lambda k: -len(per_tag[k])):
-        reach = math.hypot(*pP[k])
-        if axis_box:
-            hx, lx, hy, ly = box_h.tolist()
-            poly = pg.box(-lx - reach, hx + reach, -ly - reach, hy + reach)
-        else:
-            poly = pg.box(-far, far, -far, far)
-            for (nx, ny), h, nn in zip(box_n.tolist(), box_h.tolist(), norms.tolist(), strict=True):
-                poly = pg.clip(poly, nx, ny, h + nn * reach)
-        poly = pg.clip_many(poly, per_tag[k])
-        if not poly or pg.area(poly) <= MIN_TAG_AREA:
-            return None
-        out[k] = poly
-    return out
+    planes = np.empty((len(rows), 3))
+    planes[:, :2] = rows.A[:, :2]
+    planes[:, 2] = rows.b
+    return clip_tags(tag_bounds(pP, box_n, box_h), planes, np.ascontiguousarray(rows.tag, dtype=np.int64),
+                     MIN_TAG_AREA)
 
 
 def orientation_support(Q: list, pP: np.ndarray):
@@ -101,14 +106,18 @@ def orientation_support(Q: list, pP: np.ndarray):
     Returns a list of (lo, hi) intervals, [] if none, or None for the whole circle.
     """
     K = len(Q)
+    pts = pP.tolist()
     if K <= 3:
         pairs = {(k, l) for k in range(K) for l in range(k + 1, K)}
     else:
-        d = np.linalg.norm(pP[:, None] - pP[None], axis=2)
-        pairs = {tuple(sorted((k, int(np.argmax(d[k]))))) for k in range(K)}
+        pairs = set()
+        for k, (xk, yk) in enumerate(pts):
+            d = [math.sqrt((x - xk) * (x - xk) + (y - yk) * (y - yk)) for x, y in pts]
+            far = d.index(max(d))  # the first of equals, as argmax
+            pairs.add((min(k, far), max(k, far)))
     support = None
     for k, l in sorted(pairs):
-        wx, wy = (pP[l] - pP[k]).tolist()
+        wx, wy = pts[l][0] - pts[k][0], pts[l][1] - pts[k][1]
         if math.hypot(wx, wy) < 1e-9:
             continue
         minus_k = [(-x, -y) for x, y in Q[k]]
@@ -160,36 +169,10 @@ def solve_region(
     else:
         thetas, weights, piece = _nodes(support, nodes)
     m, bb = slice_moments(Q[0], [pg.edges(q) for q in Q[1:]], u, C, thetas)
-    area = np.maximum(m[:, 0], 0.0)
-    w = np.asarray(weights)
-    th = np.asarray(thetas)
-    mass = w * area
-    total = float(mass.sum())
-    if total <= (MIN_VOLUME if not single else MIN_TAG_AREA):
+    summary = region_summary(m, bb, np.asarray(weights, dtype=float), np.asarray(thetas, dtype=float),
+                             np.asarray(piece, dtype=np.int64), single, MIN_TAG_AREA if single else MIN_VOLUME)
+    if summary is None:
         return None
-    # Separate orientation ranges are separate hypotheses: describe the heaviest one.
-    piece = np.asarray(piece)
-    per_piece = np.bincount(piece, weights=mass)
-    best = int(np.argmax(per_piece))
-    own = piece == best
-    area, w, th, m, mass = area * own, w, th, m, mass * own
-    volume = float(mass.sum())
-    live = area > 0
-    first = m[:, 1:3] * (area > 0)[:, None]
-    centre = (w[:, None] * first).sum(axis=0) / volume
-    sxx, syy, sxy = ((w[:, None] * m[:, 3:6] * live[:, None]).sum(axis=0) / volume).tolist()
-    cov = np.zeros((3, 3))
-    cov[:2, :2] = np.array([[sxx, sxy], [sxy, syy]]) - np.outer(centre, centre)
-    extent = [(float(bb[live, 0].min()), float(bb[live, 1].max())),
-              (float(bb[live, 2].min()), float(bb[live, 3].max())), None]
-    yaw = None
-    if not single:
-        yaw = float(math.atan2((mass * np.sin(th)).sum(), (mass * np.cos(th)).sum()))
-        dth = (th - yaw + math.pi) % (2 * math.pi) - math.pi
-        cxy = first / np.where(live, area, 1.0)[:, None]
-        cov[2, 2] = float((mass * dth**2).sum() / volume)
-        cross = (mass[:, None] * dth[:, None] * (cxy - centre)).sum(axis=0) / volume
-        cov[:2, 2] = cov[2, :2] = cross
-        half = float(w[live].max()) / 2
-        extent[2] = (float(yaw + dth[live].min() - half), float(yaw + dth[live].max() + half))
-    return Region(centre, yaw, cov, tuple(extent), volume, Q, share=volume / total)
+    centre, yaw, cov, extent, volume, total = summary
+    # Separate orientation ranges are separate hypotheses: the summary describes the heaviest one.
+    return Region(centre, yaw, cov, extent, volume, Q, share=volume / total)

@@ -15,11 +15,13 @@ the reference frame, with n = A′ᵣ[:, :2] and h = b′ᵣ; the solvers use th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from ._kernels import first_feasible, fused_rows, proximity_ratios
 from .problem import Problem
 
 
@@ -157,27 +159,25 @@ class Layout:
         r_index = {r: n for n, r in enumerate(robot_ids)}
         o_index = {o: n for n, o in enumerate(object_ids)}
         T, N, K = len(problem.moves), len(robot_ids), len(object_ids)
-        pR = np.empty((T, N, 2))
-        measure = np.full((T, K, N), np.nan)
+        positions = []
+        measure = [math.nan] * (T * K * N)
         bare = []
         for t, move in enumerate(problem.moves):
             tags = problem.robot_tags_at(t)
-            pR[t] = [tags[r] for r in robot_ids]
-            if move.proximity:
-                objs, robs = zip(*move.proximity, strict=True)
-                measure[t, list(map(o_index.__getitem__, objs)), list(map(r_index.__getitem__, robs))] = list(
-                    move.proximity.values())
-            if move.comparisons:
-                objs, closer, farther = zip(*move.comparisons, strict=True)
-                bare.append(np.array([[t] * len(objs), list(map(o_index.__getitem__, objs)),
-                                      list(map(r_index.__getitem__, closer)),
-                                      list(map(r_index.__getitem__, farther))], dtype=int).T)
+            positions.append([tags[r] for r in robot_ids])
+            base = t * K * N
+            for (obj, rob), value in move.proximity.items():
+                measure[base + o_index[obj] * N + r_index[rob]] = value
+            for obj, closer, farther in move.comparisons:
+                bare.append((t, o_index[obj], r_index[closer], r_index[farther]))
+        pR = np.array(positions, dtype=float).reshape(T, N, 2)
+        measure = np.array(measure, dtype=float).reshape(T, K, N)
         pP = np.array([problem.object_tags[o] for o in object_ids], dtype=float)
         move2ref = np.array([m.as_list() for m in problem.move2last()], dtype=float)
-        bare_rows = np.concatenate(bare) if bare else np.empty((0, 4), dtype=int)
+        bare_rows = np.array(bare, dtype=int) if bare else np.empty((0, 4), dtype=int)
         return cls(robot_ids, object_ids, pR, pP, measure, bare_rows, move2ref)
 
-    @property
+    @cached_property
     def has_measure(self) -> bool:
         return bool(np.isfinite(self.measure).any())
 
@@ -207,22 +207,33 @@ class Layout:
     @cached_property
     def _ratios(self) -> tuple[np.ndarray, int]:
         """m(k, i) / m(k, j) where m(k, i) < m(k, j) (both measured), +inf elsewhere; and the pair count."""
-        m = self.measure
-        valid = np.isfinite(m)
-        mi, mj = m[..., :, None], m[..., None, :]
-        both = valid[..., :, None] & valid[..., None, :]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = np.where(both & (mi < mj), mi / mj, np.inf)
-        return ratio, int(both.sum() - valid.sum()) // 2
+        return proximity_ratios(np.ascontiguousarray(self.measure))
 
     @cached_property
     def _all_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rows (Eq. 6, fused by Eq. 12) of every (move, part tag, closer, farther): (T, K, N, N, 4), (T, K, N, N)."""
-        pR = self.pR[:, None, :, None, :]  # (T, 1, N, 1, 2): robot tag i
-        pRj = self.pR[:, None, None, :, :]  # (T, 1, 1, N, 2): robot tag j
-        pP = self.pP[None, :, None, None, :]  # (1, K, 1, 1, 2)
-        A_new, b_new = eq6_rows(pR, pRj, pP)
-        return eq12_fuse(A_new, b_new, self.move2ref[:, None, None, None, :])
+        """Rows (Eq. 6, fused by Eq. 12) of every (move, part tag, closer, farther): (T, K, N, N, 4), (T, K, N, N).
+
+        Compiled (``fused_rows``), the arithmetic of :func:`eq6_rows` and :func:`eq12_fuse` to the bit.
+        """
+        theta = self.move2ref[:, 2]
+        return fused_rows(np.ascontiguousarray(self.pR), np.ascontiguousarray(self.pP), np.cos(theta),
+                          np.sin(theta), np.ascontiguousarray(self.move2ref))
+
+    def first_feasible(self, epsilons: list[float], start: list, min_area: float) -> int:
+        """Index of the first ε in ``epsilons`` at which no part tag's polygon is empty (area at
+        most ``min_area``), or -1.
+
+        Measured proximity only (no bare comparisons): at each ε, tag k's polygon is ``start[k]``
+        (:func:`rfcompass.localization.region.tag_bounds`) clipped by the rows that :meth:`rows`
+        would give, so this is the first ε at which
+        :func:`rfcompass.localization.region.tag_polygons` would not return None — found without
+        building the row sets of the ε before it.
+        """
+        if len(self.bare):
+            raise ValueError("first_feasible: bare comparisons need the rows' transitive closure")
+        A, b = self._all_rows
+        ratio, _ = self._ratios
+        return first_feasible(np.ascontiguousarray(ratio), A, b, start, [1.0 - e for e in epsilons], min_area)
 
     def rows(self, epsilon: float | None, reduce: bool = True) -> RowSet:
         """Constraint rows at confidence threshold ``epsilon`` plus every bare comparison.
