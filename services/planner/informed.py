@@ -16,7 +16,10 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     part in reach); otherwise it scans coarsely again. An estimate whose centre is within reach
     but too uncertain to be sure of it, with no move left to make (the stand-off less
     ``nav_sigmas`` σ at most ``min_step`` away),
-    counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not.
+    counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not —
+    but when its σ towards the arm's mount exceeds ``settle_sigma``, a coarse scan round all four
+    sides checks it first, once per spot (a scan from afar that mistook a reflection for the part
+    leaves such an estimate metres off, and the hand would go over nothing).
     A move the base cannot make (halved down to ``min_step``: a wall, the room's edge) says the
     estimate is wrong: the next coarse scan goes round all four sides, as after a coarse scan that
     placed nothing. **A search**: when a scan round all four sides places nothing but one pass
@@ -102,6 +105,12 @@ class InformedSettings:
         A navigation move stops this many standard deviations of the distance short of the stand-off.
     reach_sigmas : float
         The part is in reach when its centre lies this many standard deviations inside the arm's reach.
+    settle_sigma : float
+        An estimate whose centre is within reach with no move left (:meth:`InformedFetch.settled`)
+        but whose σ towards the arm's mount exceeds this (m) is checked first by a coarse scan
+        round all four sides from where the base stands, once per spot: an estimate that uncertain
+        may be metres off (a scan from afar that mistook a reflection for the part), and the hand
+        would be put over nothing. (``inf``: never checked.)
     fine_turn : float
         Each fine scan from the same spot turns its look directions by this much, radians.
     max_fine : int
@@ -136,6 +145,7 @@ class InformedSettings:
     fine: dict = field(default_factory=_fine)
     nav_sigmas: float = 2.0
     reach_sigmas: float = 2.0
+    settle_sigma: float = 0.15
     fine_turn: float = math.radians(45.0)
     max_fine: int = 4
     min_shrink: float = 0.1
@@ -156,6 +166,8 @@ class InformedSettings:
                 raise ConfigError(f"informed.{name} is a count (an integer >= 0), got {v!r}")
         if not (isinstance(self.search_step, int | float) and math.isfinite(self.search_step) and self.search_step > 0):
             raise ConfigError(f"informed.search_step is a length in metres > 0, got {self.search_step!r}")
+        if not (isinstance(self.settle_sigma, int | float) and self.settle_sigma > 0):
+            raise ConfigError(f"informed.settle_sigma is a length in metres > 0, got {self.settle_sigma!r}")
         if not (isinstance(self.explore, int | float) and math.isfinite(self.explore) and self.explore >= 0):
             raise ConfigError(f"informed.explore is a length in metres >= 0 (0: no exploration), got {self.explore!r}")
 
@@ -213,6 +225,7 @@ class InformedFetch(FetchTask):
         self.origin = Rigid2.identity()  # where the fetch started (base frame, carried through moves)
         self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
+        self.checked = False  # a settled but uncertain estimate was checked by a scan from this spot
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -262,6 +275,27 @@ class InformedFetch(FetchTask):
         base would not (it crept ``min_step`` at a time to ``max_nav_steps``)."""
         return (self.from_mount(e) <= self.robot.arm_reach and self.nav_gap(e) <= self.s.min_step
                 and not self.too_close(e))
+
+    def in_reach(self, e: Estimate) -> bool | None:
+        """Whether navigating is over: True if :meth:`reachable`, or :meth:`settled` with its σ towards
+        the mount at most ``settle_sigma`` (or already checked from this spot); None if settled but
+        too uncertain and not yet checked (a scan round all four sides first); False otherwise."""
+        if self.reachable(e):
+            return True
+        if not self.settled(e):
+            return False
+        mx, my = self.robot.arm_mount
+        if self.checked or sigma_along(e, math.atan2(e.y - my, e.x - mx)) <= self.i.settle_sigma:
+            return True
+        return None
+
+    def check_scan(self, e: Estimate) -> Action:
+        """A coarse scan round all four sides before the hand is put over a settled but uncertain estimate."""
+        mx, my = self.robot.arm_mount
+        self.checked = True
+        self.all_round = (f"in reach by its centre, but σ {sigma_along(e, math.atan2(e.y - my, e.x - mx)):.2f} m: "
+                          "checked from here first")
+        return self.coarse_scan()
 
     def from_mount(self, e: Estimate) -> float:
         """Distance of the estimated centre from the arm's mount, m."""
@@ -332,8 +366,11 @@ class InformedFetch(FetchTask):
             move = self.back_off(e)
             self.path += math.hypot(move.x, move.y)
             return self._do(MoveBase(move))
-        if self.reachable(e) or self.settled(e):
+        reached = self.in_reach(e)
+        if reached:
             return self._reached(e)
+        if reached is None:
+            return self.check_scan(e)
         self.nav_steps += 1
         if self.nav_steps > self.s.max_nav_steps:
             return self._do(Finish(False, f"part not in reach after {self.s.max_nav_steps} moves"))
@@ -403,6 +440,7 @@ class InformedFetch(FetchTask):
 
     def after_base_move(self, executed_odom: Rigid2) -> None:
         super().after_base_move(executed_odom)
+        self.checked = False
         inv = executed_odom.inverse()
         self.misses = [concat(m, inv) for m in self.misses]
         if self.focus is not None:
@@ -433,11 +471,13 @@ class InformedFetch(FetchTask):
             self.fine_round = 0
             self.fine_scans = 0
             self.planned_sigma = None
-            if self.phase == "navigating" and self.last is not None and \
-                    (self.reachable(self.last) or self.settled(self.last)):
+            reached = self.in_reach(self.last) if self.phase == "navigating" and self.last is not None else False
+            if reached:
                 # the estimate carried through the move puts the part in reach: hand first (or, in
                 # the navigate mode, the end), no scan
                 return self._reached(self.last)
+            if reached is None:
+                return self.check_scan(self.last)
             if self.phase == "navigating":
                 return self.coarse_scan()
             return self.fine_scan()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -315,6 +316,34 @@ def test_an_uncertain_estimate_in_reach_with_no_move_left_positions_the_hand_ins
     cov = np.diag([0.5**2, 0.5**2, 0.2**2])
     task, act = first_action(2.5)
     assert isinstance(act, MoveBase) and act.target.x == pytest.approx(0.5 * (2.5 - 0.65))
+
+
+def test_a_settled_estimate_too_uncertain_is_checked_by_one_scan_round_four_sides_first():
+    """In reach by its centre with no move left, but σ 0.38 m towards the mount (a far scan's ghost
+    put one so, 4 m from the part): one coarse scan round all four sides from this spot before the
+    hand goes there; settled again after it, the hand goes (no second check, no creeping); a base
+    move allows a check again."""
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    wide = np.diag([0.38**2, 0.38**2, 0.5**2])
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    act = task.on_observation(Observation(Estimate(0.75, 0.0, 0.0, wide), {}, hand))
+    assert task.settled(task.last) and not task.reachable(task.last)
+    assert isinstance(act, Scan) and act.plan["passes"] == 4 and "checked from here" in act.why
+    assert task.phase == "navigating" and task.nav_steps == 0
+    act = task.on_observation(Observation(Estimate(0.74, 0.02, 0.0, wide), {}, hand))
+    assert isinstance(act, MoveHand) and task.phase == "positioning"
+    # the check found the part elsewhere: drive there, and the new spot may be checked again
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
+    task.start()
+    task.on_observation(Observation(Estimate(0.75, 0.0, 0.0, wide), {}, hand))
+    move = task.on_observation(Observation(Estimate(3.0, 1.0, 0.0, np.diag([0.2**2, 0.2**2, 0.5**2])), {}, hand))
+    assert isinstance(move, MoveBase) and task.checked
+    task.after_base_move(move.target)
+    assert not task.checked
 
 
 def test_a_coarse_scan_without_an_estimate_is_followed_by_one_on_all_four_sides():
@@ -915,3 +944,22 @@ def test_the_default_policy_closes_again_across_the_part_after_a_miss_then_scans
     task.close(Rigid2(0.4, 0.0, 0.0))
     task.on_grasp_result(False, closed=False)
     assert len(task.misses) == n
+
+
+def test_an_estop_is_sent_again_until_the_robot_confirms_it():
+    """One put may be lost on its way: the command repeats the same message every ``resend`` s until
+    the robot's status confirms it, and gives up (reporting how often it sent it) at the timeout."""
+    from rfcompass.mesh.estop import send_until_confirmed
+
+    puts = []
+    ok, n = send_until_confirmed(lambda: puts.append(1), lambda t: len(puts) >= 3, timeout=5.0, resend=0.01)
+    assert ok and n == 3 and len(puts) == 3
+    waited = []
+
+    def never(t):
+        waited.append(t)
+        time.sleep(t)
+        return False
+
+    ok, n = send_until_confirmed(lambda: puts.append(1), never, timeout=0.2, resend=0.05)
+    assert not ok and 3 <= n <= 6 and all(0.0 <= t <= 0.05 for t in waited)
