@@ -1,9 +1,10 @@
 """``rfcompass estop [--release] [--robot R]``: stop a robot's base and arm at once, or let it move again.
 
-Publishes one ``rfc.estop`` on ``{prefix}/{robot}/estop`` (highest priority, express) and waits
-until the robot says so in its status (the world's ``guard`` state), so the command returns only
-once the stop was received; exit 0 when confirmed, 1 when the robot did not confirm within
-``--timeout`` (the message was still sent), 2 when no session could be opened. The planner
+Publishes an ``rfc.estop`` on ``{prefix}/{robot}/estop`` (highest priority, express) and waits
+until the robot says so in its status (the world's ``guard`` state), sending the same message again
+every second until then (one put may be lost), so the command returns only once the stop was
+received; exit 0 when confirmed, 1 when the robot did not confirm within ``--timeout`` (the message
+was still sent), 2 when no session could be opened. The planner
 pauses its task on the stop and resumes it, measuring again, only on ``--release``::
 
     rfcompass estop --reason "person in the cell"
@@ -23,6 +24,8 @@ import uuid
 from . import keys
 from .monitor import tool_config
 from .settings import add_zenoh_arguments
+
+RESEND_S = 1.0  # an unconfirmed e-stop is sent again after this long
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -47,12 +50,33 @@ def confirmed(session, prefix: str, release: bool, timeout: float) -> bool:
 
     end = time.monotonic() + timeout
     while time.monotonic() < end:
-        for st in statuses(session, prefix, service="world", timeout=1.0).values():
+        left = end - time.monotonic()
+        for st in statuses(session, prefix, service="world", timeout=max(0.1, min(1.0, left))).values():
             guard = st.get("extra", {}).get("guard", {})
             if "estop" in guard and guard["estop"] != release:
                 return True
         time.sleep(0.1)
     return False
+
+
+def send_until_confirmed(put, check, timeout: float, resend: float = RESEND_S) -> tuple[bool, int]:
+    """Put the message, then wait up to ``resend`` s for the robot to confirm it (``check(seconds)``);
+    put it again while it does not, until ``timeout`` s have passed. Returns (confirmed, puts).
+
+    One put can be lost on its way (a link that drops a packet, a subscriber the route to which was
+    still being set up): an e-stop is only done once the robot says so, so it is repeated until
+    then — the robot treats the same stop (or release) again as a no-op.
+    """
+    end = time.monotonic() + timeout
+    puts = 0
+    while True:
+        put()
+        puts += 1
+        left = end - time.monotonic()
+        if check(max(0.0, min(resend, left))):
+            return True, puts
+        if time.monotonic() >= end:
+            return False, puts
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,12 +103,15 @@ def run(args: argparse.Namespace) -> int:
         end = time.monotonic() + min(2.0, args.timeout)
         while not pub.matching_status and time.monotonic() < end:
             time.sleep(0.01)
-        pub.put(codec.encode("rfc.estop", msg, frame=""),
-                encoding=zenoh.Encoding(codec.ENCODING).with_schema("rfc.estop.v1"))
+        payload = codec.encode("rfc.estop", msg, frame="")
+        encoding = zenoh.Encoding(codec.ENCODING).with_schema("rfc.estop.v1")
         what = "released" if args.release else "engaged"
-        if confirmed(session, args.prefix, args.release, args.timeout):
-            print(f"e-stop {msg['estop_id']} {what} on {args.robot}")
+        ok, puts = send_until_confirmed(lambda: pub.put(payload, encoding=encoding),
+                                        lambda t: confirmed(session, args.prefix, args.release, t), args.timeout)
+        if ok:
+            again = f" (sent {puts} times)" if puts > 1 else ""
+            print(f"e-stop {msg['estop_id']} {what} on {args.robot}{again}")
             return 0
-    print(f"rfcompass estop: sent {msg['estop_id']} on {key}, but the robot did not confirm it within "
-          f"{args.timeout:g} s (is it running, and may this identity put on {key}?)", file=sys.stderr)
+    print(f"rfcompass estop: sent {msg['estop_id']} on {key} {puts} times, but the robot did not confirm it "
+          f"within {args.timeout:g} s (is it running, and may this identity put on {key}?)", file=sys.stderr)
     return 1

@@ -831,7 +831,10 @@ class WorldNode:
                 self.svc.set_state("ok")
             return
         received = self.now_ns()
-        self.guard.estop(b["reason"])
+        if not self.guard.estop(b["reason"]):
+            # already engaged: the same stop sent again until the sender saw it confirmed, or another
+            # one; nothing changes (the first one's record stays)
+            return
         cut = self.active is not None
         # from here no step runs: the base and the hand stay where the last step (≤ 20 ms of motion)
         # left them. How long that took from the e-stop's stamp (the sender's wall clock; one way),

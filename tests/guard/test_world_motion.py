@@ -125,6 +125,9 @@ def test_a_motion_cut_short_stops_within_one_step_where_it_got_to(cut, stepped_w
     assert (node.now_ns() - before) / 1e9 <= 0.1    # in the world's clock
     if cut == "estop":
         assert node.last_estop["cut_motion"] and node.last_estop["sim_latency_s"] <= 0.1
+        first = dict(node.last_estop)
+        node.on_estop(_estop(), "rfc/youbot/estop")  # the same stop again (sent until confirmed): no change
+        assert node.last_estop == first
     went = math.hypot(rob.base2world.x - start.x, rob.base2world.y - start.y)
     odom = math.hypot(rob.base2odom.x - odom0.x, rob.base2odom.y - odom0.y)
     assert 0.3 < went < 0.45                         # about 1.2 s at 0.3 m/s, not the 1.2 m asked
