@@ -410,6 +410,14 @@ cdef Py_ssize_t _lowest(list p) except -1:
     return k
 
 
+cdef Py_ssize_t _load(list poly, double* px, double* py) except -1:
+    """Copy a polygon's vertices into (px, py); returns their count."""
+    cdef Py_ssize_t n = len(poly), i
+    for i in range(n):
+        px[i], py[i] = poly[i]
+    return n
+
+
 def fused_rows(const double[:, :, ::1] pR, const double[:, ::1] pP, const double[::1] c, const double[::1] s,
                const double[:, ::1] move2ref):
     """Rows of Eq. 6 for every (move t, part tag k, closer i, farther j), carried into the reference
@@ -491,10 +499,7 @@ def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::
             th = thr[q]
             empty = False
             for k in range(K):
-                poly = start[k]
-                n = len(poly)
-                for i in range(n):
-                    px[i], py[i] = poly[i]
+                n = _load(start[k], px, py)
                 for t in range(T):
                     for i in range(N):
                         for j in range(N):
@@ -573,10 +578,7 @@ def clip_tags(list start, const double[:, ::1] planes, const long[::1] tag, doub
     out = []
     try:
         for k in range(K):
-            poly = start[k]
-            n = len(poly)
-            for i in range(n):
-                px[i], py[i] = poly[i]
+            n = _load(start[k], px, py)
             for r in range(R):
                 if tag[r] != k:
                     continue
