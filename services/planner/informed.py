@@ -115,6 +115,11 @@ class InformedSettings:
         Each fine scan from the same spot turns its look directions by this much, radians.
     max_fine : int
         Fine scans per grasp attempt before closing anyway.
+    max_fine_after_miss : int or None
+        The same once a grasp has missed (None: ``max_fine``). A fetch with misses is searching
+        across the part with the misses as evidence, which a close tests in seconds where a fine
+        scan takes ~50 s (1: on the tuning seeds, LOS, the same grasps and first attempts as
+        ``max_fine``, robot time p90 13.5 → 9.4 min; docs/benchmarks.md).
     min_shrink : float
         A fine scan that shrinks the σ of the estimate's centre by less than this share is the
         last of the attempt: the gripper closes (0 keeps scanning up to ``max_fine``).
@@ -148,6 +153,7 @@ class InformedSettings:
     settle_sigma: float = 0.15
     fine_turn: float = math.radians(45.0)
     max_fine: int = 4
+    max_fine_after_miss: int | None = 1
     min_shrink: float = 0.1
     turn_after_miss: bool = True
     search_p: float = 0.2
@@ -160,8 +166,10 @@ class InformedSettings:
     def __post_init__(self):
         from ..core.errors import ConfigError
 
-        for name in ("max_searches", "max_explores", "max_fine", "max_search"):
+        for name in ("max_searches", "max_explores", "max_fine", "max_search", "max_fine_after_miss"):
             v = getattr(self, name)
+            if v is None and name == "max_fine_after_miss":
+                continue
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ConfigError(f"informed.{name} is a count (an integer >= 0), got {v!r}")
         if not (isinstance(self.search_step, int | float) and math.isfinite(self.search_step) and self.search_step > 0):
@@ -502,6 +510,12 @@ class InformedFetch(FetchTask):
             return False
         return centre_sigma(self.last) > (1.0 - self.i.min_shrink) * self.planned_sigma
 
+    def fine_budget(self) -> int:
+        """Fine scans an attempt may take: ``max_fine``, or ``max_fine_after_miss`` once a grasp missed."""
+        if self.misses and self.i.max_fine_after_miss is not None:
+            return self.i.max_fine_after_miss
+        return self.i.max_fine
+
     def close(self, hand: Rigid2) -> Action:
         self.attempts += 1
         self.fine_scans = 0
@@ -520,7 +534,7 @@ class InformedFetch(FetchTask):
             if decision == "remeasure":
                 return self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
-        enough = decision == "remeasure" and (self.fine_scans >= self.i.max_fine or stalled)  # close anyway
+        enough = decision == "remeasure" and (self.fine_scans >= self.fine_budget() or stalled)  # close anyway
         if enough and self.last is not None and self.last.yaw is None and self._may_turn():
             # one part tag placed: no orientation to close across (a close would be a guess at the
             # part's turn); from another heading its other tag may be read
@@ -529,7 +543,7 @@ class InformedFetch(FetchTask):
             self.planned_sigma = None
             return self._turn()
         if decision == "go" or enough:
-            self.stalls += int(stalled and self.fine_scans < self.i.max_fine)
+            self.stalls += int(stalled and self.fine_scans < self.fine_budget())
             return self.close(hand)
         if decision == "remeasure":
             self.remeasures += 1

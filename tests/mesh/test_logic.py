@@ -963,3 +963,25 @@ def test_an_estop_is_sent_again_until_the_robot_confirms_it():
 
     ok, n = send_until_confirmed(lambda: puts.append(1), never, timeout=0.2, resend=0.05)
     assert not ok and 3 <= n <= 6 and all(0.0 <= t <= 0.05 for t in waited)
+
+
+def test_after_a_miss_an_attempt_takes_at_most_max_fine_after_miss_fine_scans():
+    """Before any miss a remeasure after one fine scan scans again (``max_fine`` 4); once a grasp
+    missed, ``max_fine_after_miss`` (1 by default) closes instead; None keeps ``max_fine`` throughout."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = Rigid2(0.55, 0.0, 0.0)
+
+    def decide(misses, **informed):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), informed=InformedSettings(**informed))
+        task.phase, task.fine_scans, task.hand = "grasping", 1, hand
+        task.last = Estimate(0.55, 0.0, 0.1, np.diag([0.03**2, 0.03**2, 0.1**2]))
+        task.misses = list(misses)
+        return task.on_grasp_plan("remeasure", hand, 0.1)
+
+    missed = [Rigid2(0.55, 0.02, 0.1)]
+    assert InformedSettings().max_fine_after_miss == 1  # the default
+    assert isinstance(decide([]), Scan)
+    assert isinstance(decide(missed), CloseGripper)
+    assert isinstance(decide(missed, max_fine_after_miss=None), Scan)
