@@ -118,8 +118,9 @@ class InformedSettings:
     max_fine_after_miss : int or None
         The same once a grasp has missed (None: ``max_fine``). A fetch with misses is searching
         across the part with the misses as evidence, which a close tests in seconds where a fine
-        scan takes ~50 s (1: on the tuning seeds, LOS, the same grasps and first attempts as
-        ``max_fine``, robot time p90 13.5 → 9.4 min; docs/benchmarks.md).
+        scan takes ~50 s. 1 kept every grasp of the tuning seeds (LOS) and took 4 min off the robot
+        time's p90, but grasped 11 of 18 evaluation scenes against 14 (docs/benchmarks.md): not
+        the default.
     min_shrink : float
         A fine scan that shrinks the σ of the estimate's centre by less than this share is the
         last of the attempt: the gripper closes (0 keeps scanning up to ``max_fine``).
@@ -153,7 +154,7 @@ class InformedSettings:
     settle_sigma: float = 0.15
     fine_turn: float = math.radians(45.0)
     max_fine: int = 4
-    max_fine_after_miss: int | None = 1
+    max_fine_after_miss: int | None = None
     min_shrink: float = 0.1
     turn_after_miss: bool = True
     search_p: float = 0.2

@@ -967,7 +967,7 @@ def test_an_estop_is_sent_again_until_the_robot_confirms_it():
 
 def test_after_a_miss_an_attempt_takes_at_most_max_fine_after_miss_fine_scans():
     """Before any miss a remeasure after one fine scan scans again (``max_fine`` 4); once a grasp
-    missed, ``max_fine_after_miss`` (1 by default) closes instead; None keeps ``max_fine`` throughout."""
+    missed, ``max_fine_after_miss`` 1 closes instead; None (the default) keeps ``max_fine`` throughout."""
     from rfcompass.planner.informed import InformedFetch, InformedSettings
 
     rob = CAT.robot("youbot")
@@ -981,7 +981,7 @@ def test_after_a_miss_an_attempt_takes_at_most_max_fine_after_miss_fine_scans():
         return task.on_grasp_plan("remeasure", hand, 0.1)
 
     missed = [Rigid2(0.55, 0.02, 0.1)]
-    assert InformedSettings().max_fine_after_miss == 1  # the default
-    assert isinstance(decide([]), Scan)
-    assert isinstance(decide(missed), CloseGripper)
-    assert isinstance(decide(missed, max_fine_after_miss=None), Scan)
+    assert InformedSettings().max_fine_after_miss is None  # the default: max_fine throughout
+    assert isinstance(decide(missed), Scan)
+    assert isinstance(decide([], max_fine_after_miss=1), Scan)
+    assert isinstance(decide(missed, max_fine_after_miss=1), CloseGripper)
