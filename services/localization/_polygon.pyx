@@ -476,11 +476,11 @@ def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::
     """
     cdef double[::1] thr = np.ascontiguousarray(thresholds, dtype=np.float64)
     cdef Py_ssize_t T = ratio.shape[0], K = ratio.shape[1], N = ratio.shape[2], n_thr = thr.shape[0]
-    cdef Py_ssize_t q, k, t, i, j, l, n, m, cap, most = 0
+    cdef Py_ssize_t q, k, t, i, j, l, n, cap, most = 0
     for k in range(K):
         most = max(most, len(start[k]))
     cap = 2 * (most + T * N * N) + 8
-    cdef double* buf = <double*>malloc((4 * cap + 3) * sizeof(double))
+    cdef double* buf = <double*>malloc(4 * cap * sizeof(double))
     cdef char* E = <char*>malloc(N * N * sizeof(char))
     cdef double* px
     cdef double* py
@@ -501,6 +501,8 @@ def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::
             for k in range(K):
                 n = _load(start[k], px, py)
                 for t in range(T):
+                    if n == 0:
+                        break
                     for i in range(N):
                         for j in range(N):
                             E[i * N + j] = ratio[t, k, i, j] <= th
@@ -513,7 +515,7 @@ def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::
                                 if E[i * N + l] and E[l * N + j]:
                                     implied = True
                                     break
-                            if implied or n == 0:
+                            if implied:
                                 continue
                             plane[0] = A[t, k, i, j, 0]
                             plane[1] = A[t, k, i, j, 1]
@@ -521,6 +523,10 @@ def first_feasible(const double[:, :, :, ::1] ratio, const double[:, :, :, :, ::
                             n = _clip_chain(px, py, n, plane, 1, 0.0, 0.0, buf + 2 * cap, buf + 3 * cap, cap)
                             if n == -2:
                                 raise RuntimeError("first_feasible: a clip outgrew its buffer")
+                            if n == 0:
+                                break
+                        if n == 0:
+                            break
                 if n <= 0:
                     empty = True
                 else:

@@ -233,7 +233,7 @@ class Layout:
             raise ValueError("first_feasible: bare comparisons need the rows' transitive closure")
         A, b = self._all_rows
         ratio, _ = self._ratios
-        return first_feasible(np.ascontiguousarray(ratio), A, b, start, [1.0 - e for e in epsilons], min_area)
+        return first_feasible(ratio, A, b, start, [1.0 - e for e in epsilons], min_area)
 
     def rows(self, epsilon: float | None, reduce: bool = True) -> RowSet:
         """Constraint rows at confidence threshold ``epsilon`` plus every bare comparison.

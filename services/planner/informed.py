@@ -273,9 +273,13 @@ class InformedFetch(FetchTask):
 
     def reachable(self, e: Estimate) -> bool:
         """The centre lies ``reach_sigmas`` standard deviations inside the arm's reach (and not too close)."""
+        return (self.from_mount(e) + self.i.reach_sigmas * self.sigma_to_mount(e) <= self.robot.arm_reach
+                and not self.too_close(e))
+
+    def sigma_to_mount(self, e: Estimate) -> float:
+        """Standard deviation of the estimated centre along the line from the arm's mount to it, m."""
         mx, my = self.robot.arm_mount
-        s = sigma_along(e, math.atan2(e.y - my, e.x - mx))
-        return self.from_mount(e) + self.i.reach_sigmas * s <= self.robot.arm_reach and not self.too_close(e)
+        return sigma_along(e, math.atan2(e.y - my, e.x - mx))
 
     def settled(self, e: Estimate) -> bool:
         """The centre lies within the arm's reach (no margin) and the estimate does not ask for a move:
@@ -285,25 +289,19 @@ class InformedFetch(FetchTask):
         return (self.from_mount(e) <= self.robot.arm_reach and self.nav_gap(e) <= self.s.min_step
                 and not self.too_close(e))
 
-    def in_reach(self, e: Estimate) -> bool | None:
-        """Whether navigating is over: True if :meth:`reachable`, or :meth:`settled` with its σ towards
-        the mount at most ``settle_sigma`` (or already checked from this spot); None if settled but
-        too uncertain and not yet checked (a scan round all four sides first); False otherwise."""
+    def arrived(self, e: Estimate) -> Action | None:
+        """What ends navigating here, or None (drive on): the hand goes over the part (or, in the
+        navigate mode, the task ends) if :meth:`reachable`, or :meth:`settled` with its σ towards the
+        mount at most ``settle_sigma`` or already checked from this spot; a settled but more uncertain
+        estimate is checked first by a coarse scan round all four sides."""
         if self.reachable(e):
-            return True
+            return self._reached(e)
         if not self.settled(e):
-            return False
-        mx, my = self.robot.arm_mount
-        if self.checked or sigma_along(e, math.atan2(e.y - my, e.x - mx)) <= self.i.settle_sigma:
-            return True
-        return None
-
-    def check_scan(self, e: Estimate) -> Action:
-        """A coarse scan round all four sides before the hand is put over a settled but uncertain estimate."""
-        mx, my = self.robot.arm_mount
+            return None
+        if self.checked or self.sigma_to_mount(e) <= self.i.settle_sigma:
+            return self._reached(e)
         self.checked = True
-        self.all_round = (f"in reach by its centre, but σ {sigma_along(e, math.atan2(e.y - my, e.x - mx)):.2f} m: "
-                          "checked from here first")
+        self.all_round = f"in reach by its centre, but σ {self.sigma_to_mount(e):.2f} m: checked from here first"
         return self.coarse_scan()
 
     def from_mount(self, e: Estimate) -> float:
@@ -375,11 +373,9 @@ class InformedFetch(FetchTask):
             move = self.back_off(e)
             self.path += math.hypot(move.x, move.y)
             return self._do(MoveBase(move))
-        reached = self.in_reach(e)
-        if reached:
-            return self._reached(e)
-        if reached is None:
-            return self.check_scan(e)
+        done = self.arrived(e)
+        if done is not None:
+            return done
         self.nav_steps += 1
         if self.nav_steps > self.s.max_nav_steps:
             return self._do(Finish(False, f"part not in reach after {self.s.max_nav_steps} moves"))
@@ -480,13 +476,12 @@ class InformedFetch(FetchTask):
             self.fine_round = 0
             self.fine_scans = 0
             self.planned_sigma = None
-            reached = self.in_reach(self.last) if self.phase == "navigating" and self.last is not None else False
-            if reached:
-                # the estimate carried through the move puts the part in reach: hand first (or, in
+            if self.phase == "navigating" and self.last is not None:
+                # the estimate carried through the move may put the part in reach: hand first (or, in
                 # the navigate mode, the end), no scan
-                return self._reached(self.last)
-            if reached is None:
-                return self.check_scan(self.last)
+                done = self.arrived(self.last)
+                if done is not None:
+                    return done
             if self.phase == "navigating":
                 return self.coarse_scan()
             return self.fine_scan()
