@@ -42,6 +42,7 @@ from ..core.errors import InfeasibleError, InputError
 from ..core.frames import Rigid2, concat
 
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])  # d/dψ of a rotation at ψ = 0
+FIT_SCALES = ("off", "fit", "all", "near")
 
 
 @dataclass(frozen=True)
@@ -128,7 +129,7 @@ class FusionSettings:
         centimetres, and a fix 10 σ off with a covariance of its own size cannot be told from the
         first fine fixes by the gate. When the task drives again (the part out of reach after
         all), its new scans are not near and every sighting counts again.
-    fit_scale : {"off", "fit", "all"}
+    fit_scale : {"off", "fit", "all", "near"}
         The part's tags lie at known places on it (the catalog's layout); where the fused tag
         points disagree with that layout by more than their covariances allow, the covariances are
         too small: the pose's covariance is multiplied by the fit's reduced chi-square
@@ -137,7 +138,9 @@ class FusionSettings:
         others too, by an amount the fit cannot see). One tag: nothing to test. ``off`` by
         default: ``all`` covered the tuning replays' errors better (docs/sensing.md §5.5), but the
         planner's reach rule (the centre ``reach_sigmas`` σ inside the reach) then held too rarely
-        and fetches ended navigating (docs/benchmarks.md).
+        and fetches ended navigating (docs/benchmarks.md). ``near``: ``all``, but only for an
+        estimate whose sightings were all made with the part in reach (``Sighting.near``: the
+        planner positioning or grasping), whose covariance decides the grasp and not the drive.
     """
 
     drift_scale: float = 1.0
@@ -165,8 +168,8 @@ class FusionSettings:
                 raise InputError(f"fusion {name} is a share in [0, 1], got {getattr(self, name)}")
         if not 0.0 <= self.tag_share < 1.0:
             raise InputError(f"fusion tag_share is a share in [0, 1), got {self.tag_share}")
-        if self.fit_scale not in ("off", "fit", "all"):
-            raise InputError(f"fusion fit_scale is 'off', 'fit' or 'all', not {self.fit_scale!r}")
+        if self.fit_scale not in FIT_SCALES:
+            raise InputError(f"fusion fit_scale is one of {', '.join(map(repr, FIT_SCALES))}, not {self.fit_scale!r}")
         if self.max_sightings < 1:
             raise InputError(f"fusion max_sightings must be >= 1, got {self.max_sightings}")
 
@@ -423,7 +426,10 @@ def fuse(sightings: Sequence[Sighting], layout: Mapping[str, Sequence[float]], n
     if s.near_only and sightings[-1].near:
         sightings = [sg for sg in sightings if sg.near]
     tags, used, dropped, contributing = fuse_tags(sightings, now2odom, now_cov, s)
-    pose, cov = fit_pose(tags, layout, tag_share=s.tag_share, fit_scale=s.fit_scale)
+    fit_scale = s.fit_scale
+    if fit_scale == "near":
+        fit_scale = "all" if all(sg.near for sg in sightings) else "off"
+    pose, cov = fit_pose(tags, layout, tag_share=s.tag_share, fit_scale=fit_scale)
     single = sum(t in tags for t in layout) == 1
     oldest = min(contributing) if contributing else len(sightings) - 1
     vps = viewpoints(sightings, s)

@@ -1,5 +1,6 @@
 """Task-long fusion: every scan carried by the odometry, drift discounting old ones, viewpoints, outliers."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -233,7 +234,6 @@ def test_once_the_part_is_in_reach_the_scans_to_drive_by_are_left_out():
     the two is wrong —; once a sighting was made with the part in reach (``near``) only those
     count (``near_only``, the default) while the newest is one of them; before any, the coarse
     one is what there is."""
-    import dataclasses
 
     rng = np.random.default_rng(5)
     part2odom = Rigid2(0.7, 0.1, 0.2)
@@ -277,3 +277,22 @@ def test_tags_that_disagree_with_the_layout_widen_the_uncertainty():
     assert math.sqrt(full[0, 0]) > 0.05 / 2  # the 5 cm disagreement lies within 2 σ
     with pytest.raises(InputError, match="fit_scale"):
         FusionSettings(fit_scale="yes")
+
+
+def test_near_scales_only_the_estimates_made_with_the_part_in_reach():
+    # the same stretched fixes: fit_scale "near" widens the covariance of a fusion of near
+    # sightings as "all" does, and leaves one with a scan to drive by as "off" does
+    true = Rigid2(0.4, -0.1, 0.7)
+    fixes = {t: (true.apply(np.array(q) * (0.48 / 0.38)), 1e-4 * np.eye(2)) for t, q in LAYOUT.items()}
+    base = Sighting("s0", 0, Rigid2.identity(), 1e-6 * np.eye(3), 0.0, HAND, fixes)
+
+    def cov(near, fit_scale, near_only=False):
+        sg = [dataclasses.replace(base, near=near), dataclasses.replace(base, sweep_id="s1", near=True)]
+        s = FusionSettings(fit_scale=fit_scale, near_only=near_only)
+        return fuse(sg, LAYOUT, Rigid2.identity(), 1e-6 * np.eye(3), 0.0, s).cov
+
+    assert cov(True, "near") == pytest.approx(cov(True, "all"), rel=1e-12)
+    assert cov(False, "near") == pytest.approx(cov(False, "off"), rel=1e-12)
+    assert cov(True, "near")[0, 0] > 10 * cov(True, "off")[0, 0]
+    # near_only leaves the scan to drive by out: what is fused is near, and scaled
+    assert cov(False, "near", near_only=True) == pytest.approx(cov(True, "all", near_only=True), rel=1e-12)
