@@ -298,6 +298,9 @@ def test_defaults_are_the_best_chain_and_the_paper_is_a_profile():
     assert (w.track_plan, w.reader_stand, w.track_length, p.method) == ("follow", 2.0, 1.2, "sar_dtw")
     assert (loc.max_moves, loc.max_travel, loc.engine_settings().estimator) == (3, 2.0, "comparisons")
     assert plan.fetch_settings().standoff == 0.0 and plan.fetch_settings().reposition_after == 0
+    # the paper's baseline gives up after 10 grasp attempts; the default after 20 (closes are cheap)
+    assert plan.fetch_settings().max_attempts == 10
+    assert run_cmd.load("planner")[1].fetch_settings().max_attempts == 20
     # a table on the command line refines the profile's, key by key
     _, loc = run_cmd.load("localization", None, ['engine={"solver": "analytic"}'], profile="paper")
     assert (loc.engine_settings().estimator, loc.engine_settings().solver) == ("comparisons", "analytic")
