@@ -768,28 +768,33 @@ class WorldNode:
         if now < self.motion_clock:
             self.advance((self.motion_clock - now) / 1e9)
         if m.base is not None:
-            self.sample_wheel(increment, dt, m.done)
+            self.sample_wheel(increment, dt, m.done, self.motion_clock)
         self._carry()
         if m.done:
             self.end_motion("done")
         else:
             self.svc.call_later(self.s.motion_pace * dt, self.step)
 
-    def sample_wheel(self, increment: Rigid2, dt: float, last: bool) -> None:
+    def sample_wheel(self, increment: Rigid2, dt: float, last: bool, now: int) -> None:
         """The encoders: one sample every ``1 / wheel_rate`` s of motion (the steps' increments
-        composed), one ``rfc.wheel`` message every ``wheel_period`` s and at the motion's end."""
-        now = self.now_ns()
+        composed), one ``rfc.wheel`` message every ``wheel_period`` s and at the motion's end.
+
+        ``now`` is the motion's own time (its start plus its steps), not the clock's reading: the
+        clock runs on with the wall while a loaded machine is late with a step, and samples grouped
+        by it would differ from run to run — the odometry's covariance grows with the square of each
+        sample's length, so one fetch took another turn on a busy machine."""
         start, moved = self.wheel_pending or (now - round(dt * 1e9), Rigid2.identity())
         self.wheel_pending = (start, concat(increment, moved))
         if last or now - start >= 1e9 / self.s.wheel_rate:
             self.wheel_buffer.append((now, self.wheel_pending[1]))
             self.wheel_pending = None
         if self.wheel_buffer and (last or now - self.wheel_buffer[0][0] >= self.s.wheel_period * 1e9):
-            self.flush_wheel()
+            self.flush_wheel(now)
 
-    def flush_wheel(self) -> None:
+    def flush_wheel(self, now: int | None = None) -> None:
+        """Send the samples so far, the partial one too, stamped ``now`` (default: the clock's reading)."""
         if self.wheel_pending is not None:  # a motion cut short: the last partial sample
-            self.wheel_buffer.append((self.now_ns(), self.wheel_pending[1]))
+            self.wheel_buffer.append((self.now_ns() if now is None else now, self.wheel_pending[1]))
             self.wheel_pending = None
         if not self.wheel_buffer:
             return

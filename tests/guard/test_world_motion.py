@@ -181,3 +181,28 @@ def test_the_arm_state_comes_at_its_rate_while_the_arm_stands_not_during_a_motio
     assert node.active is None and abs(arms()[-1]["hand"]["y"] - 0.1) < 1e-9
     with pytest.raises(Exception, match="arm_period"):
         WorldSettings(arm_period=-1.0).check()
+
+
+def test_the_encoders_sample_the_same_motion_alike_on_a_slow_machine(stepped_world):
+    # the world's clock runs on with the wall while a loaded machine is late with a step; the
+    # encoders must sample by the motion's own time, or the odometry (whose covariance grows with
+    # the square of each sample's length) differs from run to run
+    def wheel_of_a_move(late_ns):
+        svc, node = stepped_world()
+        if late_ns:
+            wall = node.clock._wall
+            extra = itertools.count()
+            node.clock._wall = lambda: wall() + late_ns * next(extra)  # each reading later by late_ns
+        svc.published.clear()
+        _send(node, _cmd(1, x=0.45, yaw=0.3))
+        while svc.pump():
+            pass
+        assert svc.states()[-1]["state"] == "done"
+        wheel = [b for _k, s, b, _t in svc.published if s == "rfc.wheel"]
+        t = [int(v) for b in wheel for v in b["t_ns"]]
+        return [[float(x) for x in d] for b in wheel for d in b["delta"]], [v - t[0] for v in t]
+
+    deltas, stamps = wheel_of_a_move(0)
+    late, late_stamps = wheel_of_a_move(30_000_000)  # 30 ms late at every reading: slower than the 20 ms steps
+    assert len(deltas) > 10
+    assert late == deltas and late_stamps == stamps
