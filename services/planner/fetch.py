@@ -88,7 +88,7 @@ class PlannerSettings:
         Bounds that make the task end. ``max_attempts`` is 20: a close costs the robots seconds,
         and on the realistic world the grasps from the 11th to the 20th attempt turned 7 of the 17
         fetches that had missed ten times into grasps (tuning and evaluation seeds, 60 scenes: 43
-        grasped with 10, 50 with 20; docs/benchmarks.md), at 3–9 min more of robot time for those
+        grasped with 10, 50 with 20; docs/benchmarks.md), at 1–11 min more of robot time for those
         fetches. The ``paper`` profile keeps 10.
     lost_scans : int
         Scans in a row without an estimate before the task gives up.
