@@ -10,7 +10,14 @@ the robot (1.2 m away, 2 m long, 0.25 m/s, the planner's fine scan), then ``mult
 - ``base only``: the base tags only (the hand's tags sit on the gripper's metal);
 - ``true poses``: the service's references, but every pass placed where the reader truly drove it
   (its samples moved onto its true path in the robot frame, the odometry's scale error included)
-  instead of calibrated — what the location would be with a perfect calibration.
+  instead of calibrated — what the location would be with a perfect calibration;
+- ``joint``: the passes calibrated together, as if the reader robot's odometry between them were
+  known: their poses relative to one another are the true ones with a random walk of
+  ``--joint-noise`` (degrees and centimetres per move from one pass to the next), and one rigid
+  transform of all four is fitted to the references (the sum of the passes' coherences, from the
+  mean of what the passes calibrated alone imply); each pass's own samples as the odometry gave
+  them (its scale error unknown). What a wire carrying the reader's odometry across a scan would
+  be worth.
 
 It prints the part centre's error (median / p75 / max, cm) per way, and the calibrated headings'
 error against the true ones (degrees). A scene whose error stays with the true poses is limited by
@@ -20,6 +27,7 @@ effect the calibration and the location suffer from.
 
     python tools/fine_scan_limits.py --seeds 4 --rooms small_lab cluttered_office
     python tools/fine_scan_limits.py --seeds 3 --ablate
+    python tools/fine_scan_limits.py --seeds 4 --joint-noise 0 0 1 1 2 2
 """
 
 from __future__ import annotations
@@ -34,15 +42,17 @@ import numpy as np
 from fine_scan_study import PART, looks  # the same scene and look directions (this folder)
 
 from rfcompass.catalog.model import default_catalog
-from rfcompass.core.frames import Rigid2
+from rfcompass.core.errors import InputError
+from rfcompass.core.frames import Rigid2, concat
 from rfcompass.experiments import seeds as scene_seeds
-from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, robot_references
+from rfcompass.proximity.methods.multitrack import MultiTrack, TrackPose, _Pass, robot_references
 from rfcompass.proximity.profiles import along_track
 from rfcompass.tag_sensing import Sweep, assemble_sweep
 from rfcompass.world import Realism, World, load_catalog, preset
 from rfcompass.world.tracks import scan_plan
 
 WAYS = ("service", "base only", "true poses")
+JOINT = "joint {:g}° {:g} cm"
 EFFECTS = ("pi_ambiguity", "hopping", "tag_phase", "tag_pattern", "collisions", "placement", "body_scatterers",
            "shadowing", "near_metal", "hand_repeatability")
 
@@ -70,8 +80,68 @@ def true_track(sweep: Sweep, pas, truth, w2b: Rigid2) -> tuple[Sweep, TrackPose]
     return moved, TrackPose(math.atan2(fit[1][1], fit[1][0]), (float(fit[0][0]), float(fit[0][1])), 1.0, 0)
 
 
+def _line(pose: TrackPose) -> Rigid2:
+    """A track pose as the frame of its line (x along the travel, origin at its middle)."""
+    return Rigid2(pose.origin[0], pose.origin[1], pose.heading)
+
+
+def _pose(line: Rigid2, score: float = 1.0) -> TrackPose:
+    return TrackPose(line.yaw, (line.x, line.y), score, 0)
+
+
+def joint_poses(mt: MultiTrack, sweeps, truth: list[TrackPose], alone: list[TrackPose | None], refs,
+                noise: tuple[float, float], rng: np.random.Generator) -> list[TrackPose]:
+    """The passes' poses fitted together (the ``joint`` way): ``truth`` moved into an arbitrary
+    frame with a random walk of ``noise`` (radians, metres per move) as their odometry, one rigid
+    map from that frame to the robot's fitted to every pass's references, from the mean map that
+    the passes calibrated ``alone`` imply."""
+    from scipy.optimize import minimize
+
+    frame = Rigid2(float(rng.normal(0, 3)), float(rng.normal(0, 3)), float(rng.uniform(-math.pi, math.pi)))
+    walk, odo = Rigid2.identity(), []
+    for i, t in enumerate(truth):
+        if i:
+            walk = concat(walk, Rigid2(float(rng.normal(0, noise[1])), float(rng.normal(0, noise[1])),
+                                       float(rng.normal(0, noise[0]))))
+        odo.append(concat(concat(_line(t), walk), frame))  # the pass's line in the odometry's frame
+    implied = [concat(o.inverse(), _line(a)) for o, a in zip(odo, alone, strict=True) if a is not None]
+    yaw = math.atan2(np.mean([math.sin(m.yaw) for m in implied]), np.mean([math.cos(m.yaw) for m in implied]))
+    rot = Rigid2(0.0, 0.0, yaw)
+    xy = np.mean([_line(a).translation - rot.apply(o.translation)
+                  for o, a in zip(odo, alone, strict=True) if a is not None], axis=0)
+    start = Rigid2(float(xy[0]), float(xy[1]), yaw)
+    # the fit moves that map by a small turn and shift about the robot's centre, not the odometry's origin
+    passes = [_Pass(sw, mt.tag_height) for sw in sweeps]
+    known = mt._references(refs)
+    used = []
+    for ps in passes:
+        seen = [e for e in ps.sweep.epcs if e in known]
+        used.append((ps.rows(seen), np.array([known[e] for e in seen], float).reshape(-1, 2)))
+
+    def lines(g) -> list[Rigid2]:
+        move = Rigid2(float(g[1]), float(g[2]), float(g[0]))
+        return [concat(concat(o, start), move) for o in odo]
+
+    def neg(g: np.ndarray) -> float:
+        tot = 0.0
+        for ps, line, (rows, q) in zip(passes, lines(g), used, strict=True):
+            if len(rows) >= 3:
+                tot += float(np.mean(ps.pose_coherence(np.array([line.yaw, line.x, line.y]), q, rows)))
+        return -tot
+
+    best = None
+    for turn in (0.0, math.radians(-4), math.radians(4)):
+        x0 = np.array([turn, 0.0, 0.0])
+        res = minimize(neg, x0, method="Nelder-Mead",
+                       options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 800,
+                                "initial_simplex": x0 + np.vstack([np.zeros(3), 0.02 * np.eye(3)])})
+        if best is None or res.fun < best.fun:
+            best = res
+    return [_pose(line, -best.fun / len(passes)) for line in lines(best.x)]
+
+
 def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism | None = None,
-          ways=WAYS, ghost_test: bool = True) -> dict:
+          ways=WAYS, ghost_test: bool = True, joint: tuple[tuple[float, float], ...] = ()) -> dict:
     world = World(preset(room, seed=seed, part=PART, realism=realism), catalog)
     rng = np.random.default_rng([seed, 99])
     b2w = world.robot.base2world
@@ -96,6 +166,8 @@ def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism 
             mt._calibrate = lambda ps, refs: oracle[ps.sweep.sweep_id][1]
             use = [oracle[sw.sweep_id][0] for sw in sweeps]
         pos, poses = mt.locate(use, epcs, robot_references(robot) if way == "base only" else full)
+        if way == "service":
+            alone = poses
         if not all(e in pos for e in epcs):
             out[way] = None
             continue
@@ -103,6 +175,23 @@ def trial(room: str, seed: int, offset: float, catalog, robot, realism: Realism 
         if way == "service":
             out["heading"] = [abs(math.degrees(math.remainder(p.heading - oracle[sw.sweep_id][1].heading, 2 * math.pi)))
                               for p, sw in zip(poses, sweeps, strict=True) if p is not None]
+    for deg, cm in joint if "service" in ways else ():
+        name = JOINT.format(deg, cm)
+        truth = [oracle[sw.sweep_id][1] for sw in sweeps]
+        fitted = dict(zip((sw.sweep_id for sw in sweeps),
+                          joint_poses(MultiTrack(), sweeps, truth, alone, full, (math.radians(deg), cm / 100),
+                                      np.random.default_rng([seed, 98])), strict=True))
+        mt = MultiTrack() if ghost_test else MultiTrack(ghost_db=None)
+        mt._calibrate = lambda ps, refs, fitted=fitted: fitted[ps.sweep.sweep_id]
+        try:
+            pos, _ = mt.locate(sweeps, epcs, full)
+        except InputError:
+            pos = {}
+        out[name] = (float(np.linalg.norm((pos[epcs[0]] + pos[epcs[1]]) / 2 - centre))
+                     if all(e in pos for e in epcs) else None)
+        out["heading " + name] = [abs(math.degrees(math.remainder(fitted[sw.sweep_id].heading - t.heading,
+                                                                  2 * math.pi)))
+                                  for sw, t in zip(sweeps, truth, strict=True)]
     return out
 
 
@@ -151,7 +240,14 @@ def main(argv=None) -> int:
                     help="with --ablate: only the worlds whose name contains one of these")
     ap.add_argument("--no-ghost-test", action="store_true",
                     help="multitrack without its ghost test (ghost_db None; docs/sensing.md §5.6)")
+    ap.add_argument("--joint-noise", nargs="+", type=float, default=[], metavar="DEG CM",
+                    help="add the 'joint' way once per pair: the passes calibrated together, their relative "
+                         "poses known to DEG degrees and CM centimetres per move between passes")
     args = ap.parse_args(argv)
+    if len(args.joint_noise) % 2:
+        ap.error("--joint-noise takes pairs: DEG CM [DEG CM ...]")
+    joint = tuple(zip(args.joint_noise[0::2], args.joint_noise[1::2], strict=True))
+    ways = (*WAYS, *(JOINT.format(*j) for j in joint))
     if args.ablate:
         return ablate(args)
     catalog, robot = load_catalog(), default_catalog().robot("youbot")
@@ -161,23 +257,24 @@ def main(argv=None) -> int:
     for room in args.rooms:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             try:
-                r = trial(room, seed, args.hand_offset, catalog, robot, ghost_test=not args.no_ghost_test)
+                r = trial(room, seed, args.hand_offset, catalog, robot, ghost_test=not args.no_ghost_test, joint=joint)
             except Exception as exc:  # a scene whose scan cannot be located: said, left out
                 print(f"  {room} seed {seed}: left out: {exc}", file=sys.stderr)
                 continue
             rows.append(r)
             print(f"  {room} seed {seed}: " + ", ".join(
-                f"{w} {'—' if r[w] is None else f'{100 * r[w]:.1f} cm'}" for w in WAYS), file=sys.stderr, flush=True)
+                f"{w} {'—' if r[w] is None else f'{100 * r[w]:.1f} cm'}" for w in ways), file=sys.stderr, flush=True)
     print(f"| way | scenes placed | centre error median / p75 / max (cm) |   ({len(rows)} scenes)")
     print("|---|---|---|")
-    for w in WAYS:
+    for w in ways:
         e = np.array([r[w] for r in rows if r[w] is not None]) * 100
         if len(e):
             print(f"| {w} | {len(e)} | {np.median(e):.1f} / {np.percentile(e, 75):.1f} / {e.max():.1f} |")
-    h = np.array([x for r in rows for x in r.get("heading", [])])
-    if len(h):
-        print(f"calibrated heading error per pass: median {np.median(h):.1f}°, p90 {np.percentile(h, 90):.1f}° "
-              f"({len(h)} passes)")
+    for w, key in (("service", "heading"), *((w, "heading " + w) for w in ways[len(WAYS):])):
+        h = np.array([x for r in rows for x in r.get(key, [])])
+        if len(h):
+            print(f"calibrated heading error per pass, {w}: median {np.median(h):.1f}°, p90 "
+                  f"{np.percentile(h, 90):.1f}° ({len(h)} passes)")
     print(f"({time.time() - t0:.0f} s)")
     return 0
 
