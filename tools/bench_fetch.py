@@ -23,7 +23,10 @@ Measures (each over the scenes of a row):
 - **coverage 1σ / 2σ**: share of estimates near the part (planner positioning or grasping) whose true centre
   lies inside their 1σ / 2σ covariance ellipse (Gaussian: 39 % / 86 %);
 - **go precision**: share of the grasp service's "go" decisions whose grasp held;
-- **path ratio**: base path over the straight line from start to end, mean / max.
+- **path ratio**: base path over the straight line from start to end, mean / max;
+- **where the robot time goes**: a second table, per setting, the median seconds per fetch spent on the
+  reader robot's passes, its drives between them, the base's and the hand's moves, the grasps and waiting
+  for the other stages, with each one's share of the robot time.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import tempfile
 import threading
 
 from rfcompass.experiments import seeds as scene_seeds
-from rfcompass.experiments.fetching import HEADER, ROOMS, SETTINGS, describe, row, run_scene
+from rfcompass.experiments.fetching import HEADER, ROOMS, SETTINGS, TIME_HEADER, describe, row, run_scene, time_row
 from rfcompass.experiments.meshrun import ExperimentMesh
 from rfcompass.experiments.tables import cpu_model
 
@@ -93,6 +96,11 @@ def main() -> int:
         rs = [results[k] for k in scenes if k[1] == setting]
         print(row(f"all {setting.upper()}", rs))
     print(row("all", [results[k] for k in scenes]))
+    print()
+    print("Where the robot time goes: median seconds per fetch (share of all the row's robot time)")
+    print(TIME_HEADER)
+    for setting in args.settings:
+        print(time_row(f"all {setting.upper()}", [results[k] for k in scenes if k[1] == setting]))
     if args.json:
         args.json.write_text(json.dumps({f"{a}/{b}/{c}": v for (a, b, c), v in results.items()}, indent=1) + "\n")
     return 0

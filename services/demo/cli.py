@@ -48,7 +48,7 @@ from ..mesh import keys
 from ..mesh.procs import ALL_SERVICES, Mesh, client_config
 from ..mesh.runtime import LivenessWatch, query, statuses
 from ..mesh.supervise import RestartPolicy
-from .watch import Recorder, fault_summary, path_length, robot_costs, truth_error
+from .watch import Recorder, describe_robot_time, fault_summary, path_length, robot_costs, truth_error
 
 
 def view_child(endpoint: str, log_path, port: int):
@@ -384,6 +384,8 @@ def _run_task(args, mesh: Mesh, listen: str, secured, overrides, out: pathlib.Pa
         print(f"  robot time {summary['robot_time_s']:.0f} s ({summary['robot_time_s'] / 60:.1f} min of the robots' "
               f"clock): {summary['scans']} scans, {summary['passes']} passes, reader robot drove "
               f"{summary['reader_path_m']:.1f} m")
+        if summary.get("robot_time_by_s"):
+            print(f"    spent on: {describe_robot_time(summary['robot_time_by_s'])}")
     print(f"  wall time: mesh start {summary['mesh_start_s']:.1f} s, task {summary['task_s']:.1f} s, "
           f"total {summary['total_s']:.1f} s")
     print(f"  {rec.count} messages checked against their schemas: {len(rec.invalid)} invalid")

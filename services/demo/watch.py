@@ -92,15 +92,35 @@ def robot_costs(before: dict, after: dict) -> dict:
     ``robot_time_s`` is the world's clock from the task request to the task end (real time while
     the robots wait for the other stages, physical durations while they move and scan; see
     :class:`rfcompass.world.clock.SimClock`); ``reader_path_m`` what the reader robot drove,
-    ``passes`` and ``scans`` what it made. None where the world did not say.
+    ``passes`` and ``scans`` what it made. ``robot_time_by_s`` splits the robot time by what it was
+    spent on (the world's ``busy_s``: ``passes``, ``transit`` — the reader robot between passes —,
+    ``base``, ``hand``, ``grasp``) and ``waiting``, the rest: the robots standing while the other
+    stages computed or the messages travelled. None where the world did not say.
     """
     def diff(name, scale=1.0):
         if name not in before or name not in after:
             return None
         return (after[name] - before[name]) * scale
 
-    return {"robot_time_s": diff("clock_ns", 1e-9), "reader_path_m": diff("reader_path_m"),
-            "passes": diff("passes"), "scans": diff("scans")}
+    robot = diff("clock_ns", 1e-9)
+    by = None
+    b0, b1 = before.get("busy_s"), after.get("busy_s")
+    if isinstance(b0, dict) and isinstance(b1, dict) and robot is not None:
+        by = {k: float(b1[k]) - float(b0.get(k, 0.0)) for k in b1}
+        by["waiting"] = max(0.0, robot - sum(by.values()))
+    return {"robot_time_s": robot, "reader_path_m": diff("reader_path_m"),
+            "passes": diff("passes"), "scans": diff("scans"), "robot_time_by_s": by}
+
+
+BUSY_WORDS = {"passes": "passes", "transit": "reader between passes", "base": "base moves", "hand": "hand moves",
+              "grasp": "grasps", "waiting": "waiting for the other stages"}
+
+
+def describe_robot_time(by: dict | None) -> str:
+    """``robot_time_by_s`` in words: 'passes 250 s, reader between passes 80 s, ...' (largest first)."""
+    if not by:
+        return ""
+    return ", ".join(f"{BUSY_WORDS.get(k, k)} {v:.0f} s" for k, v in sorted(by.items(), key=lambda kv: -kv[1]))
 
 
 def fault_summary(supervision: dict, states: list, task_id: str, stats: dict) -> dict:

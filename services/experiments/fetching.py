@@ -12,7 +12,10 @@ evaluation side saw into the figures of one run, :func:`row` a set of runs into 
 - **coverage 1σ / 2σ**: share of the estimates near the part (planner positioning or grasping) whose true
   centre lies in their 1σ / 2σ ellipse (Gaussian: 39 % / 86 %, :mod:`rfcompass.experiments.calibration`);
 - **go precision**: share of the grasp service's "go" decisions whose grasp held;
-- **path ratio**: the base's path over the straight line from start to end.
+- **path ratio**: the base's path over the straight line from start to end;
+- **where the robot time goes** (:func:`time_row`): the median seconds per fetch on the reader robot's
+  passes, its drives between them, the base's moves, the hand's, the grasps, and waiting for the other
+  stages (:func:`rfcompass.demo.watch.robot_costs`), each with its share of all the robot time of the row.
 """
 
 from __future__ import annotations
@@ -89,7 +92,7 @@ def summarise(run: TaskRun, part: str) -> dict:
     return {
         "ok": run.ok, "reason": run.reason, "attempts": final.get("attempts", 0),
         "first": bool(run.ok and final.get("attempts") == 1),
-        "robot_s": run.costs.get("robot_time_s"), "wall_s": run.seconds,
+        "robot_s": run.costs.get("robot_time_s"), "wall_s": run.seconds, "robot_by": run.costs.get("robot_time_by_s"),
         "passes": run.costs.get("passes"), "scans": run.costs.get("scans"), "reader_m": run.costs.get("reader_path_m"),
         "err_m": last[0] if last else None, "yaw_err": last[1] if last else None,
         "m2": [x[2] for x in near], "gos": gos, "go_ok": go_ok, "forced": forced,
@@ -127,6 +130,23 @@ def row(label: str, rs: list[dict]) -> str:
             f"{(max(ratios) if ratios else float('nan')):.2f} |")
 
 
+TIME_PARTS = ("passes", "transit", "base", "hand", "grasp", "waiting")
+TIME_HEADER = ("| scenes | passes | reader between passes | base moves | hand moves | grasps | waiting for the "
+               "other stages |\n|---|---|---|---|---|---|---|")
+
+
+def time_row(label: str, rs: list[dict]) -> str:
+    """Where the robot time of ``rs`` went: per part, the median seconds per fetch and the share of
+    all their robot time (fetches whose world did not say are left out)."""
+    by = [r["robot_by"] for r in rs if r.get("robot_by")]
+    total = sum(sum(b.values()) for b in by)
+    cells = []
+    for k in TIME_PARTS:
+        v = [float(b.get(k, 0.0)) for b in by]
+        cells.append(f"{np.median(v):.0f} s ({100 * sum(v) / total:.0f} %)" if by and total > 0 else "—")
+    return f"| {label} ({len(by)}) | " + " | ".join(cells) + " |"
+
+
 HEADER = ("| scenes | grasped | first attempt | robot time median / p90 | wall median | passes median | "
           "error at the grasp | coverage 1σ / 2σ (estimates) | go precision (gos) | path ratio mean / max |\n"
           "|---|---|---|---|---|---|---|---|---|---|")
@@ -138,7 +158,7 @@ def failed_run(reason: str, seconds: float) -> dict:
     """The figures of a scene whose task could not even run (the mesh broke, say)."""
     return {"ok": False, "reason": reason, "attempts": 0, "first": False, "robot_s": None, "wall_s": seconds,
             "passes": None, "scans": None, "reader_m": None, "err_m": None, "yaw_err": None, "m2": [], "gos": 0,
-            "go_ok": 0, "forced": 0, "ratio": None}
+            "go_ok": 0, "forced": 0, "ratio": None, "robot_by": None}
 
 
 def run_scene(em: ExperimentMesh, room: str, setting: str, seed: int, part: str = "table_leg_3",

@@ -358,6 +358,11 @@ def fetch_section(fetch: dict) -> list[str]:
     for chain, runs in fetch.items():
         for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
             L.append(fetching.row(f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]))
+    L += ["", "Where the robot time goes: median seconds per fetch (share of all the row's robot time).", "",
+          fetching.TIME_HEADER]
+    for chain, runs in fetch.items():
+        for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
+            L.append(fetching.time_row(f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]))
     L += ["", "Calibration of the estimates near the part (centre, 2-D):", "",
           calibration_table({f"{chain}, {setting.upper()}": [v for r in runs if r["setting"] == setting
                                                                for v in r["m2"]]

@@ -64,11 +64,17 @@ from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, co
 from .clock import SimClock
 from .motion import MAX_STEP, Motion, check_reach
 from .realism import STREAM_CONTACT
-from .tracks import scan_plan
+from .tracks import drive_order, scan_plan
 
 LAYOUTS = ("fetch", "reach")
 TRACK_PLANS = ("follow", "scan")
+PASS_ORDERS = ("shortest", "as_planned")
 MAX_TRACKS = {"follow": 2, "scan": 4}
+# what the robots' clock is spent on (the status's ``busy_s``): the reader robot's passes (with each
+# pass's overhead) and its drives between them, the base's moves, the hand's, the grasps (the hand's
+# move to the part, lowering, closing, lifting)
+BUSY = ("passes", "transit", "base", "hand", "grasp")
+MOTION_BUSY = {"move_base": "base", "move_hand": "hand", "grasp": "grasp"}
 
 
 @dataclass
@@ -157,6 +163,15 @@ class Settings(SceneSettings, ServiceSettings):
         (:func:`follow_tracks`: beside it, then in front of or behind it) or ``scan``
         (:func:`rfcompass.world.tracks.scan_plan`: the side track, the L, then the square loop
         round it). Both keep the manipulator on the antenna's left during every pass.
+    pass_order : str
+        In which order the reader robot drives a scan's passes: ``shortest`` (the order that leaves
+        it the shortest drive from where it stands and between the passes,
+        :func:`rfcompass.world.tracks.drive_order`; the scan reply lists the passes in that order)
+        or ``as_planned`` (as the plan lists them: the side, then front or back, ...; a request's
+        ``looks`` in their order). With ``shortest`` a scan of one or two passes without ``looks``
+        also takes the side (and front or back) nearest the reader among those that fit the room
+        whole (``scan_plan``'s ``near``): for a scan to drive by, which of the four L's round the
+        robot measures is alike, the drive to it is not.
     tracks_per_scan : int
         Passes per scan request without a plan (their sweeps are combined): ``follow`` 1 or 2,
         ``scan`` 1 to 4.
@@ -207,6 +222,7 @@ class Settings(SceneSettings, ServiceSettings):
 
     reader_placement: str = "follow"
     track_plan: str = "scan"
+    pass_order: str = "shortest"
     pass_speed: float = 0.1
     reader_max_speed: float = 0.5
     pass_overhead: float = 1.0
@@ -253,6 +269,8 @@ class Settings(SceneSettings, ServiceSettings):
                               f"{self.reader_max_speed} m/s")
         if self.reads_batch < 1:
             raise ConfigError("reads_batch must be >= 1")
+        if self.pass_order not in PASS_ORDERS:
+            raise ConfigError(f"pass_order is one of {PASS_ORDERS}, got {self.pass_order!r}")
         if self.track_plan not in TRACK_PLANS:
             raise ConfigError(f"track_plan is one of {TRACK_PLANS}, got {self.track_plan!r}")
         most = MAX_TRACKS[self.track_plan]
@@ -478,6 +496,9 @@ class WorldNode:
         self.planner_tokens: set[str] = set()
         self.executed = 0
         self.last_estop: dict | None = None
+        # the robots' clock spent on each activity, s: where a fetch's robot time goes (the rest of
+        # it the robots stood while the other stages computed)
+        self.busy = dict.fromkeys(BUSY, 0.0)
 
     # -- time ------------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -565,7 +586,8 @@ class WorldNode:
             anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
         if self.s.track_plan == "scan":
             try:
-                return scan_plan(anchor, self.scene.room.size, n, stand, length, speed=speed, looks=looks)
+                return scan_plan(anchor, self.scene.room.size, n, stand, length, speed=speed, looks=looks,
+                                 near=self.reader_at if self.s.pass_order == "shortest" else None)
             except ValueError as exc:
                 raise Refused("geometry", f"no scan possible here: {exc}") from exc
         if looks is not None:
@@ -602,9 +624,15 @@ class WorldNode:
         if self.active is not None:
             raise Refused("busy", f"the robot is moving ({self.active[0]['cmd_id']}); ask again when it stands")
         tracks = self.plan_scan(body.get("plan") or {})
+        if self.s.pass_order == "shortest":
+            tracks = drive_order(tracks, self.reader_at)
         duration, path, transits = self.scan_cost(tracks)
         self.tracks = tracks
         self.scans += 1
+        self.busy["transit"] += sum(transits)
+        self.busy["passes"] += duration - sum(transits)
+        self.svc.log.info("scan %s: %d pass(es), %.1f s of passes, %.1f s driving to them (%s s)", body["scan_id"],
+                          len(tracks), duration - sum(transits), sum(transits), ", ".join(f"{t:.1f}" for t in transits))
         t0 = self.clock.begin(duration)
         group_id = f"{self.s.reader}-{self.scans}-{t0 // 1000}"
         self.scanning = body["scan_id"]
@@ -762,6 +790,7 @@ class WorldNode:
             return
         m = self.active[1]
         increment, dt = m.step(self.s.motion_step)
+        self.busy[MOTION_BUSY.get(self.active[0]["action"], "base")] += dt
         # the clock stands at least where the steps put it (and runs with the wall clock when paced)
         self.motion_clock += round(dt * 1e9)
         now = self.now_ns()
@@ -956,6 +985,7 @@ def main(settings: Settings, zconf) -> int:
                                  "scans": n.scans, "passes": n.passes, "grasps": dict(n.grasps),
                                  "holding": n.holding, "clock_ns": n.now_ns(), "scanning": n.scanning,
                                  "reader_path_m": round(n.reader_path, 4), "base_path_m": round(n.base_path, 4),
+                                 "busy_s": {k: round(v, 3) for k, v in n.busy.items()},
                                  "executed": n.executed, "moving": n.active is not None,
                                  "guard": n.guard.status(), "last_estop": n.last_estop}
             n.start()

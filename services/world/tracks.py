@@ -60,7 +60,7 @@ def _room_left(track: Track, size: np.ndarray) -> float:
 
 def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand: float = 2.0, length: float = 1.2,
               speed: float = 0.1, height: float = 0.3, margin: float = 0.2,
-              looks: Sequence[float] | None = None) -> list[Track]:
+              looks: Sequence[float] | None = None, near: Sequence[float] | None = None) -> list[Track]:
     """The passes of one scan, around the manipulator at ``base2world``.
 
     Look directions are taken relative to the manipulator's heading: first its left or right
@@ -72,7 +72,11 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     45° from it that fits best, else left out (fewer passes; :class:`ValueError` if none fits);
     ``n`` is at most 4. ``looks`` (radians in the manipulator's base frame, 0 = ahead, counter-
     clockwise) replaces the automatic choice of look directions: one pass per entry, in that
-    order, fitted into the room the same way (``n`` is then ``len(looks)``).
+    order, fitted into the room the same way (``n`` is then ``len(looks)``). ``near`` (where the
+    reader robot stands, room frame) lets a side track or an L without ``looks`` be the one of the
+    four round the manipulator (left or right side; with front or back) that leaves the reader the
+    shortest drive to and between its passes, among those that fit the room whole (their full
+    stand-off and length): the rule above when none or only its own choice does.
 
     Returns
     -------
@@ -110,7 +114,17 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     if looks is not None:
         angles = [yaw + float(a) for a in looks]
     elif n <= 2:
-        angles = [side, max((yaw, yaw + math.pi), key=room)][:n]
+        fronts = (yaw, yaw + math.pi)
+        angles = [side, max(fronts, key=room)][:n]
+        if near is not None:
+            def whole(a: float) -> bool:
+                return _inside(track_at(base, a, stand, length, speed, height), size, margin)
+
+            cands = [angles] + [[sd, fr][:n] for sd in (yaw + 0.5 * math.pi, yaw - 0.5 * math.pi) for fr in fronts]
+            cands = [c for c in cands if all(whole(a) for a in c)]
+            if cands:
+                angles = min(cands, key=lambda c: round(_shortest([track_at(base, a, stand, length, speed, height)
+                                                                    for a in c], near)[0], 9))
     else:
         # the square loop, counter-clockwise from the side track; with 3, the side with least room is left out
         angles = [side + i * 0.5 * math.pi for i in range(4)]
@@ -129,6 +143,37 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
         raise ValueError(f"no room for a pass of {length:g} m within {stand:g} m of the manipulator at "
                          f"({base[0]:.2f}, {base[1]:.2f})")
     return tracks
+
+
+def _shortest(tracks: Sequence[Track], start: Sequence[float] | None) -> tuple[float, tuple[int, ...]]:
+    """(drive m, order) of the order of ``tracks`` that leaves the reader robot the shortest drive
+    (see :func:`drive_order`); of orders equally short, the first in ``itertools.permutations``."""
+    ends = []
+    for t in tracks:
+        a = np.asarray(t.start, float)
+        ends.append((a, a + t.length * np.array([math.cos(t.heading), math.sin(t.heading)])))
+    at = None if start is None else np.asarray(start, float)[:2]
+
+    def drive(order: tuple[int, ...]) -> float:
+        d = 0.0 if at is None else float(np.linalg.norm(ends[order[0]][0] - at))
+        return d + sum(float(np.linalg.norm(ends[b][0] - ends[a][1])) for a, b in itertools.pairwise(order))
+
+    best = min(itertools.permutations(range(len(tracks))), key=lambda o: round(drive(o), 9))
+    return drive(best), best
+
+
+def drive_order(tracks: Sequence[Track], start: Sequence[float] | None) -> list[Track]:
+    """The passes in the order that leaves the reader robot the shortest drive between them: from
+    ``start`` (where it stands, room frame; None: wherever it is, only the drives between passes
+    count) to the first pass's start, then from each pass's end to the next one's start, straight
+    lines. Each pass keeps its direction (the manipulator on the antenna's left); of orders equally
+    short, the one given comes first. At most 6 passes (720 orders)."""
+    tracks = list(tracks)
+    if len(tracks) > 6:
+        raise ValueError(f"drive_order orders at most 6 passes, not {len(tracks)}")
+    if not tracks:
+        return []
+    return [tracks[i] for i in _shortest(tracks, start)[1]]
 
 
 def plan_time(tracks: Sequence[Track], transit_speed: float = 0.3) -> tuple[float, float]:

@@ -93,6 +93,8 @@ def test_a_motion_advances_in_steps_of_at_most_20_ms(stepped_world):
     while svc.pump():
         pass
     assert len(took) >= 99 and max(took) <= 0.02 and sum(took) == pytest.approx(2.0 - 0.02)
+    # the robots' clock spent on the base's move (its first step came before the count above), as the status says
+    assert node.busy["base"] == pytest.approx(2.0) and node.busy["hand"] == node.busy["passes"] == 0.0
     assert svc.states()[-1]["state"] == "done"
     wheel = [b for _k, s, b, _t in svc.published if s == "rfc.wheel"]
     stamps = [int(t) for b in wheel for t in b["t_ns"]]
@@ -131,6 +133,7 @@ def test_a_motion_cut_short_stops_within_one_step_where_it_got_to(cut, stepped_w
     went = math.hypot(rob.base2world.x - start.x, rob.base2world.y - start.y)
     odom = math.hypot(rob.base2odom.x - odom0.x, rob.base2odom.y - odom0.y)
     assert 0.3 < went < 0.45                         # about 1.2 s at 0.3 m/s, not the 1.2 m asked
+    assert 1.0 < node.busy["base"] < 1.5             # the motion's time until the stop, not the 4 s planned
     assert odom == pytest.approx(0.36, abs=0.021)
     assert abs(went - odom) < 0.03                   # truth and odometry agree (up to the slip)
     wheel = [b for _k, s, b, _t in svc.published if s == "rfc.wheel"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 from types import SimpleNamespace
@@ -17,7 +18,7 @@ from rfcompass.mesh.codec import Message
 from rfcompass.world.clock import SimClock
 from rfcompass.world.service import Settings as WorldSettings
 from rfcompass.world.service import WorldNode
-from rfcompass.world.tracks import plan_time, scan_plan
+from rfcompass.world.tracks import _inside, drive_order, plan_time, scan_plan
 
 CAT = default_catalog()
 
@@ -113,6 +114,8 @@ def test_world_scan_plan_drives_four_passes_round_the_robot_and_the_clock_follow
     elapsed = (reply["t_end_ns"] - clock0) / 1e9
     assert elapsed == pytest.approx(measuring + transit + 4 * s.pass_overhead, abs=0.05)
     assert reply["duration_s"] == pytest.approx(measuring + transit + 4 * s.pass_overhead)
+    assert node.busy["passes"] == pytest.approx(measuring + 4 * s.pass_overhead)
+    assert node.busy["transit"] == pytest.approx(transit)
     assert reply["reader_path_m"] == pytest.approx(sum(t.length for t in node.tracks) + transit * s.transit_speed)
     assert [p["index"] for p in reply["passes"]] == [0, 1, 2, 3]
     assert sum(p["reads"] for p in reply["passes"]) == reply["reads"]
@@ -146,7 +149,54 @@ def test_world_follow_plan_is_as_before():
 
     want = follow_tracks(node.world.robot.base2world, node.scene.room.size, 2, s.reader_stand, s.track_length)
     _scan(node)
+    # the same passes; the reader drives them in the order that is the shorter drive
+    assert sorted(t.start for t in node.tracks) == sorted(t.start for t in want)
+    assert plan_time(node.tracks)[1] <= plan_time(want)[1] + 1e-9
+    # ... or as the plan lists them
+    node = WorldNode(FakeService(), dataclasses.replace(s, pass_order="as_planned"), CAT, background=False)
+    _scan(node)
     assert [t.start for t in node.tracks] == [t.start for t in want]
+
+
+def test_the_reader_drives_a_scan_s_passes_in_the_shortest_order_from_where_it_stands():
+    base = Rigid2(5.0, 5.0, 0.4)
+    loop = scan_plan(base, (10.0, 10.0), 4, stand=1.2, length=2.0)
+    assert plan_time(loop)[1] == pytest.approx(3 * 0.2828 / 0.3, abs=0.01)  # counter-clockwise, corner to corner
+    scrambled = [loop[2], loop[0], loop[3], loop[1]]
+    assert plan_time(scrambled)[1] > 4 * plan_time(loop)[1]
+    # from nowhere in particular: the loop again (of its four equally short rotations, the first given)
+    assert drive_order(scrambled, None) == [loop[2], loop[3], loop[0], loop[1]]
+    # from the end of the second pass: the third comes first, the loop's order kept round
+    end = np.asarray(loop[1].start) + loop[1].length * np.array([math.cos(loop[1].heading), math.sin(loop[1].heading)])
+    assert drive_order(scrambled, end) == [loop[2], loop[3], loop[0], loop[1]]
+    assert drive_order(loop, end) == [loop[2], loop[3], loop[0], loop[1]]
+    assert drive_order(loop[:1], end) == loop[:1] and drive_order([], end) == []
+    with pytest.raises(ValueError, match="at most 6"):
+        drive_order(loop + loop, None)
+
+
+@pytest.mark.parametrize("look", [0, 45, 90, 135, 180, 225, 270, 315])
+def test_a_scan_to_drive_by_takes_the_l_nearest_the_reader(look):
+    base = Rigid2(5.0, 5.0, 0.0)
+    size = np.array([10.0, 10.0])
+    reader = (5.0 + 1.56 * math.cos(math.radians(look)), 5.0 + 1.56 * math.sin(math.radians(look)))
+
+    def drive(tracks):
+        ordered = drive_order(tracks, reader)
+        first = math.hypot(ordered[0].start[0] - reader[0], ordered[0].start[1] - reader[1])
+        return first + plan_time(ordered)[1] * 0.3
+
+    rule = scan_plan(base, size, 2, stand=1.2, length=2.0)
+    near = scan_plan(base, size, 2, stand=1.2, length=2.0, near=reader)
+    assert len(near) == 2 and drive(near) <= drive(rule) + 1e-9
+    assert drive(near) < 1.4  # of the four L's round the robot, one is always at hand
+    # one side and one front or back, whole, the manipulator on the antenna's left
+    looks = sorted(round(math.degrees(math.remainder(t.heading - 0.5 * math.pi, 2 * math.pi))) % 180 for t in near)
+    assert looks == [0, 90]
+    assert all(t.length == 2.0 for t in near)
+    # near a wall the L that fits the room whole is kept, wherever the reader stands
+    by_wall = scan_plan(Rigid2(1.3, 5.0, 0.0), size, 2, stand=1.2, length=2.0, near=reader)
+    assert all(t.length == 2.0 for t in by_wall) and all(_inside(t, size, 0.2) for t in by_wall)
 
 
 @pytest.mark.parametrize("seed", [0, 1])

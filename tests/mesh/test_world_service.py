@@ -50,6 +50,11 @@ def test_world_answers_its_status_while_it_simulates_a_scan(tmp_path):
             st = statuses(session, service="world", timeout=10.0)["world/main"]["extra"]
             assert st["scanning"] is None and st["passes"] == 2
             assert st["reader_path_m"] == pytest.approx(final["reader_path_m"], abs=1e-3)
+            # what the robots' clock went to: two passes of 2 m at 0.2 m/s and their stops; the drive between them
+            busy = st["busy_s"]
+            assert busy["passes"] == pytest.approx(2 * (2.0 / 0.2 + 1.0), abs=1e-3)
+            assert busy["passes"] + busy["transit"] == pytest.approx(final["duration_s"], abs=1e-3)
+            assert busy["base"] == busy["hand"] == busy["grasp"] == 0.0
             # the scan's robot time is its physical duration, not the simulation's compute time
             assert final["t_end_ns"] - final["t_start_ns"] == pytest.approx(final["duration_s"] * 1e9, abs=10)
             assert json.dumps(final.body, default=str)
