@@ -194,6 +194,12 @@ def test_a_scan_to_drive_by_takes_the_l_nearest_the_reader(look):
     looks = sorted(round(math.degrees(math.remainder(t.heading - 0.5 * math.pi, 2 * math.pi))) % 180 for t in near)
     assert looks == [0, 90]
     assert all(t.length == 2.0 for t in near)
+    # one pass: the side nearer the reader; without ``near`` the side with more room, as before
+    side = scan_plan(base, size, 1, stand=1.2, length=2.0, near=reader)
+    other = [t for t in scan_plan(base, size, 2, stand=1.2, length=2.0, looks=[0.5 * math.pi, -0.5 * math.pi])
+             if t.heading != side[0].heading]
+    assert len(side) == 1 and drive(side) <= drive(other) + 1e-9
+    assert scan_plan(base, size, 1, stand=1.2, length=2.0)[0].heading == rule[0].heading
     # near a wall the L that fits the room whole is kept, wherever the reader stands
     by_wall = scan_plan(Rigid2(1.3, 5.0, 0.0), size, 2, stand=1.2, length=2.0, near=reader)
     assert all(t.length == 2.0 for t in by_wall) and all(_inside(t, size, 0.2) for t in by_wall)
