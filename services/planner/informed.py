@@ -27,7 +27,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     read, a bearing without a range), the part lies beyond where the passes cross; the base drives
     ``search_step`` towards it and scans round four sides again, at most ``max_searches`` times.
     **Exploring**: when such a scan read none of the part's tags at all and no scan has placed it
-    yet (beyond every pass's reading range, no direction known), the base drives to the next point
+    yet (beyond every pass's reading range, no direction known) — or the last estimate put it
+    within ``ghost_range`` of where the base now stands, a ghost that a scan from afar took for the
+    part, which is then dropped —, the base drives to the next point
     of rings round where the fetch started (four ``explore`` m out, eight twice as far, ... at most
     ``max_explores``) and scans from there.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
@@ -145,6 +147,11 @@ class InformedSettings:
         right of its first heading), then eight twice as far, and so on, metres (0: never).
     max_explores : int
         Points of the exploration in a fetch (12: the first two rings).
+    ghost_range : float
+        A scan round all four sides that read none of the part's tags says that an estimate which put
+        the part within this distance of the base (m) was wrong — a ghost of a reflection, placed by a
+        scan from afar: it is dropped and the fetch explores round its start as if no scan had placed
+        the part (0: never; an estimate kept drives the lost scans to the end of the task).
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -163,6 +170,7 @@ class InformedSettings:
     search_step: float = 1.5
     explore: float = 2.5
     max_explores: int = 12
+    ghost_range: float = 2.0
 
     def __post_init__(self):
         from ..core.errors import ConfigError
@@ -179,6 +187,9 @@ class InformedSettings:
             raise ConfigError(f"informed.settle_sigma is a length in metres > 0, got {self.settle_sigma!r}")
         if not (isinstance(self.explore, int | float) and math.isfinite(self.explore) and self.explore >= 0):
             raise ConfigError(f"informed.explore is a length in metres >= 0 (0: no exploration), got {self.explore!r}")
+        if not (isinstance(self.ghost_range, int | float) and math.isfinite(self.ghost_range)
+                and self.ghost_range >= 0):
+            raise ConfigError(f"informed.ghost_range is a length in metres >= 0 (0: never), got {self.ghost_range!r}")
 
 
 def explore_points(spacing: float, count: int) -> list[tuple[float, float]]:
@@ -235,6 +246,7 @@ class InformedFetch(FetchTask):
         self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
         self.checked = False  # a settled but uncertain estimate was checked by a scan from this spot
+        self.ghosts = 0  # estimates dropped because a scan round all four sides there read nothing
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -340,10 +352,16 @@ class InformedFetch(FetchTask):
                     # all four sides from here placed nothing, but one pass read the part: it is
                     # beyond what these scans cross at; drive towards where that pass read it
                     return self._search()
+                if (not obs.read and self.last is not None
+                        and math.hypot(self.last.x, self.last.y) <= self.i.ghost_range):
+                    # no pass round here read the part, yet the last estimate put it right here: that
+                    # estimate was a ghost (a reflection placed by a scan from afar); forget it
+                    self.ghosts += 1
+                    self.last = None
                 if not obs.read and self.i.explore > 0 and self.explored < self.i.max_explores and self.last is None:
-                    # no pass round here read the part at all, nor has any scan placed it: it is
-                    # beyond their reading range, in no known direction; look from the next point
-                    # round the start
+                    # no pass round here read the part at all, nor has any scan placed it (or only
+                    # a ghost): it is beyond their reading range, in no known direction; look from the
+                    # next point round the start
                     return self._explore()
             if self.lost >= self.s.lost_scans:
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))

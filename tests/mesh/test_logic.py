@@ -424,6 +424,40 @@ def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
     assert [type(a) for a in acts] == [Scan, Scan, Finish] and read.explored == 0
 
 
+def test_an_estimate_that_a_four_sided_scan_there_cannot_read_was_a_ghost_and_the_fetch_explores():
+    """A scan from afar placed the part 1.1 m ahead; the base drove there and a scan round all four
+    sides read none of its tags: that estimate was a reflection. It is dropped and the fetch explores
+    round its start; an estimate farther than ghost_range, or a scan that read the part, keeps it."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    cov = np.diag([0.05**2, 0.05**2, 0.5**2])
+
+    def task_with(ghost_range=2.0, x=1.1):
+        t = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3),
+                          InformedSettings(explore=2.0, ghost_range=ghost_range))
+        t.start()
+        t.last = Estimate(x, 0.0, 0.0, cov)  # what the scans from afar left (carried through the moves)
+        assert t.on_observation(Observation(None, {}, hand, read=False)).plan["passes"] == 4
+        return t, t.on_observation(Observation(None, {}, hand, read=False))
+
+    task, act = task_with()
+    assert task.last is None and task.ghosts == 1 and task.explored == 1
+    assert isinstance(act, MoveBase) and "exploring" in act.why
+    # beyond ghost_range the estimate stands (the part may lie beyond these passes' reach): no exploring
+    for kw in ({"x": 3.0}, {"ghost_range": 0.0}):
+        task, act = task_with(**kw)
+        assert task.last is not None and task.ghosts == 0 and task.explored == 0 and isinstance(act, Scan)
+    # a scan round four sides that read the part but placed nothing does not discredit it
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
+    task.start()
+    task.last = Estimate(1.1, 0.0, 0.0, cov)
+    task.on_observation(Observation(None, {}, hand))
+    task.on_observation(Observation(None, {}, hand))
+    assert task.last is not None and task.ghosts == 0 and task.explored == 0
+
+
 def test_the_exploration_rings_cover_the_room_round_the_start_evenly():
     from rfcompass.planner.informed import explore_points
 
@@ -442,6 +476,7 @@ def test_the_exploration_rings_cover_the_room_round_the_start_evenly():
 
 
 @pytest.mark.parametrize("bad", [{"max_searches": -1}, {"max_explores": 2.5}, {"search_step": 0.0},
+                                 {"ghost_range": -1.0}, {"ghost_range": float("inf")},
                                  {"explore": float("nan")}, {"explore": "far"}, {"max_fine": True}])
 def test_the_search_settings_are_checked_with_a_clear_error(bad):
     from rfcompass.core.errors import ConfigError
