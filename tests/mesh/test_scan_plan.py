@@ -352,6 +352,8 @@ def test_defaults_are_the_best_chain_and_the_paper_is_a_profile():
     _, loc = run_cmd.load("localization", profile="paper")
     _, plan = run_cmd.load("planner", profile="paper")
     assert (w.track_plan, w.reader_stand, w.track_length, p.method) == ("follow", 2.0, 1.2, "sar_dtw")
+    # the baseline's reader drives its passes as planned; the default's in the shortest order
+    assert w.pass_order == "as_planned" and run_cmd.load("world")[1].pass_order == "shortest"
     assert (loc.max_moves, loc.max_travel, loc.engine_settings().estimator) == (3, 2.0, "comparisons")
     assert plan.fetch_settings().standoff == 0.0 and plan.fetch_settings().reposition_after == 0
     # the paper's baseline gives up after 10 grasp attempts; the default after 20 (closes are cheap)
