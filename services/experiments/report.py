@@ -355,14 +355,14 @@ def fetch_section(fetch: dict) -> list[str]:
          "time is the task's time on this machine. Error at the grasp: of the estimate the last grasp was planned "
          "on. Coverage: share of the estimates near the part whose true centre lies in their 1σ / 2σ ellipse "
          "(Gaussian: 39 % / 86 %).", "", fetching.HEADER]
+    times = ["", "Where the robot time goes: median seconds per fetch (share of all the row's robot time).", "",
+             fetching.TIME_HEADER]
     for chain, runs in fetch.items():
         for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
-            L.append(fetching.row(f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]))
-    L += ["", "Where the robot time goes: median seconds per fetch (share of all the row's robot time).", "",
-          fetching.TIME_HEADER]
-    for chain, runs in fetch.items():
-        for setting in sorted({r["setting"] for r in runs}, key=lambda x: x != "los"):
-            L.append(fetching.time_row(f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]))
+            label, rs = f"{chain}, {setting.upper()}", [r for r in runs if r["setting"] == setting]
+            L.append(fetching.row(label, rs))
+            times.append(fetching.time_row(label, rs))
+    L += times
     L += ["", "Calibration of the estimates near the part (centre, 2-D):", "",
           calibration_table({f"{chain}, {setting.upper()}": [v for r in runs if r["setting"] == setting
                                                                for v in r["m2"]]

@@ -246,7 +246,6 @@ class InformedFetch(FetchTask):
         self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
         self.checked = False  # a settled but uncertain estimate was checked by a scan from this spot
-        self.ghosts = 0  # estimates dropped because a scan round all four sides there read nothing
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -352,17 +351,18 @@ class InformedFetch(FetchTask):
                     # all four sides from here placed nothing, but one pass read the part: it is
                     # beyond what these scans cross at; drive towards where that pass read it
                     return self._search()
+                why = "no pass read the part"
                 if (not obs.read and self.last is not None
                         and math.hypot(self.last.x, self.last.y) <= self.i.ghost_range):
                     # no pass round here read the part, yet the last estimate put it right here: that
                     # estimate was a ghost (a reflection placed by a scan from afar); forget it
-                    self.ghosts += 1
+                    why += f", though the last estimate put it {math.hypot(self.last.x, self.last.y):.1f} m away"
                     self.last = None
                 if not obs.read and self.i.explore > 0 and self.explored < self.i.max_explores and self.last is None:
                     # no pass round here read the part at all, nor has any scan placed it (or only
                     # a ghost): it is beyond their reading range, in no known direction; look from the
                     # next point round the start
-                    return self._explore()
+                    return self._explore(why)
             if self.lost >= self.s.lost_scans:
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
             if self.phase != "navigating" and self.lost >= 2:
@@ -415,14 +415,14 @@ class InformedFetch(FetchTask):
         return self._do(MoveBase(Rigid2(d * math.cos(bearing), d * math.sin(bearing),
                                         bearing if self.s.face_part else 0.0), self.all_round))
 
-    def _explore(self) -> Action:
+    def _explore(self, why: str = "no pass read the part") -> Action:
         """To the next point of the rings round the start (``explore``), facing away from the start;
         the next scan goes round all four sides."""
         r, a = explore_points(self.i.explore, self.explored + 1)[-1]
         self.explored += 1
         self.goal = concat(Rigid2(r * math.cos(a), r * math.sin(a), a), self.origin)
         self.lost = 0
-        self.all_round = (f"exploring ({self.explored} of {self.i.max_explores}): no pass read the part; "
+        self.all_round = (f"exploring ({self.explored} of {self.i.max_explores}): {why}; "
                           f"{r:g} m from the start at {math.degrees(a):.0f}° of its heading")
         return self._leg()
 

@@ -197,6 +197,15 @@ class Track:
         d["start"] = list(self.start)
         return d
 
+    def point(self, s: float) -> np.ndarray:
+        """The nominal antenna position ``s`` metres along the track (room frame, (2,))."""
+        return np.asarray(self.start, float) + s * np.array([math.cos(self.heading), math.sin(self.heading)])
+
+    @property
+    def end(self) -> np.ndarray:
+        """Where the pass ends (room frame, (2,)): where the reader robot stands after it."""
+        return self.point(self.length)
+
 
 @dataclass(frozen=True)
 class PassTruth:

@@ -209,7 +209,7 @@ def preset(room: str = "small_lab", nlos: bool = False, seed: int = 0, part: str
     length = track_length
     tracks = [track_at(base, a0 + da, stand, length) for da in (0.0, -0.5 * np.pi, np.pi, 0.5 * np.pi)[:n_tracks]]
     for i, t in enumerate(tracks):
-        end = np.asarray(t.start) + length * np.array([math.cos(t.heading), math.sin(t.heading)])
+        end = t.end
         if not (r.contains(np.r_[t.start, 0.1], 0.1) and r.contains(np.r_[end, 0.1], 0.1)):
             raise InputError(f"track {i} ({stand:g} m from the robot, {length:g} m long) leaves room {room} "
                              f"({size[0]:g} x {size[1]:g} m); choose a shorter stand-off or track")

@@ -64,7 +64,7 @@ from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, co
 from .clock import SimClock
 from .motion import MAX_STEP, Motion, check_reach
 from .realism import STREAM_CONTACT
-from .tracks import drive_order, scan_plan
+from .tracks import drive_order, drives, scan_plan
 
 LAYOUTS = ("fetch", "reach")
 TRACK_PLANS = ("follow", "scan")
@@ -335,7 +335,7 @@ def board_for(track: Track, base_xy, rng: np.random.Generator) -> tuple[Panel, l
     metal posts (point scatterers at its edges, reflection phases drawn from ``rng``).
     """
     base = np.asarray(base_xy, float)[:2]
-    cen = np.array(track.start) + 0.5 * track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    cen = track.point(0.5 * track.length)
     look = cen - base
     n = float(np.linalg.norm(look))
     look = look / n if n > 1e-9 else np.array([1.0, 0.0])
@@ -597,23 +597,16 @@ class WorldNode:
     def scan_cost(self, tracks: list[Track]) -> tuple[float, float, list[float]]:
         """(duration s, reader path m, transit before each pass s) of driving ``tracks`` from where
         the reader robot stands."""
-        transits = []
-        path = 0.0
-        at = self.reader_at
-        for tr in tracks:
-            start = np.asarray(tr.start, float)
-            d = 0.0 if at is None else float(np.linalg.norm(start - at))
-            transits.append(d / self.s.transit_speed)
-            path += d + tr.length
-            at = start + tr.length * np.array([math.cos(tr.heading), math.sin(tr.heading)])
+        ds = drives(tracks, self.reader_at)
+        transits = [d / self.s.transit_speed for d in ds]
+        path = sum(d + tr.length for d, tr in zip(ds, tracks, strict=True))
         duration = sum(transits) + sum(tr.length / tr.speed + self.s.pass_overhead for tr in tracks)
         return duration, path, transits
 
     def pass_geometry(self, tr: Track) -> dict:
         """Look direction (base frame) and stand-off of a track's middle from the manipulator."""
         base = self.world.robot.base2world
-        mid = np.asarray(tr.start) + 0.5 * tr.length * np.array([math.cos(tr.heading), math.sin(tr.heading)])
-        v = mid - np.array([base.x, base.y])
+        v = tr.point(0.5 * tr.length) - np.array([base.x, base.y])
         return {"look": float(wrap_angle(math.atan2(v[1], v[0]) - base.yaw)), "stand": float(np.hypot(*v)),
                 "length": float(tr.length), "speed": float(tr.speed)}
 
@@ -695,9 +688,7 @@ class WorldNode:
                          "t_end_ns": int(p.odometry.timestamp_us[-1]) * 1000}
             n += reads
         self.passes += len(made)
-        last = self.tracks[-1]
-        self.reader_at = np.asarray(last.start) + last.length * np.array([math.cos(last.heading),
-                                                                          math.sin(last.heading)])
+        self.reader_at = self.tracks[-1].end
         self.reader_path += path
         t_end = self.clock.end()
         self.scanning = None

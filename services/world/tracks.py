@@ -47,14 +47,12 @@ def ring_tracks(centre_xy, n: int, start_angle: float, step: float = 0.5 * math.
 
 
 def _inside(track: Track, size: np.ndarray, margin: float) -> bool:
-    a = np.asarray(track.start)
-    b = a + track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    a, b = np.asarray(track.start), track.end
     return bool(np.all(np.minimum(a, b) >= margin) and np.all(np.maximum(a, b) <= size - margin))
 
 
 def _room_left(track: Track, size: np.ndarray) -> float:
-    a = np.asarray(track.start)
-    b = a + track.length * np.array([math.cos(track.heading), math.sin(track.heading)])
+    a, b = np.asarray(track.start), track.end
     return float(min(np.minimum(a, b).min(), (size - np.maximum(a, b)).min()))
 
 
@@ -145,18 +143,21 @@ def scan_plan(base2world: Rigid2, room_size: Sequence[float], n: int = 4, stand:
     return tracks
 
 
+def drives(tracks: Sequence[Track], start: Sequence[float] | None = None) -> list[float]:
+    """The reader robot's straight drive before each pass, metres: from ``start`` (where it stands,
+    room frame; None: 0) to the first pass's start, then from each pass's end to the next's start."""
+    out, at = [], None if start is None else np.asarray(start, float)[:2]
+    for t in tracks:
+        out.append(0.0 if at is None else float(np.linalg.norm(np.asarray(t.start, float) - at)))
+        at = t.end
+    return out
+
+
 def _shortest(tracks: Sequence[Track], start: Sequence[float] | None) -> tuple[float, tuple[int, ...]]:
     """(drive m, order) of the order of ``tracks`` that leaves the reader robot the shortest drive
     (see :func:`drive_order`); of orders equally short, the first in ``itertools.permutations``."""
-    ends = []
-    for t in tracks:
-        a = np.asarray(t.start, float)
-        ends.append((a, a + t.length * np.array([math.cos(t.heading), math.sin(t.heading)])))
-    at = None if start is None else np.asarray(start, float)[:2]
-
     def drive(order: tuple[int, ...]) -> float:
-        d = 0.0 if at is None else float(np.linalg.norm(ends[order[0]][0] - at))
-        return d + sum(float(np.linalg.norm(ends[b][0] - ends[a][1])) for a, b in itertools.pairwise(order))
+        return sum(drives([tracks[i] for i in order], start))
 
     best = min(itertools.permutations(range(len(tracks))), key=lambda o: round(drive(o), 9))
     return drive(best), best
@@ -180,8 +181,5 @@ def plan_time(tracks: Sequence[Track], transit_speed: float = 0.3) -> tuple[floa
     """(measuring time, transit time) in seconds: the passes at their speed, the moves between
     the end of one and the start of the next at ``transit_speed`` m/s (straight lines)."""
     measuring = sum(t.length / t.speed for t in tracks)
-    transit = 0.0
-    for a, b in itertools.pairwise(tracks):
-        end = np.asarray(a.start) + a.length * np.array([math.cos(a.heading), math.sin(a.heading)])
-        transit += float(np.linalg.norm(np.asarray(b.start) - end)) / transit_speed
+    transit = sum(d / transit_speed for d in drives(tracks))
     return measuring, transit

@@ -443,19 +443,19 @@ def test_an_estimate_that_a_four_sided_scan_there_cannot_read_was_a_ghost_and_th
         return t, t.on_observation(Observation(None, {}, hand, read=False))
 
     task, act = task_with()
-    assert task.last is None and task.ghosts == 1 and task.explored == 1
-    assert isinstance(act, MoveBase) and "exploring" in act.why
+    assert task.last is None and task.explored == 1
+    assert isinstance(act, MoveBase) and "exploring" in act.why and "the last estimate put it 1.1 m away" in act.why
     # beyond ghost_range the estimate stands (the part may lie beyond these passes' reach): no exploring
     for kw in ({"x": 3.0}, {"ghost_range": 0.0}):
         task, act = task_with(**kw)
-        assert task.last is not None and task.ghosts == 0 and task.explored == 0 and isinstance(act, Scan)
+        assert task.last is not None and task.explored == 0 and isinstance(act, Scan)
     # a scan round four sides that read the part but placed nothing does not discredit it
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
     task.start()
     task.last = Estimate(1.1, 0.0, 0.0, cov)
     task.on_observation(Observation(None, {}, hand))
     task.on_observation(Observation(None, {}, hand))
-    assert task.last is not None and task.ghosts == 0 and task.explored == 0
+    assert task.last is not None and task.explored == 0
 
 
 def test_the_exploration_rings_cover_the_room_round_the_start_evenly():
