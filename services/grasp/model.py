@@ -188,22 +188,50 @@ class GraspPlan:
 
 _SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: one estimate, one answer
 _UNIFORM = np.random.default_rng(20131004).uniform(-np.pi / 2, np.pi / 2, 4000)
+GAUSSIAN = ((1.0, 1.0),)  # an error mix of one component: the estimate's covariance as it comes
+
+
+def check_mix(mix: Sequence[tuple[float, float]]) -> tuple[tuple[float, float], ...]:
+    """``mix`` as pairs (scale, weight): scales >= 1 and weights >= 0, finite, summing to more than 0."""
+    try:
+        pairs = tuple((float(s), float(w)) for s, w in mix)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"an error mix is pairs (scale, weight), got {mix!r}") from exc
+    if not pairs or not all(math.isfinite(s) and math.isfinite(w) and s >= 1.0 and w >= 0.0 for s, w in pairs) \
+            or sum(w for _, w in pairs) <= 0.0:
+        raise InputError(f"an error mix needs scales >= 1 and weights >= 0 summing to more than 0, got {mix!r}")
+    return pairs
 
 
 def _pose_samples(x: float, y: float, yaw: float | None, cov: np.ndarray, hand_sigma: float,
-                  hand_yaw_sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 4000 fixed samples of the true part pose (x, y, yaw) about an estimate (see
-    :func:`success_probability`)."""
-    c = np.array(cov, float, copy=True)
-    c[0, 0] += hand_sigma**2
-    c[1, 1] += hand_sigma**2
-    c[2, 2] += hand_yaw_sigma**2
-    if yaw is None:
-        c[2, :] = 0.0
-        c[:, 2] = 0.0
-    w, v = np.linalg.eigh(0.5 * (c + c.T))
-    e = (_SAMPLES * np.sqrt(np.maximum(w, 0.0))) @ v.T
-    return x + e[:, 0], y + e[:, 1], (_UNIFORM if yaw is None else yaw + e[:, 2])
+                  hand_yaw_sigma: float, mix: Sequence[tuple[float, float]] = GAUSSIAN
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Fixed samples of the true part pose (x, y, yaw) about an estimate, and their weights (see
+    :func:`success_probability`): 4000 for each component ``(scale, weight)`` of ``mix``, the
+    covariance times ``scale²``, and each component's share of the mix (its weight over their sum)."""
+    xs, ys, yaws, ws = [], [], [], []
+    pairs = [(s, w) for s, w in mix if w > 0.0]
+    total = sum(w for _, w in pairs)
+    for scale, weight in pairs:
+        c = np.array(cov, float, copy=True) * scale * scale
+        c[0, 0] += hand_sigma**2
+        c[1, 1] += hand_sigma**2
+        c[2, 2] += hand_yaw_sigma**2
+        if yaw is None:
+            c[2, :] = 0.0
+            c[:, 2] = 0.0
+        w, v = np.linalg.eigh(0.5 * (c + c.T))
+        e = (_SAMPLES * np.sqrt(np.maximum(w, 0.0))) @ v.T
+        xs.append(x + e[:, 0])
+        ys.append(y + e[:, 1])
+        yaws.append(_UNIFORM if yaw is None else yaw + e[:, 2])
+        ws.append(weight / total)
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(yaws), np.array(ws)
+
+
+def _mean(share: np.ndarray, values: np.ndarray) -> float:
+    """The mixture's mean of per-sample ``values`` (its components' means weighed by ``share``)."""
+    return float(share @ np.asarray(values, float).reshape(len(share), -1).mean(axis=1))
 
 
 def _in_hand(hand: Rigid2, px: np.ndarray, py: np.ndarray, pyaw: np.ndarray):
@@ -219,22 +247,26 @@ def _holds_at(model: GraspModel, hand: Rigid2, px: np.ndarray, py: np.ndarray, p
 
 
 def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw: float | None,
-                        cov: np.ndarray, hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0) -> float:
+                        cov: np.ndarray, hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
+                        mix: Sequence[tuple[float, float]] = GAUSSIAN) -> float:
     """Chance that closing at ``hand`` holds a part estimated at ``(x, y, yaw)`` with covariance ``cov``.
 
     The true pose is taken as Gaussian about the estimate (``cov`` of x, y, yaw in the base
-    frame), the hand as landing within ``hand_sigma`` (m, per axis) and ``hand_yaw_sigma`` (rad)
-    of where it is sent; an unknown orientation (``yaw`` None) is uniform. 4000 fixed samples.
+    frame) — or, with ``mix`` (pairs ``(scale, weight)``), as a mixture of Gaussians of that
+    covariance times ``scale²``, a heavier tail than one Gaussian has —, the hand as landing
+    within ``hand_sigma`` (m, per axis) and ``hand_yaw_sigma`` (rad) of where it is sent; an unknown
+    orientation (``yaw`` None) is uniform. 4000 fixed samples per component.
     """
-    px, py, pyaw = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
-    return float(np.mean(_holds_at(model, hand, px, py, pyaw)))
+    px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
+    return _mean(share, _holds_at(model, hand, px, py, pyaw))
 
 
 def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
                 misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
                 miss_trust: float = 0.8, steps: int = 6, yaw_step: float = math.radians(4.0),
                 arm_mount: tuple[float, float] | None = None, reach: float = math.inf,
-                outcomes: Sequence[str] = ()) -> tuple[Rigid2, float]:
+                outcomes: Sequence[str] = (), mix: Sequence[tuple[float, float]] = GAUSSIAN
+                ) -> tuple[Rigid2, float]:
     """Where to close next after the gripper closed on nothing at ``misses``, and the chance it holds.
 
     A miss is evidence as well as a cost: the part is not where a close at that hand would have
@@ -251,20 +283,25 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     estimate's own always is). Without misses this is the hand over the estimate and
     :func:`success_probability`.
 
+    With an error ``mix`` of several scales (:func:`success_probability`), the misses also weigh
+    the scales: closes that a narrow covariance makes unlikely (a pad coming down on the part
+    close after close, the part 4 cm off where the estimate claims 1.5) move the weight to the
+    wider components, and the search goes further across.
+
     Returns
     -------
     (hand, probability)
         ``probability``: the chance the close at ``hand`` holds, given the estimate *and* the misses.
     """
     base = Rigid2(x, y, hand_yaw_for(yaw))
-    px, py, pyaw = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
-    weight = np.ones(len(px))
+    px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
+    weight = np.repeat(share, len(px) // len(share))
     for i, m in enumerate(misses):
         outcome = outcomes[i] if i < len(outcomes) else "unknown"
-        weight *= model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
+        weight = weight * model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
     total = float(weight.sum())
     if not misses or total <= 0.0:
-        return base, float(np.mean(_holds_at(model, base, px, py, pyaw)))
+        return base, _mean(share, _holds_at(model, base, px, py, pyaw))
     step = max(model.slack, 1e-3)
     u = np.array([-math.sin(base.yaw), math.cos(base.yaw)])  # across the part (the closing axis)
     best, best_p, best_cost = base, -1.0, math.inf
@@ -288,7 +325,8 @@ def _offset(hand: Rigid2, x: float, y: float) -> str:
 def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
                k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
                hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0, misses: Sequence[Rigid2] = (),
-               miss_trust: float = 0.8, outcomes: Sequence[str] = ()) -> GraspPlan:
+               miss_trust: float = 0.8, outcomes: Sequence[str] = (),
+               mix: Sequence[tuple[float, float]] = GAUSSIAN) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -309,6 +347,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     misses, miss_trust, outcomes :
         Hands (base frame) where the gripper closed on nothing since, and what the robot sensed of
         each; with ``p_go``, the hand and its chance are :func:`search_hand`'s (their evidence taken in).
+    mix : sequence of (scale, weight)
+        The estimate's error as a mixture of Gaussians of its covariance times ``scale²``
+        (:func:`success_probability`); the default is the covariance as it comes.
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -331,9 +372,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     if p_go is not None:
         if misses:
             hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes)
+                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes, mix=mix)
         else:
-            p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma)
+            p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None
                   else "orientation unknown (one part tag)")
         decision = "go" if p >= p_go else "remeasure"

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..catalog.model import Catalog, CatalogError
+from ..core.errors import InputError
 from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
-from .model import GraspModel, plan_grasp
+from .model import GraspModel, check_mix, plan_grasp
 
 
 @dataclass
@@ -49,6 +50,13 @@ class Settings(ServiceSettings):
         there, in [0, 1): the pose samples a miss would have held weigh ``1 − miss_trust`` (a miss
         may have bumped the part); the hand is then the likeliest close across the part
         (:func:`rfcompass.grasp.model.search_hand`).
+    error_mix : tuple of (scale, weight)
+        The estimate's error as a mixture of Gaussians of its covariance times ``scale²``
+        (:func:`rfcompass.grasp.model.success_probability`): the fused estimates of the tuning
+        fetches erred by more than their covariances at the tail (docs/evaluation.md). Fitted to
+        their Mahalanobis distances, ``(1, 0.63), (2, 0.37)``; 0.05 of it is kept on 4 so that misses
+        that only a far estimate explains can say so (a search after misses weighs the components by
+        them). ``[[1, 1]]``: the covariance as it comes.
     """
 
     decision: str = "probability"
@@ -61,6 +69,7 @@ class Settings(ServiceSettings):
     max_misalign: float = math.radians(20.0)
     pad_thickness: float = 0.01
     miss_trust: float = 0.8
+    error_mix: tuple[tuple[float, float], ...] = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
 
     def check(self) -> None:
         from ..core.errors import ConfigError
@@ -75,6 +84,10 @@ class Settings(ServiceSettings):
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.miss_trust < 1.0:
             raise ConfigError(f"miss_trust is a share in [0, 1), got {self.miss_trust}")
+        try:
+            check_mix(self.error_mix)
+        except InputError as exc:
+            raise ConfigError(f"error_mix: {exc}") from exc
         if not 0.0 < self.max_misalign <= math.pi / 2:
             raise ConfigError(f"max_misalign is an angle in (0, π/2], got {self.max_misalign}")
 
@@ -112,7 +125,7 @@ class GraspNode:
         plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
                           reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
                           hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma, misses=misses,
-                          miss_trust=self.s.miss_trust, outcomes=outcomes)
+                          miss_trust=self.s.miss_trust, outcomes=outcomes, mix=self.s.error_mix)
         self.searched += bool(misses)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {

@@ -155,10 +155,11 @@ def test_grasp_service_decides_from_the_estimate_and_its_spread():
     assert go["aperture"] == pytest.approx(0.075) and go["part_width"] == pytest.approx(0.05)
     unsure = ask(0.5, 0.05, 0.4, 0.03, 15.0)
     assert unsure["decision"] == "remeasure" and unsure["margin"] < 0
-    # 8 mm and 4° of spread: the 1.25 cm of slack of the robot's 7.5 cm gripper holds with 86 %, under
-    # the 97 % asked; the 2.5 cm of a 10 cm gripper with 99.6 %
-    assert ask(0.5, 0.05, 0.4, 0.008, 4.0)["decision"] == "remeasure"
-    assert ask(0.5, 0.05, 0.4, 0.008, 4.0, gripper="gripper_100")["decision"] == "go"
+    # 5 mm and 3° of spread, on the service's error mix (a tail of wider Gaussians): the 1.25 cm of
+    # slack of the robot's 7.5 cm gripper holds with 86 %, under the 97 % asked; the 2.5 cm of a
+    # 10 cm gripper with 97.7 %. On the covariance as it comes the 7.5 cm gripper would hold with 97.3 %
+    assert ask(0.5, 0.05, 0.4, 0.005, 3.0)["decision"] == "remeasure"
+    assert ask(0.5, 0.05, 0.4, 0.005, 3.0, gripper="gripper_100")["decision"] == "go"
     assert ask(1.2, 0.0, 0.0, 0.002, 2.0)["decision"] == "out_of_reach"
     assert node.decisions == {"go": 2, "remeasure": 2, "out_of_reach": 1}
     with pytest.raises(Refused, match="ask rfc/youbot/grasp/table_leg_3"):
@@ -874,6 +875,56 @@ def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
     assert held[True] >= held[False] + 8, held  # measured 48 against 32 of 60
 
 
+def test_an_error_mix_with_a_tail_widens_the_search_after_misses_it_alone_explains():
+    """The grasp's model of the estimate's error may be a mixture of Gaussians of its covariance times
+    each scale²: without misses it lowers the chance at the estimate (the tail misses); misses that
+    the covariance as it comes makes unlikely (the fingers closing fully at the estimate and 4 cm
+    either side, σ 1.5 cm) lower the chance of the next close much more on the mix (the planner
+    then measures again rather than searching on). With the world's contact model deciding and the
+    estimate 4 cm off where it claims 1.5 cm, the search on the mix holds more parts within six
+    closes than the search on the covariance as it comes."""
+    from rfcompass.grasp.model import GAUSSIAN, check_mix, search_hand, success_probability
+    from rfcompass.world import contact
+
+    m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
+    cov = np.diag([0.015 ** 2, 0.015 ** 2, math.radians(4) ** 2])
+    mix = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
+    hand = Rigid2(0.5, 0.0, 0.0)
+    p1 = success_probability(m, hand, 0.5, 0.0, 0.0, cov)
+    pm = success_probability(m, hand, 0.5, 0.0, 0.0, cov, mix=mix)
+    p2 = success_probability(m, hand, 0.5, 0.0, 0.0, cov * 4)
+    assert p2 < pm < p1 and success_probability(m, hand, 0.5, 0.0, 0.0, cov, mix=((1.0, 2.0),)) == pytest.approx(p1)
+    assert pm == pytest.approx(0.6 * p1 + 0.35 * p2 + 0.05 * success_probability(m, hand, 0.5, 0.0, 0.0, cov * 16))
+    misses = [hand, Rigid2(0.5, 0.04, 0.0), Rigid2(0.5, -0.04, 0.0)]
+    _, p_narrow = search_hand(m, 0.5, 0.0, 0.0, cov, misses, outcomes=["empty"] * 3, mix=GAUSSIAN)
+    wide, p_wide = search_hand(m, 0.5, 0.0, 0.0, cov, misses, outcomes=["empty"] * 3, mix=mix)
+    assert p_wide < 0.5 * p_narrow, (p_narrow, p_wide)  # measured 0.22 against 0.53
+    plan = plan_grasp(m, 0.5, 0.0, 0.0, cov, p_go=0.97, misses=misses, outcomes=["empty"] * 3, mix=mix)
+    assert plan.hand == wide and plan.probability == pytest.approx(p_wide)
+    for bad in ([], [(0.5, 1.0)], [(1.0, -1.0)], [(1.0, 0.0)], [(1.0, float("nan"))], [1.0]):
+        with pytest.raises(InputError, match="error mix"):
+            check_mix(bad)
+    grip = contact.Gripper(0.075)
+    held = {mix: 0, GAUSSIAN: 0}
+    for i in range(60):
+        e = np.random.default_rng([11, i]).normal(0.0, 0.04, 2)
+        for mx in held:
+            truth = Rigid2(0.55 + e[0], e[1], 0.3)
+            rng = np.random.default_rng([11, i, 1])
+            misses, outcomes = [], []
+            for _k in range(6):
+                h = plan_grasp(m, 0.55, 0.0, 0.3, cov, p_go=0.97, misses=misses, outcomes=outcomes,
+                               mix=mx).hand if misses else Rigid2(0.55, 0.0, hand_yaw_for(0.3))
+                c = contact.grasp(h, truth, (0.4, 0.05), grip, rng)
+                if c.held:
+                    held[mx] += 1
+                    break
+                truth = c.part2world
+                misses.append(h)
+                outcomes.append(contact.SENSED[c.outcome])
+    assert held[mix] >= held[GAUSSIAN] + 5, held  # measured 49 against 40 of 60
+
+
 def test_the_grasp_service_takes_misses_and_says_the_chance():
     from rfcompass.grasp.service import GraspNode
     from rfcompass.grasp.service import Settings as GraspSettings
@@ -892,12 +943,19 @@ def test_the_grasp_service_takes_misses_and_says_the_chance():
     assert abs(after["hand"]["y"]) > 0.01 and after["probability"] < first["probability"] + 0.2
     assert node.searched == 1
     # v3: what the robot sensed of the miss. The fingers closed fully: the part is not within a pad's
-    # reach of that hand (7 cm), which this estimate does not believe (σ 2 cm): the close that missed
-    # is taken as the likeliest again, not the window beside it
-    req = FakeRequest("rfc/youbot/grasp/table_leg_3", {**body, "misses": [first["hand"]], "outcomes": ["empty"]})
-    node.on_request(req)
+    # reach of that hand (7 cm), which this estimate (σ 2 cm) does not believe: the close that missed
+    # is taken as the likeliest again, not the window beside it; on the service's error mix
+    # (error_mix: a tail of wider Gaussians, which such a miss weighs up) with a lower chance
+    sensed_body = {**body, "misses": [first["hand"]], "outcomes": ["empty"]}
+    asis = GraspNode(None, GraspSettings(error_mix=((1.0, 1.0),)), CAT)
+    req = FakeRequest("rfc/youbot/grasp/table_leg_3", sensed_body)
+    asis.on_request(req)
     sensed = req.replies[0][1]
     assert sensed["hand"]["y"] == pytest.approx(0.0) and sensed["probability"] != pytest.approx(after["probability"])
+    req = FakeRequest("rfc/youbot/grasp/table_leg_3", sensed_body)
+    node.on_request(req)
+    widened = req.replies[0][1]
+    assert widened["hand"]["y"] == pytest.approx(0.0) and widened["probability"] < sensed["probability"] - 0.05
     with pytest.raises(Exception, match="one per miss"):
         node.on_request(FakeRequest("rfc/youbot/grasp/table_leg_3",
                                     {**body, "misses": [first["hand"]], "outcomes": ["contact", "empty"]}))
