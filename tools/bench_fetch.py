@@ -23,6 +23,9 @@ Measures (each over the scenes of a row):
 - **coverage 1σ / 2σ**: share of estimates near the part (planner positioning or grasping) whose true centre
   lies inside their 1σ / 2σ covariance ellipse (Gaussian: 39 % / 86 %);
 - **go precision**: share of the grasp service's "go" decisions whose grasp held;
+- **chance said / held**: over every close, the mean chance of holding that the grasp service gave its
+  plan (``rfc.grasp`` ``probability``) and the share that held — the calibration of the grasp's own
+  uncertainty, "go" or not;
 - **path ratio**: base path over the straight line from start to end, mean / max;
 - **where the robot time goes**: a second table, per setting, the median seconds per fetch spent on the
   reader robot's passes, its drives between them, the base's and the hand's moves, the grasps and waiting

@@ -1,20 +1,25 @@
 #!/usr/bin/env python3
 """How often the grasp search after misses holds a part, close by close (docs/mesh.md §6).
 
-True part poses are drawn from the estimate's Gaussian; each close is decided by the world's contact
-model (:func:`rfcompass.world.contact.grasp`: the pads come down, a pad landing on the part pushes
-it by 0.3–2 cm, the fingers close), as in a fetch. Three ways to choose the next close after a miss,
-the estimate never re-measured:
+True part poses are drawn from a Gaussian about the estimate (``--sigma``); the search is given the
+estimate's covariance (``--stated``, by default the same σ: a calibrated estimate; less: an
+overconfident one, as the fetches' estimates are at their tail). Each close is decided by the
+world's contact model (:func:`rfcompass.world.contact.grasp`: the pads come down, a pad landing on
+the part pushes it by 0.3–2 cm, the fingers close), as in a fetch. Four ways to choose the next
+close after a miss, the estimate never re-measured:
 
-- **outcomes**: the search (:func:`rfcompass.grasp.model.search_hand`) with what the robot sensed of
+- **mix**: the search (:func:`rfcompass.grasp.model.search_hand`) with what the robot sensed of
   each close — the descent stopped on the part (``contact``), the fingers closed fully (``empty``),
-  it slipped out — the default chain (``rfc.grasp.request`` v3 ``outcomes``);
-- **held or not**: the same search knowing only that each close held nothing (v2);
+  it slipped out (``rfc.grasp.request`` v3 ``outcomes``) — on the grasp service's error mix
+  (``error_mix``: the covariance times 1, 2 and 4, weighing 0.6 / 0.35 / 0.05): the default chain;
+- **outcomes**: the same search on the covariance as it comes;
+- **held or not**: that search knowing only that each close held nothing (v2);
 - **at the estimate**: closing at the estimate every time.
 
 Prints one table.
 
     python tools/grasp_search_table.py                      # σ 4 cm, 5°, the youBot's 7.5 cm gripper
+    python tools/grasp_search_table.py --stated 0.02        # the estimate claims half its true σ
     python tools/grasp_search_table.py --sigma 0.02 --aperture 0.085 --draws 2000
 """
 
@@ -26,7 +31,8 @@ import math
 import numpy as np
 
 from rfcompass.core.frames import Rigid2
-from rfcompass.grasp.model import GraspModel, hand_yaw_for, search_hand
+from rfcompass.grasp.model import GAUSSIAN, GraspModel, hand_yaw_for, search_hand
+from rfcompass.grasp.service import Settings as GraspSettings
 from rfcompass.world import contact
 
 
@@ -37,7 +43,9 @@ def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2
     outcomes: list[str] = []
     for k in range(closes):
         if misses and how != "estimate":
-            hand, _p = search_hand(m, *est, cov, misses, outcomes=outcomes if how == "outcomes" else ())
+            mix = GraspSettings().error_mix if how == "mix" else GAUSSIAN
+            hand, _p = search_hand(m, *est, cov, misses, outcomes=outcomes if how in ("mix", "outcomes") else (),
+                                   mix=mix)
         else:
             hand = Rigid2(est[0], est[1], hand_yaw_for(est[2]))
         c = contact.grasp(hand, truth, (m.length, m.width), grip, rng, push)
@@ -51,7 +59,9 @@ def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sigma", type=float, default=0.04, help="centre σ per axis, m")
+    ap.add_argument("--sigma", type=float, default=0.04, help="centre σ per axis of the true error, m")
+    ap.add_argument("--stated", type=float, default=None, help="centre σ per axis the estimate claims, m "
+                    "(default: --sigma; the orientation's is scaled alike)")
     ap.add_argument("--yaw-sigma", type=float, default=5.0, help="orientation σ, degrees")
     ap.add_argument("--aperture", type=float, default=0.075, help="gripper opening, m")
     ap.add_argument("--closes", type=int, default=10)
@@ -63,20 +73,23 @@ def main() -> int:
     grip = contact.Gripper(a.aperture)
     push = contact.Push(0.0, 0.0, 0.0) if a.no_push else contact.Push()
     cov = np.diag([a.sigma ** 2, a.sigma ** 2, math.radians(a.yaw_sigma) ** 2])
+    stated = cov * ((a.stated if a.stated is not None else a.sigma) / a.sigma) ** 2
     est = (0.55, 0.0, 0.3)
-    hows = ("outcomes", "held_or_not", "estimate")
+    hows = ("mix", "outcomes", "held_or_not", "estimate")
     held = {h: np.zeros(a.closes, int) for h in hows}
     for i in range(a.draws):
         e = np.random.default_rng([a.seed, i]).multivariate_normal(np.zeros(3), cov)
         truth = Rigid2(est[0] + e[0], est[1] + e[1], est[2] + e[2])
         for h in hows:
-            n = closes_to_hold(m, grip, est, cov, truth, a.closes, h, np.random.default_rng([a.seed, i, 1]), push)
+            n = closes_to_hold(m, grip, est, stated, truth, a.closes, h, np.random.default_rng([a.seed, i, 1]), push)
             if n is not None:
                 held[h][n - 1] += 1
-    print(f"σ {a.sigma * 100:g} cm, σ_θ {a.yaw_sigma:g}°, gripper {a.aperture * 100:g} cm, {a.draws} draws "
+    claim = "" if a.stated is None else f" (the estimate claims σ {a.stated * 100:g} cm)"
+    print(f"σ {a.sigma * 100:g} cm, σ_θ {a.yaw_sigma:g}°{claim}, gripper {a.aperture * 100:g} cm, {a.draws} draws "
           f"(seed {a.seed}), the world's contact model{' without pushes' if a.no_push else ''}")
-    print("| closes | held within: search, outcomes sensed | search, held or not | at the estimate every time |")
-    print("|---|---|---|---|")
+    print("| closes | held within: search on the error mix, outcomes sensed | search, outcomes sensed | "
+          "search, held or not | at the estimate every time |")
+    print("|---|---|---|---|---|")
     cum = {h: np.cumsum(held[h]) for h in hows}
     for k in range(a.closes):
         print(f"| {k + 1} | " + " | ".join(f"{100 * cum[h][k] / a.draws:.0f} %" for h in hows) + " |")

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import statistics
 import time
 from collections.abc import Callable, Iterable
@@ -61,21 +62,33 @@ def error_of(run: TaskRun, state: dict, part: str) -> tuple[float, float | None,
     return float(np.hypot(*d)), yerr, m2
 
 
+_CHANCE = re.compile(r"holds with a chance of ([0-9.]+)%")
+
+
+def said_chance(message: str) -> float | None:
+    """The chance of holding a grasp plan's reason gave (``rfc.grasp`` ``probability``), or None."""
+    m = _CHANCE.search(message)
+    return float(m.group(1)) / 100.0 if m else None
+
+
 def summarise(run: TaskRun, part: str) -> dict:
     states = run.states
     final = run.final or {}
     # the estimate each grasp was planned on: the last observation before each grasp result
     grasp_errors, last_obs = [], None
     gos, go_ok, forced = 0, 0, 0
-    pending_go = None
+    pending_go, chance, chances = None, None, []
     for s in states:
         if s["event"] == "observation":
             last_obs = s
         elif s["event"] == "grasp_plan":
             pending_go = s["message"].startswith("go:")
             gos += pending_go
+            chance = said_chance(s["message"])
         elif s["event"] == "grasp_result":
             ok = s["message"] == "grasped"
+            chances.append([chance, ok])  # the chance the plan of this close gave, and whether it held
+            chance = None
             if pending_go:
                 go_ok += ok
             else:
@@ -99,6 +112,7 @@ def summarise(run: TaskRun, part: str) -> dict:
         # every close: what the world said of it, and how far off the estimate it was planned on was
         "closes": [s["message"] for s in states if s["event"] == "grasp_result"],
         "close_errors_m": [None if x is None else x[0] for x in grasp_errors],
+        "close_chances": chances,
         "ratio": path / straight if straight > 0.05 else None,
         # where the scans went: the phase each observation was made in (navigating: coarse scans)
         "scans_by_phase": {ph: sum(o["state"] == ph for o in run.observations)
@@ -119,13 +133,16 @@ def row(label: str, rs: list[dict]) -> str:
     cov1, cov2 = (100 * c for c in coverage(m2))
     gos = sum(r["gos"] for r in rs)
     prec = f"{100 * sum(r['go_ok'] for r in rs) / gos:.0f} %" if gos else "—"  # no "go" said: nothing to count
+    said = [(p, held) for r in rs for p, held in r.get("close_chances") or () if p is not None]
+    chance = (f"{100 * statistics.mean(p for p, _ in said):.0f} % / {100 * statistics.mean(h for _, h in said):.0f} % "
+              f"({len(said)})" if said else "—")
     ratios = [r["ratio"] for r in rs if r["ratio"] is not None]
     yaw = [math.degrees(r["yaw_err"]) for r in rs if r["yaw_err"] is not None]
     return (f"| {label} | {ok}/{n} ({100 * ok / n:.0f} %) | {first}/{n} ({100 * first / n:.0f} %) | "
             f"{pct([r['robot_s'] for r in rs], 50) / 60:.1f} / {pct([r['robot_s'] for r in rs], 90) / 60:.1f} min | "
             f"{pct([r['wall_s'] for r in rs], 50):.0f} s | {pct([r['passes'] for r in rs], 50):.0f} | "
             f"{pct([r['err_m'] for r in rs], 50) * 100:.2f} cm / {pct(yaw, 50):.1f}° | "
-            f"{cov1:.0f} % / {cov2:.0f} % ({len(m2)}) | {prec} ({gos}) | "
+            f"{cov1:.0f} % / {cov2:.0f} % ({len(m2)}) | {prec} ({gos}) | {chance} | "
             f"{(statistics.mean(ratios) if ratios else float('nan')):.2f} / "
             f"{(max(ratios) if ratios else float('nan')):.2f} |")
 
@@ -148,8 +165,8 @@ def time_row(label: str, rs: list[dict]) -> str:
 
 
 HEADER = ("| scenes | grasped | first attempt | robot time median / p90 | wall median | passes median | "
-          "error at the grasp | coverage 1σ / 2σ (estimates) | go precision (gos) | path ratio mean / max |\n"
-          "|---|---|---|---|---|---|---|---|---|---|")
+          "error at the grasp | coverage 1σ / 2σ (estimates) | go precision (gos) | chance said / held (closes) | "
+          "path ratio mean / max |\n|---|---|---|---|---|---|---|---|---|---|---|")
 
 
 
@@ -158,7 +175,7 @@ def failed_run(reason: str, seconds: float) -> dict:
     """The figures of a scene whose task could not even run (the mesh broke, say)."""
     return {"ok": False, "reason": reason, "attempts": 0, "first": False, "robot_s": None, "wall_s": seconds,
             "passes": None, "scans": None, "reader_m": None, "err_m": None, "yaw_err": None, "m2": [], "gos": 0,
-            "go_ok": 0, "forced": 0, "ratio": None, "robot_by": None}
+            "go_ok": 0, "forced": 0, "ratio": None, "robot_by": None, "close_chances": []}
 
 
 def run_scene(em: ExperimentMesh, room: str, setting: str, seed: int, part: str = "table_leg_3",

@@ -206,9 +206,10 @@ def check_mix(mix: Sequence[tuple[float, float]]) -> tuple[tuple[float, float], 
 def _pose_samples(x: float, y: float, yaw: float | None, cov: np.ndarray, hand_sigma: float,
                   hand_yaw_sigma: float, mix: Sequence[tuple[float, float]] = GAUSSIAN
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fixed samples of the true part pose (x, y, yaw) about an estimate, and their weights (see
-    :func:`success_probability`): 4000 for each component ``(scale, weight)`` of ``mix``, the
-    covariance times ``scale²``, and each component's share of the mix (its weight over their sum)."""
+    """Fixed samples of the true part pose (x, y, yaw) about an estimate (see
+    :func:`success_probability`): 4000 for each component ``(scale, weight)`` of ``mix`` with a
+    weight above 0, the covariance times ``scale²``, one after the other; and each such component's
+    share of the mix (its weight over their sum)."""
     xs, ys, yaws, ws = [], [], [], []
     pairs = [(s, w) for s, w in mix if w > 0.0]
     total = sum(w for _, w in pairs)

@@ -131,7 +131,10 @@ class InformedSettings:
         ``max_repositions`` times) before measuring again.
     search_p : float
         After a miss, close again without a scan where the grasp service's plan (given the misses)
-        holds with at least this chance (1 never does: every miss is followed by a scan).
+        holds with at least this chance (1 never does: every miss is followed by a scan). 0.1: the
+        chances the grasp service gives on its error mix (``error_mix``) are lower than on the
+        covariance as it comes, and at 0.2 the planner scanned where it used to close (tuning seeds,
+        docs/benchmarks.md "2026-12-18, the grasp's error mix").
     max_search : int
         Closes in a row after misses without a scan between.
     max_searches : int
@@ -164,7 +167,7 @@ class InformedSettings:
     max_fine_after_miss: int | None = None
     min_shrink: float = 0.1
     turn_after_miss: bool = True
-    search_p: float = 0.2
+    search_p: float = 0.1
     max_search: int = 3
     max_searches: int = 3
     search_step: float = 1.5

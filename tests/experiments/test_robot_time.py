@@ -37,3 +37,19 @@ def test_a_row_gives_the_median_per_fetch_and_the_share_of_all_its_robot_time():
     assert line.startswith("| all LOS (3) | 200 s (75 %) | 100 s (25 %) | 0 s (0 %) |")
     assert line.count("|") == TIME_HEADER.splitlines()[0].count("|")
     assert time_row("none", [failed_run("x", 1.0)]) == "| none (0) | — | — | — | — | — | — |"
+
+
+def test_a_row_says_the_grasps_mean_chance_beside_the_share_of_closes_that_held():
+    from rfcompass.experiments.fetching import HEADER, row, said_chance
+
+    assert said_chance("remeasure: σ_lat 1.2 cm, σ_θ 3.0°: the grasp holds with a chance of 12.5% (under 97%)") \
+        == pytest.approx(0.125)
+    assert said_chance("out_of_reach: part centre is 0.80 m from the arm mount") is None
+    base = failed_run("x", 1.0)
+    rs = [{**base, "ok": True, "first": True, "robot_s": 60.0, "passes": 4, "err_m": 0.01, "yaw_err": 0.01,
+           "close_chances": [[0.2, False], [0.4, True]]},
+          {**base, "close_chances": [[None, False], [0.3, False]]}]
+    line = row("all", rs)
+    assert "| 30 % / 33 % (3) |" in line, line
+    assert line.count("|") == HEADER.splitlines()[0].count("|")
+    assert "| — |" in row("none", [base])
