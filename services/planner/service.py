@@ -8,7 +8,10 @@ this runner carries its actions out:
   that sweep (``{prefix}/{robot}/estimate/{part}``, ``.../proximity/{part}``; a sweep without
   the part's tags counts as "no estimate", and so does an estimate that is not ``ok``, e.g. the
   localization's ``invalid`` for a scan whose proximity is ``unplaced``: the task acts on it at
-  once, without waiting for ``estimate_timeout``);
+  once, without waiting for ``estimate_timeout``; a scan of which only some sweeps came, none with
+  the part's tags — the sensing makes no sweep of a pass that read no tag often enough —, counts
+  as one that read none of the part once ``estimate_timeout`` has passed after the last, not as a
+  timeout to scan again after);
 - ``MoveBase`` / ``MoveHand`` / ``CloseGripper``: publishes ``{prefix}/{robot}/cmd`` and waits for
   its ``cmd/state``;
 - ``PlanGrasp``: asks ``{prefix}/{robot}/grasp/{part}``.
@@ -174,6 +177,8 @@ class PlannerNode:
         self.estimates: OrderedDict[str, Message] = OrderedDict()
         self.proximity: OrderedDict[str, Message] = OrderedDict()
         self.sweeps_without_part: set[str] = set()
+        self.group_size: dict[str, int] = {}
+        self.missing_sweeps = 0  # scans taken as reading none of the part with some of their sweeps never come
         self.group_seen: dict[str, list] = {}
         self.last_obs_estimate: Message | None = None
         self.hand = catalog.robot(r).default_hand
@@ -380,6 +385,18 @@ class PlannerNode:
         self.timer = None
         if self.task is None or self.halted:
             return
+        if self.wait is not None and self.wait[0] == "sweep":
+            seen = self.group_seen.get(self.wait[1])
+            if seen is not None and seen[0] > 0 and not seen[1]:
+                # some of the scan's sweeps came, none with the part's tags, and no estimate in
+                # ``estimate_timeout`` after the last: the others were not made (the sensing drops a
+                # pass that read no tag often enough) and no stage will place the part from these
+                # — the scan read none of it, which the task acts on (exploring, say) as when all
+                # its sweeps come without the part; not a timeout to scan again after
+                self.sweeps_without_part.add(self.wait[1])
+                self.missing_sweeps += 1
+                self.try_observe()
+                return
         self.retries += 1
         if self.retries > self.s.max_retries:
             self.finish(Finish(False, f"no estimate after {self.retries} scans in a row timed out"))
@@ -475,13 +492,16 @@ class PlannerNode:
             self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         epcs = {t.epc for t in self.task.part.tags}
         seen = self.group_seen.setdefault(msg["group"], [0, False])
+        self.group_size[msg["group"]] = int(msg["group_size"])
         seen[0] += 1
         seen[1] = seen[1] or bool(epcs & set(msg["epcs"]))
         if seen[0] >= msg["group_size"] and not seen[1]:
             self.sweeps_without_part.add(msg["group"])
             self.try_observe()
         while len(self.group_seen) > 50:
-            self.group_seen.pop(next(iter(self.group_seen)))
+            oldest = next(iter(self.group_seen))
+            del self.group_seen[oldest]
+            self.group_size.pop(oldest, None)
 
     def on_arm(self, msg: Message, key: str) -> None:
         self.hand = _pose(msg["hand"])
@@ -501,6 +521,10 @@ class PlannerNode:
             self.sweeps_without_part.discard(sid)
             obs = Observation(None, {}, self.hand, read=False)
             message = f"sweep {sid} did not see the part's tags"
+            came, size = self.group_seen.get(sid, [0, False])[0], self.group_size.get(sid)
+            if size is not None and came < size:
+                message += (f" ({came} of its {size} passes came, the others read no tag often enough; "
+                            f"no estimate {self.s.estimate_timeout:g} s after the last)")
         elif est is None or (est["status"] == "ok" and prox is None):
             return
         elif est["status"] != "ok":
@@ -755,7 +779,7 @@ def main(settings: Settings, zconf) -> int:
             svc.extra = lambda: {"task": n.task_id if n.task else None, "paused": n.paused, "estop": n.estopped,
                                  "estops_inferred": n.estops_inferred,
                                  "missing": sorted(n.missing()), "finished": n.finished, "recovered": n.recovered,
-                                 "resyncs": n.resyncs}
+                                 "resyncs": n.resyncs, "missing_sweeps": n.missing_sweeps}
             svc.ready("idle")
             kept = [recover(svc, spec, robot=r) for spec in (keys.ESTOP, keys.ARM, keys.TASK_STATE)]
             n.recovered = int(n.recover(*kept, guard=robot_guard(svc, cell=settings.cell)))

@@ -425,3 +425,35 @@ def test_the_planner_waits_for_the_estimate_while_the_scans_sweeps_still_come(de
     other = _sweep_messages(demo_scan[0][:1], "other")[0]
     planner.on_sweep(other, "rfc/reader/sweep")
     assert svc.timers[-1] is timers[-1] and not timers[-1].cancelled
+
+
+def test_a_scan_whose_other_passes_never_come_and_that_read_none_of_the_part_is_acted_on_not_retried(demo_scan):
+    """The sensing drops a pass that read no tag often enough (no sweep), so a scan far from the part
+    may bring 3 of its 4 sweeps, none with the part's tags, and no stage will place the part from
+    them: when the estimate's wait runs out, the task is told the scan read none of the part (as
+    when all the sweeps come without it: the informed policy explores from there), not a timeout to
+    scan the same again — four of those in a row ended navigation runs ("no estimate after 4 scans
+    in a row timed out")."""
+    planner, svc = _planner()
+    (_, first, _), = svc.requests
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "far", "accepted"))
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "far", "done"))
+    robot_epcs = {t.epc for t in ROBOT.tags}
+    sweeps = [_keep(sw, robot_epcs) for sw in demo_scan[0]]
+    assert len(sweeps) == 4
+    for m in _sweep_messages(sweeps, "far")[:3]:  # the fourth pass read nothing often enough
+        planner.on_sweep(m, "rfc/reader/sweep")
+    timer = svc.timers[-1]
+    assert timer.delay == planner.s.estimate_timeout and not timer.cancelled
+    before = len(svc.requests)
+    timer.fn()
+    states = [m for _, m in svc.of("rfc.task.state")]
+    said = states[-1]["message"]
+    assert "did not see the part's tags (3 of its 4 passes came" in said, said
+    assert planner.retries == 0 and planner.missing_sweeps == 1
+    assert len(svc.requests) == before + 1  # the task's next scan, asked at once
+    # a scan of which no sweep came at all is still a timeout, counted
+    (_, nxt, _) = svc.requests[-1]
+    planner.on_scan_reply(_scan_reply(nxt["scan_id"], "none", "done"))
+    svc.timers[-1].fn()
+    assert planner.retries == 1 and planner.missing_sweeps == 1
