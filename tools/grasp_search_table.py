@@ -27,34 +27,27 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from rfcompass.core.frames import Rigid2
+from rfcompass.experiments.grasping import closes_to_hold
 from rfcompass.grasp.model import GAUSSIAN, GraspModel, hand_yaw_for, search_hand
 from rfcompass.grasp.service import Settings as GraspSettings
 from rfcompass.world import contact
 
 
-def closes_to_hold(m: GraspModel, grip: contact.Gripper, est, cov, truth: Rigid2, closes: int, how: str,
-                   rng: np.random.Generator, push: contact.Push) -> int | None:
-    """Closes until the part is held (None: not within ``closes``)."""
-    misses: list[Rigid2] = []
-    outcomes: list[str] = []
-    for k in range(closes):
-        if misses and how != "estimate":
-            mix = GraspSettings().error_mix if how == "mix" else GAUSSIAN
-            hand, _p = search_hand(m, *est, cov, misses, outcomes=outcomes if how in ("mix", "outcomes") else (),
-                                   mix=mix)
-        else:
-            hand = Rigid2(est[0], est[1], hand_yaw_for(est[2]))
-        c = contact.grasp(hand, truth, (m.length, m.width), grip, rng, push)
-        if c.held:
-            return k + 1
-        truth = c.part2world  # pushed, or where it was
-        misses.append(hand)
-        outcomes.append(contact.SENSED[c.outcome])
-    return None
+def chooser(m: GraspModel, est, cov, how: str, mix) -> Callable[[list[Rigid2], list[str]], Rigid2]:
+    """The next hand after the misses so far, one of the four ways (see the module)."""
+    at_estimate = Rigid2(est[0], est[1], hand_yaw_for(est[2]))
+
+    def choose(misses: list[Rigid2], outcomes: list[str]) -> Rigid2:
+        if not misses or how == "estimate":
+            return at_estimate
+        return search_hand(m, *est, cov, misses, outcomes=outcomes if how in ("mix", "outcomes") else (),
+                           mix=mix if how == "mix" else GAUSSIAN)[0]
+    return choose
 
 
 def main() -> int:
@@ -76,12 +69,14 @@ def main() -> int:
     stated = cov * ((a.stated if a.stated is not None else a.sigma) / a.sigma) ** 2
     est = (0.55, 0.0, 0.3)
     hows = ("mix", "outcomes", "held_or_not", "estimate")
+    mix = GraspSettings().error_mix
     held = {h: np.zeros(a.closes, int) for h in hows}
     for i in range(a.draws):
         e = np.random.default_rng([a.seed, i]).multivariate_normal(np.zeros(3), cov)
         truth = Rigid2(est[0] + e[0], est[1] + e[1], est[2] + e[2])
         for h in hows:
-            n = closes_to_hold(m, grip, est, stated, truth, a.closes, h, np.random.default_rng([a.seed, i, 1]), push)
+            n = closes_to_hold(chooser(m, est, stated, h, mix), truth, (m.length, m.width), grip,
+                               np.random.default_rng([a.seed, i, 1]), a.closes, push)
             if n is not None:
                 held[h][n - 1] += 1
     claim = "" if a.stated is None else f" (the estimate claims σ {a.stated * 100:g} cm)"

@@ -13,6 +13,7 @@ across the bar (``a − w``) and along it (``L − 2 × finger``) and not the sa
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,6 +96,28 @@ def attempts_until_grasped(samples: ErrorSamples, model: GraspModel, runs: int, 
     return out
 
 
+def closes_to_hold(choose: Callable[[list[Rigid2], list[str]], Rigid2], truth: Rigid2, size: tuple[float, float],
+                   gripper, rng: np.random.Generator, closes: int, push=None) -> int | None:
+    """Closes of the gripper until a part truly at ``truth`` is held (None: not within ``closes``),
+    each decided by the world's contact model (:func:`rfcompass.world.contact.grasp`: a pad that
+    lands on the part pushes it, and the next close meets it where it went). ``choose(misses,
+    outcomes)`` gives each close's hand from the closes that held nothing so far and what the robot
+    sensed of each (``contact`` / ``empty`` / ``slipped``), the estimate never re-measured."""
+    from ..world import contact
+
+    misses: list[Rigid2] = []
+    outcomes: list[str] = []
+    for k in range(closes):
+        hand = choose(misses, outcomes)
+        c = contact.grasp(hand, truth, size, gripper, rng, push)
+        if c.held:
+            return k + 1
+        truth = c.part2world  # pushed, or where it was
+        misses.append(hand)
+        outcomes.append(contact.SENSED[c.outcome])
+    return None
+
+
 def summarize(attempts: np.ndarray, cap: int) -> dict:
     """Mean (a lower bound when some runs hit the cap), median, share grasped first try, p90."""
     a = np.asarray(attempts)
@@ -103,4 +126,5 @@ def summarize(attempts: np.ndarray, cap: int) -> dict:
             "not_grasped": int(np.sum(a > cap)), "cap": cap}
 
 
-__all__ = ["GRIPPERS", "PAPER_GRASP", "ErrorSamples", "attempts_until_grasped", "paper_samples", "summarize"]
+__all__ = ["GRIPPERS", "PAPER_GRASP", "ErrorSamples", "attempts_until_grasped", "closes_to_hold", "paper_samples",
+           "summarize"]

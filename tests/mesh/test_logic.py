@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from rfcompass.catalog.model import default_catalog
 from rfcompass.core.errors import InputError
 from rfcompass.core.frames import Rigid2, concat
+from rfcompass.experiments.grasping import closes_to_hold
 from rfcompass.grasp.model import GraspModel, fold_half_turn, hand_yaw_for, plan_grasp
 from rfcompass.odometry.model import Odometry, se2_exp, se2_log, split_motion
 from rfcompass.planner.fetch import (
@@ -837,7 +838,7 @@ def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
     """``contact`` (a pad came down on the part): it lies under one of the pads; ``empty``: neither
     between them nor under one. With the world's contact model deciding (pushes included), the
     search that uses them holds more parts within six closes than the one told only "not held"."""
-    from rfcompass.grasp.model import hand_yaw_for, search_hand
+    from rfcompass.grasp.model import search_hand
     from rfcompass.world import contact
 
     m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
@@ -859,19 +860,10 @@ def test_what_the_robot_sensed_of_a_miss_narrows_the_search():
     for i in range(60):
         e = np.random.default_rng([7, i]).multivariate_normal(np.zeros(3), cov)
         for use in (True, False):
-            truth = Rigid2(0.55 + e[0], e[1], 0.3 + e[2])
-            rng = np.random.default_rng([7, i, 1])
-            misses, outcomes = [], []
-            for _k in range(6):
-                h = search_hand(m, 0.55, 0.0, 0.3, cov, misses, outcomes=outcomes if use else ())[0] if misses \
-                    else Rigid2(0.55, 0.0, hand_yaw_for(0.3))
-                c = contact.grasp(h, truth, (0.4, 0.05), grip, rng)
-                if c.held:
-                    held[use] += 1
-                    break
-                truth = c.part2world
-                misses.append(h)
-                outcomes.append(contact.SENSED[c.outcome])
+            def choose(misses, outcomes, use=use):
+                return search_hand(m, 0.55, 0.0, 0.3, cov, misses, outcomes=outcomes if use else ())[0]
+            held[use] += closes_to_hold(choose, Rigid2(0.55 + e[0], e[1], 0.3 + e[2]), (0.4, 0.05), grip,
+                                        np.random.default_rng([7, i, 1]), 6) is not None
     assert held[True] >= held[False] + 8, held  # measured 48 against 32 of 60
 
 
@@ -909,19 +901,10 @@ def test_an_error_mix_with_a_tail_widens_the_search_after_misses_it_alone_explai
     for i in range(60):
         e = np.random.default_rng([11, i]).normal(0.0, 0.04, 2)
         for mx in held:
-            truth = Rigid2(0.55 + e[0], e[1], 0.3)
-            rng = np.random.default_rng([11, i, 1])
-            misses, outcomes = [], []
-            for _k in range(6):
-                h = plan_grasp(m, 0.55, 0.0, 0.3, cov, p_go=0.97, misses=misses, outcomes=outcomes,
-                               mix=mx).hand if misses else Rigid2(0.55, 0.0, hand_yaw_for(0.3))
-                c = contact.grasp(h, truth, (0.4, 0.05), grip, rng)
-                if c.held:
-                    held[mx] += 1
-                    break
-                truth = c.part2world
-                misses.append(h)
-                outcomes.append(contact.SENSED[c.outcome])
+            def choose(misses, outcomes, mx=mx):
+                return plan_grasp(m, 0.55, 0.0, 0.3, cov, p_go=0.97, misses=misses, outcomes=outcomes, mix=mx).hand
+            held[mx] += closes_to_hold(choose, Rigid2(0.55 + e[0], e[1], 0.3), (0.4, 0.05), grip,
+                                       np.random.default_rng([11, i, 1]), 6) is not None
     assert held[mix] >= held[GAUSSIAN] + 5, held  # measured 49 against 40 of 60
 
 
