@@ -177,9 +177,8 @@ class PlannerNode:
         self.estimates: OrderedDict[str, Message] = OrderedDict()
         self.proximity: OrderedDict[str, Message] = OrderedDict()
         self.sweeps_without_part: set[str] = set()
-        self.group_size: dict[str, int] = {}
         self.missing_sweeps = 0  # scans taken as reading none of the part with some of their sweeps never come
-        self.group_seen: dict[str, list] = {}
+        self.group_seen: dict[str, list] = {}  # group -> [sweeps come, any with the part's tags, group size]
         self.last_obs_estimate: Message | None = None
         self.hand = catalog.robot(r).default_hand
         self.finished = 0
@@ -491,17 +490,14 @@ class PlannerNode:
             # come before them, so the wait runs from the latest one
             self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         epcs = {t.epc for t in self.task.part.tags}
-        seen = self.group_seen.setdefault(msg["group"], [0, False])
-        self.group_size[msg["group"]] = int(msg["group_size"])
+        seen = self.group_seen.setdefault(msg["group"], [0, False, int(msg["group_size"])])
         seen[0] += 1
         seen[1] = seen[1] or bool(epcs & set(msg["epcs"]))
         if seen[0] >= msg["group_size"] and not seen[1]:
             self.sweeps_without_part.add(msg["group"])
             self.try_observe()
         while len(self.group_seen) > 50:
-            oldest = next(iter(self.group_seen))
-            del self.group_seen[oldest]
-            self.group_size.pop(oldest, None)
+            self.group_seen.pop(next(iter(self.group_seen)))
 
     def on_arm(self, msg: Message, key: str) -> None:
         self.hand = _pose(msg["hand"])
@@ -521,8 +517,8 @@ class PlannerNode:
             self.sweeps_without_part.discard(sid)
             obs = Observation(None, {}, self.hand, read=False)
             message = f"sweep {sid} did not see the part's tags"
-            came, size = self.group_seen.get(sid, [0, False])[0], self.group_size.get(sid)
-            if size is not None and came < size:
+            came, _, size = self.group_seen.get(sid, (0, False, 0))
+            if came < size:
                 message += (f" ({came} of its {size} passes came, the others read no tag often enough; "
                             f"no estimate {self.s.estimate_timeout:g} s after the last)")
         elif est is None or (est["status"] == "ok" and prox is None):
