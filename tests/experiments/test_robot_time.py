@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
 
+from rfcompass.core.frames import Rigid2
 from rfcompass.demo.watch import describe_robot_time, robot_costs
-from rfcompass.experiments.fetching import TIME_HEADER, failed_run, time_row
+from rfcompass.experiments.fetching import HEADER, TIME_HEADER, failed_run, row, said_chance, time_row
+from rfcompass.grasp.model import GraspModel, plan_grasp
 
 
 def _status(clock_s, **busy):
@@ -40,10 +45,13 @@ def test_a_row_gives_the_median_per_fetch_and_the_share_of_all_its_robot_time():
 
 
 def test_a_row_says_the_grasps_mean_chance_beside_the_share_of_closes_that_held():
-    from rfcompass.experiments.fetching import HEADER, row, said_chance
-
-    assert said_chance("remeasure: σ_lat 1.2 cm, σ_θ 3.0°: the grasp holds with a chance of 12.5% (under 97%)") \
-        == pytest.approx(0.125)
+    # the chance read back from the reason the grasp service gives (the task state carries that text),
+    # with misses and without
+    m = GraspModel(0.05, 0.4, 0.075)
+    cov = np.diag([0.02 ** 2, 0.02 ** 2, math.radians(5) ** 2])
+    for misses in ((), (Rigid2(0.5, 0.0, 0.0),)):
+        plan = plan_grasp(m, 0.5, 0.0, 0.0, cov, p_go=0.97, misses=misses)
+        assert said_chance(f"{plan.decision}: {plan.reason}") == pytest.approx(plan.probability, abs=5e-4)
     assert said_chance("out_of_reach: part centre is 0.80 m from the arm mount") is None
     base = failed_run("x", 1.0)
     rs = [{**base, "ok": True, "first": True, "robot_s": 60.0, "passes": 4, "err_m": 0.01, "yaw_err": 0.01,
