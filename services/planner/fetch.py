@@ -91,7 +91,9 @@ class PlannerSettings:
         grasped with 10, 50 with 20; docs/benchmarks.md), at 1–11 min more of robot time for those
         fetches. The ``paper`` profile keeps 10.
     lost_scans : int
-        Scans in a row without an estimate before the task gives up.
+        Scans in a row without an estimate before the task gives up (the default policy,
+        :class:`~rfcompass.planner.informed.InformedFetch`, explores from elsewhere instead while
+        navigating, until its exploration is spent).
     mode : str
         ``fetch`` (navigate, position, grasp), ``navigate`` (end once the part is in reach) or
         ``localize`` (start positioning, end where the grasp would be planned).

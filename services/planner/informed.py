@@ -31,7 +31,9 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     within ``ghost_range`` of where the base now stands, a ghost that a scan from afar took for the
     part, which is then dropped —, the base drives to the next point
     of rings round where the fetch started (four ``explore`` m out, eight twice as far, ... at most
-    ``max_explores``) and scans from there.
+    ``max_explores``) and scans from there. So it does after ``lost_scans`` scans in a row that
+    placed nothing, whatever their passes read and wherever the last estimate was (it is dropped:
+    none of them confirmed it); the task gives up only once the exploration is spent.
 positioning — the hand goes over the estimate: that is where the grasp will be made, and the hand's
     own tags then sit next to the part's, where the partitions are finest (§4.2.B). Then the
     grasp service is asked. Two fine scans in a row that place nothing say the part is not where
@@ -367,6 +369,16 @@ class InformedFetch(FetchTask):
                     # next point round the start
                     return self._explore(why)
             if self.lost >= self.s.lost_scans:
+                if self.phase == "navigating" and self.i.explore > 0 and self.explored < self.i.max_explores:
+                    # this spot places nothing, whatever its passes read (a reflection placed from
+                    # afar, or a part beyond where these passes cross): look from the next point
+                    # round the start rather than give up; what the last estimate said was not
+                    # confirmed by any of these scans and is dropped
+                    why = f"{self.lost} scans in a row here placed nothing"
+                    if self.last is not None:
+                        why += f", though the last estimate put it {math.hypot(self.last.x, self.last.y):.1f} m away"
+                    self.last, self.focus = None, None
+                    return self._explore(why)
                 return self._do(Finish(False, f"no estimate of {self.part.name} in {self.lost} scans in a row"))
             if self.phase != "navigating" and self.lost >= 2:
                 # two fine scans with the hand where the estimate is placed nothing: the part is not

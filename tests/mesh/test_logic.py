@@ -368,7 +368,7 @@ def test_a_four_sided_scan_without_an_estimate_drives_towards_where_one_pass_rea
     rob = CAT.robot("youbot")
     hand = rob.default_hand
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3),
-                         InformedSettings(max_searches=2))
+                         InformedSettings(max_searches=2, explore=0.0))
     assert task.start().plan["passes"] == 2
     # the two-pass coarse scan: one pass read the part 3 m away, 60° left: first all four sides from here
     again = task.on_observation(Observation(None, {}, hand, (1.5, 1.5 * math.sqrt(3))))
@@ -386,7 +386,7 @@ def test_a_four_sided_scan_without_an_estimate_drives_towards_where_one_pass_rea
     assert isinstance(move, MoveBase) and move.target.x == pytest.approx(1.5) and task.search_moves == 2
     task.after_base_move(move.target)
     task.on_motion_done(True)
-    # the searches spent: lost scans end the task, however often a pass reads it
+    # the searches spent (and no exploring): lost scans end the task, however often a pass reads it
     assert isinstance(task.on_observation(Observation(None, {}, hand, (2.0, 0.0))), Scan)
     assert isinstance(task.on_observation(Observation(None, {}, hand, (2.0, 0.0))), Scan)
     end = task.on_observation(Observation(None, {}, hand, (2.0, 0.0)))
@@ -396,7 +396,8 @@ def test_a_four_sided_scan_without_an_estimate_drives_towards_where_one_pass_rea
 def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
     """No pass read the part at all: the base visits the points ``explore`` m ahead, left, behind and
     right of where the fetch started (carried through the moves), then twice as far between them, a
-    four-sided scan at each; a scan that read the part but placed nothing does not explore."""
+    four-sided scan at each; a scan that read the part but placed nothing does not explore at once,
+    only after ``lost_scans`` of them."""
     from rfcompass.planner.informed import InformedFetch, InformedSettings
 
     rob = CAT.robot("youbot")
@@ -423,7 +424,36 @@ def test_a_four_sided_scan_that_read_nothing_explores_round_the_start():
     read = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
     read.start()
     acts = [read.on_observation(Observation(None, {}, hand)) for _ in range(3)]  # read, not placed, no focus
-    assert [type(a) for a in acts] == [Scan, Scan, Finish] and read.explored == 0
+    assert [type(a) for a in acts] == [Scan, Scan, MoveBase] and read.explored == 1
+    assert "3 scans in a row here placed nothing" in acts[-1].why
+
+
+def test_scans_that_place_nothing_explore_from_elsewhere_until_the_exploration_is_spent():
+    """``lost_scans`` scans in a row that read the part but placed nothing, with an estimate from
+    afar that none of them confirmed: the estimate is dropped and the base explores round the
+    start, as many times as ``max_explores`` allows; then the task gives up."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=2),
+                         InformedSettings(explore=2.0, max_explores=2, max_searches=0))
+    task.start()
+    task.last = Estimate(4.0, 0.0, 0.0, np.diag([0.3**2, 0.3**2, 0.5**2]))  # placed from afar, carried
+    for k in (1, 2):
+        assert isinstance(task.on_observation(Observation(None, {}, hand)), Scan)
+        act = task.on_observation(Observation(None, {}, hand))
+        assert isinstance(act, MoveBase) and task.explored == k and task.last is None
+        assert "exploring" in act.why and "scans in a row here placed nothing" in act.why
+        if k == 1:
+            assert "the last estimate put it 4.0 m away" in act.why
+        while isinstance(act, MoveBase):
+            task.after_base_move(act.target)
+            act = task.on_motion_done(True)
+        assert isinstance(act, Scan) and act.plan["passes"] == 4
+    assert isinstance(task.on_observation(Observation(None, {}, hand)), Scan)
+    end = task.on_observation(Observation(None, {}, hand))
+    assert isinstance(end, Finish) and not end.success and "2 scans in a row" in end.reason
 
 
 def test_an_estimate_that_a_four_sided_scan_there_cannot_read_was_a_ghost_and_the_fetch_explores():
@@ -506,7 +536,8 @@ def test_without_a_one_pass_focus_the_planner_does_not_search():
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(lost_scans=3))
     task.start()
     acts = [task.on_observation(Observation(None, {}, rob.default_hand)) for _ in range(3)]
-    assert [type(a) for a in acts] == [Scan, Scan, Finish] and task.search_moves == 0
+    assert [type(a) for a in acts] == [Scan, Scan, MoveBase] and task.search_moves == 0
+    assert "exploring" in acts[-1].why  # the lost scans explore from elsewhere, never a search
 
 
 def test_a_one_pass_focus_is_carried_through_a_base_move():
