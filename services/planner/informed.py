@@ -16,7 +16,10 @@ navigating — the decision is where to drive. A **coarse scan** (few, fast pass
     part in reach); otherwise it scans coarsely again. An estimate whose centre is within reach
     but too uncertain to be sure of it, with no move left to make (the stand-off less
     ``nav_sigmas`` σ at most ``min_step`` away),
-    counts as in reach too: the fine scans from here shrink its uncertainty, base steps would not —
+    counts as in reach too — after the base has driven the rest of the way to the stand-off at once,
+    without a scan, when that is more than ``position_tol`` (stopping short left the part at the
+    edge of the arm's reach, outside it as often as in) —: the fine scans from here shrink its
+    uncertainty, base steps would not —
     but when its σ towards the arm's mount exceeds ``settle_sigma``, a coarse scan round all four
     sides checks it first, once per spot (a scan from afar that mistook a reflection for the part
     leaves such an estimate metres off, and the hand would go over nothing).
@@ -251,6 +254,7 @@ class InformedFetch(FetchTask):
         self.goal: Rigid2 | None = None  # the exploration's point still to reach (base frame, carried)
         self.explored = 0  # points of the exploration visited
         self.checked = False  # a settled but uncertain estimate was checked by a scan from this spot
+        self.approached = False  # the last estimate's remaining way to the stand-off was driven
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -314,6 +318,18 @@ class InformedFetch(FetchTask):
             return self._reached(e)
         if not self.settled(e):
             return None
+        gap = e.distance - self.s.standoff
+        if gap > self.s.position_tol and not self.approached:
+            # no step left by nav_gap's measure (half the way, or stopping 2 σ short), but the stand-off
+            # is still ahead: drive the rest of the way at once, no scan (the odometry carries the
+            # estimate); stopping here left the part at the edge of the arm's reach, where the
+            # estimate's few centimetres put it outside as often as in
+            self.approached = True
+            self.nav_steps += 1
+            self.path += gap
+            yaw = e.phi if self.s.face_part else 0.0
+            return self._do(MoveBase(Rigid2(gap * math.cos(e.phi), gap * math.sin(e.phi), yaw),
+                                     f"the last {gap * 100:.0f} cm to the stand-off"))
         if self.checked or self.sigma_to_mount(e) <= self.i.settle_sigma:
             return self._reached(e)
         self.checked = True
@@ -395,6 +411,7 @@ class InformedFetch(FetchTask):
             return self.coarse_scan() if self.phase == "navigating" else self.fine_scan()
         self.lost = 0
         self.step += 1
+        self.approached = False
         self.last = e = obs.estimate
         if self.phase == "navigating":
             return self._navigate(e)

@@ -310,7 +310,12 @@ def test_an_uncertain_estimate_in_reach_with_no_move_left_positions_the_hand_ins
 
     task, act = first_action(0.75)
     assert not task.reachable(task.last) and task.settled(task.last)
-    assert isinstance(act, MoveHand) and task.phase == "positioning" and task.nav_steps == 0
+    # the last 10 cm to the stand-off first, at once (no scan), then the hand
+    assert isinstance(act, MoveBase) and act.target.x == pytest.approx(0.75 - 0.65) and task.nav_steps == 1
+    task.after_base_move(act.target)
+    act = task.on_motion_done(True)
+    assert not task.reachable(task.last) and task.settled(task.last)
+    assert isinstance(act, MoveHand) and task.phase == "positioning" and task.nav_steps == 1
     task, act = first_action(1.2)  # out of reach: drives, short of the stand-off by 2 σ
     assert not task.settled(task.last)
     assert isinstance(act, MoveBase) and act.target.x == pytest.approx(1.2 - 0.65 - 2 * 0.1)
@@ -318,6 +323,34 @@ def test_an_uncertain_estimate_in_reach_with_no_move_left_positions_the_hand_ins
     cov = np.diag([0.5**2, 0.5**2, 0.2**2])
     task, act = first_action(2.5)
     assert isinstance(act, MoveBase) and act.target.x == pytest.approx(0.5 * (2.5 - 0.65))
+
+
+def test_a_settled_estimate_short_of_the_stand_off_drives_the_rest_at_once_and_is_then_truly_in_reach():
+    """The centre 0.59 m from the arm's mount at σ 5 cm (the end of a navigation run at 2a7269f, whose
+    part was truly 0.67 m from it, outside the 0.655 m reach): no step left by nav_gap (half of the 9
+    cm to the stand-off is under min_step), so navigating used to end there. Now the base drives the
+    9 cm at once and, the estimate carried by the odometry, the part is two σ inside the reach:
+    the navigate mode ends without a scan. Within ``position_tol`` of the stand-off, no move."""
+    from rfcompass.planner.informed import InformedFetch
+
+    rob = CAT.robot("youbot")
+    hand = rob.default_hand
+    cov = np.diag([0.05**2, 0.05**2, 0.1**2])
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(mode="navigate"))
+    task.start()
+    e = Estimate(0.73, -0.11, 0.0, cov)
+    act = task.on_observation(Observation(e, {}, hand))
+    assert task.settled(e) and not task.reachable(e)
+    assert isinstance(act, MoveBase) and "to the stand-off" in act.why
+    assert math.hypot(act.target.x, act.target.y) == pytest.approx(e.distance - task.s.standoff)
+    task.after_base_move(act.target)
+    assert task.last.distance == pytest.approx(task.s.standoff) and task.reachable(task.last)
+    end = task.on_motion_done(True)
+    assert isinstance(end, Finish) and end.success
+    near = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(mode="navigate"))
+    near.start()
+    act = near.on_observation(Observation(Estimate(0.665, 0.0, 0.0, np.diag([0.1**2, 0.1**2, 0.1**2])), {}, hand))
+    assert isinstance(act, Finish) and near.nav_steps == 0  # settled, 1.5 cm from the stand-off: no move
 
 
 def test_a_settled_estimate_too_uncertain_is_checked_by_one_scan_round_four_sides_first():
@@ -332,16 +365,16 @@ def test_a_settled_estimate_too_uncertain_is_checked_by_one_scan_round_four_side
     wide = np.diag([0.38**2, 0.38**2, 0.5**2])
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
     task.start()
-    act = task.on_observation(Observation(Estimate(0.75, 0.0, 0.0, wide), {}, hand))
+    act = task.on_observation(Observation(Estimate(0.66, 0.0, 0.0, wide), {}, hand))
     assert task.settled(task.last) and not task.reachable(task.last)
     assert isinstance(act, Scan) and act.plan["passes"] == 4 and "checked from here" in act.why
     assert task.phase == "navigating" and task.nav_steps == 0
-    act = task.on_observation(Observation(Estimate(0.74, 0.02, 0.0, wide), {}, hand))
+    act = task.on_observation(Observation(Estimate(0.665, 0.02, 0.0, wide), {}, hand))
     assert isinstance(act, MoveHand) and task.phase == "positioning"
     # the check found the part elsewhere: drive there, and the new spot may be checked again
     task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"))
     task.start()
-    task.on_observation(Observation(Estimate(0.75, 0.0, 0.0, wide), {}, hand))
+    task.on_observation(Observation(Estimate(0.66, 0.0, 0.0, wide), {}, hand))
     move = task.on_observation(Observation(Estimate(3.0, 1.0, 0.0, np.diag([0.2**2, 0.2**2, 0.5**2])), {}, hand))
     assert isinstance(move, MoveBase) and task.checked
     task.after_base_move(move.target)
