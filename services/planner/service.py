@@ -178,7 +178,8 @@ class PlannerNode:
         self.proximity: OrderedDict[str, Message] = OrderedDict()
         self.sweeps_without_part: set[str] = set()
         self.missing_sweeps = 0  # scans taken as reading none of the part with some of their sweeps never come
-        self.group_seen: dict[str, list] = {}  # group -> [sweeps come, any with the part's tags, group size]
+        # group -> [sweeps come, any with the part's tags, group size, empty sweeps (no tag read often enough)]
+        self.group_seen: dict[str, list] = {}
         self.last_obs_estimate: Message | None = None
         self.hand = catalog.robot(r).default_hand
         self.finished = 0
@@ -388,8 +389,9 @@ class PlannerNode:
             seen = self.group_seen.get(self.wait[1])
             if seen is not None and seen[0] > 0 and not seen[1]:
                 # some of the scan's sweeps came, none with the part's tags, and no estimate in
-                # ``estimate_timeout`` after the last: the others were not made (the sensing drops a
-                # pass that read no tag often enough) and no stage will place the part from these
+                # ``estimate_timeout`` after the last: the others were not made (a sensing that drops
+                # a pass that read no tag often enough; ours publishes it as an empty sweep, which
+                # completes the group at once) and no stage will place the part from these
                 # — the scan read none of it, which the task acts on (exploring, say) as when all
                 # its sweeps come without the part; not a timeout to scan again after
                 self.sweeps_without_part.add(self.wait[1])
@@ -490,8 +492,9 @@ class PlannerNode:
             # come before them, so the wait runs from the latest one
             self._arm_timer(self.s.estimate_timeout, self.on_scan_timeout)
         epcs = {t.epc for t in self.task.part.tags}
-        seen = self.group_seen.setdefault(msg["group"], [0, False, int(msg["group_size"])])
+        seen = self.group_seen.setdefault(msg["group"], [0, False, int(msg["group_size"]), 0])
         seen[0] += 1
+        seen[3] += not msg["epcs"]  # a pass that kept no tag (tag_sensing's empty sweep)
         seen[1] = seen[1] or bool(epcs & set(msg["epcs"]))
         if seen[0] >= msg["group_size"] and not seen[1]:
             self.sweeps_without_part.add(msg["group"])
@@ -517,7 +520,9 @@ class PlannerNode:
             self.sweeps_without_part.discard(sid)
             obs = Observation(None, {}, self.hand, read=False)
             message = f"sweep {sid} did not see the part's tags"
-            came, _, size = self.group_seen.get(sid, (0, False, 0))
+            came, _, size, empty = self.group_seen.get(sid, (0, False, 0, 0))
+            if empty:
+                message += f" ({empty} of its {size} passes read no tag often enough)"
             if came < size:
                 message += (f" ({came} of its {size} passes came, the others read no tag often enough; "
                             f"no estimate {self.s.estimate_timeout:g} s after the last)")

@@ -3,8 +3,12 @@
 Subscribes ``{prefix}/{reader}/reads`` (``rfc.reads`` batches), puts each pass back together
 (:class:`rfcompass.tag_sensing.convert.PassAssembler`), builds the sweep with
 :func:`rfcompass.tag_sensing.assemble_sweep` and publishes it on ``{prefix}/{reader}/sweep``
-(``rfc.sweep``). A pass that yields no sweep (no tag with enough reads) is counted as rejected
-and logged.
+(``rfc.sweep``). A pass of which no tag was read often enough (``min_reads``, ``min_coverage``)
+is published as an **empty sweep** — no tags, the track's antenna positions, every tag it read in
+``dropped`` with why — and counted (``empty_sweeps``): the pass was made, and the scan's consumers
+(the proximity stage combining a scan's sweeps, the planner waiting for its estimate) act on the
+sweeps that came at once instead of waiting out their timeouts for one that never would. A pass
+that is unusable itself (the antenna did not move, NaN) is counted as rejected and logged.
 
 Nothing is lost silently. Batches carry their ``seq`` within the pass and the last one says so:
 a batch missing before a later one (a gap), a pass whose last batch has not come
@@ -17,9 +21,9 @@ through an advanced subscriber, which finds the gap in the publisher's sequence 
 batches, in its heartbeat), queries the cache and delivers them in order; what the cache no longer
 holds is counted ``missed`` in the status (``keys``). An incomplete pass is completed from the
 batches that arrived — the sweep is assembled when they still cover enough of the track
-(``min_coverage``, ``min_reads``), the same test as for any pass — or else counted lost (the
-planner scans again when no estimate comes). The status counts it all (``gaps``, ``stalls``,
-``late``, ``passes_incomplete``, ``passes_recovered``, ``passes_lost``).
+(``min_coverage``, ``min_reads``), the same test as for any pass — or else counted lost and
+published empty, as any pass that kept no tag. The status counts it all (``gaps``, ``stalls``,
+``late``, ``passes_incomplete``, ``passes_recovered``, ``passes_lost``, ``empty_sweeps``).
 """
 
 from __future__ import annotations
@@ -81,6 +85,7 @@ class TagSensingNode:
         self.incomplete = 0  # passes with batches lost or a last batch that never came
         self.recovered = 0  # ... that still gave a sweep
         self.lost = 0  # ... that did not
+        self.empty = 0  # passes published as empty sweeps (no tag read often enough)
 
     def on_reads(self, msg: Message, key: str) -> None:
         if msg["reader"] != self.s.reader:
@@ -101,13 +106,19 @@ class TagSensingNode:
             self.incomplete += 1
             self.svc.log.warning("%s: completing it from the batches that arrived", done.describe())
         try:
-            sweep = assemble_sweep(p, self.cfg)  # InputError when no tag survives: counted, logged
+            sweep = assemble_sweep(p, self.cfg, empty_ok=True)  # InputError for an unusable pass: counted, logged
         except InputError as exc:
             if not done.complete:
                 self.lost += 1
                 raise InputError(f"{done.describe()}; what arrived gives no sweep: {exc}") from exc
             raise
-        if not done.complete:
+        if not sweep.epcs:
+            self.empty += 1
+            if not done.complete:
+                self.lost += 1
+            self.svc.log.info("%s: no tag read often enough (%s); published as an empty sweep", done.describe(),
+                              "; ".join(f"{k}: {v}" for k, v in sweep.dropped.items()) or "no reads")
+        elif not done.complete:
             self.recovered += 1
         self.sweeps += 1
         self.tags_with_notes += len(sweep.notes)
@@ -125,7 +136,7 @@ def main(settings: Settings, zconf) -> int:
                              "open_passes": len(a.open), "abandoned_passes": a.abandoned,
                              "gaps": a.gaps, "stalls": a.stalls, "late": a.late,
                              "passes_incomplete": node.incomplete, "passes_recovered": node.recovered,
-                             "passes_lost": node.lost}
+                             "passes_lost": node.lost, "empty_sweeps": node.empty}
         svc.ready()
         svc.run()
     return 0

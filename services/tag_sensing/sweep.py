@@ -840,13 +840,27 @@ def _line_at(x: np.ndarray, y: np.ndarray, x0: float) -> float:
     return float(np.mean(y))
 
 
-def assemble_sweep(p: Pass, config: SweepConfig | None = None) -> Sweep:
+class NoTagError(InputError):
+    """A pass of which no tag survives (no reads, or none often enough): ``dropped`` says why per tag."""
+
+    def __init__(self, message: str, dropped: dict[str, str] | None = None):
+        super().__init__(message)
+        self.dropped = dict(dropped or {})
+
+
+def assemble_sweep(p: Pass, config: SweepConfig | None = None, empty_ok: bool = False) -> Sweep:
     """Group a pass's reads by tag, place them on the track and resample them (see module doc).
+
+    With ``empty_ok`` a pass of which no tag survives gives an *empty* sweep (:func:`empty_sweep`:
+    no tags, the track's antenna positions, every tag read in ``dropped`` with why) instead of the
+    error: the pass was made, and a scan's consumers need not wait for a sweep that will not come.
 
     Raises
     ------
+    NoTagError
+        No read falls inside the odometry, or no tag survives the thresholds (without ``empty_ok``).
     InputError
-        No read falls inside the odometry, or no tag survives the thresholds.
+        The pass itself is unusable (the antenna did not move, NaN, an unknown channel).
     """
     cfg = config or SweepConfig()
     reads, odo = p.reads, p.odometry
@@ -855,12 +869,39 @@ def assemble_sweep(p: Pass, config: SweepConfig | None = None) -> Sweep:
     if cfg.antenna_id is not None:
         keep &= reads.antenna_id == cfg.antenna_id
     reads = reads.select(keep)
-    if len(reads) == 0:
-        raise InputError(f"pass {p.pass_id}: no read falls inside the reader odometry's time span")
-    return build_sweep(reads.epc, reads.timestamp_us, odo.antenna_xyz(reads.timestamp_us),
-                       phase_to_rad(reads.phase_raw), reads.rssi_dbm, p.plan.frequency(reads.channel_index),
-                       cfg, sweep_id=p.pass_id, frame=odo.frame,
-                       track_xyz=odo.antenna_xyz(odo.timestamp_us))
+    try:
+        if len(reads) == 0:
+            raise NoTagError(f"pass {p.pass_id}: no read falls inside the reader odometry's time span")
+        return build_sweep(reads.epc, reads.timestamp_us, odo.antenna_xyz(reads.timestamp_us),
+                           phase_to_rad(reads.phase_raw), reads.rssi_dbm, p.plan.frequency(reads.channel_index),
+                           cfg, sweep_id=p.pass_id, frame=odo.frame,
+                           track_xyz=odo.antenna_xyz(odo.timestamp_us))
+    except NoTagError as exc:
+        if not empty_ok:
+            raise
+        return empty_sweep(p, cfg, exc.dropped)
+
+
+def empty_sweep(p: Pass, config: SweepConfig | None = None, dropped: dict[str, str] | None = None) -> Sweep:
+    """The sweep of a pass that kept no tag: no rows, the ``n_positions`` antenna positions along the
+    track the odometry gives (as :func:`build_sweep` bins them), ``dropped`` as given."""
+    cfg = config or SweepConfig()
+    odo = p.odometry
+    track = np.asarray(odo.antenna_xyz(odo.timestamp_us), float)
+    origin, u = track_axis(track)
+    s_span = (track - origin) @ u
+    s_lo, s_hi = float(s_span.min()), float(s_span.max())
+    if s_hi - s_lo < 1e-3:
+        raise InputError(f"pass {p.pass_id}: the antenna did not move (track shorter than 1 mm)")
+    m = cfg.n_positions
+    edges = np.linspace(s_lo, s_hi, m + 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    antenna = origin[None, :] + centres[:, None] * u[None, :]
+    antenna[:, 2] = track[:, 2].mean()
+    ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(p.plan.frequencies_hz))
+    return Sweep((), antenna, np.zeros((0, m), complex), ref, sweep_id=p.pass_id, frame=odo.frame,
+                 t_start_us=int(odo.timestamp_us[0]), t_end_us=int(odo.timestamp_us[-1]), reads_per_tag=(),
+                 dropped=dict(dropped or {}))
 
 
 def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarray, phase_rad: np.ndarray,
@@ -886,7 +927,7 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     cfg = config or SweepConfig()
     epc = np.asarray(epc)
     if len(epc) == 0:
-        raise InputError(f"pass {sweep_id}: no reads")
+        raise NoTagError(f"pass {sweep_id}: no reads")
     order = np.argsort(np.asarray(timestamp_us), kind="stable")
     epc, t_us = epc[order], np.asarray(timestamp_us)[order]
     xyz = np.asarray(antenna_xyz, float)[order]
@@ -963,7 +1004,7 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
         epcs.append(tag)
         counts.append(len(idx))
     if not epcs:
-        raise InputError(f"pass {sweep_id}: no tag was read often enough ({dropped})")
+        raise NoTagError(f"pass {sweep_id}: no tag was read often enough ({dropped})", dropped)
     return Sweep(tuple(epcs), antenna, np.vstack(rows), ref, sweep_id=sweep_id, frame=frame,
                  t_start_us=int(t_us[0]), t_end_us=int(t_us[-1]), reads_per_tag=tuple(counts), dropped=dropped,
                  notes=notes)

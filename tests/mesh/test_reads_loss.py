@@ -97,10 +97,36 @@ def test_tag_sensing_recovers_a_pass_with_a_gap_and_counts_one_it_cannot():
     for b in good[:1] + good[2:]:
         node.on_reads(msg(b), "rfc/reader/reads")
     assert len(svc.published) == 1 and (node.incomplete, node.recovered, node.lost) == (1, 1, 0)
-    # a pass of which only its first batch came, and then nothing: too little to make a sweep
+    # a pass of which only its first batch came, and then nothing: too little to make a sweep of; it
+    # is published empty (no tags, each tag it read in dropped), so that no consumer waits for it
     short = batches(make_pass("p2"))
     node.on_reads(msg(short[0]), "rfc/reader/reads")
     node.assembler.open["p2"].seen -= 100.0  # as if the stall time had passed
     node.check_stalls()
-    assert len(svc.published) == 1 and (node.incomplete, node.recovered, node.lost) == (2, 1, 1)
+    assert len(svc.published) == 2 and (node.incomplete, node.recovered, node.lost, node.empty) == (2, 1, 1, 1)
+    empty = svc.published[-1]
+    assert empty["sweep_id"] == "p2" and list(empty["epcs"]) == [] and empty["dropped"]
+    assert all("min_reads" in why or "min_coverage" in why for why in empty["dropped"].values())
     assert node.assembler.stalls == 1 and node.assembler.gaps == 1
+
+
+def test_a_pass_that_kept_no_tag_is_an_empty_sweep_on_the_wire_and_an_error_elsewhere():
+    """assemble_sweep raises for a pass of which no tag survives unless asked for the empty sweep
+    (as the service does): no rows, the track's n_positions antenna positions, why per tag; it
+    validates as rfc.sweep and reads back. A pass whose antenna never moved stays an error."""
+    from rfcompass.tag_sensing import SweepConfig, assemble_sweep
+    from rfcompass.tag_sensing.convert import sweep_body, sweep_from_body
+    from rfcompass.tag_sensing.sweep import NoTagError
+
+    p = make_pass("p3")
+    cfg = SweepConfig(min_reads=10_000)
+    with pytest.raises(NoTagError, match="no tag was read often enough"):
+        assemble_sweep(p, cfg)
+    sw = assemble_sweep(p, cfg, empty_ok=True)
+    assert sw.epcs == () and sw.iq.shape == (0, cfg.n_positions) and sw.antenna_xyz.shape == (cfg.n_positions, 3)
+    assert sw.dropped and all("min_reads 10000" in why for why in sw.dropped.values())
+    full = assemble_sweep(p, SweepConfig())
+    assert np.allclose(sw.antenna_xyz[:, :2], full.antenna_xyz[:, :2], atol=0.02)  # the same track
+    m = codec.decode(codec.encode("rfc.sweep", sweep_body(sw, "reader"), frame=sw.frame))
+    back = sweep_from_body(m.body, m.frame)
+    assert back.epcs == () and back.iq.shape == (0, cfg.n_positions) and back.dropped == sw.dropped

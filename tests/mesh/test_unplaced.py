@@ -457,3 +457,45 @@ def test_a_scan_whose_other_passes_never_come_and_that_read_none_of_the_part_is_
     planner.on_scan_reply(_scan_reply(nxt["scan_id"], "none", "done"))
     svc.timers[-1].fn()
     assert planner.retries == 1 and planner.missing_sweeps == 1
+
+
+def _empty(sweep):
+    """What tag_sensing publishes for a pass that kept no tag: no rows, the track's antenna positions."""
+    from rfcompass.tag_sensing.sweep import Sweep
+
+    return Sweep((), sweep.antenna_xyz, np.zeros((0, sweep.n_positions), complex), sweep.frequency_hz,
+                 sweep_id=sweep.sweep_id, frame=sweep.frame, t_start_us=sweep.t_start_us, t_end_us=sweep.t_end_us,
+                 dropped={t.epc: "12 reads < min_reads 40" for t in ROBOT.tags[:2]})
+
+
+def test_an_empty_sweep_completes_its_scan_at_once_for_the_proximity_and_the_planner(demo_scan, monkeypatch):
+    """A pass that kept no tag comes as an empty sweep (tag_sensing): the proximity stage computes the
+    scan from the other three at once, not after its group timeout, and leaves the empty one out; the
+    planner, the scan's other sweeps far from the part, tells the task the scan read none of it at once,
+    not after its 30 s estimate timeout (a four-sided scan far from the part used to cost that)."""
+    from rfcompass.proximity import service
+
+    clock = [0.0]
+    monkeypatch.setattr(service.time, "monotonic", lambda: clock[0])
+    node, svc = _proximity_node()
+    stub = Placed()
+    node.method_for = lambda robot: stub
+    msgs = _sweep_messages([*demo_scan[0][:3], _empty(demo_scan[0][3])], "e")
+    assert list(msgs[3]["epcs"]) == [] and msgs[3]["dropped"]  # valid rfc.sweep v2 on the wire
+    for m in msgs:
+        node.on_sweep(m, "rfc/reader/sweep")
+    assert stub.calls == [3] and [m["sweep_id"] for _, m in svc.of("rfc.proximity")] == ["e"]
+    # the planner: three sweeps with only the robot's tags, and the empty one
+    planner, psvc = _planner()
+    (_, first, _), = psvc.requests
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "far", "accepted"))
+    planner.on_scan_reply(_scan_reply(first["scan_id"], "far", "done"))
+    robot_epcs = {t.epc for t in ROBOT.tags}
+    far = [_keep(sw, robot_epcs) for sw in demo_scan[0][:3]] + [_empty(demo_scan[0][3])]
+    before = len(psvc.requests)
+    for m in _sweep_messages(far, "far"):
+        planner.on_sweep(m, "rfc/reader/sweep")
+    said = [m for _, m in psvc.of("rfc.task.state")][-1]["message"]
+    assert "did not see the part's tags (1 of its 4 passes read no tag often enough)" in said, said
+    assert len(psvc.requests) == before + 1  # the next scan, asked without waiting for a timer
+    assert planner.retries == 0 and planner.missing_sweeps == 0
