@@ -64,7 +64,7 @@ from . import ROOMS, Panel, Realism, Scatterer, Scene, Surface, Track, World, co
 from .clock import SimClock
 from .motion import MAX_STEP, Motion, check_reach
 from .realism import STREAM_CONTACT
-from .tracks import drive_order, drives, scan_plan
+from .tracks import drive_order, drives, keep_left, scan_plan
 
 LAYOUTS = ("fetch", "reach")
 TRACK_PLANS = ("follow", "scan")
@@ -580,19 +580,23 @@ class WorldNode:
                               "a plan may only give the number of passes and their speed")
             tracks = [self.scene.tracks[(self.passes + i) % len(self.scene.tracks)] for i in range(n)]
             return [dataclasses.replace(t, speed=speed) for t in tracks]
-        anchor = self.world.robot.base2world
+        robot = anchor = self.world.robot.base2world
         part = self.world.parts.get(self.s.part)
         if self.s.reader_placement == "between" and part is not None:
             anchor = Rigid2((anchor.x + part.x) / 2, (anchor.y + part.y) / 2, anchor.yaw)
         if self.s.track_plan == "scan":
             try:
-                return scan_plan(anchor, self.scene.room.size, n, stand, length, speed=speed, looks=looks,
-                                 near=self.reader_at if self.s.pass_order == "shortest" else None)
+                tracks = scan_plan(anchor, self.scene.room.size, n, stand, length, speed=speed, looks=looks,
+                                   near=self.reader_at if self.s.pass_order == "shortest" else None)
             except ValueError as exc:
                 raise Refused("geometry", f"no scan possible here: {exc}") from exc
-        if looks is not None:
+        elif looks is not None:
             raise Refused("bad_request", "look directions need track_plan 'scan' (this reader follows the robot)")
-        return follow_tracks(anchor, self.scene.room.size, min(n, MAX_TRACKS["follow"]), stand, length, speed)
+        else:
+            tracks = follow_tracks(anchor, self.scene.room.size, min(n, MAX_TRACKS["follow"]), stand, length, speed)
+        # round another anchor, a pass may have the manipulator beyond it: driven the other way, the
+        # manipulator stays on the antenna's left, as every pass round it has it
+        return tracks if anchor is robot else keep_left(tracks, (robot.x, robot.y))
 
     def scan_cost(self, tracks: list[Track]) -> tuple[float, float, list[float]]:
         """(duration s, reader path m, transit before each pass s) of driving ``tracks`` from where

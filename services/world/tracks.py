@@ -16,6 +16,7 @@ mirror image (a scan plan fixes the side; the reader robot need not know more of
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Sequence
@@ -37,6 +38,25 @@ def track_at(centre_xy, look_angle: float, stand: float = 2.0, length: float = 1
     start = mid - 0.5 * length * u
     return Track(start=(float(start[0]), float(start[1])), heading=float(math.remainder(heading, 2 * math.pi)),
                  length=length, speed=speed, height=height)
+
+
+def keep_left(tracks: Sequence[Track], point) -> list[Track]:
+    """``tracks`` with every one that has ``point`` (room frame) on the antenna's right driven the other
+    way (from its end to its start): the same line, the reader's dipole sees alike both ways, and the
+    manipulator's side is the one ``multitrack`` takes it on. Passes round another anchor than the
+    manipulator (the world's ``reader_placement: between``) need it: a pass between the manipulator
+    and the anchor has the manipulator beyond it."""
+    out = []
+    p = np.asarray(point, float)[:2]
+    for t in tracks:
+        u = np.array([math.cos(t.heading), math.sin(t.heading)])
+        rel = p - np.asarray(t.start, float)
+        if u[0] * rel[1] - u[1] * rel[0] < 0:  # right of travel
+            end = t.end
+            t = dataclasses.replace(t, start=(float(end[0]), float(end[1])),
+                                    heading=float(math.remainder(t.heading + math.pi, 2 * math.pi)))
+        out.append(t)
+    return out
 
 
 def ring_tracks(centre_xy, n: int, start_angle: float, step: float = 0.5 * math.pi, stand: float = 2.0,

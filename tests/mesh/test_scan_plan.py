@@ -141,6 +141,34 @@ def test_world_scan_follows_the_request_plan_and_counts_the_reader_robot_s_trans
     assert node.scanning is None
 
 
+@pytest.mark.parametrize("passes", [2, 4])
+def test_passes_round_the_midpoint_keep_the_manipulator_on_the_antennas_left(passes):
+    """``reader_placement: between`` (the navigation experiment) puts the passes round the midpoint of
+    the manipulator and a part 5 m away: the pass between them has the manipulator beyond it, on the
+    antenna's right as laid out round the midpoint, and multitrack, which takes the manipulator on
+    the left, calibrated that pass as its mirror image (far estimates came out behind the robot).
+    Every pass is now driven so that the manipulator is on its left; the lines stay the same."""
+    from rfcompass.world.tracks import scan_plan as plan
+
+    s = WorldSettings(seed=3, distance=5.0, room="large_hall", track_plan="scan", reader_placement="between",
+                      publish_truth=False, ideal=True)
+    node = WorldNode(FakeService(), s, CAT, background=False)
+    robot, part = node.world.robot.base2world, node.world.parts[s.part]
+    mid = Rigid2((robot.x + part.x) / 2, (robot.y + part.y) / 2, robot.yaw)
+    laid = plan(mid, node.scene.room.size, passes, s.reader_stand, s.track_length)
+
+    def left(t, p):
+        u = np.array([math.cos(t.heading), math.sin(t.heading)])
+        r = np.array([p.x, p.y]) - np.asarray(t.start)
+        return u[0] * r[1] - u[1] * r[0] > 0
+
+    assert not all(left(t, robot) for t in laid), "the scene should have a pass with the robot beyond it"
+    tracks = node.plan_scan({"passes": passes})
+    assert len(tracks) == len(laid) and all(left(t, robot) for t in tracks)
+    same_line = sorted(tuple(np.round(sorted([tuple(t.start), tuple(t.end)]), 6).ravel()) for t in tracks)
+    assert same_line == sorted(tuple(np.round(sorted([tuple(t.start), tuple(t.end)]), 6).ravel()) for t in laid)
+
+
 def test_world_follow_plan_is_as_before():
     s = WorldSettings(seed=2, distance=2.0, publish_truth=False, track_plan="follow", tracks_per_scan=2,
                       reader_stand=2.0, track_length=1.2, ideal=True)
