@@ -294,7 +294,7 @@ def run_planner(h: Harness, reference: list[Output] | None) -> list[Row]:
                     "cmd_id": m["cmd_id"], "robot": robot, "action": m.get("action", "stop"), "state": "failed",
                     "message": "the conformance recording has no more commands", "hand": {"x": 0.0, "y": 0.0,
                                                                                           "yaw": 0.0},
-                    "grasped": None}, frame=f"{robot}/base"))
+                    "grasped": None, "code": "not_ready"}, frame=f"{robot}/base"))
         end = finished()
         if end is not None:
             break
