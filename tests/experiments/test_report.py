@@ -255,9 +255,11 @@ def test_quick_report_runs_every_experiment_through_the_services(tmp_path):
     # the motion-capture swap-in drives the same planner: in LOS it reaches the part on a straight path
     los = nav[("los", "mocap")]
     assert los["ok"] and los["reached"] and los["ratio"] < 1.05, los
-    # ... and under the chair it sees nothing, so the task ends without moving
+    # ... and under the chair it sees nothing: the task explores round the start (every point a scan
+    # that places nothing), and ends once the exploration is spent, the part never in reach
     nlos = nav[("nlos", "mocap")]
-    assert not nlos["ok"] and nlos["path"] < 0.01 and "no estimate" in nlos["reason"], nlos
+    assert not nlos["ok"] and not nlos["reached"] and "no estimate" in nlos["reason"], nlos
+    assert nlos["path"] > 2.0, nlos  # it drove to the exploration's points
     acc = res["accuracy"]
     assert sorted(r["tags"] for r in acc) == [1, 2, 4]
     assert all(r["centre_error"] is not None for r in acc if r["ok"])
