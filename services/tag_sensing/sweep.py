@@ -888,15 +888,8 @@ def empty_sweep(p: Pass, config: SweepConfig | None = None, dropped: dict[str, s
     cfg = config or SweepConfig()
     odo = p.odometry
     track = np.asarray(odo.antenna_xyz(odo.timestamp_us), float)
-    origin, u = track_axis(track)
-    s_span = (track - origin) @ u
-    s_lo, s_hi = float(s_span.min()), float(s_span.max())
-    if s_hi - s_lo < 1e-3:
-        raise InputError(f"pass {p.pass_id}: the antenna did not move (track shorter than 1 mm)")
     m = cfg.n_positions
-    edges = np.linspace(s_lo, s_hi, m + 1)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    antenna = origin[None, :] + centres[:, None] * u[None, :]
+    _, _, _, antenna = _track_bins(track, m, p.pass_id)
     antenna[:, 2] = track[:, 2].mean()
     ref = float(cfg.reference_hz) if cfg.reference_hz is not None else float(np.mean(p.plan.frequencies_hz))
     return Sweep((), antenna, np.zeros((0, m), complex), ref, sweep_id=p.pass_id, frame=odo.frame,
@@ -937,16 +930,9 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     if not (np.all(np.isfinite(xyz)) and np.all(np.isfinite(phase)) and np.all(np.isfinite(amp))):
         raise InputError(f"pass {sweep_id}: NaN in antenna positions, phases or RSSI")
     span = xyz if track_xyz is None else np.asarray(track_xyz, float)
-    origin, u = track_axis(span)
-    s_all = (xyz - origin) @ u
-    s_span = (span - origin) @ u
-    s_lo, s_hi = float(s_span.min()), float(s_span.max())
-    if s_hi - s_lo < 1e-3:
-        raise InputError(f"pass {sweep_id}: the antenna did not move (track shorter than 1 mm)")
     m = cfg.n_positions
-    edges = np.linspace(s_lo, s_hi, m + 1)
-    centres = 0.5 * (edges[:-1] + edges[1:])
-    antenna = origin[None, :] + centres[:, None] * u[None, :]
+    origin, u, edges, antenna = _track_bins(span, m, sweep_id)
+    s_all = (xyz - origin) @ u
     antenna[:, 2] = xyz[:, 2].mean()
     hopping = len(np.unique(freq)) > 1
     if hopping and cfg.stitch == "joint":
@@ -1008,6 +994,20 @@ def build_sweep(epc: np.ndarray, timestamp_us: np.ndarray, antenna_xyz: np.ndarr
     return Sweep(tuple(epcs), antenna, np.vstack(rows), ref, sweep_id=sweep_id, frame=frame,
                  t_start_us=int(t_us[0]), t_end_us=int(t_us[-1]), reads_per_tag=tuple(counts), dropped=dropped,
                  notes=notes)
+
+
+def _track_bins(span: np.ndarray, m: int, sweep_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pass's straight axis and its ``m`` common antenna positions: (origin, unit direction,
+    the ``m + 1`` bin edges along it, the bins' centres (m, 3), their height still to be set).
+    :class:`InputError` when the antenna did not move."""
+    origin, u = track_axis(span)
+    s_span = (span - origin) @ u
+    s_lo, s_hi = float(s_span.min()), float(s_span.max())
+    if s_hi - s_lo < 1e-3:
+        raise InputError(f"pass {sweep_id}: the antenna did not move (track shorter than 1 mm)")
+    edges = np.linspace(s_lo, s_hi, m + 1)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    return origin, u, edges, origin[None, :] + centres[:, None] * u[None, :]
 
 
 def _resolve_ambiguity(codes: np.ndarray, s: np.ndarray, phase: np.ndarray, amp: np.ndarray, freq: np.ndarray,
