@@ -189,6 +189,8 @@ class GraspPlan:
 _SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: one estimate, one answer
 _UNIFORM = np.random.default_rng(20131004).uniform(-np.pi / 2, np.pi / 2, 4000)
 GAUSSIAN = ((1.0, 1.0),)  # an error mix of one component: the estimate's covariance as it comes
+SEARCH_STEPS = 6  # without a search range: how many of the gripper's slacks across the part the search may go, each way
+MISS_TRUST = 0.8  # how sure a close's outcome is of where the part is not (1 - the weight of a sample it contradicts)
 
 
 def check_mix(mix: Sequence[tuple[float, float]]) -> tuple[tuple[float, float], ...]:
@@ -264,10 +266,10 @@ def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw
 
 def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
                 misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
-                miss_trust: float = 0.8, steps: int = 6, yaw_step: float = math.radians(4.0),
+                miss_trust: float = MISS_TRUST, steps: int | None = None, yaw_step: float = math.radians(4.0),
                 arm_mount: tuple[float, float] | None = None, reach: float = math.inf,
-                outcomes: Sequence[str] = (), mix: Sequence[tuple[float, float]] = GAUSSIAN
-                ) -> tuple[Rigid2, float]:
+                outcomes: Sequence[str] = (), mix: Sequence[tuple[float, float]] = GAUSSIAN,
+                search_range: float | None = None) -> tuple[Rigid2, float]:
     """Where to close next after the gripper closed on nothing at ``misses``, and the chance it holds.
 
     A miss is evidence as well as a cost: the part is not where a close at that hand would have
@@ -278,11 +280,19 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     the part pose about the estimate are weighted by the product of those likelihoods, ``1 −
     miss_trust`` where a sample contradicts an outcome (``miss_trust`` < 1: a close may have pushed
     the part, by up to 2 cm in the world's contact model), and of the hands over the estimate
-    shifted across the part by up to ``steps`` times the gripper's slack each way, turned by 0 or
+    shifted across the part in steps of the gripper's slack, ``steps`` of them each way (6 by
+    default) or as many as reach ``search_range`` (m) when that is given, turned by 0 or
     ±``yaw_step`` / ±2 ``yaw_step``, the one whose weighted chance is highest is taken (the nearest
     to the estimate's on a tie; hands beyond ``reach`` of ``arm_mount`` are not candidates, the
     estimate's own always is). Without misses this is the hand over the estimate and
     :func:`success_probability`.
+
+    A wide ``search_range`` (25 cm) with a high ``miss_trust`` (0.99) finds a part 10–25 cm off an
+    estimate that claims 3 cm, which six slacks (7.5 cm for the youBot) and 0.8 never reach: at 0.8
+    a sample that one close contradicted keeps a fifth of its weight, and the search comes back to
+    the estimate's hand after its fingers closed on nothing there (docs/mesh.md §6). Through the
+    services it was no better over the fixed scene set (docs/benchmarks.md "2026-12-18, night"), so
+    it is not the default.
 
     With an error ``mix`` of several scales (:func:`success_probability`), the misses also weigh
     the scales: closes that a narrow covariance makes unlikely (a pad coming down on the part
@@ -304,6 +314,8 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     if not misses or total <= 0.0:
         return base, _mean(share, _holds_at(model, base, px, py, pyaw))
     step = max(model.slack, 1e-3)
+    if steps is None:
+        steps = SEARCH_STEPS if search_range is None else max(1, math.ceil(search_range / step - 1e-9))
     u = np.array([-math.sin(base.yaw), math.cos(base.yaw)])  # across the part (the closing axis)
     best, best_p, best_cost = base, -1.0, math.inf
     for k in range(-steps, steps + 1):
@@ -326,8 +338,8 @@ def _offset(hand: Rigid2, x: float, y: float) -> str:
 def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray | None, *,
                k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
                hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0, misses: Sequence[Rigid2] = (),
-               miss_trust: float = 0.8, outcomes: Sequence[str] = (),
-               mix: Sequence[tuple[float, float]] = GAUSSIAN) -> GraspPlan:
+               miss_trust: float = MISS_TRUST, outcomes: Sequence[str] = (),
+               mix: Sequence[tuple[float, float]] = GAUSSIAN, search_range: float | None = None) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -351,6 +363,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     mix : sequence of (scale, weight)
         The estimate's error as a mixture of Gaussians of its covariance times ``scale²``
         (:func:`success_probability`); the default is the covariance as it comes.
+    search_range : float
+        How far across the part (m, each way) the search after misses may close (:func:`search_hand`;
+        None: six of the gripper's slacks).
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -373,7 +388,8 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     if p_go is not None:
         if misses:
             hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes, mix=mix)
+                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes, mix=mix,
+                                  search_range=search_range)
         else:
             p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None

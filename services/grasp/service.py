@@ -57,6 +57,12 @@ class Settings(ServiceSettings):
         their Mahalanobis distances, ``(1, 0.63), (2, 0.37)``; 0.05 of it is kept on 4 so that misses
         that only a far estimate explains can say so (a search after misses weighs the components by
         them). ``[[1, 1]]``: the covariance as it comes.
+    search_range : float or None
+        How far across the part (m, each way) a close after misses may go from the estimate
+        (:func:`rfcompass.grasp.model.search_hand`); None (default): six of the gripper's slacks,
+        7.5 cm for the youBot. 0.25 with ``miss_trust`` 0.99 finds parts 10–25 cm off an estimate
+        that six slacks never reach (docs/mesh.md §6), but was no better over the fixed scene set
+        through the services (docs/benchmarks.md "2026-12-18, night"): not the default.
     """
 
     decision: str = "probability"
@@ -70,6 +76,7 @@ class Settings(ServiceSettings):
     pad_thickness: float = 0.01
     miss_trust: float = 0.8
     error_mix: tuple[tuple[float, float], ...] = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
+    search_range: float | None = None
 
     def check(self) -> None:
         from ..core.errors import ConfigError
@@ -79,6 +86,8 @@ class Settings(ServiceSettings):
             raise ConfigError(f"decision is 'probability' or 'margin', got {self.decision!r}")
         if not 0.0 < self.p_go < 1.0:
             raise ConfigError(f"p_go is a probability in (0, 1), got {self.p_go}")
+        if self.search_range is not None:
+            self.positive("search_range")
         for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad", "pad_thickness"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -125,7 +134,8 @@ class GraspNode:
         plan = plan_grasp(model, e["x"], e["y"], e["yaw"], cov, k=self.s.k, arm_mount=robot.arm_mount,
                           reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
                           hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma, misses=misses,
-                          miss_trust=self.s.miss_trust, outcomes=outcomes, mix=self.s.error_mix)
+                          miss_trust=self.s.miss_trust, outcomes=outcomes, mix=self.s.error_mix,
+                          search_range=self.s.search_range)
         self.searched += bool(misses)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {

@@ -972,6 +972,48 @@ def test_an_error_mix_with_a_tail_widens_the_search_after_misses_it_alone_explai
     assert held[mix] >= held[GAUSSIAN] + 5, held  # measured 49 against 40 of 60
 
 
+def test_a_wide_search_reaches_an_estimate_far_off_its_covariance():
+    """An estimate 12–18 cm off where it claims 3 cm (a tag placed through the robot's multipath):
+    closes near it hold nothing, and only a search that reaches that far across finds the part.
+    ``search_range`` 0.25 m with ``miss_trust`` 0.99 goes past six slacks (7.5 cm, the default)
+    once the misses near the estimate ruled it out, and holds such parts within eight closes far
+    more often (world's contact model, pushes included); at 0.8 the search comes back to the
+    estimate after three closes on nothing there and 7.5 cm either side, whatever its range.
+    Without misses the hand is the estimate's whatever the range."""
+    from rfcompass.core.errors import ConfigError
+    from rfcompass.grasp.model import search_hand
+    from rfcompass.grasp.service import Settings as GraspSettings
+    from rfcompass.world import contact
+
+    m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
+    cov = np.diag([0.03 ** 2, 0.03 ** 2, math.radians(5) ** 2])
+    mix = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
+    assert search_hand(m, 0.55, 0.0, 0.0, cov, [], mix=mix, search_range=0.25)[0] == Rigid2(0.55, 0.0, 0.0)
+    # the fingers closed fully at the estimate and 7.5 cm either side: the part is further across
+    misses = [Rigid2(0.55, 0.0, 0.0), Rigid2(0.55, 0.075, 0.0), Rigid2(0.55, -0.075, 0.0)]
+    empty = ["empty"] * 3
+    near, _ = search_hand(m, 0.55, 0.0, 0.0, cov, misses, outcomes=empty, mix=mix, miss_trust=0.99)
+    back, _ = search_hand(m, 0.55, 0.0, 0.0, cov, misses, outcomes=empty, mix=mix, search_range=0.25)
+    far, p = search_hand(m, 0.55, 0.0, 0.0, cov, misses, outcomes=empty, mix=mix, search_range=0.25,
+                         miss_trust=0.99)
+    assert abs(near.y) <= 0.075 + 1e-9 and back.y == 0.0 and abs(far.y) > 0.075 and p > 0.0, (near, back, far, p)
+    with pytest.raises(ConfigError, match="search_range"):
+        GraspSettings(search_range=0.0).check()
+    GraspSettings(search_range=None).check()
+    grip = contact.Gripper(0.075)
+    held = {(None, 0.8): 0, (0.25, 0.99): 0}
+    for i in range(6):
+        rng = np.random.default_rng([13, i])
+        truth = Rigid2(0.55 + rng.normal(0, 0.01), rng.choice([-1, 1]) * rng.uniform(0.12, 0.18), rng.normal(0, 0.05))
+        for how in held:
+            def choose(misses, outcomes, how=how):
+                return search_hand(m, 0.55, 0.0, 0.0, cov, misses, outcomes=outcomes, mix=mix, search_range=how[0],
+                                   miss_trust=how[1])[0]
+            rng_close = np.random.default_rng([13, i, 1])
+            held[how] += closes_to_hold(choose, truth, (0.4, 0.05), grip, rng_close, 8) is not None
+    assert held[(0.25, 0.99)] >= held[(None, 0.8)] + 4, held  # measured 5 of 6 against 0
+
+
 def test_the_grasp_service_takes_misses_and_says_the_chance():
     from rfcompass.grasp.service import GraspNode
     from rfcompass.grasp.service import Settings as GraspSettings
