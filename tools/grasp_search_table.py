@@ -102,7 +102,8 @@ def main() -> int:
     claim = "" if a.stated is None else f" (the estimate claims σ {a.stated * 100:g} cm)"
     if a.far:
         claim += f", the part {a.far[0] * 100:g}-{a.far[1] * 100:g} cm across from the estimate"
-    claim += f"; search range {a.search_range * 100:g} cm, miss trust {a.miss_trust:g}"
+    reach = "six slacks" if a.search_range is None else f"{a.search_range * 100:g} cm"
+    claim += f"; search range {reach}, miss trust {a.miss_trust:g}"
     print(f"σ {a.sigma * 100:g} cm, σ_θ {a.yaw_sigma:g}°{claim}, gripper {a.aperture * 100:g} cm, {a.draws} draws "
           f"(seed {a.seed}), the world's contact model{' without pushes' if a.no_push else ''}")
     names = {"mix": "search on the error mix, outcomes sensed", "outcomes": "search, outcomes sensed",

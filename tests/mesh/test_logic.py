@@ -1167,3 +1167,20 @@ def test_after_a_miss_an_attempt_takes_at_most_max_fine_after_miss_fine_scans():
     assert isinstance(decide(missed), Scan)
     assert isinstance(decide([], max_fine_after_miss=1), Scan)
     assert isinstance(decide(missed, max_fine_after_miss=1), CloseGripper)
+
+
+def test_the_grasp_search_table_runs_with_the_defaults_and_a_wide_search():
+    """``tools/grasp_search_table.py`` prints its table with the grasp service's defaults (no search
+    range: six slacks) and with ``--far``, ``--search-range`` and ``--miss-trust`` (a few draws)."""
+    import pathlib
+    import subprocess
+    import sys
+
+    tool = pathlib.Path(__file__).resolve().parents[2] / "tools" / "grasp_search_table.py"
+    for extra in ([], ["--far", "0.1", "0.2", "--search-range", "0.25", "--miss-trust", "0.99"]):
+        out = subprocess.run([sys.executable, str(tool), "--draws", "3", "--closes", "2", "--hows", "mix", "estimate",
+                              *extra], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        lines = out.stdout.splitlines()
+        assert ("six slacks" if not extra else "search range 25 cm, miss trust 0.99") in lines[0], lines[0]
+        assert [x.split("|")[1].strip() for x in lines if x.startswith("| ") and x[2].isdigit()] == ["1", "2"]
