@@ -16,10 +16,11 @@ close after a miss, the estimate never re-measured:
 - **held or not**: that search knowing only that each close held nothing (v2);
 - **at the estimate**: closing at the estimate every time.
 
-``--far LO HI`` draws the part LO–HI m across it from the estimate instead (either side, the
-estimate claiming ``--sigma``): an estimate far off its covariance, as a tag placed through the
-robot's multipath leaves it. ``--search-range`` and ``--miss-trust`` set the search's
-(:func:`rfcompass.grasp.model.search_hand`; the grasp service's defaults otherwise).
+``--far LO HI`` draws the part LO–HI m across it from the estimate instead (either side, plus a
+quarter of the ``--sigma`` draw in position; the estimate claiming ``--sigma``): an estimate far off
+its covariance, as a tag placed through the robot's multipath leaves it. ``--search-range`` and
+``--miss-trust`` set the search's (:func:`rfcompass.grasp.model.search_hand`; the grasp service's
+defaults otherwise).
 
 Prints one table.
 
@@ -70,7 +71,8 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--no-push", action="store_true", help="a pad landing on the part does not move it")
     ap.add_argument("--far", type=float, nargs=2, metavar=("LO", "HI"),
-                    help="the part LO-HI m across it from the estimate (either side), not drawn from --sigma")
+                    help="the part LO-HI m across it from the estimate (either side, a quarter of the --sigma draw "
+                         "about that), not drawn from --sigma")
     ap.add_argument("--search-range", type=float, default=GraspSettings().search_range)
     ap.add_argument("--miss-trust", type=float, default=GraspSettings().miss_trust)
     ap.add_argument("--hows", nargs="+", default=["mix", "outcomes", "held_or_not", "estimate"],

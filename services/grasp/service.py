@@ -20,7 +20,7 @@ from ..core.frames import Rigid2
 from ..mesh import keys
 from ..mesh.runtime import Refused, Request, Service
 from ..mesh.settings import ServiceSettings
-from .model import GraspModel, check_mix, plan_grasp
+from .model import MISS_TRUST, GraspModel, check_mix, plan_grasp
 
 
 @dataclass
@@ -74,7 +74,7 @@ class Settings(ServiceSettings):
     pad: float = 0.02
     max_misalign: float = math.radians(20.0)
     pad_thickness: float = 0.01
-    miss_trust: float = 0.8
+    miss_trust: float = MISS_TRUST
     error_mix: tuple[tuple[float, float], ...] = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
     search_range: float | None = None
 
