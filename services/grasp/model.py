@@ -35,7 +35,8 @@ Go or re-measure (``k`` only: the paper profile)
         k σ_lat + w / (2 cos(k σ_θ)) <= a / 2
 
     otherwise the decision is ``remeasure``. A hand pose beyond the arm's reach gives
-    ``out_of_reach`` either way.
+    ``out_of_reach`` either way — and so, after misses and with ``reach_gain`` given, does a search
+    whose likeliest close lies beyond the reach (:func:`plan_grasp`): the base has to move closer.
 """
 
 from __future__ import annotations
@@ -190,6 +191,7 @@ _SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: 
 _UNIFORM = np.random.default_rng(20131004).uniform(-np.pi / 2, np.pi / 2, 4000)
 GAUSSIAN = ((1.0, 1.0),)  # an error mix of one component: the estimate's covariance as it comes
 SEARCH_STEPS = 6  # without a search range: how many of the gripper's slacks across the part the search may go, each way
+SEARCH_YAW_STEP = math.radians(4.0)  # the search's turns of the hand: 0, ±1 and ±2 of these
 MISS_TRUST = 0.8  # how sure a close's outcome is of where the part is not (1 - the weight of a sample it contradicts)
 
 
@@ -266,7 +268,7 @@ def success_probability(model: GraspModel, hand: Rigid2, x: float, y: float, yaw
 
 def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
                 misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
-                miss_trust: float = MISS_TRUST, steps: int | None = None, yaw_step: float = math.radians(4.0),
+                miss_trust: float = MISS_TRUST, steps: int | None = None, yaw_step: float = SEARCH_YAW_STEP,
                 arm_mount: tuple[float, float] | None = None, reach: float = math.inf,
                 outcomes: Sequence[str] = (), mix: Sequence[tuple[float, float]] = GAUSSIAN,
                 search_range: float | None = None) -> tuple[Rigid2, float]:
@@ -304,6 +306,17 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     (hand, probability)
         ``probability``: the chance the close at ``hand`` holds, given the estimate *and* the misses.
     """
+    found = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust, steps, yaw_step,
+                    arm_mount, reach, outcomes, mix, search_range)
+    return found[0], found[1]
+
+
+def _search(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray, misses: Sequence[Rigid2],
+            hand_sigma: float, hand_yaw_sigma: float, miss_trust: float, steps: int | None, yaw_step: float,
+            arm_mount: tuple[float, float] | None, reach: float, outcomes: Sequence[str],
+            mix: Sequence[tuple[float, float]], search_range: float | None) -> tuple[Rigid2, float, Rigid2, float]:
+    """:func:`search_hand`'s sweep: the best hand within the reach and its chance, then the best of all
+    the candidates, beyond the reach too, and its chance (the same pair when that one is within it)."""
     base = Rigid2(x, y, hand_yaw_for(yaw))
     px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
     weight = np.repeat(share, len(px) // len(share))
@@ -312,22 +325,26 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
         weight = weight * model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
     total = float(weight.sum())
     if not misses or total <= 0.0:
-        return base, _mean(share, _holds_at(model, base, px, py, pyaw))
+        p = _mean(share, _holds_at(model, base, px, py, pyaw))
+        return base, p, base, p
     step = max(model.slack, 1e-3)
     if steps is None:
         steps = SEARCH_STEPS if search_range is None else max(1, math.ceil(search_range / step - 1e-9))
     u = np.array([-math.sin(base.yaw), math.cos(base.yaw)])  # across the part (the closing axis)
     best, best_p, best_cost = base, -1.0, math.inf
+    out, out_p, out_cost = base, -1.0, math.inf
     for k in range(-steps, steps + 1):
         for j in (0, 1, -1, 2, -2):
             hand = Rigid2(float(x + k * step * u[0]), float(y + k * step * u[1]), float(base.yaw + j * yaw_step))
-            if k and arm_mount is not None and math.hypot(hand.x - arm_mount[0], hand.y - arm_mount[1]) > reach:
-                continue
+            beyond = bool(k and arm_mount is not None
+                          and math.hypot(hand.x - arm_mount[0], hand.y - arm_mount[1]) > reach)
             p = float(weight @ _holds_at(model, hand, px, py, pyaw)) / total
             cost = abs(k) + abs(j)
-            if p > best_p + 1e-9 or (abs(p - best_p) <= 1e-9 and cost < best_cost):
+            if p > out_p + 1e-9 or (abs(p - out_p) <= 1e-9 and cost < out_cost):
+                out, out_p, out_cost = hand, p, cost
+            if not beyond and (p > best_p + 1e-9 or (abs(p - best_p) <= 1e-9 and cost < best_cost)):
                 best, best_p, best_cost = hand, p, cost
-    return best, best_p
+    return best, best_p, out, out_p
 
 
 def _offset(hand: Rigid2, x: float, y: float) -> str:
@@ -339,7 +356,8 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
                k: float = 1.0, arm_mount=(0.15, 0.0), reach: float = 0.655, p_go: float | None = None,
                hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0, misses: Sequence[Rigid2] = (),
                miss_trust: float = MISS_TRUST, outcomes: Sequence[str] = (),
-               mix: Sequence[tuple[float, float]] = GAUSSIAN, search_range: float | None = None) -> GraspPlan:
+               mix: Sequence[tuple[float, float]] = GAUSSIAN, search_range: float | None = None,
+               reach_gain: float | None = None) -> GraspPlan:
     """Hand pose and go / re-measure decision from a part estimate.
 
     Parameters
@@ -366,6 +384,12 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
     search_range : float
         How far across the part (m, each way) the search after misses may close (:func:`search_hand`;
         None: six of the gripper's slacks).
+    reach_gain : float, optional
+        After misses: when the likeliest close lies beyond the arm's reach (the part at the edge of
+        it, the estimate short) and holds with at least this many times the chance of the best close
+        within it, the decision is ``out_of_reach`` with that hand and its chance — the base has to
+        move closer for it (:class:`rfcompass.planner.informed.InformedFetch` does, without a scan).
+        None: the search keeps to the reach, as it always did.
     """
     if not all(math.isfinite(v) for v in (x, y)) or (yaw is not None and not math.isfinite(yaw)):
         raise InputError(f"part estimate must be finite, got ({x}, {y}, {yaw})")
@@ -387,9 +411,15 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
                          f"mount, beyond its reach of {reach:.2f} m")
     if p_go is not None:
         if misses:
-            hand, p = search_hand(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                  arm_mount=arm_mount, reach=reach, outcomes=outcomes, mix=mix,
-                                  search_range=search_range)
+            hand, p, far, far_p = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
+                                          None, SEARCH_YAW_STEP, arm_mount, reach, outcomes, mix, search_range)
+            r_far = math.hypot(far.x - arm_mount[0], far.y - arm_mount[1])
+            if reach_gain is not None and r_far > reach and far_p > 0.0 and far_p >= reach_gain * p:
+                return GraspPlan(far, "out_of_reach", margin, needed,
+                                 f"after {len(misses)} miss(es) the likeliest close, {_offset(far, x, y)}, is "
+                                 f"{r_far:.2f} m from the arm mount, beyond its reach of {reach:.2f} m: it holds "
+                                 f"with a chance of {far_p:.1%} against {p:.1%} within the reach; the base has to "
+                                 f"move closer", probability=far_p)
         else:
             p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None

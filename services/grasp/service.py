@@ -63,6 +63,12 @@ class Settings(ServiceSettings):
         7.5 cm for the youBot. 0.25 with ``miss_trust`` 0.99 finds parts 10–25 cm off an estimate
         that six slacks never reach (docs/mesh.md §6), but was no better over the fixed scene set
         through the services (docs/benchmarks.md "2026-12-18, night"): not the default.
+    reach_gain : float or None
+        After misses, answer ``out_of_reach`` with the likeliest close when it lies beyond the arm's
+        reach and holds with at least this many times the chance of the best close within it
+        (:func:`rfcompass.grasp.model.plan_grasp`): a part at the edge of the reach that the
+        estimate put inside it is found only by moving the base closer, which the default planner
+        then does. None (default): the search keeps to the reach.
     """
 
     decision: str = "probability"
@@ -77,6 +83,7 @@ class Settings(ServiceSettings):
     miss_trust: float = MISS_TRUST
     error_mix: tuple[tuple[float, float], ...] = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
     search_range: float | None = None
+    reach_gain: float | None = None
 
     def check(self) -> None:
         from ..core.errors import ConfigError
@@ -86,8 +93,9 @@ class Settings(ServiceSettings):
             raise ConfigError(f"decision is 'probability' or 'margin', got {self.decision!r}")
         if not 0.0 < self.p_go < 1.0:
             raise ConfigError(f"p_go is a probability in (0, 1), got {self.p_go}")
-        if self.search_range is not None:
-            self.positive("search_range")
+        for name in ("search_range", "reach_gain"):
+            if getattr(self, name) is not None:
+                self.positive(name)
         for name in ("k", "hand_sigma", "hand_yaw_sigma", "pad", "pad_thickness"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -135,7 +143,7 @@ class GraspNode:
                           reach=robot.arm_reach, p_go=self.s.p_go if self.s.decision == "probability" else None,
                           hand_sigma=self.s.hand_sigma, hand_yaw_sigma=self.s.hand_yaw_sigma, misses=misses,
                           miss_trust=self.s.miss_trust, outcomes=outcomes, mix=self.s.error_mix,
-                          search_range=self.s.search_range)
+                          search_range=self.s.search_range, reach_gain=self.s.reach_gain)
         self.searched += bool(misses)
         self.decisions[plan.decision] += 1
         request.reply("rfc.grasp", {

@@ -61,7 +61,12 @@ grasping — the grasp service answers ``go`` when the chance that the grasp hol
     a few seconds, a fine scan ~50 s), at most ``max_search`` times in a row; then — or when the
     chance is lower — the base turns in place (``reposition_turn``, to either side, at most
     ``max_repositions`` times), so that the next fine scans see the part through other multipath
-    and count as another viewpoint in the fusion, and the task scans and tries again.
+    and count as another viewpoint in the fusion, and the task scans and tries again. **A close
+    beyond the reach**: when the grasp service's likeliest close after misses lies beyond the arm's
+    reach while the estimate is within it (``out_of_reach``: the part at the edge of the reach, the
+    estimate short of it), the base moves, without turning, so that that hand lies where the
+    stand-off puts a part, and the close is planned again at once (at most ``max_reach_moves``
+    times; then such a close is made at the edge of the reach).
 
 The scans are described as ``rfc.scan.request`` plans (:attr:`InformedSettings.coarse` /
 ``fine``); the planner's robot time is what they cost, so both are settings.
@@ -160,6 +165,12 @@ class InformedSettings:
         the part within this distance of the base (m) was wrong — a ghost of a reflection, placed by a
         scan from afar: it is dropped and the fetch explores round its start as if no scan had placed
         the part (0: never; an estimate kept drives the lost scans to the end of the task).
+    max_reach_moves : int
+        Base moves in a fetch towards a close that the grasp service, after misses, put beyond the
+        arm's reach (``out_of_reach`` with the estimate's centre within it): the base moves so that
+        that hand lies where the stand-off puts a part, and the close is planned again at once,
+        without a scan. Once they are spent, such a close is made at the edge of the reach (0:
+        never move; always so).
     """
 
     coarse: dict = field(default_factory=_coarse)
@@ -179,11 +190,13 @@ class InformedSettings:
     explore: float = 2.5
     max_explores: int = 12
     ghost_range: float = 2.0
+    max_reach_moves: int = 2
 
     def __post_init__(self):
         from ..core.errors import ConfigError
 
-        for name in ("max_searches", "max_explores", "max_fine", "max_search", "max_fine_after_miss"):
+        for name in ("max_searches", "max_explores", "max_fine", "max_search", "max_fine_after_miss",
+                     "max_reach_moves"):
             v = getattr(self, name)
             if v is None and name == "max_fine_after_miss":
                 continue
@@ -255,6 +268,9 @@ class InformedFetch(FetchTask):
         self.explored = 0  # points of the exploration visited
         self.checked = False  # a settled but uncertain estimate was checked by a scan from this spot
         self.approached = False  # the last estimate's remaining way to the stand-off was driven
+        self.reach_moves = 0  # base moves towards a close beyond the arm's reach
+        self.reaching = False  # the base move under way is one of them
+        self.reached = False  # the plan asked for is the first after one of them
 
     # -- scans -----------------------------------------------------------------------------
     def coarse_scan(self) -> Action:
@@ -509,6 +525,17 @@ class InformedFetch(FetchTask):
 
     def on_motion_done(self, ok: bool, message: str = "") -> Action:
         last = self.pending
+        if isinstance(last, MoveBase) and self.reaching:
+            # a move towards a close beyond the reach: the odometry carried the estimate and the
+            # misses into the new frame; plan the close again at once (or, blocked, measure here)
+            self.reaching = False
+            self.fine_round = 0
+            self.fine_scans = 0
+            self.planned_sigma = None
+            if not ok or self.last is None:
+                return self.fine_scan()
+            self.searching = self.reached = True
+            return self._plan(self.last)
         if isinstance(last, MoveBase):
             if ok and self.goal is not None:
                 return self._leg()  # on towards the exploration's point
@@ -569,7 +596,45 @@ class InformedFetch(FetchTask):
         self.closing = hand
         return self._do(CloseGripper(hand))
 
+    def beyond_reach(self, hand: Rigid2) -> bool:
+        """Whether ``hand`` (base frame) lies beyond the arm's reach of its mount."""
+        mx, my = self.robot.arm_mount
+        return math.hypot(hand.x - mx, hand.y - my) > self.robot.arm_reach
+
+    def _reach_for(self, hand: Rigid2) -> Action:
+        """The grasp service's close after misses lies beyond the reach: move the base, without turning,
+        along the line from the arm's mount to that hand so that it lies as far from the mount as the
+        stand-off puts a part (:attr:`InformedSettings.max_reach_moves`)."""
+        mx, my = self.robot.arm_mount
+        r0 = math.hypot(self.s.standoff - mx, my)
+        r = math.hypot(hand.x - mx, hand.y - my)
+        d = r - r0
+        ux, uy = (hand.x - mx) / r, (hand.y - my) / r
+        self.reach_moves += 1
+        self.reaching = True
+        self.path += d
+        return self._do(MoveBase(Rigid2(d * ux, d * uy, 0.0),
+                                 f"closer by {d * 100:.0f} cm: the likeliest close after {len(self.misses)} miss(es) "
+                                 f"is beyond the arm's reach ({self.reach_moves} of {self.i.max_reach_moves})"))
+
+    def _reach_edge(self, hand: Rigid2) -> Rigid2:
+        """``hand`` pulled in along the line from the arm's mount to the edge of the reach."""
+        mx, my = self.robot.arm_mount
+        r = math.hypot(hand.x - mx, hand.y - my)
+        k = (self.robot.arm_reach - 1e-3) / r
+        return Rigid2(mx + (hand.x - mx) * k, my + (hand.y - my) * k, hand.yaw)
+
     def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None) -> Action:
+        reached, self.reached = self.reached, False
+        if (decision == "out_of_reach" and self.misses and self.last is not None
+                and self.from_mount(self.last) <= self.robot.arm_reach and self.beyond_reach(hand)):
+            # the search after misses wants a close beyond the reach, the estimate itself being within
+            # it: the part at the edge of the reach, the estimate short; move closer, or (moves spent)
+            # close as far as the arm goes
+            self.searching = False
+            if self.reach_moves < self.i.max_reach_moves:
+                return self._reach_for(hand)
+            return self.close(self._reach_edge(hand))
         if self.searching:
             # the plan after a miss: close at once where it is likeliest, or measure from elsewhere
             self.searching = False
@@ -578,7 +643,8 @@ class InformedFetch(FetchTask):
                 self.searches += 1
                 return self.close(hand)
             if decision == "remeasure":
-                return self._after_miss()
+                # after a move closer the next scan is from a new spot already: no turn first
+                return self.fine_scan() if reached else self._after_miss()
         stalled = decision == "remeasure" and self.stalled()
         enough = decision == "remeasure" and (self.fine_scans >= self.fine_budget() or stalled)  # close anyway
         if enough and self.last is not None and self.last.yaw is None and self._may_turn():

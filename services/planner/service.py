@@ -456,7 +456,9 @@ class PlannerNode:
             return
         g = reply.msg.body
         action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]), g.get("probability"))
-        turn = f"; {_describe(action)} to measure from elsewhere" if isinstance(action, MoveBase) else ""
+        turn = ""
+        if isinstance(action, MoveBase):
+            turn = f"; {_describe(action)}" + ("" if action.why else " to measure from elsewhere")
         self.publish_state("grasp_plan", f"{g['decision']}: {g['reason']}{turn}")
         self.wait = None
         self.execute(action)

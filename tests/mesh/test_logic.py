@@ -1014,6 +1014,79 @@ def test_a_wide_search_reaches_an_estimate_far_off_its_covariance():
     assert held[(0.25, 0.99)] >= held[(None, 0.8)] + 4, held  # measured 5 of 6 against 0
 
 
+def test_a_search_whose_likeliest_close_is_beyond_the_reach_says_out_of_reach():
+    """An estimate 5.5 cm inside the edge of the reach (0.60 m from the mount, 0.655 reach), the part
+    turned so that the fingers close along the line from the mount: closes on nothing at the
+    estimate, inwards and a little outwards leave the likeliest close beyond the reach. With ``reach_gain`` the plan
+    says ``out_of_reach`` with that hand and its chance; without it the search keeps to the reach,
+    and with the estimate's own centre beyond the reach the answer is the old one."""
+    from rfcompass.core.errors import ConfigError
+    from rfcompass.grasp.service import Settings as GraspSettings
+
+    m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
+    yaw = math.pi / 2  # the part lies across the line from the mount: the fingers close along it
+    cov = np.diag([0.03 ** 2, 0.03 ** 2, math.radians(5) ** 2])
+    mix = ((1.0, 0.6), (2.0, 0.35), (4.0, 0.05))
+    x = 0.15 + 0.60  # the estimate, 0.60 m from the mount at (0.15, 0)
+    misses = [Rigid2(x + d, 0.0, hand_yaw_for(yaw)) for d in (0.0, -0.0125, -0.025, -0.0375, -0.05, 0.0125, 0.025)]
+    kw = dict(p_go=0.97, misses=misses, outcomes=["empty"] * len(misses), mix=mix, arm_mount=(0.15, 0.0), reach=0.655)
+    far = plan_grasp(m, x, 0.0, yaw, cov, reach_gain=2.0, **kw)
+    keep = plan_grasp(m, x, 0.0, yaw, cov, **kw)
+    assert far.decision == "out_of_reach" and math.hypot(far.hand.x - 0.15, far.hand.y) > 0.655, far
+    assert far.probability > 2.0 * keep.probability and "beyond its reach" in far.reason, (far, keep)
+    assert keep.decision == "remeasure" and math.hypot(keep.hand.x - 0.15, keep.hand.y) <= 0.655, keep
+    # no misses: the hand over the estimate, whatever the gain
+    assert plan_grasp(m, x, 0.0, yaw, cov, p_go=0.97, mix=mix, reach_gain=2.0).hand.x == pytest.approx(x)
+    # the estimate's centre itself beyond the reach: out_of_reach over the centre, as always
+    beyond = plan_grasp(m, 0.9, 0.0, yaw, cov, reach_gain=2.0, **{**kw, "misses": misses[:1], "outcomes": ["empty"]})
+    assert beyond.decision == "out_of_reach" and beyond.hand.x == pytest.approx(0.9)
+    with pytest.raises(ConfigError, match="reach_gain"):
+        GraspSettings(reach_gain=0.0).check()
+    GraspSettings(reach_gain=None).check()
+
+
+def test_the_default_policy_moves_the_base_closer_for_a_close_beyond_the_reach():
+    """After misses, a plan that says ``out_of_reach`` with a hand beyond the reach while the
+    estimate is within it moves the base along the line from the mount to that hand, so that the
+    hand ends where the stand-off puts a part, and asks for the plan again at once (no scan), the
+    misses carried; once ``max_reach_moves`` are spent it closes at the edge of the reach. An
+    ``out_of_reach`` for an estimate beyond the reach still navigates."""
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+    task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_attempts=9),
+                         InformedSettings(max_reach_moves=1))
+    task.start()
+    task.phase = "grasping"
+    task.last = Estimate(0.70, 0.0, math.pi / 2, cov=np.diag([4e-4, 4e-4, 1e-3]))
+    hand0 = Rigid2(0.70, 0.0, math.pi / 2)
+    task.close(hand0)
+    assert isinstance(task.on_grasp_result(False), PlanGrasp)
+    far = Rigid2(0.83, 0.0, math.pi / 2)  # 0.68 m from the mount
+    move = task.on_grasp_plan("out_of_reach", far, 0.4)
+    r0 = math.hypot(task.s.standoff - rob.arm_mount[0], rob.arm_mount[1])
+    assert isinstance(move, MoveBase) and move.target.yaw == 0.0 and move.target.y == pytest.approx(0.0)
+    assert move.target.x == pytest.approx(0.68 - r0) and "beyond the arm's reach" in move.why
+    task.after_base_move(move.target)
+    again = task.on_motion_done(True)
+    assert isinstance(again, PlanGrasp) and again.misses[0].x == pytest.approx(0.70 - move.target.x)
+    assert again.estimate.x == pytest.approx(0.70 - move.target.x)
+    # the plan after the move holds poorly: a fine scan from here, no turn first
+    assert isinstance(task.on_grasp_plan("remeasure", Rigid2(0.52, 0.0, math.pi / 2), 0.01), Scan)
+    # the move spent: a close beyond the reach is made at its edge
+    task.phase = "grasping"
+    task.last = Estimate(0.60, 0.0, math.pi / 2, cov=np.diag([4e-4, 4e-4, 1e-3]))
+    edge = task.on_grasp_plan("out_of_reach", Rigid2(0.85, 0.0, math.pi / 2), 0.3)
+    assert isinstance(edge, CloseGripper) and math.hypot(edge.hand.x - 0.15, edge.hand.y) <= rob.arm_reach
+    assert edge.hand.x == pytest.approx(0.15 + rob.arm_reach - 1e-3)
+    # the estimate itself beyond the reach: back to navigating, as before
+    task.on_grasp_result(False)
+    task.searching = False
+    task.last = Estimate(1.2, 0.0, 0.0, cov=np.diag([4e-4, 4e-4, 1e-3]))
+    nav = task.on_grasp_plan("out_of_reach", Rigid2(1.2, 0.0, 0.0), None)
+    assert isinstance(nav, MoveBase) and task.phase == "navigating"
+
+
 def test_the_grasp_service_takes_misses_and_says_the_chance():
     from rfcompass.grasp.service import GraspNode
     from rfcompass.grasp.service import Settings as GraspSettings
