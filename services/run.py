@@ -55,7 +55,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def add_profile_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--profile", default=_settings.DEFAULT_PROFILE, choices=_settings.profiles(),
                         help="set of defaults: 'default' is the chain that works best as measured, 'paper' the "
-                             "paper's chain (the baseline); a settings file and --set apply on top")
+                             "paper's chain (the baseline), 'open' the default with closes again without scans "
+                             "after a miss (faster for parts in line of sight, fewer grasps behind an "
+                             "obstruction); a settings file and --set apply on top")
 
 
 def load(name: str, settings_file: str | None = None, overrides=(), profile: str | None = None):

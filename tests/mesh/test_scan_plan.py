@@ -392,6 +392,13 @@ def test_defaults_are_the_best_chain_and_the_paper_is_a_profile():
     assert (loc.engine_settings().estimator, loc.engine_settings().solver) == ("comparisons", "analytic")
     with pytest.raises(ConfigError, match="unknown profile"):
         run_cmd.load("world", profile="nonsense")
+    # the profile for parts in sight: the default chain, closing again without scans after misses
+    _, plan = run_cmd.load("planner", profile="open")
+    assert plan.fetch_settings().max_attempts == 40 and plan.fetch_settings().policy == "informed"
+    assert (plan.informed_settings().search_p, plan.informed_settings().max_search) == (0.02, 10)
+    assert run_cmd.load("world", profile="open")[1] == run_cmd.load("world")[1]
+    _, plan = run_cmd.load("planner", None, ['informed={"max_search": 4}'], profile="open")
+    assert (plan.informed_settings().search_p, plan.informed_settings().max_search) == (0.02, 4)
     root = pathlib.Path(__file__).resolve().parents[2] / "deploy" / "profiles"
     _, w = run_cmd.load("world", str(root / "robot.toml"))
     _, p = run_cmd.load("proximity", str(root / "workstation.toml"))
