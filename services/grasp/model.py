@@ -177,6 +177,10 @@ class GraspPlan:
         One sentence for logs and the task state.
     probability : float or None
         Chance the grasp holds (the ``p_go`` decision), else None.
+    evidence : float or None
+        With misses (and ``p_go``): the share of the estimate's weight they leave, the chance under
+        its error model of closing on nothing where and as the robot did (:func:`misses_evidence`);
+        else None.
     """
 
     hand: Rigid2
@@ -185,6 +189,7 @@ class GraspPlan:
     needed: float
     reason: str
     probability: float | None = None
+    evidence: float | None = None
 
 
 _SAMPLES = np.random.default_rng(20130930).standard_normal((4000, 3))  # fixed: one estimate, one answer
@@ -311,6 +316,31 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     return found[0], found[1]
 
 
+def _miss_weights(model: GraspModel, misses: Sequence[Rigid2], outcomes: Sequence[str], miss_trust: float,
+                  px: np.ndarray, py: np.ndarray, pyaw: np.ndarray, share: np.ndarray) -> np.ndarray:
+    """Each pose sample's weight: its component's share times the likelihood of every miss's outcome."""
+    weight = np.repeat(share, len(px) // len(share))
+    for i, m in enumerate(misses):
+        outcome = outcomes[i] if i < len(outcomes) else "unknown"
+        weight = weight * model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
+    return weight
+
+
+def misses_evidence(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
+                    misses: Sequence[Rigid2], hand_sigma: float = 0.0, hand_yaw_sigma: float = 0.0,
+                    miss_trust: float = MISS_TRUST, outcomes: Sequence[str] = (),
+                    mix: Sequence[tuple[float, float]] = GAUSSIAN) -> float:
+    """How well the closes that held nothing agree with the estimate: the share of its weight (over
+    its error ``mix``) that the misses leave, i.e. the chance under that error model of closing on
+    nothing where and as the robot did (1 without misses). Misses close round an estimate that is
+    as good as its covariance says keep much of it (after three, a third at the median on drawn
+    poses, σ 3.5 cm); round an estimate twice as far off, less, and a close again without a new
+    scan then holds far less often (docs/benchmarks.md "2026-12-18, late night")."""
+    px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
+    weight = _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)
+    return float(weight.sum() / np.repeat(share, len(px) // len(share)).sum())
+
+
 def _search(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray, misses: Sequence[Rigid2],
             hand_sigma: float, hand_yaw_sigma: float, miss_trust: float, steps: int | None, yaw_step: float,
             arm_mount: tuple[float, float] | None, reach: float, outcomes: Sequence[str],
@@ -319,10 +349,7 @@ def _search(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.nd
     the candidates, beyond the reach too, and its chance (the same pair when that one is within it)."""
     base = Rigid2(x, y, hand_yaw_for(yaw))
     px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
-    weight = np.repeat(share, len(px) // len(share))
-    for i, m in enumerate(misses):
-        outcome = outcomes[i] if i < len(outcomes) else "unknown"
-        weight = weight * model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
+    weight = _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)
     total = float(weight.sum())
     if not misses or total <= 0.0:
         p = _mean(share, _holds_at(model, base, px, py, pyaw))
@@ -413,21 +440,26 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
         if misses:
             hand, p, far, far_p = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
                                           None, SEARCH_YAW_STEP, arm_mount, reach, outcomes, mix, search_range)
+            evidence = misses_evidence(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
+                                       outcomes, mix)
             r_far = math.hypot(far.x - arm_mount[0], far.y - arm_mount[1])
             if reach_gain is not None and r_far > reach and far_p > 0.0 and far_p >= reach_gain * p:
                 return GraspPlan(far, "out_of_reach", margin, needed,
                                  f"after {len(misses)} miss(es) the likeliest close, {_offset(far, x, y)}, is "
                                  f"{r_far:.2f} m from the arm mount, beyond its reach of {reach:.2f} m: it holds "
                                  f"with a chance of {far_p:.1%} against {p:.1%} within the reach; the base has to "
-                                 f"move closer", probability=far_p)
+                                 f"move closer", probability=far_p, evidence=evidence)
         else:
+            evidence = None
             p = success_probability(model, hand, x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
         spread = (f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}°" if yaw is not None
                   else "orientation unknown (one part tag)")
         decision = "go" if p >= p_go else "remeasure"
-        after = f" after {len(misses)} miss(es), closing {_offset(hand, x, y)}" if misses else ""
+        after = (f" after {len(misses)} miss(es) (which leave {evidence:.0%} of the estimate's weight), closing "
+                 f"{_offset(hand, x, y)}" if misses else "")
         return GraspPlan(hand, decision, margin, needed, f"{spread}: the grasp holds with a chance of {p:.1%}{after} "
-                         f"({'at least' if decision == 'go' else 'under'} {p_go:.0%})", probability=p)
+                         f"({'at least' if decision == 'go' else 'under'} {p_go:.0%})", probability=p,
+                         evidence=evidence)
     if margin >= 0:
         return GraspPlan(hand, "go", margin, needed,
                          f"σ_lat {sigma_lat * 100:.1f} cm, σ_θ {math.degrees(sigma_yaw):.1f}° leave "

@@ -150,7 +150,7 @@ class GraspNode:
             "robot": robot.name, "part": part.name, "gripper": gripper.name, "aperture": gripper.aperture,
             "part_width": part.width, "hand": {"x": plan.hand.x, "y": plan.hand.y, "yaw": plan.hand.yaw},
             "decision": plan.decision, "margin": plan.margin, "needed": plan.needed, "reason": plan.reason,
-            "probability": plan.probability,
+            "probability": plan.probability, "evidence": plan.evidence,
         }, frame=f"{robot.name}/base", stamp_ns=request.msg.stamp_ns)
 
 

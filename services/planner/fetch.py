@@ -426,7 +426,8 @@ class FetchTask:
         # done, or a hand target out of reach: measure and plan again
         return self._do(Scan())
 
-    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None) -> Action:
+    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None,
+                      evidence: float | None = None) -> Action:
         if decision == "go" or (decision == "remeasure" and self.remeasures >= self.s.max_remeasure):
             self.remeasures = 0
             self.attempts += 1

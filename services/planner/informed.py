@@ -147,6 +147,13 @@ class InformedSettings:
         docs/benchmarks.md "2026-12-18, the grasp's error mix").
     max_search : int
         Closes in a row after misses without a scan between.
+    min_evidence : float
+        ... and only while the misses leave at least this share of the estimate's weight (the grasp
+        service's ``evidence``, ``rfc.grasp`` v3: the chance under the estimate's error model of
+        closing on nothing where and as the robot did). Misses round an estimate that is off by more
+        than its covariance says leave little of it, and closes without a new scan then seldom hold;
+        below this the base turns and scans instead (0: the evidence is not looked at; a grasp
+        service that does not send it counts as agreeing).
     max_searches : int
         Search moves in a fetch: a scan round all four sides that placed nothing, after one pass
         alone read the part (its ``one_pass``), drives the base towards where it was read (0: never).
@@ -185,6 +192,7 @@ class InformedSettings:
     turn_after_miss: bool = True
     search_p: float = 0.1
     max_search: int = 3
+    min_evidence: float = 0.0
     max_searches: int = 3
     search_step: float = 1.5
     explore: float = 2.5
@@ -206,6 +214,8 @@ class InformedSettings:
             raise ConfigError(f"informed.search_step is a length in metres > 0, got {self.search_step!r}")
         if not (isinstance(self.settle_sigma, int | float) and self.settle_sigma > 0):
             raise ConfigError(f"informed.settle_sigma is a length in metres > 0, got {self.settle_sigma!r}")
+        if not (isinstance(self.min_evidence, int | float) and 0.0 <= self.min_evidence <= 1.0):
+            raise ConfigError(f"informed.min_evidence is a share in [0, 1], got {self.min_evidence!r}")
         if not (isinstance(self.explore, int | float) and math.isfinite(self.explore) and self.explore >= 0):
             raise ConfigError(f"informed.explore is a length in metres >= 0 (0: no exploration), got {self.explore!r}")
         if not (isinstance(self.ghost_range, int | float) and math.isfinite(self.ghost_range)
@@ -624,7 +634,8 @@ class InformedFetch(FetchTask):
         k = (self.robot.arm_reach - 1e-3) / r
         return Rigid2(mx + (hand.x - mx) * k, my + (hand.y - my) * k, hand.yaw)
 
-    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None) -> Action:
+    def on_grasp_plan(self, decision: str, hand: Rigid2, probability: float | None = None,
+                      evidence: float | None = None) -> Action:
         reached, self.reached = self.reached, False
         if (decision == "out_of_reach" and self.misses and self.last is not None
                 and self.from_mount(self.last) <= self.robot.arm_reach and self.beyond_reach(hand)):
@@ -638,8 +649,9 @@ class InformedFetch(FetchTask):
         if self.searching:
             # the plan after a miss: close at once where it is likeliest, or measure from elsewhere
             self.searching = False
+            agree = evidence is None or evidence >= self.i.min_evidence
             if decision == "go" or (decision == "remeasure" and probability is not None
-                                    and probability >= self.i.search_p):
+                                    and probability >= self.i.search_p and agree):
                 self.searches += 1
                 return self.close(hand)
             if decision == "remeasure":
@@ -668,7 +680,7 @@ class InformedFetch(FetchTask):
                 # max_nav_steps), a coarse scan would only measure the same part worse
                 return self._navigate(self.last)
             return self.coarse_scan()
-        return super().on_grasp_plan(decision, hand, probability)
+        return super().on_grasp_plan(decision, hand, probability, evidence)
 
     def on_grasp_result(self, success: bool, closed: bool = True, outcome: str | None = None) -> Action:
         if success:

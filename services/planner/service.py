@@ -455,7 +455,7 @@ class PlannerNode:
             self.finish(Finish(False, f"grasp service refused: {reply.describe()}"))
             return
         g = reply.msg.body
-        action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]), g.get("probability"))
+        action = self.task.on_grasp_plan(g["decision"], _pose(g["hand"]), g.get("probability"), g.get("evidence"))
         turn = ""
         if isinstance(action, MoveBase):
             turn = f"; {_describe(action)}" + ("" if action.why else " to measure from elsewhere")

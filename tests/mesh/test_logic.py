@@ -1123,6 +1123,64 @@ def test_the_grasp_service_takes_misses_and_says_the_chance():
                                     {**body, "misses": [first["hand"]], "outcomes": ["contact", "empty"]}))
 
 
+def test_the_misses_evidence_says_how_well_they_agree_with_the_estimate():
+    """Without misses the evidence is 1; closes that held nothing at and beside the estimate take its
+    weight away, one after the other, and a miss that the estimate's own hand contradicts (the
+    fingers closed fully there, σ 2 cm) takes more than one far from it. The grasp service says it
+    with the chance (``rfc.grasp`` v3 ``evidence``), null without misses, and the reply is valid."""
+    from rfcompass.grasp.model import misses_evidence
+    from rfcompass.grasp.service import GraspNode
+    from rfcompass.grasp.service import Settings as GraspSettings
+    from rfcompass.mesh import registry
+
+    m = GraspModel(0.05, 0.4, 0.075, pad=0.02, max_misalign=math.radians(20.0))
+    cov = np.diag([0.02 ** 2, 0.02 ** 2, math.radians(5) ** 2])
+    assert misses_evidence(m, 0.55, 0.0, 0.0, cov, []) == pytest.approx(1.0)
+    hands = [Rigid2(0.55, d, 0.0) for d in (0.0, 0.0125, -0.0125)]
+    ev = [misses_evidence(m, 0.55, 0.0, 0.0, cov, hands[:k], outcomes=["empty"] * k) for k in (1, 2, 3)]
+    assert 1.0 > ev[0] > ev[1] > ev[2] > 0.0, ev
+    far = misses_evidence(m, 0.55, 0.0, 0.0, cov, [Rigid2(0.55, 0.2, 0.0)], outcomes=["empty"])
+    assert far > ev[0] and far == pytest.approx(1.0, abs=0.01), (far, ev)
+    node = GraspNode(None, GraspSettings(), CAT)
+    body = {"robot": "youbot", "part": "table_leg_3", "sweep_id": "s1",
+            "estimate": {"x": 0.5, "y": 0.0, "yaw": 0.0, "uncertainty": {"covariance": cov}}}
+    for extra, expect in (({}, None), ({"misses": [{"x": 0.5, "y": 0.0, "yaw": 0.0}], "outcomes": ["empty"]}, "share")):
+        req = FakeRequest("rfc/youbot/grasp/table_leg_3", {**body, **extra})
+        node.on_request(req)
+        reply = req.replies[0][1]
+        assert (reply["evidence"] is None) if expect is None else (0.0 < reply["evidence"] < 1.0), reply
+        if expect:
+            assert f"leave {reply['evidence']:.0%} of the estimate's weight" in reply["reason"]
+        registry.validate({"schema": "rfc.grasp", "version": 3, "stamp_ns": 1, "frame": "youbot/base", **reply})
+
+
+def test_the_default_policy_scans_rather_than_closes_when_the_misses_refute_the_estimate():
+    """After a miss, a plan whose chance would have it close again at once (``search_p``) still turns
+    the base and scans when its misses leave less than ``min_evidence`` of the estimate's weight; a
+    grasp service that sends no evidence counts as agreeing; the setting is a share."""
+    from rfcompass.core.errors import ConfigError
+    from rfcompass.planner.informed import InformedFetch, InformedSettings
+
+    rob = CAT.robot("youbot")
+
+    def after_miss(evidence):
+        task = InformedFetch(rob, CAT.part("table_leg_3"), CAT.gripper("youbot"), PlannerSettings(max_attempts=9),
+                             InformedSettings(search_p=0.02, max_search=10, min_evidence=0.15))
+        task.start()
+        task.phase = "grasping"
+        task.last = Estimate(0.5, 0.0, 0.0, cov=np.diag([4e-4, 4e-4, 1e-3]))
+        task.close(Rigid2(0.5, 0.0, 0.0))
+        assert isinstance(task.on_grasp_result(False), PlanGrasp)
+        return task.on_grasp_plan("remeasure", Rigid2(0.5, 0.0125, 0.0), 0.2, evidence)
+
+    assert isinstance(after_miss(0.5), CloseGripper)
+    assert isinstance(after_miss(None), CloseGripper)
+    refuted = after_miss(0.1)
+    assert isinstance(refuted, MoveBase) and refuted.target.yaw != 0.0  # the turn before the next fine scan
+    with pytest.raises(ConfigError, match="min_evidence"):
+        InformedSettings(min_evidence=1.5)
+
+
 def test_each_miss_keeps_what_the_robot_sensed_of_it_and_the_request_carries_them():
     from rfcompass.mesh.codec import decode, encode
     from rfcompass.planner.informed import InformedFetch, InformedSettings
