@@ -311,19 +311,21 @@ def search_hand(model: GraspModel, x: float, y: float, yaw: float | None, cov: n
     (hand, probability)
         ``probability``: the chance the close at ``hand`` holds, given the estimate *and* the misses.
     """
-    found = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust, steps, yaw_step,
-                    arm_mount, reach, outcomes, mix, search_range)
-    return found[0], found[1]
+    hand, p, *_ = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust, steps, yaw_step,
+                          arm_mount, reach, outcomes, mix, search_range)
+    return hand, p
 
 
 def _miss_weights(model: GraspModel, misses: Sequence[Rigid2], outcomes: Sequence[str], miss_trust: float,
-                  px: np.ndarray, py: np.ndarray, pyaw: np.ndarray, share: np.ndarray) -> np.ndarray:
-    """Each pose sample's weight: its component's share times the likelihood of every miss's outcome."""
-    weight = np.repeat(share, len(px) // len(share))
+                  px: np.ndarray, py: np.ndarray, pyaw: np.ndarray, share: np.ndarray) -> tuple[np.ndarray, float]:
+    """Each pose sample's weight — its component's share times the likelihood of every miss's outcome —
+    and the share of the samples' weight that the misses leave (1 without misses)."""
+    prior = np.repeat(share, len(px) // len(share))
+    weight = prior
     for i, m in enumerate(misses):
         outcome = outcomes[i] if i < len(outcomes) else "unknown"
         weight = weight * model.outcome_likelihood(outcome, *_in_hand(m, px, py, pyaw), miss_trust)
-    return weight
+    return weight, float(weight.sum() / prior.sum())
 
 
 def misses_evidence(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray,
@@ -337,23 +339,24 @@ def misses_evidence(model: GraspModel, x: float, y: float, yaw: float | None, co
     poses, σ 3.5 cm); round an estimate twice as far off, less, and a close again without a new
     scan then holds far less often (docs/benchmarks.md "2026-12-18, late night")."""
     px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
-    weight = _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)
-    return float(weight.sum() / np.repeat(share, len(px) // len(share)).sum())
+    return _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)[1]
 
 
 def _search(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.ndarray, misses: Sequence[Rigid2],
             hand_sigma: float, hand_yaw_sigma: float, miss_trust: float, steps: int | None, yaw_step: float,
             arm_mount: tuple[float, float] | None, reach: float, outcomes: Sequence[str],
-            mix: Sequence[tuple[float, float]], search_range: float | None) -> tuple[Rigid2, float, Rigid2, float]:
+            mix: Sequence[tuple[float, float]],
+            search_range: float | None) -> tuple[Rigid2, float, Rigid2, float, float]:
     """:func:`search_hand`'s sweep: the best hand within the reach and its chance, then the best of all
-    the candidates, beyond the reach too, and its chance (the same pair when that one is within it)."""
+    the candidates, beyond the reach too, and its chance (the same pair when that one is within it),
+    and the misses' evidence (:func:`misses_evidence`)."""
     base = Rigid2(x, y, hand_yaw_for(yaw))
     px, py, pyaw, share = _pose_samples(x, y, yaw, cov, hand_sigma, hand_yaw_sigma, mix)
-    weight = _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)
+    weight, evidence = _miss_weights(model, misses, outcomes, miss_trust, px, py, pyaw, share)
     total = float(weight.sum())
     if not misses or total <= 0.0:
         p = _mean(share, _holds_at(model, base, px, py, pyaw))
-        return base, p, base, p
+        return base, p, base, p, evidence
     step = max(model.slack, 1e-3)
     if steps is None:
         steps = SEARCH_STEPS if search_range is None else max(1, math.ceil(search_range / step - 1e-9))
@@ -371,7 +374,7 @@ def _search(model: GraspModel, x: float, y: float, yaw: float | None, cov: np.nd
                 out, out_p, out_cost = hand, p, cost
             if not beyond and (p > best_p + 1e-9 or (abs(p - best_p) <= 1e-9 and cost < best_cost)):
                 best, best_p, best_cost = hand, p, cost
-    return best, best_p, out, out_p
+    return best, best_p, out, out_p, evidence
 
 
 def _offset(hand: Rigid2, x: float, y: float) -> str:
@@ -438,10 +441,9 @@ def plan_grasp(model: GraspModel, x: float, y: float, yaw: float | None, cov: np
                          f"mount, beyond its reach of {reach:.2f} m")
     if p_go is not None:
         if misses:
-            hand, p, far, far_p = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                          None, SEARCH_YAW_STEP, arm_mount, reach, outcomes, mix, search_range)
-            evidence = misses_evidence(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma, miss_trust,
-                                       outcomes, mix)
+            hand, p, far, far_p, evidence = _search(model, x, y, yaw, cov, misses, hand_sigma, hand_yaw_sigma,
+                                                    miss_trust, None, SEARCH_YAW_STEP, arm_mount, reach, outcomes,
+                                                    mix, search_range)
             r_far = math.hypot(far.x - arm_mount[0], far.y - arm_mount[1])
             if reach_gain is not None and r_far > reach and far_p > 0.0 and far_p >= reach_gain * p:
                 return GraspPlan(far, "out_of_reach", margin, needed,
